@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m sitl_plant.demo
+	$(BIN)/python benchmarks/bench_model.py
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
