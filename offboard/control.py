@@ -1,19 +1,574 @@
-"""Outer-loop control (eq. 13, 16 with the sign derived, 17, 14). Pure: numbers in, numbers out."""
+"""Outer-loop control for one quadrotor carrying (a share of) a cable-suspended load.
+
+Pure: numbers in, numbers out; no clock (``dt_s`` is passed in), no I/O. World frame ENU-like
+(z up), body FLU, SI units. NED/FRD lives in :mod:`offboard.frames` only.
+
+The law, per vehicle and per tick (paper section III, eq. 13, 16, 17, 14):
+
+* eq. 13, position PID:  ``a_Q = -Kp e_p - Ki int(e_p) - Kd e_v + a_ref`` with
+  ``e_p = r_Q - r_Q_des`` and ``e_v = v_Q - v_Q_des``; the integral is clamped and has
+  conditional-integration anti-windup (it is not integrated on an axis while the output saturates
+  in the direction the integration would push it further).
+* eq. 16, swing PD, **sign derived from the dynamics** (the printed sign adds energy, see
+  docs/architecture.md): ``a_L = +Kp_L (rho - rho_des) + Kd_L (rho_dot - rho_dot_des)``,
+  horizontal components only (z = 0). ``rho = r_L - r_Q`` is the load relative to the vehicle.
+  Planar, linearised: with the vehicle accelerating by ``a`` the swing angle obeys
+  ``theta'' = -(g/L) theta - a/L``; ``a = Kp_L L theta + Kd_L L theta'`` gives
+  ``theta'' = -(g/L + Kp_L) theta - Kd_L theta'``: positive gains stiffen and damp.
+  The vehicle accelerates *with* the load's motion relative to it, which moves the suspension
+  point under the load.
+* eq. 17: ``a = a_Q + w a_L`` where ``w`` in [0, 1] ramps over ``SwingPdGains.switch_ramp_s``
+  when swing control is switched, so the switch is bumpless; ``w = 0`` (swing control off) is
+  eq. 13 alone, the paper's free-swing runs.
+* eq. 14: the force direction ``a + g e3`` gives roll and pitch (ZYX, for the commanded yaw) so
+  that body z is along it, and ``thrust_N = (m_Q + m_L_share) |a + g e3|``; normalised by
+  ``max_thrust_N = m_Q g / hover_thrust`` (PX4's MPC_THR_HOVER without the load).
+
+Limits are applied in this order: horizontal acceleration (norm), vertical acceleration, tilt
+(vertical component kept, horizontal shrunk), normalised thrust. The attitude and thrust that
+come out are finite by construction (see :class:`LoadController` for non-finite inputs).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
 
+__all__ = [
+    "GRAVITY_M_S2",
+    "AttitudeSetpoint",
+    "PositionPidGains",
+    "SwingPdGains",
+    "VehicleLimits",
+    "ThrustModel",
+    "VehicleEstimate",
+    "VehicleReference",
+    "ThrustAttitude",
+    "ControlTerms",
+    "position_pid_acceleration",
+    "swing_pd_acceleration",
+    "acceleration_to_attitude",
+    "LoadController",
+]
+
+GRAVITY_M_S2 = 9.81
+"""Standard gravity used by the controller (m/s^2); the same value as sitl_plant.model."""
+
+Vec3 = tuple[float, float, float]
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+def _vec3(v: Sequence[float]) -> Vec3:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _finite(*vs: Sequence[float]) -> bool:
+    return all(math.isfinite(c) for v in vs for c in v)
+
+
+# --------------------------------------------------------------------------- output
 
 @dataclass(frozen=True)
 class AttitudeSetpoint:
     """Attitude and collective thrust for one vehicle, ENU world / FLU body.
 
-    roll_rad, pitch_rad, yaw_rad: ZYX Euler angles (rad); positive pitch is nose down, yaw 0 is
-    nose east, yaw pi/2 nose north. thrust: normalised collective thrust, 0..1 (PX4 style).
+    roll_rad, pitch_rad, yaw_rad: ZYX Euler angles (rad); positive roll is right wing down,
+    positive pitch is nose down, yaw 0 is nose east, yaw pi/2 nose north.
+    thrust: normalised collective thrust, 0..1 (PX4 style, ``thrust_N / max_thrust_N``).
+    :func:`offboard.frames.to_mavsdk_attitude` turns it into MAVSDK's NED/FRD degrees.
     """
 
     roll_rad: float
     pitch_rad: float
     yaw_rad: float
     thrust: float
+
+
+# --------------------------------------------------------------------------- parameters
+
+def _check(name: str, value: float, lo: float, hi: float) -> None:
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"{name} = {value!r} outside [{lo}, {hi}]")
+
+
+def _check3(name: str, values: Sequence[float], lo: float, hi: float) -> Vec3:
+    if len(values) != 3:
+        raise ValueError(f"{name} needs 3 components (x, y, z), got {values!r}")
+    v = _vec3(values)
+    for axis, c in zip("xyz", v):
+        _check(f"{name}.{axis}", c, lo, hi)
+    return v
+
+
+@dataclass(frozen=True)
+class PositionPidGains:
+    """Eq. 13 position PID gains, per world axis (x east, y north, z up).
+
+    kp: proportional gain, (m/s^2)/m = 1/s^2, each in [0, 20]. Default (1.0, 1.0, 4.0).
+    ki: integral gain, (m/s^2)/(m s) = 1/s^3, each in [0, 10]. Default (0.2, 0.2, 1.0).
+        It trims steady errors (mass or hover-thrust mismatch, wind, a biased rho_des).
+    kd: derivative gain on the velocity error, (m/s^2)/(m/s) = 1/s, each in [0, 20].
+        Default (2.0, 2.0, 3.0).
+    integral_limit_m_s2: bound on the integral term's contribution ``|Ki int(e_p)|`` per axis,
+        m/s^2, in [0, 5]. Default 1.5.
+
+    The horizontal defaults are soft on purpose: the swing loop needs the vehicle to move, and
+    a stiff position loop fights it (the coupled mode then decays slowly). They were picked
+    together with :class:`SwingPdGains` on a planar model (lagged double integrator, 1 m
+    pendulum, 50 Hz) for the fastest settling that stays fast with 0.15 s attitude lag or
+    40 ms of estimate delay; tests/test_control.py measures the result. The vertical gains
+    are stiffer because nothing swings vertically (about omega_n 2 rad/s, zeta 0.75).
+    """
+
+    kp: Sequence[float] = (1.0, 1.0, 4.0)
+    ki: Sequence[float] = (0.2, 0.2, 1.0)
+    kd: Sequence[float] = (2.0, 2.0, 3.0)
+    integral_limit_m_s2: float = 1.5
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kp", _check3("kp", self.kp, 0.0, 20.0))
+        object.__setattr__(self, "ki", _check3("ki", self.ki, 0.0, 10.0))
+        object.__setattr__(self, "kd", _check3("kd", self.kd, 0.0, 20.0))
+        _check("integral_limit_m_s2", self.integral_limit_m_s2, 0.0, 5.0)
+
+
+@dataclass(frozen=True)
+class SwingPdGains:
+    """Eq. 16 swing PD gains (sign derived: positive gains damp), horizontal x and y alike.
+
+    kp_load: gain on ``rho - rho_des`` (load position relative to the vehicle), (m/s^2)/m =
+        1/s^2, in [0, 20]. Default 4.0. Positive values move the vehicle towards the side the
+        load hangs to, i.e. under it; linearised they raise the swing frequency to
+        ``sqrt(g/L + kp_load)``.
+    kd_load: gain on ``rho_dot - rho_dot_des``, (m/s^2)/(m/s) = 1/s, in [0, 20]. Default 2.0.
+        This is the damping: linearised, the swing gets ``-kd_load * theta'``. More is not
+        faster: with the position loop and the attitude lag the settling time grows again
+        above about 2.5 (planar model, see tests).
+    switch_ramp_s: time for the swing term's weight to go 0 -> 1 (or 1 -> 0) when swing control
+        is switched, s, in [0, 2]. Default 0.3. 0 switches in one tick (not bumpless). The
+        command jump on the switching tick is at most ``dt_s / switch_ramp_s`` of the swing
+        term (about 7 % at 50 Hz with 0.3 s).
+    """
+
+    kp_load: float = 4.0
+    kd_load: float = 2.0
+    switch_ramp_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        _check("kp_load", self.kp_load, 0.0, 20.0)
+        _check("kd_load", self.kd_load, 0.0, 20.0)
+        _check("switch_ramp_s", self.switch_ramp_s, 0.0, 2.0)
+
+
+@dataclass(frozen=True)
+class VehicleLimits:
+    """Output limits of one vehicle, like PX4's MPC_* parameters.
+
+    tilt_max_deg: maximum angle between body z and world z, deg, in [1, 60]. Default 35.
+    thrust_min: lowest normalised thrust sent, in [0, 1]. Default 0.08 (keeps the motors
+        spinning and the attitude controllable).
+    thrust_max: highest normalised thrust sent, in [thrust_min, 1]. Default 0.9 (leaves
+        headroom for the attitude loop).
+    max_horizontal_accel_m_s2: bound on the norm of the commanded horizontal acceleration,
+        m/s^2, in [0.1, 20]. Default 5.0.
+    max_vertical_accel_m_s2: bound on ``|a_z|`` commanded, m/s^2, in [0.1, 0.9 g]. Default 4.0.
+        Staying below g keeps the force direction ``a + g e3`` pointing up, which keeps roll
+        and pitch well defined.
+    """
+
+    tilt_max_deg: float = 35.0
+    thrust_min: float = 0.08
+    thrust_max: float = 0.9
+    max_horizontal_accel_m_s2: float = 5.0
+    max_vertical_accel_m_s2: float = 4.0
+
+    def __post_init__(self) -> None:
+        _check("tilt_max_deg", self.tilt_max_deg, 1.0, 60.0)
+        _check("thrust_min", self.thrust_min, 0.0, 1.0)
+        _check("thrust_max", self.thrust_max, self.thrust_min, 1.0)
+        _check("max_horizontal_accel_m_s2", self.max_horizontal_accel_m_s2, 0.1, 20.0)
+        _check("max_vertical_accel_m_s2", self.max_vertical_accel_m_s2, 0.1, 0.9 * GRAVITY_M_S2)
+
+
+@dataclass(frozen=True)
+class ThrustModel:
+    """Masses and hover thrust of one vehicle, for eq. 14.
+
+    vehicle_mass_kg: m_Q, kg, in (0, 50]. Default 0.5 (the paper's FPV250).
+    load_mass_share_kg: this vehicle's share of the load, m_L / number of vehicles carrying it,
+        kg, in [0, 50]. Default 0.022 (the paper's load, one vehicle).
+    hover_thrust: normalised thrust that hovers the vehicle *without* load (PX4 MPC_THR_HOVER),
+        in [0.05, 0.95]. Default 0.5.
+    gravity_m_s2: m/s^2, in [9, 10.5]. Default 9.81.
+    """
+
+    vehicle_mass_kg: float = 0.5
+    load_mass_share_kg: float = 0.022
+    hover_thrust: float = 0.5
+    gravity_m_s2: float = GRAVITY_M_S2
+
+    def __post_init__(self) -> None:
+        _check("vehicle_mass_kg", self.vehicle_mass_kg, 1e-6, 50.0)
+        _check("load_mass_share_kg", self.load_mass_share_kg, 0.0, 50.0)
+        _check("hover_thrust", self.hover_thrust, 0.05, 0.95)
+        _check("gravity_m_s2", self.gravity_m_s2, 9.0, 10.5)
+
+    @property
+    def total_mass_kg(self) -> float:
+        """m_Q + m_L_share, kg: the mass eq. 14 accelerates (paper: m_Q -> m_Q + m_L)."""
+        return self.vehicle_mass_kg + self.load_mass_share_kg
+
+    @property
+    def max_thrust_n(self) -> float:
+        """Thrust at normalised 1.0, N: ``m_Q g / hover_thrust`` (linear thrust model)."""
+        return self.vehicle_mass_kg * self.gravity_m_s2 / self.hover_thrust
+
+    @property
+    def loaded_hover_thrust(self) -> float:
+        """Normalised thrust that hovers vehicle plus load share: ``hover (m_Q + m_L) / m_Q``."""
+        return self.total_mass_kg * self.gravity_m_s2 / self.max_thrust_n
+
+
+# --------------------------------------------------------------------------- inputs
+
+@dataclass(frozen=True)
+class VehicleEstimate:
+    """Measured state of one vehicle and its cable, world ENU, SI.
+
+    position_m, velocity_m_s: vehicle position (m) and velocity (m/s).
+    rho_m: load position relative to this vehicle, ``r_L - r_Q`` (m); about (0, 0, -L) at
+        rest. None when unknown (load not tracked): the swing term is then 0.
+    rho_rate_m_s: time derivative of rho (m/s); None when unknown.
+    Sequences of 3 floats (tuples or numpy arrays).
+    """
+
+    position_m: Sequence[float]
+    velocity_m_s: Sequence[float]
+    rho_m: Optional[Sequence[float]] = None
+    rho_rate_m_s: Optional[Sequence[float]] = None
+
+
+@dataclass(frozen=True)
+class VehicleReference:
+    """Desired state of one vehicle and its cable, world ENU, SI.
+
+    position_m (m), velocity_m_s (m/s), acceleration_m_s2 (m/s^2, feed-forward a_ref of eq. 13).
+    yaw_rad: desired heading, ENU (0 = nose east, pi/2 = nose north), rad.
+    rho_m: desired load position relative to the vehicle (m); only x, y are used. Default
+        straight below. For several vehicles sharing a load it is the inward cable offset.
+    rho_rate_m_s: desired rate of rho (m/s); only x, y are used.
+    """
+
+    position_m: Sequence[float]
+    velocity_m_s: Sequence[float] = _ZERO3
+    acceleration_m_s2: Sequence[float] = _ZERO3
+    yaw_rad: float = 0.0
+    rho_m: Sequence[float] = (0.0, 0.0, -1.0)
+    rho_rate_m_s: Sequence[float] = _ZERO3
+
+
+# --------------------------------------------------------------------------- laws
+
+def position_pid_acceleration(gains: PositionPidGains, position_error_m: Sequence[float],
+                              velocity_error_m_s: Sequence[float],
+                              error_integral_m_s: Sequence[float],
+                              reference_acceleration_m_s2: Sequence[float] = _ZERO3) -> Vec3:
+    """Eq. 13: ``-Kp e_p - Ki int(e_p) - Kd e_v + a_ref`` (m/s^2, ENU).
+
+    position_error_m = r_Q - r_Q_des (m); velocity_error_m_s = v_Q - v_Q_des (m/s);
+    error_integral_m_s = int(e_p) dt (m s), already clamped by the caller.
+    """
+    return tuple(  # type: ignore[return-value]
+        -gains.kp[k] * position_error_m[k] - gains.ki[k] * error_integral_m_s[k]
+        - gains.kd[k] * velocity_error_m_s[k] + reference_acceleration_m_s2[k]
+        for k in range(3)
+    )
+
+
+def swing_pd_acceleration(gains: SwingPdGains, rho_error_m: Sequence[float],
+                          rho_rate_error_m_s: Sequence[float]) -> Vec3:
+    """Eq. 16 with the sign derived: ``+Kp_L e_L + Kd_L e_L'`` on x, y; z = 0 (m/s^2, ENU).
+
+    rho_error_m = rho - rho_des (m); rho_rate_error_m_s = rho_dot - rho_dot_des (m/s).
+    The printed ``-Kp_L e_L - Kd_L e_L'`` feeds energy into the swing (tests prove both).
+    """
+    return (gains.kp_load * rho_error_m[0] + gains.kd_load * rho_rate_error_m_s[0],
+            gains.kp_load * rho_error_m[1] + gains.kd_load * rho_rate_error_m_s[1],
+            0.0)
+
+
+@dataclass(frozen=True)
+class ThrustAttitude:
+    """Result of eq. 14.
+
+    setpoint: the attitude and normalised thrust to send.
+    thrust_n: thrust the setpoint asks for, N (after all limits).
+    applied_acceleration_m_s2: world acceleration (ENU, m/s^2) the setpoint produces if the
+        thrust model is right: ``thrust_n / (m_Q + m_L_share) * body_z - g e3``.
+    limited: True if any limit (acceleration, tilt, thrust) changed the request.
+    """
+
+    setpoint: AttitudeSetpoint
+    thrust_n: float
+    applied_acceleration_m_s2: Vec3
+    limited: bool
+
+
+def acceleration_to_attitude(acceleration_m_s2: Sequence[float], yaw_rad: float,
+                             model: ThrustModel, limits: VehicleLimits) -> ThrustAttitude:
+    """Eq. 14: desired world acceleration (ENU, z up, m/s^2) and yaw (rad) -> attitude, thrust.
+
+    Body z is put along ``f = a + g e3`` after the limits; roll and pitch are the ZYX angles
+    for the given yaw: with ``b = Rz(-yaw) f / |f|``, ``roll = asin(-b_y)``,
+    ``pitch = atan2(b_x, b_z)`` (the paper's ``asin(u_x sin psi - u_y cos psi)`` and its pitch).
+
+    Non-finite input is never passed on: a non-finite acceleration component counts as 0 and a
+    non-finite yaw as 0 rad, and ``limited`` is set. (The controller screens its inputs before
+    calling this, so that path is a last line of defence.)
+    """
+    g = model.gravity_m_s2
+    limited = False
+    ax, ay, az = _vec3(acceleration_m_s2)
+    if not (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az)):
+        ax, ay, az = (c if math.isfinite(c) else 0.0 for c in (ax, ay, az))
+        limited = True
+    if not math.isfinite(yaw_rad):
+        yaw_rad = 0.0
+        limited = True
+
+    # Horizontal acceleration: limit the norm so the direction of the request is kept.
+    h = math.hypot(ax, ay)
+    if h > limits.max_horizontal_accel_m_s2:
+        s = limits.max_horizontal_accel_m_s2 / h
+        ax, ay = ax * s, ay * s
+        limited = True
+    vmax = limits.max_vertical_accel_m_s2
+    if abs(az) > vmax:
+        az = math.copysign(vmax, az)
+        limited = True
+
+    # Force direction; fz >= g - vmax >= 0.1 g > 0, so the tilt is always defined.
+    fx, fy, fz = ax, ay, az + g
+    h = math.hypot(fx, fy)
+    h_max = fz * math.tan(math.radians(limits.tilt_max_deg))
+    if h > h_max:
+        # Keep the vertical component (altitude first), shrink the horizontal one.
+        s = h_max / h
+        fx, fy = fx * s, fy * s
+        limited = True
+    f_norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+
+    thrust_n = model.total_mass_kg * f_norm
+    thrust = thrust_n / model.max_thrust_n
+    if thrust < limits.thrust_min or thrust > limits.thrust_max:
+        thrust = min(max(thrust, limits.thrust_min), limits.thrust_max)
+        thrust_n = thrust * model.max_thrust_n
+        limited = True
+
+    ux, uy, uz = fx / f_norm, fy / f_norm, fz / f_norm
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    bx = cy * ux + sy * uy          # along the heading
+    by = -sy * ux + cy * uy         # to the left of the heading
+    roll = math.asin(max(-1.0, min(1.0, -by)))
+    pitch = math.atan2(bx, uz)
+
+    a_per_n = thrust_n / model.total_mass_kg
+    applied = (ux * a_per_n, uy * a_per_n, uz * a_per_n - g)
+    return ThrustAttitude(AttitudeSetpoint(roll, pitch, float(yaw_rad), thrust), thrust_n,
+                          applied, limited)
+
+
+# --------------------------------------------------------------------------- controller
+
+@dataclass(frozen=True)
+class ControlTerms:
+    """What one :meth:`LoadController.update` computed, for logs (world ENU, m/s^2).
+
+    position_term_m_s2: a_Q of eq. 13 (including the integral term and a_ref).
+    integral_term_m_s2: the part of a_Q from the integrator, ``-Ki int(e_p)``.
+    swing_term_m_s2: ``w a_L``, eq. 16 (sign derived) times the switch weight.
+    swing_weight: w in [0, 1].
+    commanded_m_s2: eq. 17 sum ``a_Q + w a_L`` before limits.
+    applied_m_s2: what the setpoint produces after limits (eq. 14 result).
+    limited: any limit active. fallback: the safe setpoint was sent (non-finite input).
+    """
+
+    position_term_m_s2: Vec3
+    integral_term_m_s2: Vec3
+    swing_term_m_s2: Vec3
+    swing_weight: float
+    commanded_m_s2: Vec3
+    applied_m_s2: Vec3
+    limited: bool
+    fallback: bool = False
+
+
+@dataclass
+class LoadController:
+    """Eq. 13 + eq. 16 (sign derived) = eq. 17, then eq. 14, for one vehicle.
+
+    Usage: ``sp = ctl.update(dt_s, estimate, reference, swing_control)`` once per tick (50 Hz
+    in the paper). ``swing_control=False`` is eq. 13 alone (free swing); switching is
+    bumpless: the swing term's weight ramps over ``swing.switch_ramp_s``. The very first
+    update after construction or :meth:`reset` takes the flag as it is (no prior command to
+    be bumpless against).
+
+    Non-finite inputs (never a NaN out):
+
+    * ``dt_s`` non-finite or negative: ValueError (a caller bug). ``dt_s = 0`` is allowed
+      and integrates nothing.
+    * vehicle position/velocity or reference position/velocity/acceleration non-finite: the
+      safe setpoint is returned, level attitude at the last good yaw (or the reference yaw)
+      with the thrust that hovers vehicle plus load share; the integrator and the ramp are
+      left as they were; ``fallback_count`` goes up.
+    * rho or its rate unknown (None) or non-finite, or a non-finite rho reference: the swing
+      term is 0 for that tick (eq. 13 alone).
+    * yaw reference non-finite: the last good yaw is held (0 if there was none).
+    """
+
+    pid: PositionPidGains = field(default_factory=PositionPidGains)
+    swing: SwingPdGains = field(default_factory=SwingPdGains)
+    limits: VehicleLimits = field(default_factory=VehicleLimits)
+    model: ThrustModel = field(default_factory=ThrustModel)
+
+    def __post_init__(self) -> None:
+        self.fallback_count = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the integrator, the switch ramp and the last outputs (not the counters)."""
+        self._integral_m_s: list[float] = [0.0, 0.0, 0.0]
+        self._swing_weight: Optional[float] = None
+        self._last_yaw_rad: Optional[float] = None
+        self.last_terms: Optional[ControlTerms] = None
+        self.last_setpoint: Optional[AttitudeSetpoint] = None
+
+    # -- logging accessors
+    @property
+    def last_acceleration_m_s2(self) -> Optional[Vec3]:
+        """Eq. 17 commanded acceleration of the last tick before limits (ENU, m/s^2)."""
+        return None if self.last_terms is None else self.last_terms.commanded_m_s2
+
+    @property
+    def last_decomposition_m_s2(self) -> Optional[tuple[Vec3, Vec3]]:
+        """``(a_Q, w a_L)`` of the last tick (ENU, m/s^2)."""
+        t = self.last_terms
+        return None if t is None else (t.position_term_m_s2, t.swing_term_m_s2)
+
+    @property
+    def swing_weight(self) -> float:
+        """Current weight of the swing term, 0..1."""
+        return 0.0 if self._swing_weight is None else self._swing_weight
+
+    @property
+    def integral_m_s(self) -> Vec3:
+        """Integrated position error ``int(e_p) dt`` (m s), per axis."""
+        return tuple(self._integral_m_s)  # type: ignore[return-value]
+
+    # -- the law
+    def _advance_weight(self, dt_s: float, swing_control: bool) -> float:
+        target = 1.0 if swing_control else 0.0
+        w = self._swing_weight
+        if w is None or self.swing.switch_ramp_s <= 0.0:
+            w = target
+        else:
+            step = dt_s / self.swing.switch_ramp_s
+            w = min(w + step, target) if target > w else max(w - step, target)
+        self._swing_weight = w
+        return w
+
+    def _fallback(self, reference: VehicleReference) -> AttitudeSetpoint:
+        self.fallback_count += 1
+        yaw = self._last_yaw_rad
+        if yaw is None:
+            yaw = float(reference.yaw_rad) if math.isfinite(reference.yaw_rad) else 0.0
+        thrust = min(max(self.model.loaded_hover_thrust, self.limits.thrust_min),
+                     self.limits.thrust_max)
+        sp = AttitudeSetpoint(0.0, 0.0, yaw, thrust)
+        hover = (0.0, 0.0, thrust * self.model.max_thrust_n / self.model.total_mass_kg
+                 - self.model.gravity_m_s2)
+        self.last_terms = ControlTerms(_ZERO3, _ZERO3, _ZERO3, self.swing_weight, _ZERO3,
+                                       hover, True, fallback=True)
+        self.last_setpoint = sp
+        return sp
+
+    def update(self, dt_s: float, estimate: VehicleEstimate, reference: VehicleReference,
+               swing_control: bool) -> AttitudeSetpoint:
+        """One control tick: returns the ENU/FLU attitude setpoint with thrust in 0..1.
+
+        dt_s: time since the previous tick, s, >= 0 (0.02 at 50 Hz); used by the integrator
+        and the switch ramp only.
+        """
+        dt_s = float(dt_s)
+        if not math.isfinite(dt_s) or dt_s < 0.0:
+            raise ValueError(f"dt_s must be finite and >= 0, got {dt_s!r}")
+
+        p, v = _vec3(estimate.position_m), _vec3(estimate.velocity_m_s)
+        p_ref, v_ref = _vec3(reference.position_m), _vec3(reference.velocity_m_s)
+        a_ref = _vec3(reference.acceleration_m_s2)
+        if not _finite(p, v, p_ref, v_ref, a_ref):
+            return self._fallback(reference)
+
+        yaw = float(reference.yaw_rad)
+        if math.isfinite(yaw):
+            self._last_yaw_rad = yaw
+        else:
+            yaw = self._last_yaw_rad if self._last_yaw_rad is not None else 0.0
+
+        w = self._advance_weight(dt_s, swing_control)
+
+        # Eq. 13 with the integrator as it stands (updated after the output is known).
+        e_p = tuple(p[k] - p_ref[k] for k in range(3))
+        e_v = tuple(v[k] - v_ref[k] for k in range(3))
+        ki = self.pid.ki
+        i_term = tuple(-ki[k] * self._integral_m_s[k] for k in range(3))
+        a_q = position_pid_acceleration(self.pid, e_p, e_v, self._integral_m_s, a_ref)
+
+        # Eq. 16 (sign derived), weighted for the bumpless switch.
+        a_l: Vec3 = _ZERO3
+        if w > 0.0 and estimate.rho_m is not None and estimate.rho_rate_m_s is not None:
+            rho, rho_dot = _vec3(estimate.rho_m), _vec3(estimate.rho_rate_m_s)
+            rho_ref, rho_dot_ref = _vec3(reference.rho_m), _vec3(reference.rho_rate_m_s)
+            if _finite(rho[:2], rho_dot[:2], rho_ref[:2], rho_dot_ref[:2]):
+                full = swing_pd_acceleration(
+                    self.swing,
+                    (rho[0] - rho_ref[0], rho[1] - rho_ref[1], 0.0),
+                    (rho_dot[0] - rho_dot_ref[0], rho_dot[1] - rho_dot_ref[1], 0.0))
+                a_l = (w * full[0], w * full[1], 0.0)
+
+        # Eq. 17 and eq. 14.
+        a_cmd = (a_q[0] + a_l[0], a_q[1] + a_l[1], a_q[2] + a_l[2])
+        out = acceleration_to_attitude(a_cmd, yaw, self.model, self.limits)
+
+        self._integrate(dt_s, e_p, a_cmd, out.applied_acceleration_m_s2)
+
+        self.last_terms = ControlTerms(a_q, i_term, a_l, w, a_cmd,
+                                       out.applied_acceleration_m_s2, out.limited)
+        self.last_setpoint = out.setpoint
+        return out.setpoint
+
+    def _integrate(self, dt_s: float, e_p: Sequence[float], commanded: Vec3,
+                   applied: Vec3) -> None:
+        """Conditional integration (anti-windup) plus a clamp on ``|Ki int(e_p)|``.
+
+        On an axis where the limits cut the command (applied != commanded), the integrator
+        only moves if that moves the output back towards the feasible side: integrating
+        ``e_p`` changes the output by ``-Ki e_p dt``, so it is skipped when that change has the
+        sign of ``commanded - applied``.
+        """
+        if dt_s <= 0.0:
+            return
+        lim = self.pid.integral_limit_m_s2
+        for k in range(3):
+            ki = self.pid.ki[k]
+            if ki <= 0.0:
+                self._integral_m_s[k] = 0.0
+                continue
+            excess = commanded[k] - applied[k]     # > 0: saturated high on this axis
+            push = -ki * e_p[k]                    # sign of the output change integration makes
+            if abs(excess) > 1e-9 and push * excess > 0.0:
+                continue
+            bound = lim / ki
+            self._integral_m_s[k] = min(max(self._integral_m_s[k] + e_p[k] * dt_s, -bound),
+                                        bound)

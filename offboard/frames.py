@@ -141,8 +141,8 @@ def quat_to_euler_zyx(q_wxyz: Sequence[float]) -> tuple[float, float, float]:
     """Quaternion ``(w, x, y, z)`` (normalised here) -> ZYX Euler ``(roll, pitch, yaw)`` in rad.
 
     Ranges: roll and yaw in (-pi, pi], pitch in [-pi/2, pi/2]. At pitch = +-pi/2 (gimbal lock)
-    roll and yaw are not separable; the split returned there is arbitrary but the rotation is
-    right (there roll is reported as 0).
+    only yaw -+ roll is defined; roll is then reported as 0 and yaw carries the rest, so the
+    rotation is still right.
     Raises ValueError for a zero or non-finite quaternion.
     """
     w, x, y, z = quat_normalize(q_wxyz)
