@@ -254,3 +254,32 @@ def test_ipv6_mapped_sender_matches_ipv4_filter():
 def test_bad_restart_gap_rejected():
     with pytest.raises(ValueError):
         ViconReceiver(bodies=None, on_frame=Sink(), restart_gap_frames=0)
+
+
+async def test_end_to_end_udp_to_estimator(sender):
+    """The wiring of the package docstring: on_frame=est.add_frame."""
+    from mocap_input.estimator import MocapEstimator
+
+    class FrameClock:  # 50 Hz stamps, one per datagram
+        def __init__(self):
+            self.k = -1
+
+        def __call__(self):
+            self.k += 1
+            return self.k * 0.02
+
+    est = MocapEstimator(["quad1", "load"])
+    rx = ViconReceiver(bodies=est.body_names, on_frame=est.add_frame, clock=FrameClock())
+    _, port = await rx.start(host=LOOPBACK, port=0)
+    try:
+        for k in range(30):  # quad1 flies at 0.5 m/s in x; load not seen
+            sender.sendto(encode_frame(k, [("quad1", (0.5 * k * 0.02, 0.0, 1.0), (0, 0, 0)),
+                                           ("load", None, None)]), (LOOPBACK, port))
+            await asyncio.sleep(0.001)  # paced like Tracker: the receive buffer is small
+        await wait_for(lambda: rx.counters.delivered == 30)
+    finally:
+        rx.close()
+    e = est.estimate("quad1", 29 * 0.02)
+    assert e.samples == 30 and not e.stale
+    assert e.velocity_m_s[0] == pytest.approx(0.5, abs=1e-6)
+    assert est.estimate("load", 29 * 0.02).samples == 0  # invisible poses are not fused

@@ -1,0 +1,69 @@
+"""Cost of the mocap path per 50 Hz frame with 9 bodies: decode, receive, filter, query.
+
+    .venv/bin/python benchmarks/bench_mocap.py
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from mocap_input.estimator import MocapEstimator
+from mocap_input.receiver import ViconReceiver
+from mocap_input.vicon import decode_frame, encode_frame
+
+N_BODIES = 9
+RATE_HZ = 50.0
+
+
+def per_call_us(fn, n: int) -> float:
+    fn()  # warm-up
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def main() -> None:
+    names = [f"quad{i}" for i in range(N_BODIES - 1)] + ["load"]
+    bodies = [(name, (0.1 * i, -0.2 * i, 1.0 + 0.01 * i), (0.01, -0.02, 0.3 * i))
+              for i, name in enumerate(names)]
+    data = encode_frame(1, bodies)
+
+    decode_us = per_call_us(lambda: decode_frame(data), 20000)
+    encode_us = per_call_us(lambda: encode_frame(1, bodies), 20000)
+
+    frames = [encode_frame(k, bodies) for k in range(20001)]
+    rx = ViconReceiver(bodies=names, on_frame=lambda t, f: None, clock=time.monotonic)
+    it = iter(frames)
+    receive_us = per_call_us(lambda: rx.datagram_received(next(it), ("127.0.0.1", 51001)),
+                             20000)
+
+    est = MocapEstimator(names)
+    frame = decode_frame(data)
+    state = {"t": 0.0}
+
+    def fuse_frame() -> None:
+        state["t"] += 0.02
+        est.add_frame(state["t"], frame)
+
+    fuse_us = per_call_us(fuse_frame, 20000)
+    t_now = state["t"] + 0.005
+    query_us = per_call_us(lambda: [est.estimate(n, t_now) for n in names], 20000)
+    rel_us = per_call_us(lambda: [est.relative(n, "load", t_now) for n in names[:-1]], 20000)
+
+    total_us = receive_us + fuse_us + query_us + rel_us
+    print(f"datagram {len(data)} bytes, {N_BODIES} bodies")
+    print(f"encode_frame                 {encode_us:8.1f} us")
+    print(f"decode_frame                 {decode_us:8.1f} us")
+    print(f"receiver.datagram_received   {receive_us:8.1f} us (decode + checks, no socket)")
+    print(f"estimator.add_frame          {fuse_us:8.1f} us ({fuse_us / N_BODIES:.1f} us/body)")
+    print(f"estimate x {N_BODIES}                 {query_us:8.1f} us")
+    print(f"relative x {N_BODIES - 1}                 {rel_us:8.1f} us")
+    print(f"per frame                    {total_us:8.1f} us -> "
+          f"{total_us * RATE_HZ / 1e4:.2f} % of one core at {RATE_HZ:.0f} Hz")
+    assert math.isfinite(total_us)
+
+
+if __name__ == "__main__":
+    main()
