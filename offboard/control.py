@@ -35,6 +35,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
+import numpy as np
+
 __all__ = [
     "GRAVITY_M_S2",
     "AttitudeSetpoint",
@@ -151,13 +153,20 @@ class SwingPdGains:
         term (about 7 % at 50 Hz with 0.3 s).
     """
 
-    kp_load: float = 4.0
-    kd_load: float = 2.0
+    kp_load: float | Sequence[float] = 4.0
+    kd_load: float | Sequence[float] = 2.0
     switch_ramp_s: float = 0.3
 
     def __post_init__(self) -> None:
-        _check("kp_load", self.kp_load, 0.0, 20.0)
-        _check("kd_load", self.kd_load, 0.0, 20.0)
+        # one number for x and y alike, or (x, y); stored as (x, y)
+        for name in ("kp_load", "kd_load"):
+            value = getattr(self, name)
+            pair = (value, value) if np.ndim(value) == 0 else tuple(value)
+            if len(pair) != 2:
+                raise ValueError(f"{name} must be a number or [x, y], got {value!r}")
+            for axis, c in zip("xy", pair):
+                _check(f"{name}.{axis}", float(c), 0.0, 20.0)
+            object.__setattr__(self, name, (float(pair[0]), float(pair[1])))
         _check("switch_ramp_s", self.switch_ramp_s, 0.0, 2.0)
 
 
@@ -293,8 +302,9 @@ def swing_pd_acceleration(gains: SwingPdGains, rho_error_m: Sequence[float],
     rho_error_m = rho - rho_des (m); rho_rate_error_m_s = rho_dot - rho_dot_des (m/s).
     The printed ``-Kp_L e_L - Kd_L e_L'`` feeds energy into the swing (tests prove both).
     """
-    return (gains.kp_load * rho_error_m[0] + gains.kd_load * rho_rate_error_m_s[0],
-            gains.kp_load * rho_error_m[1] + gains.kd_load * rho_rate_error_m_s[1],
+    kp, kd = gains.kp_load, gains.kd_load
+    return (kp[0] * rho_error_m[0] + kd[0] * rho_rate_error_m_s[0],
+            kp[1] * rho_error_m[1] + kd[1] * rho_rate_error_m_s[1],
             0.0)
 
 

@@ -1,0 +1,330 @@
+"""In-process lockstep simulation: the plant model, simulated mocap, and the mission runner.
+
+The same runner and controller as `offboard fly`, on the same paths the real system takes:
+true poses -> Vicon UDP datagram bytes (encode/decode) with noise, latency and dropouts ->
+`MocapEstimator` -> `MissionRunner` at the control rate -> MAVSDK's attitude form (NED/FRD
+degrees, `frames.to_mavsdk_attitude`) -> the quaternion a PX4-like vehicle receives -> the
+model's inner loop at 1 ms. Time is the model's; nothing here reads the wall clock except the
+progress line and the real-time factor.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from mocap_input.estimator import MocapEstimator
+from mocap_input.vicon import decode_frame, encode_frame, quat_wxyz_to_euler_xyz
+from sitl_plant.model import AttitudeTarget, Plant, PlantParams
+
+from . import frames
+from .flightlog import FlightLog
+from .metrics import TraceRecorder, Trace, swing_angle_deg
+from .runner import BodyEstimate, FlightPlan, MissionRunner, SystemEstimate, Tick
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """An impulse on a body at a mission time. body: "load" or a vehicle index."""
+
+    t_s: float
+    body: object
+    impulse_n_s: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulation-only settings (the mission's `sim:` section, resolved).
+
+    mocap_noise_m: std of each position coordinate, m. mocap_latency_s: delivery delay, s.
+    mocap_dropout: fraction of frames lost, 0..0.5. stale_after_s: estimator staleness, s.
+    start: "on_ground" or "hovering"; start_load_m: where the load starts (hovering: its
+    hanging position; on the ground: its xy). initial_swing_deg: hovering start swing.
+    operator_switches: (t_s, on) swing-control switches as if typed by the operator.
+    """
+
+    body_names: tuple[str, ...]  # vehicles' mocap names then the load's
+    control_rate_hz: float = 50.0
+    mocap_rate_hz: float = 50.0
+    mocap_noise_m: float = 0.001
+    mocap_latency_s: float = 0.0
+    mocap_dropout: float = 0.0
+    stale_after_s: float = 0.1
+    seed: int = 0
+    start: str = "on_ground"
+    start_load_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    initial_swing_deg: float = 0.0
+    disturbances: tuple[Disturbance, ...] = ()
+    operator_switches: tuple[tuple[float, bool], ...] = ()
+    record_rate_hz: float = 100.0
+    max_duration_s: float = 3600.0
+    swing_limit_deg: float = 45.0
+    allow_slack_in_flight: bool = False
+    geofence_min_m: tuple[float, float, float] = (-math.inf, -math.inf, -math.inf)
+    geofence_max_m: tuple[float, float, float] = (math.inf, math.inf, math.inf)
+    half_angle_rad: float = math.radians(30.0)
+    axis_rad: float = 0.0
+
+
+@dataclass
+class SimResult:
+    trace: Trace
+    events: list[dict]
+    failures: list[str]
+    sim_time_s: float
+    wall_time_s: float
+    disturbances: tuple[Disturbance, ...]
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+
+class LockstepSim:
+    """Run a FlightPlan against the model. `run()` returns a SimResult."""
+
+    def __init__(self, plan: FlightPlan, plant_params: PlantParams, config: SimConfig,
+                 log: Optional[FlightLog] = None,
+                 progress: Optional[Callable[[float, str], None]] = None):
+        self.plan = plan
+        self.config = config
+        self.log = log
+        self.progress = progress
+        n = len(plan.vehicles)
+        if len(config.body_names) != n + 1:
+            raise ValueError("body_names: one per vehicle, then the load")
+        if config.start == "hovering":
+            self.plant = Plant.hovering(plant_params, load_position_m=config.start_load_m,
+                                        swing_deg=config.initial_swing_deg,
+                                        half_angle_rad=config.half_angle_rad,
+                                        axis_rad=config.axis_rad,
+                                        yaw_rad=plan.vehicles[0].yaw_rad)
+        else:
+            self.plant = Plant.on_ground(plant_params, load_xy_m=config.start_load_m[:2],
+                                         half_angle_rad=config.half_angle_rad,
+                                         axis_rad=config.axis_rad,
+                                         yaw_rad=plan.vehicles[0].yaw_rad)
+        for d in config.disturbances:
+            self.plant.schedule_impulse(d.t_s, d.body, d.impulse_n_s)
+        self.runner = MissionRunner(plan)
+        self.estimator = MocapEstimator(config.body_names, stale_after_s=config.stale_after_s)
+        self._rng = np.random.default_rng(config.seed)
+        self._pending: list[tuple[float, bytes]] = []  # (arrival time, datagram)
+        self._frame_no = 0
+        self.events: list[dict] = []
+        self.failures: list[str] = []
+        self._switches = sorted(config.operator_switches)
+
+    # ------------------------------------------------------------------ mocap
+    def _sample_mocap(self, t_s: float) -> None:
+        self._frame_no += 1
+        if self.config.mocap_dropout > 0 and self._rng.random() < self.config.mocap_dropout:
+            return
+        s = self.plant.state()
+        noise = self._rng.normal(0.0, self.config.mocap_noise_m, (len(s.vehicles) + 1, 3)) \
+            if self.config.mocap_noise_m > 0 else np.zeros((len(s.vehicles) + 1, 3))
+        bodies = []
+        names = self.config.body_names
+        for i, v in enumerate(s.vehicles):
+            bodies.append((names[i], tuple(np.add(v.position_m, noise[i])),
+                           quat_wxyz_to_euler_xyz(v.q_wxyz)))
+        bodies.append((names[-1], tuple(np.add(s.load_position_m, noise[-1])), (0.0, 0.0, 0.0)))
+        self._pending.append((t_s + self.config.mocap_latency_s,
+                              encode_frame(self._frame_no, bodies)))
+
+    def _deliver_mocap(self, t_s: float) -> None:
+        while self._pending and self._pending[0][0] <= t_s + 1e-9:
+            t_arr, data = self._pending.pop(0)
+            self.estimator.add_frame(t_arr, decode_frame(data))
+
+    def _estimate(self, t_s: float) -> SystemEstimate:
+        names = self.config.body_names
+        vs = []
+        for name in names[:-1]:
+            e = self.estimator.estimate(name, t_s)
+            vs.append(BodyEstimate(e.position_m, e.velocity_m_s, e.stale))
+        e = self.estimator.estimate(names[-1], t_s)
+        return SystemEstimate(tuple(vs), BodyEstimate(e.position_m, e.velocity_m_s, e.stale))
+
+    # ------------------------------------------------------------------ main loop
+    def run(self) -> SimResult:
+        cfg = self.config
+        plant = self.plant
+        dt = plant.params.dt_s
+        steps_per_tick = max(1, int(round(1.0 / (cfg.control_rate_hz * dt))))
+        steps_per_mocap = max(1, int(round(1.0 / (cfg.mocap_rate_hz * dt))))
+        steps_per_rec = max(1, int(round(1.0 / (cfg.record_rate_hz * dt))))
+        n = plant.n_vehicles
+        rec = TraceRecorder(n)
+        # the first estimate needs mocap: deliver one frame before the first tick
+        self._sample_mocap(0.0)
+        self._deliver_mocap(cfg.mocap_latency_s)
+        tick: Optional[Tick] = None
+        wall0 = time.perf_counter()
+        step = 0
+        total_steps = int(cfg.max_duration_s / dt)
+        last_progress = -1.0
+        slack_since: list[Optional[float]] = [None] * n
+        grounded_since: list[Optional[float]] = [None] * n
+        failed = set()
+        while step < total_steps:
+            t = step * dt
+            if step % steps_per_mocap == 0 and step > 0:
+                self._sample_mocap(t)
+            self._deliver_mocap(t)
+            if step % steps_per_tick == 0:
+                while self._switches and self._switches[0][0] <= t + 1e-9:
+                    _, on = self._switches.pop(0)
+                    self.runner.set_swing_control(on, t, source="operator")
+                tick = self.runner.update(t, self._estimate(t))
+                self._apply(tick)
+                self._log_tick(tick)
+                if tick.finished:
+                    break
+                if self.progress is not None:
+                    frac = self._progress_fraction(t)
+                    if frac - last_progress >= 0.02:
+                        last_progress = frac
+                        self.progress(frac, f"{tick.task_name} t={t:5.1f}s")
+            plant.step()
+            step += 1
+            if step % steps_per_rec == 0 and tick is not None:
+                self._record(rec, tick, slack_since, grounded_since, failed)
+        if self.progress is not None:
+            self.progress(1.0, "done")
+        wall = time.perf_counter() - wall0
+        if tick is None or not tick.finished:
+            self.failures.append(f"mission did not finish within {cfg.max_duration_s:.0f} s")
+        return SimResult(rec.trace(), self.events, self.failures, plant.t_s, wall,
+                         cfg.disturbances)
+
+    def _progress_fraction(self, t_s: float) -> float:
+        total = getattr(self, "_expected_duration_s", None)
+        if total is None:
+            from .plan import expected_duration_s  # late: plan imports runner
+
+            total = self._expected_duration_s = max(expected_duration_s(self.plan), 1.0)
+        return min(t_s / total, 0.999)
+
+    def _apply(self, tick: Tick) -> None:
+        for ev in tick.events:
+            self.events.append(ev)
+        for i, sp in enumerate(tick.setpoints):
+            if tick.finished:
+                # mission over: the vehicles are on the floor, motors off (disarm)
+                self.plant.set_target(i, AttitudeTarget((1.0, 0.0, 0.0, 0.0), 0.0))
+                continue
+            try:
+                roll_deg, pitch_deg, yaw_deg, thrust = frames.to_mavsdk_attitude(sp)
+            except ValueError as exc:  # nothing goes out: the vehicle keeps the last target
+                self.events.append({"t_s": tick.t_s, "kind": "error", "text": str(exc)})
+                continue
+            q = frames.mavsdk_attitude_to_quat_enu_flu(roll_deg, pitch_deg, yaw_deg)
+            self.plant.set_target(i, AttitudeTarget(q, thrust))
+
+    def _log_tick(self, tick: Tick) -> None:
+        if self.log is None:
+            return
+        for ev in tick.events:
+            self.log.write("/event", ev["t_s"], ev)
+        if tick.finished:
+            return
+        s = self.plant.state()
+        self.log.write("/tick", tick.t_s, {
+            "task": tick.task_name, "kind": tick.task_kind, "segment": tick.segment,
+            "swing_on": tick.swing_on, "load_ref_m": tick.load_ref_m,
+            "vehicles": [{"setpoint": [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust],
+                          "ref_m": r.position_m, "rho_ref_m": r.rho_m}
+                         for sp, r in zip(tick.setpoints, tick.vehicle_refs)]})
+        self.log.write("/truth", tick.t_s, {
+            "load_m": s.load_position_m, "load_v_m_s": s.load_velocity_m_s,
+            "tension_n": s.cable_tension_n,
+            "vehicles": [{"p_m": v.position_m, "v_m_s": v.velocity_m_s, "q": v.q_wxyz}
+                         for v in s.vehicles]})
+
+    def _record(self, rec: TraceRecorder, tick: Tick, slack_since, grounded_since,
+                failed: set) -> None:
+        s = self.plant.state()
+        if not tick.vehicle_refs:
+            return
+        cfg = self.config
+        t = s.t_s
+        load = np.asarray(s.load_position_m)
+        veh = np.array([v.position_m for v in s.vehicles])
+        rho = load - veh
+        rho_ref = np.array([r.rho_m for r in tick.vehicle_refs])
+        vref = np.array([r.position_m for r in tick.vehicle_refs])
+        airborne = (not s.load_on_ground) and not tick.load_on_floor
+        rec.add(t, load, tick.load_ref_m, rho, rho_ref, s.cable_tension_n, veh, vref,
+                tick.segment, tick.swing_on, not airborne)
+        # ---- failure checks on the true state
+        if airborne:
+            swing = float(swing_angle_deg(rho[:, None, :], rho_ref[:, None, :])[0])
+            if swing > cfg.swing_limit_deg:
+                self._fail(failed, "swing", t, f"swing {swing:.1f} deg over the mission's "
+                           f"limit {cfg.swing_limit_deg:.1f} deg")
+        for i, v in enumerate(s.vehicles):
+            if airborne and not cfg.allow_slack_in_flight:
+                if s.cable_tension_n[i] <= 0.0:
+                    slack_since[i] = t if slack_since[i] is None else slack_since[i]
+                    if t - slack_since[i] > 0.1:
+                        self._fail(failed, f"slack{i}", t, f"cable {i} slack in flight")
+                else:
+                    slack_since[i] = None
+            # on the floor while its reference is well above it: a crash
+            if v.on_ground and vref[i][2] > 0.3:
+                grounded_since[i] = t if grounded_since[i] is None else grounded_since[i]
+                if t - grounded_since[i] > 0.3:
+                    self._fail(failed, f"crash{i}", t, f"vehicle {i} hit the floor")
+            else:
+                grounded_since[i] = None
+            w, x, y, _z = v.q_wxyz
+            up = 1.0 - 2.0 * (x * x + y * y)  # body z . world z
+            if up < 0.0:
+                self._fail(failed, f"flip{i}", t, f"vehicle {i} turned over")
+            p = v.position_m
+            if any(p[k] < cfg.geofence_min_m[k] or p[k] > cfg.geofence_max_m[k]
+                   for k in range(3)):
+                self._fail(failed, f"fence{i}", t, f"vehicle {i} left the geofence at "
+                           f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m")
+
+    def _fail(self, failed: set, key: str, t_s: float, text: str) -> None:
+        if key in failed:
+            return
+        failed.add(key)
+        msg = f"t={t_s:.2f}s: {text}"
+        self.failures.append(msg)
+        ev = {"t_s": t_s, "kind": "failure", "text": text}
+        self.events.append(ev)
+        if self.log is not None:
+            self.log.write("/event", t_s, ev)
+
+
+def print_progress(stream=sys.stderr) -> Callable[[float, str], None]:
+    """A progress callback: a bar on a terminal, a line every 10 % otherwise."""
+    tty = stream.isatty()
+    state = {"last": -1}
+
+    def show(frac: float, text: str) -> None:
+        pct = int(frac * 100)
+        if tty:
+            bar = "#" * (pct // 4)
+            stream.write(f"\r[{bar:<25}] {pct:3d}% {text:<40}")
+            if frac >= 1.0:
+                stream.write("\n")
+            stream.flush()
+        elif pct // 10 != state["last"]:
+            state["last"] = pct // 10
+            stream.write(f"{pct:3d}% {text}\n")
+            stream.flush()
+
+    return show

@@ -1,0 +1,360 @@
+"""Mission runner (pure): tasks, swing-control switches and failsafe requests -> setpoints.
+
+One `update(t_s, estimate)` per control tick for all vehicles. The same runner flies the
+lockstep simulation, the MAVLink plant and real vehicles: it never reads a clock or a socket.
+
+Each task's load trajectory starts where the previous task's reference ended, so the reference
+is continuous across tasks. A circle whose start is not where the load is gets an automatic
+entry waypoint. Vehicle references come from the load reference and the cable geometry
+(`formation.vehicle_references`); each vehicle's `LoadController` turns them into an attitude
+setpoint.
+
+Swing control actually applied = the task's setting (its timed switches, then any operator switch,
+which lasts until the next task or timed switch) AND the load is off the floor AND the load is
+seen by mocap. Every change is reported as an event.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .control import (AttitudeSetpoint, LoadController, PositionPidGains, SwingPdGains,
+                      ThrustModel, VehicleEstimate, VehicleLimits, VehicleReference)
+from .formation import Formation, VehicleRef, vehicle_references
+from .trajectories import Circle, Hold, Land, TakeOff, Trajectory, Waypoint
+
+ENTRY_SPEED_M_S = 0.4  # peak speed of automatic entry moves (to a circle's start), m/s
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """What the runner needs of one vehicle. yaw_rad: ENU heading held throughout, rad."""
+
+    name: str
+    mass_kg: float
+    hover_thrust: float
+    limits: VehicleLimits = VehicleLimits()
+    yaw_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One mission task. `params` holds the kind's fields (see offboard.mission)."""
+
+    kind: str  # takeoff | hold | waypoint | circle | land
+    name: str
+    swing_control: bool
+    switches: tuple[tuple[float, bool], ...] = ()  # (task time s, on)
+    params: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    vehicles: tuple[VehicleSpec, ...]
+    load_mass_kg: float
+    formation: Formation
+    position_gains: PositionPidGains
+    swing_gains: SwingPdGains
+    tasks: tuple[TaskSpec, ...]
+    rate_hz: float = 50.0
+
+
+@dataclass(frozen=True)
+class BodyEstimate:
+    """Neutral estimate of one body: world ENU position/velocity; stale = not seen lately."""
+
+    position_m: Sequence[float]
+    velocity_m_s: Sequence[float]
+    stale: bool = False
+
+
+@dataclass(frozen=True)
+class SystemEstimate:
+    vehicles: tuple[BodyEstimate, ...]
+    load: BodyEstimate
+
+
+@dataclass(frozen=True)
+class Tick:
+    """What one control step produced."""
+
+    t_s: float
+    setpoints: tuple[AttitudeSetpoint, ...]
+    vehicle_refs: tuple[VehicleRef, ...]
+    load_ref_m: np.ndarray
+    task_index: int  # index in the mission's task list (-1: failsafe task, or done)
+    segment: int  # every task started counts, automatic entries and failsafe tasks included
+    task_name: str
+    task_kind: str
+    task_progress: float  # 0..1
+    swing_on: bool  # applied this tick
+    swing_requested: bool  # the task/operator setting before floor/mocap gating
+    load_on_floor: bool
+    finished: bool
+    events: tuple[dict, ...]
+
+
+@dataclass
+class _ActiveTask:
+    spec: TaskSpec
+    index: int
+    trajectory: Trajectory
+    t_start_s: float
+    axis_mode: str = "fixed"
+    arrival_s: float = 0.0  # task time the reference reaches its goal (waypoint), else 0
+
+    @property
+    def duration_s(self) -> float:
+        return self.trajectory.duration_s
+
+
+class MissionRunner:
+    """Sequences the plan's tasks and runs one `LoadController` per vehicle."""
+
+    def __init__(self, plan: FlightPlan):
+        self.plan = plan
+        n = len(plan.vehicles)
+        if plan.formation.n_vehicles != n:
+            raise ValueError("formation and vehicles disagree on the number of vehicles")
+        share = plan.load_mass_kg / n
+        self.controllers = [
+            LoadController(plan.position_gains, plan.swing_gains, v.limits,
+                           ThrustModel(v.mass_kg, share, v.hover_thrust))
+            for v in plan.vehicles]
+        self._queue: list[tuple[TaskSpec, int]] = [(t, i) for i, t in enumerate(plan.tasks)]
+        self.segment = -1  # counts every task started, entries and failsafe tasks included
+        self._task: Optional[_ActiveTask] = None
+        self._ref_end_m: Optional[np.ndarray] = None
+        self._operator_swing: Optional[bool] = None
+        self._last_switch_idx = -1
+        self._last_t: Optional[float] = None
+        self._events: list[dict] = []
+        self._swing_applied: Optional[bool] = None
+        self._load_was_stale = False
+        self.finished = False
+        self._yaw = plan.vehicles[0].yaw_rad
+
+    # ------------------------------------------------------------------ operator / failsafe
+    def set_swing_control(self, on: bool, t_s: float, source: str = "operator") -> None:
+        """Operator switch: takes effect on the next tick, until the next task or timed switch."""
+        self._operator_swing = bool(on)
+        self._event(t_s, "swing_switch", f"swing control {'on' if on else 'off'} ({source})",
+                    on=bool(on), source=source)
+
+    def request_hold(self, t_s: float, reason: str) -> None:
+        """Failsafe: hold the load reference where it is now, swing control off, until land."""
+        here = self._current_ref_position(t_s)
+        spec = TaskSpec("hold", "failsafe hold", False, (), {"duration_s": math.inf})
+        self._queue = [(TaskSpec("land", "failsafe land", False, (), {"duration_s": 6.0}), -1)]
+        self._begin(spec, t_s, here, index=-1)
+        self._event(t_s, "failsafe", f"hold: {reason}", action="hold")
+
+    def request_land(self, t_s: float, reason: str, duration_s: float = 6.0) -> None:
+        """Land now from the current reference (the load is set down first), then finish."""
+        here = self._current_ref_position(t_s)
+        self._queue = []
+        spec = TaskSpec("land", "land", False, (), {"duration_s": duration_s})
+        self._begin(spec, t_s, here, index=-1)
+        self._event(t_s, "land", f"land: {reason}", action="land")
+
+    # ------------------------------------------------------------------ main step
+    def update(self, t_s: float, estimate: SystemEstimate) -> Tick:
+        dt = 1.0 / self.plan.rate_hz if self._last_t is None else max(t_s - self._last_t, 1e-4)
+        self._last_t = t_s
+        if self._task is None and not self.finished:
+            self._ref_end_m = np.asarray(estimate.load.position_m, float).copy()
+            self._advance(t_s)
+        # move to the next task when this one is over
+        while self._task is not None and t_s - self._task.t_start_s >= self._task.duration_s:
+            self._ref_end_m = self._task.trajectory.update(self._task.trajectory.duration_s
+                                                           ).position_m.copy()
+            self._advance(self._task.t_start_s + self._task.duration_s)
+        task = self._task
+        if task is None:
+            return self._finished_tick(t_s, estimate)
+        local = t_s - task.t_start_s
+        traj_t = min(local, task.trajectory.duration_s)
+        refs = vehicle_references(self.plan.formation, task.trajectory, traj_t, task.axis_mode)
+        load_ref = task.trajectory.update(traj_t).position_m
+        on_floor = bool(task.trajectory.load_on_floor(traj_t))
+        requested = self._requested_swing(task, local, t_s)
+        load_stale = bool(estimate.load.stale)
+        if load_stale != self._load_was_stale:
+            self._load_was_stale = load_stale
+            self._event(t_s, "mocap", "load not seen: swing control off" if load_stale
+                        else "load seen again", load_stale=load_stale)
+        applied = requested and not on_floor and not load_stale
+        if applied != self._swing_applied:
+            self._swing_applied = applied
+            self._event(t_s, "swing_applied", f"swing control applied: {'on' if applied else 'off'}",
+                        on=applied)
+        lp = np.asarray(estimate.load.position_m, float)
+        lv = np.asarray(estimate.load.velocity_m_s, float)
+        setpoints = []
+        for ctrl, vest, ref in zip(self.controllers, estimate.vehicles, refs):
+            vp = np.asarray(vest.position_m, float)
+            vv = np.asarray(vest.velocity_m_s, float)
+            rho = None if load_stale else lp - vp
+            rho_rate = None if load_stale else lv - vv
+            est = VehicleEstimate(vp, vv, rho, rho_rate)
+            vref = VehicleReference(ref.position_m, ref.velocity_m_s, ref.acceleration_m_s2,
+                                    ref.yaw_rad, ref.rho_m, ref.rho_rate_m_s)
+            setpoints.append(ctrl.update(dt, est, vref, applied))
+        duration = task.duration_s
+        progress = 1.0 if not math.isfinite(duration) or duration <= 0 else min(local / duration, 1.0)
+        return Tick(t_s, tuple(setpoints), tuple(refs), load_ref, task.index, self.segment,
+                    task.spec.name,
+                    task.spec.kind, progress, applied, requested, on_floor, False,
+                    self._drain())
+
+    # ------------------------------------------------------------------ internals
+    def _requested_swing(self, task: _ActiveTask, local_s: float, t_s: float) -> bool:
+        on = task.spec.swing_control
+        idx = -1
+        for k, (at_s, state) in enumerate(task.spec.switches):
+            if local_s >= at_s:
+                on, idx = state, k
+        if idx != self._last_switch_idx:
+            self._last_switch_idx = idx
+            self._operator_swing = None  # a timed switch supersedes an operator switch
+            self._event(t_s, "swing_switch", f"swing control {'on' if on else 'off'} (scheduled)",
+                        on=on, source="mission")
+        if self._operator_swing is not None:
+            return self._operator_swing
+        return on
+
+    def _advance(self, t_s: float) -> None:
+        if not self._queue:
+            if self._task is not None:
+                self._event(t_s, "mission", "mission complete")
+            self._task = None
+            self.finished = True
+            return
+        spec, index = self._queue.pop(0)
+        self._begin(spec, t_s, self._ref_end_m, index)
+
+    def _begin(self, spec: TaskSpec, t_s: float, start_m: np.ndarray, index: int) -> None:
+        traj, axis_mode, entry = self._materialise(spec, np.asarray(start_m, float))
+        if entry is not None:
+            # run the entry first, then this task again from the circle's start
+            self._queue.insert(0, (spec, index))
+            spec = TaskSpec("waypoint", f"{spec.name} (entry)", spec.swing_control, (), {})
+            traj, axis_mode = entry, "fixed"
+        self.segment += 1
+        self._task = _ActiveTask(spec, index, traj, t_s, axis_mode,
+                                 getattr(traj, "arrival_t_s", 0.0))
+        self._operator_swing = None
+        self._last_switch_idx = -1
+        self._event(t_s, "task", f"task {index}: {spec.kind} '{spec.name}'", index=index,
+                    segment=self.segment, task_kind=spec.kind, name=spec.name,
+                    swing_control=spec.swing_control, arrival_s=self._task.arrival_s,
+                    duration_s=traj.duration_s, steady_from_s=_first_revolution_s(traj))
+
+    def _materialise(self, spec: TaskSpec, start: np.ndarray):
+        p = spec.params
+        f = self.plan.formation
+        yaw = self._yaw
+        if spec.kind == "takeoff":
+            return TakeOff(start[:2], p["height_m"], p["duration_s"], f.suspension_height_m,
+                           yaw_rad=yaw), "fixed", None
+        if spec.kind == "hold":
+            pos = start if p.get("position_m") is None else np.asarray(p["position_m"], float)
+            if np.linalg.norm(pos - start) > 1e-6:  # move there first, then hold
+                move = Waypoint(start, pos, speed_m_s=ENTRY_SPEED_M_S, profile="smooth",
+                                yaw_rad=yaw)
+                return _Timed(move, move.duration_s + p["duration_s"], move.arrival_t_s), \
+                    "fixed", None
+            return _Timed(Hold(pos, yaw), p["duration_s"]), "fixed", None
+        if spec.kind == "waypoint":
+            move = Waypoint(start, p["to_m"], duration_s=p.get("duration_s"),
+                            speed_m_s=p.get("speed_m_s"), profile=p.get("profile", "smooth"),
+                            yaw_rad=yaw)
+            return _Timed(move, move.duration_s + float(p.get("hold_s") or 0.0),
+                          move.arrival_t_s), "fixed", None
+        if spec.kind == "circle":
+            centre = np.asarray(p["centre_m"], float)
+            phase0 = self._circle_start_phase(start, centre)
+            circle = Circle(centre, p["radius_m"], p["omega_rad_s"], p["height_m"],
+                            p.get("revolutions", 1.0), start_phase_rad=phase0,
+                            spin_up_s=p.get("spin_up_s", 3.0), yaw_rad=yaw)
+            begin = circle.start_position_m
+            if np.linalg.norm(begin - start) > 0.02:
+                entry = Waypoint(start, begin, speed_m_s=ENTRY_SPEED_M_S, profile="smooth",
+                                 yaw_rad=yaw)
+                return None, None, _Timed(entry, entry.duration_s + 1.0, entry.arrival_t_s)
+            return circle, ("radial" if f.n_vehicles > 1 else "fixed"), None
+        if spec.kind == "land":
+            return Land(start[:2], max(start[2], 0.0), p["duration_s"], f.suspension_height_m,
+                        yaw_rad=yaw), "fixed", None
+        raise ValueError(f"unknown task kind {spec.kind!r}")
+
+    def _circle_start_phase(self, start: np.ndarray, centre: np.ndarray) -> float:
+        """Phase where the circle begins: with one vehicle the nearest point of the circle; with
+        a formation the radial direction that matches its axis (so the pair need not rotate)."""
+        f = self.plan.formation
+        if f.n_vehicles == 1:
+            d = start[:2] - centre
+            return math.atan2(d[1], d[0]) if np.linalg.norm(d) > 1e-6 else 0.0
+        sym = math.pi if f.n_vehicles == 2 else 2.0 * math.pi / f.n_vehicles
+        d = start[:2] - centre
+        here = math.atan2(d[1], d[0]) if np.linalg.norm(d) > 1e-6 else f.axis_rad
+        k = round((here - f.axis_rad) / sym)
+        return f.axis_rad + k * sym
+
+    def _current_ref_position(self, t_s: float) -> np.ndarray:
+        if self._task is None:
+            return self._ref_end_m.copy() if self._ref_end_m is not None else np.zeros(3)
+        local = min(t_s - self._task.t_start_s, self._task.trajectory.duration_s)
+        return self._task.trajectory.update(max(local, 0.0)).position_m.copy()
+
+    def _finished_tick(self, t_s: float, estimate: SystemEstimate) -> Tick:
+        sps = tuple(AttitudeSetpoint(0.0, 0.0, v.yaw_rad, v.limits.thrust_min)
+                    for v in self.plan.vehicles)
+        ref_end = self._ref_end_m if self._ref_end_m is not None else np.zeros(3)
+        return Tick(t_s, sps, (), ref_end, -1, self.segment, "done", "done", 1.0, False, False,
+                    True, True,
+                    self._drain())
+
+    def _event(self, t_s: float, kind: str, text: str, **data) -> None:
+        self._events.append({"t_s": t_s, "kind": kind, "text": text, **data})
+
+    def _drain(self) -> tuple[dict, ...]:
+        out, self._events = tuple(self._events), []
+        return out
+
+
+class _Timed:
+    """A trajectory (e.g. Hold, infinite) cut to a finite duration."""
+
+    def __init__(self, inner, duration_s: float, arrival_t_s: float = 0.0):
+        self._inner = inner
+        self.duration_s = float(duration_s)
+        self.arrival_t_s = float(arrival_t_s)
+
+    def update(self, t_s: float):
+        return self._inner.update(t_s)
+
+    def load_on_floor(self, t_s: float) -> bool:
+        return self._inner.load_on_floor(t_s)
+
+
+def _first_revolution_s(trajectory) -> float:
+    """Task time at which a circle has turned once (spin-up included); 0 for other tasks."""
+    phase = getattr(trajectory, "phase_rad", None)
+    if phase is None:
+        return 0.0
+    p0 = phase(0.0)[0]
+    lo, hi = 0.0, trajectory.duration_s
+    if abs(phase(hi)[0] - p0) < 2.0 * math.pi:
+        return hi
+    for _ in range(40):  # bisection: the phase is monotonic
+        mid = 0.5 * (lo + hi)
+        if abs(phase(mid)[0] - p0) < 2.0 * math.pi:
+            lo = mid
+        else:
+            hi = mid
+    return hi
