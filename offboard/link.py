@@ -1,0 +1,588 @@
+"""The MAVSDK edge for ONE vehicle: connection, telemetry, commands, setpoints, mocap forwarding.
+
+Thin on purpose: no control logic, no watchdog (the application owns both). One
+:class:`VehicleLink` owns one ``mavsdk.asyncio.Mavsdk`` instance with one connection, so that
+untargeted messages (vision/odometry) reach only that vehicle (FACTS.md section 2).
+
+How each kind of call reaches MAVSDK, and why (MAVSDK 4.1 native binding, measured on this
+machine; see ``benchmarks/bench_link.py`` and the tests):
+
+* **setpoints** (:meth:`VehicleLink.send_attitude`): the *blocking* ``Offboard.set_attitude`` of
+  the plugin, called directly on the event-loop thread. It does not wait for anything: it
+  serialises SET_ATTITUDE_TARGET, sends it on the caller's thread, restarts MAVSDK's 20 Hz
+  resend timer and returns. Measured about 20-50 us a call (p99 well under 1 ms), also while
+  parameter reads and commands are waiting for answers. Going through ``run_in_executor``
+  instead costs a thread hop (about 0.1-0.4 ms) and, with the default executor, queues the
+  setpoint behind ACK-waiting calls for up to seconds (FACTS.md). Pass
+  ``setpoint_executor=`` (for example a one-thread ``ThreadPoolExecutor``) to take the call off
+  the loop thread anyway; that executor is then used for setpoints only.
+* **commands** (arm, disarm, land, hold, start/stop offboard): the plugins' callback variants
+  (``arm_async`` etc.), turned into asyncio futures. No thread waits for the ACK, so a slow
+  vehicle cannot use up a thread pool.
+* **parameters**: MAVSDK 4.1 has only blocking param calls, so they run on a small executor of
+  this link's own (not the default one). A read of an unknown name blocks one of its threads
+  for about 3 s (MAVSDK's own retries); the awaiting coroutine still times out when asked.
+* **mocap** (:meth:`VehicleLink.send_vision_pose`): blocking ``Mocap.set_odometry``, direct, as
+  for setpoints (it only sends).
+* **telemetry**: ``TelemetryAsync`` subscriptions (callback -> queue, no executor) consumed by
+  one background task per topic under ``contextlib.aclosing``.
+
+MAVSDK's own log is routed to the ``logging`` logger ``"mavsdk"`` (``mavsdk.log_subscribe`` is
+process-wide, so the messages cannot be told apart per vehicle); nothing goes to stdout.
+
+Frames: MAVSDK speaks NED/FRD. Conversions go through :mod:`offboard.frames` only. The
+snapshot keeps MAVSDK's NED values under ``_ned`` names and offers ENU/FLU views.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextlib
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Optional, Sequence
+
+import mavsdk
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.action import Action, ActionResult
+from mavsdk.plugins.mocap import (AngularVelocityBody, Covariance, Mocap, MocapError, Odometry,
+                                  PositionBody, Quaternion, SpeedBody)
+from mavsdk.plugins.offboard import Attitude, Offboard, OffboardError, OffboardResult
+from mavsdk.plugins.param import Param, ParamError
+from mavsdk.plugins.telemetry import FlightMode, LandedState
+
+from offboard.control import AttitudeSetpoint
+from offboard.frames import (enu_to_ned, ned_to_enu, quat_enu_flu_to_ned_frd,
+                             quat_ned_frd_to_enu_flu, quat_normalize, to_mavsdk_attitude)
+
+__all__ = [
+    "VehicleLink",
+    "LinkSnapshot",
+    "LinkError",
+    "LinkTimeout",
+    "CommandFailed",
+    "route_mavsdk_log",
+]
+
+MAVSDK_LOGGER_NAME = "mavsdk"
+DEFAULT_COMMAND_TIMEOUT_S = 3.0   # MAVSDK itself gives up on an unanswered command after ~2 s
+DEFAULT_PARAM_TIMEOUT_S = 5.0     # MAVSDK gives up on an unanswered param read after ~3 s
+CLOSE_WAIT_S = 5.0                # how long close() waits for blocking calls still in MAVSDK
+
+_NAN = float("nan")
+
+
+# --------------------------------------------------------------------------- errors
+
+class LinkError(RuntimeError):
+    """Something went wrong on one vehicle's link; the message names vehicle and URL."""
+
+
+class LinkTimeout(LinkError, TimeoutError):
+    """No answer in time (connection, command ACK, parameter)."""
+
+
+class CommandFailed(LinkError):
+    """The vehicle or MAVSDK answered, and the answer was not success. ``result`` is MAVSDK's."""
+
+    def __init__(self, message: str, result: Any = None):
+        super().__init__(message)
+        self.result = result
+
+
+# --------------------------------------------------------------------------- MAVSDK log
+
+_LOG_LEVELS = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
+_log_route_lock = threading.Lock()
+_log_routed = False
+
+
+def route_mavsdk_log(logger: Optional[logging.Logger] = None) -> None:
+    """Send MAVSDK's log to ``logger`` (default ``logging.getLogger("mavsdk")``), not stdout.
+
+    Process-wide (``mavsdk.log_subscribe`` holds a single callback). Called by
+    :meth:`VehicleLink.connect`; calling it again only replaces the target logger.
+    """
+    global _log_routed
+    target = logger or logging.getLogger(MAVSDK_LOGGER_NAME)
+
+    def on_log(level, message: str, file: Optional[str], line: int) -> bool:
+        # Runs on MAVSDK's threads; logging is thread-safe. True = no default (stdout) output.
+        target.log(_LOG_LEVELS.get(int(level), logging.INFO), "%s", message)
+        return True
+
+    with _log_route_lock:
+        mavsdk.log_subscribe(on_log)
+        _log_routed = True
+
+
+def _ensure_log_routed() -> None:
+    if not _log_routed:
+        route_mavsdk_log()
+
+
+# --------------------------------------------------------------------------- snapshot
+
+@dataclass(frozen=True)
+class LinkSnapshot:
+    """What the link last heard from its vehicle. ``None`` = not heard yet.
+
+    ``age_s`` is the time since the most recent telemetry update of any kind, ``position_age_s``
+    since the last position (``inf`` when never), both on the link's clock.
+    """
+
+    name: str
+    connected: bool
+    armed: Optional[bool]
+    flight_mode: str                     # MAVSDK's decoding of PX4's custom mode, e.g. "OFFBOARD"
+    is_offboard: bool
+    landed_state: str                    # "ON_GROUND", "IN_AIR", "TAKING_OFF", "LANDING", "UNKNOWN"
+    in_air: Optional[bool]
+    position_ned_m: Optional[tuple[float, float, float]]
+    velocity_ned_m_s: Optional[tuple[float, float, float]]
+    attitude_q_ned: Optional[tuple[float, float, float, float]]   # body FRD -> world NED, wxyz
+    battery_voltage_v: Optional[float]
+    battery_remaining_percent: Optional[float]
+    is_armable: Optional[bool]
+    local_position_ok: Optional[bool]
+    age_s: float
+    position_age_s: float
+
+    @property
+    def position_enu_m(self) -> Optional[tuple[float, float, float]]:
+        return None if self.position_ned_m is None else ned_to_enu(self.position_ned_m)
+
+    @property
+    def velocity_enu_m_s(self) -> Optional[tuple[float, float, float]]:
+        return None if self.velocity_ned_m_s is None else ned_to_enu(self.velocity_ned_m_s)
+
+    @property
+    def attitude_q_enu(self) -> Optional[tuple[float, float, float, float]]:
+        """Body FLU -> world ENU, wxyz."""
+        return None if self.attitude_q_ned is None else quat_ned_frd_to_enu_flu(self.attitude_q_ned)
+
+
+def _finite(values: Sequence[float]) -> bool:
+    return all(math.isfinite(float(v)) for v in values)
+
+
+def _resolve(fut: asyncio.Future, value: Any) -> None:
+    if not fut.done():
+        fut.set_result(value)
+
+
+# --------------------------------------------------------------------------- the link
+
+class VehicleLink:
+    """MAVSDK edge for one vehicle. Create, ``await connect()``, use, ``await close()``.
+
+    ``logger`` gets this link's own messages. ``setpoint_executor``: ``None`` (default) sends
+    setpoints straight from the event-loop thread (see the module docstring); an executor makes
+    :meth:`send_attitude` go through it instead. ``clock`` (seconds, monotonic) stamps telemetry
+    and setpoints for the ages reported by :meth:`snapshot` and :meth:`last_setpoint_age_s`.
+    """
+
+    def __init__(self, name: str, connection_url: str, logger: logging.Logger,
+                 setpoint_executor: Optional[concurrent.futures.Executor] = None,
+                 *, clock: Callable[[], float] = time.monotonic):
+        self.name = name
+        self.connection_url = connection_url
+        self._log = logger
+        self._setpoint_executor = setpoint_executor
+        self._clock = clock
+
+        self._mavsdk: Optional[Mavsdk] = None
+        self._system = None
+        self._telemetry: Optional[TelemetryAsync] = None
+        self._action: Optional[Action] = None
+        self._offboard: Optional[Offboard] = None   # kept for the link's lifetime (FACTS.md)
+        self._mocap: Optional[Mocap] = None
+        self._param: Optional[Param] = None
+        self._param_executor: Optional[concurrent.futures.ThreadPoolExecutor] = None
+        self._in_mavsdk: set[concurrent.futures.Future] = set()   # blocking calls under way
+        self._tasks: list[asyncio.Task] = []
+        self._closed = False
+
+        self._connected = False
+        self._armed: Optional[bool] = None
+        self._flight_mode = FlightMode.UNKNOWN
+        self._landed_state = LandedState.UNKNOWN
+        self._in_air: Optional[bool] = None
+        self._position_ned: Optional[tuple[float, float, float]] = None
+        self._velocity_ned: Optional[tuple[float, float, float]] = None
+        self._attitude_q_ned: Optional[tuple[float, float, float, float]] = None
+        self._battery_v: Optional[float] = None
+        self._battery_pct: Optional[float] = None
+        self._is_armable: Optional[bool] = None
+        self._local_position_ok: Optional[bool] = None
+        self._last_update_t: Optional[float] = None
+        self._last_position_t: Optional[float] = None
+        self._last_setpoint_t: Optional[float] = None
+
+        self.setpoints_sent = 0
+        self.setpoints_rejected = 0
+        self.vision_sent = 0
+
+    def __repr__(self) -> str:
+        return f"VehicleLink({self.name!r}, {self.connection_url!r})"
+
+    @property
+    def _who(self) -> str:
+        return f"vehicle {self.name!r} ({self.connection_url})"
+
+    # ------------------------------------------------------------------ connection
+
+    async def connect(self, timeout_s: float = 10.0) -> None:
+        """Open the connection and wait up to ``timeout_s`` for the autopilot's heartbeat.
+
+        Raises :class:`LinkTimeout` if no autopilot is heard, :class:`LinkError` if the URL
+        cannot be opened. The link is closed again on failure.
+        """
+        if self._closed:
+            raise LinkError(f"{self._who}: link is closed")
+        if self._mavsdk is not None:
+            raise LinkError(f"{self._who}: connect() called twice")
+        _ensure_log_routed()
+        self._mavsdk = Mavsdk(Configuration.create_with_component_type(
+            ComponentType.GROUND_STATION))
+        try:
+            try:
+                await asyncio.wait_for(self._mavsdk.add_any_connection(self.connection_url),
+                                       timeout_s)
+            except MavsdkConnectionError as e:
+                raise LinkError(f"{self._who}: cannot open connection: {e}") from e
+            except TimeoutError as e:
+                raise LinkTimeout(f"{self._who}: opening the connection took more than "
+                                  f"{timeout_s} s") from e
+            system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
+            if system is None:
+                raise LinkTimeout(f"{self._who}: no autopilot heartbeat within {timeout_s} s")
+            self._attach(system)
+            self._connected = bool(await system.is_connected())
+        except BaseException:
+            await self.close()
+            raise
+        self._log.info("%s: connected (system id %d)", self._who,
+                       await system.get_system_id())
+
+    def _attach(self, system) -> None:
+        self._system = system
+        raw = system._system   # the blocking mavsdk.System behind the asyncio wrapper
+        self._telemetry = TelemetryAsync(system)
+        self._action = Action(raw)
+        self._offboard = Offboard(raw)
+        self._mocap = Mocap(raw)
+        self._param = Param(raw)
+        self._param_executor = concurrent.futures.ThreadPoolExecutor(
+            max_workers=2, thread_name_prefix=f"link-{self.name}-param")
+        tel = self._telemetry
+        watches = {
+            "connection": (system.is_connected_state, self._on_connected),
+            "armed": (tel.subscribe_armed, self._on_armed),
+            "flight_mode": (tel.subscribe_flight_mode, self._on_flight_mode),
+            "landed_state": (tel.subscribe_landed_state, self._on_landed_state),
+            "in_air": (tel.subscribe_in_air, self._on_in_air),
+            "position": (tel.subscribe_position_velocity_ned, self._on_position),
+            "attitude": (tel.subscribe_attitude_quaternion, self._on_attitude),
+            "battery": (tel.subscribe_battery, self._on_battery),
+            "health": (tel.subscribe_health, self._on_health),
+        }
+        for topic, (subscribe, apply) in watches.items():
+            self._tasks.append(asyncio.create_task(self._watch(topic, subscribe, apply),
+                                                   name=f"link-{self.name}-{topic}"))
+
+    async def _watch(self, topic: str, subscribe, apply) -> None:
+        try:
+            async with contextlib.aclosing(subscribe()) as updates:
+                async for value in updates:
+                    now = self._clock()
+                    apply(value, now)
+                    if topic != "connection":
+                        self._last_update_t = now
+        except asyncio.CancelledError:
+            raise
+        except Exception:
+            self._log.exception("%s: telemetry %s stopped", self._who, topic)
+
+    # telemetry appliers: (value, now) -> None, run on the loop thread
+    def _on_connected(self, value: bool, now: float) -> None:
+        if bool(value) != self._connected:
+            self._log.warning("%s: %s", self._who, "connected" if value else "connection lost")
+        self._connected = bool(value)
+
+    def _on_armed(self, value: bool, now: float) -> None:
+        self._armed = bool(value)
+
+    def _on_flight_mode(self, value, now: float) -> None:
+        self._flight_mode = FlightMode(value)
+
+    def _on_landed_state(self, value, now: float) -> None:
+        self._landed_state = LandedState(value)
+
+    def _on_in_air(self, value: bool, now: float) -> None:
+        self._in_air = bool(value)
+
+    def _on_position(self, pv, now: float) -> None:
+        p, v = pv.position, pv.velocity
+        self._position_ned = (p.north_m, p.east_m, p.down_m)
+        self._velocity_ned = (v.north_m_s, v.east_m_s, v.down_m_s)
+        self._last_position_t = now
+
+    def _on_attitude(self, q, now: float) -> None:
+        self._attitude_q_ned = (q.w, q.x, q.y, q.z)
+
+    def _on_battery(self, b, now: float) -> None:
+        self._battery_v = b.voltage_v
+        self._battery_pct = b.remaining_percent
+
+    def _on_health(self, h, now: float) -> None:
+        self._is_armable = bool(h.is_armable)
+        self._local_position_ok = bool(h.is_local_position_ok)
+
+    # ------------------------------------------------------------------ state
+
+    def snapshot(self) -> LinkSnapshot:
+        """The latest telemetry; cheap (no MAVSDK call), safe to call at 50 Hz."""
+        now = self._clock()
+        age = math.inf if self._last_update_t is None else now - self._last_update_t
+        pos_age = math.inf if self._last_position_t is None else now - self._last_position_t
+        return LinkSnapshot(
+            name=self.name,
+            connected=self._connected and not self._closed,
+            armed=self._armed,
+            flight_mode=self._flight_mode.name,
+            is_offboard=self._flight_mode == FlightMode.OFFBOARD,
+            landed_state=self._landed_state.name,
+            in_air=self._in_air,
+            position_ned_m=self._position_ned,
+            velocity_ned_m_s=self._velocity_ned,
+            attitude_q_ned=self._attitude_q_ned,
+            battery_voltage_v=self._battery_v,
+            battery_remaining_percent=self._battery_pct,
+            is_armable=self._is_armable,
+            local_position_ok=self._local_position_ok,
+            age_s=age,
+            position_age_s=pos_age,
+        )
+
+    def last_setpoint_age_s(self) -> float:
+        """Seconds since the last setpoint handed to MAVSDK (``inf`` before the first)."""
+        if self._last_setpoint_t is None:
+            return math.inf
+        return self._clock() - self._last_setpoint_t
+
+    # ------------------------------------------------------------------ commands
+
+    def _require(self, plugin):
+        if self._closed:
+            raise LinkError(f"{self._who}: link is closed")
+        if plugin is None:
+            raise LinkError(f"{self._who}: not connected")
+        return plugin
+
+    async def _command(self, what: str, start: Callable[[Callable], None], success,
+                       timeout_s: float) -> None:
+        """Run one MAVSDK ``*_async(callback)`` call as an awaitable with a timeout."""
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
+
+        def on_result(result, _user_data=None) -> None:   # MAVSDK callback thread
+            try:
+                loop.call_soon_threadsafe(_resolve, fut, result)
+            except RuntimeError:      # loop already closed: nobody is waiting any more
+                pass
+
+        start(on_result)
+        try:
+            result = await asyncio.wait_for(fut, timeout_s)
+        except TimeoutError as e:
+            raise LinkTimeout(f"{self._who}: {what}: no answer within {timeout_s} s") from e
+        if result != success:
+            name = getattr(result, "name", str(result))
+            if name == "TIMEOUT":
+                raise LinkTimeout(f"{self._who}: {what}: MAVSDK timed out waiting for the "
+                                  f"vehicle's answer")
+            raise CommandFailed(f"{self._who}: {what} failed: {name}", result)
+        self._log.info("%s: %s done", self._who, what)
+
+    async def arm(self, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
+        action = self._require(self._action)
+        await self._command("arm", action.arm_async, ActionResult.SUCCESS, timeout_s)
+
+    async def disarm(self, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
+        action = self._require(self._action)
+        await self._command("disarm", action.disarm_async, ActionResult.SUCCESS, timeout_s)
+
+    async def land(self, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
+        action = self._require(self._action)
+        await self._command("land", action.land_async, ActionResult.SUCCESS, timeout_s)
+
+    async def hold(self, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
+        action = self._require(self._action)
+        await self._command("hold", action.hold_async, ActionResult.SUCCESS, timeout_s)
+
+    async def start_offboard(self, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
+        """Switch to OFFBOARD. Setpoints must already be flowing (PX4 and MAVSDK both insist)."""
+        offboard = self._require(self._offboard)
+        if self._last_setpoint_t is None:
+            raise CommandFailed(f"{self._who}: start_offboard: send setpoints first "
+                                f"(send_attitude) - PX4 refuses OFFBOARD without a stream",
+                                OffboardResult.NO_SETPOINT_SET)
+        await self._command("start offboard", offboard.start_async, OffboardResult.SUCCESS,
+                            timeout_s)
+
+    async def stop_offboard(self, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
+        """Leave OFFBOARD (MAVSDK switches to Hold) and stop MAVSDK's 20 Hz setpoint resend."""
+        offboard = self._require(self._offboard)
+        await self._command("stop offboard", offboard.stop_async, OffboardResult.SUCCESS,
+                            timeout_s)
+
+    # ------------------------------------------------------------------ parameters
+
+    async def _blocking(self, what: str, fn: Callable, timeout_s: float):
+        """Run a blocking MAVSDK call on this link's param executor, with a timeout."""
+        executor = self._require(self._param_executor)
+        cf = executor.submit(fn)
+        self._in_mavsdk.add(cf)
+        cf.add_done_callback(self._in_mavsdk.discard)
+        try:
+            return await asyncio.wait_for(asyncio.wrap_future(cf), timeout_s)
+        except TimeoutError as e:
+            raise LinkTimeout(f"{self._who}: {what}: no answer within {timeout_s} s") from e
+        except ParamError as e:
+            if e.result.name == "TIMEOUT":
+                raise LinkTimeout(f"{self._who}: {what}: MAVSDK timed out (unknown name or "
+                                  f"no answer)") from e
+            raise CommandFailed(f"{self._who}: {what} failed: {e.result.name}", e.result) from e
+
+    async def get_param_float(self, name: str,
+                              timeout_s: float = DEFAULT_PARAM_TIMEOUT_S) -> float:
+        param = self._require(self._param)
+        return float(await self._blocking(f"get_param_float({name!r})",
+                                          lambda: param.get_param_float(name), timeout_s))
+
+    async def set_param_float(self, name: str, value: float,
+                              timeout_s: float = DEFAULT_PARAM_TIMEOUT_S) -> None:
+        if not math.isfinite(float(value)):
+            raise ValueError(f"{self._who}: set_param_float({name!r}): non-finite {value!r}")
+        param = self._require(self._param)
+        await self._blocking(f"set_param_float({name!r}, {value!r})",
+                             lambda: param.set_param_float(name, float(value)), timeout_s)
+        self._log.info("%s: %s = %r", self._who, name, float(value))
+
+    # ------------------------------------------------------------------ setpoints
+
+    async def send_attitude(self, sp: AttitudeSetpoint) -> None:
+        """Send one attitude/thrust setpoint (ENU/FLU, thrust 0..1) now.
+
+        Never waits behind other MAVSDK calls (see the module docstring). A non-finite value or
+        a thrust outside [0, 1] raises ValueError and sends nothing (MAVSDK would send it as
+        is); MAVSDK then keeps resending the previous setpoint at 20 Hz, which is what the
+        application's watchdog (:meth:`last_setpoint_age_s`) is for.
+        """
+        offboard = self._require(self._offboard)
+        try:
+            attitude = Attitude(*to_mavsdk_attitude(sp))
+        except (ValueError, TypeError) as e:
+            self.setpoints_rejected += 1
+            raise ValueError(f"{self._who}: setpoint rejected, nothing sent: {e}") from e
+        try:
+            if self._setpoint_executor is None:
+                offboard.set_attitude(attitude)
+            else:
+                await asyncio.get_running_loop().run_in_executor(
+                    self._setpoint_executor, offboard.set_attitude, attitude)
+        except OffboardError as e:
+            raise CommandFailed(f"{self._who}: set_attitude failed: {e.result.name}",
+                                e.result) from e
+        self._last_setpoint_t = self._clock()
+        self.setpoints_sent += 1
+
+    # ------------------------------------------------------------------ mocap
+
+    async def send_vision_pose(self, t_us: int, position_enu_m: Sequence[float],
+                               q_wxyz_enu_flu: Sequence[float]) -> None:
+        """Forward one mocap pose (world ENU, body FLU -> ENU quaternion) to this vehicle only.
+
+        Sent as ODOMETRY, frame LOCAL_FRD, estimator VISION, unknown covariance ``[nan]`` and
+        velocity unknown (NaN), which PX4 EKF2 fuses (the Mocap defaults MOCAP_NED / UNKNOWN
+        are ignored by EKF2). ``t_us`` is the capture time in microseconds. Non-finite input
+        raises ValueError and sends nothing. Costs tens of microseconds; independent of the
+        setpoint path.
+        """
+        mocap = self._require(self._mocap)
+        if not (_finite(position_enu_m) and _finite(q_wxyz_enu_flu)):
+            raise ValueError(f"{self._who}: vision pose rejected, non-finite: "
+                             f"{tuple(position_enu_m)!r} {tuple(q_wxyz_enu_flu)!r}")
+        n, e, d = enu_to_ned(position_enu_m)
+        qw, qx, qy, qz = quat_normalize(quat_enu_flu_to_ned_frd(q_wxyz_enu_flu))
+        odometry = Odometry(
+            time_usec=int(t_us),
+            frame_id=Odometry.MavFrame.LOCAL_FRD,
+            position_body=PositionBody(n, e, d),
+            q=Quaternion(qw, qx, qy, qz),
+            speed_body=SpeedBody(_NAN, _NAN, _NAN),
+            angular_velocity_body=AngularVelocityBody(_NAN, _NAN, _NAN),
+            pose_covariance=Covariance([_NAN]),
+            velocity_covariance=Covariance([_NAN]),
+            estimator_type=Odometry.MavEstimatorType.VISION,
+            quality_percent=100,
+        )
+        try:
+            mocap.set_odometry(odometry)
+        except MocapError as e:
+            raise CommandFailed(f"{self._who}: set_odometry failed: {e.result.name}",
+                                e.result) from e
+        self.vision_sent += 1
+
+    # ------------------------------------------------------------------ teardown
+
+    async def close(self) -> None:
+        """Stop telemetry, destroy the plugins, close MAVSDK. Idempotent.
+
+        Does not stop offboard: MAVSDK's 20 Hz resend stops with the link and PX4's offboard
+        loss failsafe takes over. Waits (up to CLOSE_WAIT_S) for blocking calls still inside
+        MAVSDK, such as a param read of an unknown name, before destroying their plugin.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        tasks, self._tasks = self._tasks, []
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        pending = [asyncio.wrap_future(cf) for cf in list(self._in_mavsdk)]
+        if pending:
+            self._log.info("%s: close waits for %d MAVSDK call(s) still running", self._who,
+                           len(pending))
+            done, not_done = await asyncio.wait(pending, timeout=CLOSE_WAIT_S)
+            for fut in done:
+                fut.exception()   # their callers got (or gave up on) the result already
+            for fut in not_done:
+                fut.cancel()
+            if not_done:
+                self._log.warning("%s: destroying MAVSDK with %d call(s) still inside it",
+                                  self._who, len(not_done))
+        if self._param_executor is not None:
+            self._param_executor.shutdown(wait=False, cancel_futures=True)
+        for plugin in (self._telemetry, self._action, self._offboard, self._mocap, self._param):
+            if plugin is not None:
+                plugin.destroy()
+        self._telemetry = self._action = self._offboard = self._mocap = self._param = None
+        self._system = None
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None
+        self._connected = False
+        self._log.info("%s: closed", self._who)
+
+    async def __aenter__(self) -> "VehicleLink":
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.close()
