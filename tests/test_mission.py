@@ -177,6 +177,15 @@ def test_cli_checks_files(capsys):
     assert "ok: fig07: 1 vehicle, 3 tasks, 82.0 s" in capsys.readouterr().out
 
 
+def test_cli_reports_errors(tmp_path, capsys):
+    bad = write(tmp_path, BASE.replace("mass_kg: 0.022", "mass_kg: -1"))
+    assert main([str(bad)]) == 1
+    assert capsys.readouterr().out == (
+        f"{bad}:10:3: load.mass_kg: expected a number > 0, got -1\n")
+    assert main(["--describe"]) == 0
+    assert capsys.readouterr().out == describe_markdown()
+
+
 def test_docs_are_generated_from_the_models():
     docs = (ROOT / "docs" / "missions.md").read_text()
     assert docs == describe_markdown(), (
@@ -213,6 +222,22 @@ def test_two_vehicle_defaults_and_geometry():
     (x0, y0, z0), (x1, y1, z1) = m.hover_offsets_m()
     assert (x0, x1) == pytest.approx((0.5, -0.5)) and (y0, y1) == pytest.approx((0, 0), abs=1e-12)
     assert z0 == z1 == pytest.approx(math.cos(math.radians(30)))
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_hover_offsets_match_the_formation_module(n):
+    formation = pytest.importorskip("offboard.formation")
+    vehicles = "".join(
+        f"  - {{name: q{i}, mocap_body: quad{i}, connection: 'udpin://0.0.0.0:{14540 + i}', "
+        f"mass_kg: 0.5, hover_thrust: 0.5}}\n" for i in range(n))
+    text = BASE.replace(BASE[BASE.index("  - name: q1"):BASE.index("load:")], vehicles)
+    text = text.replace("[1.0]", "[" + ", ".join(["1.0"] * n) + "]\n"
+                        "  formation_axis_deg: 30\n  formation_half_angle_deg: 25")
+    m = parse_mission(text)
+    f = formation.Formation(m.load.cable_lengths_m, half_angle_rad=math.radians(25),
+                            axis_rad=math.radians(30))
+    flat = [c for row in m.hover_offsets_m() for c in row]
+    assert flat == pytest.approx([float(c) for row in f.hover_offsets_m() for c in row])
 
 
 def test_scalar_gains_broadcast():
