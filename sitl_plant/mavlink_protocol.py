@@ -338,6 +338,7 @@ class VehicleProtocol:
         self._last_hb_key: Optional[tuple[int, int, int]] = None
         self._last_t = 0.0
         self._events: deque = deque(maxlen=100)  # (t_s, text) of mode/arm changes, for status
+        self._new_events: list = []
         self.peers: dict[tuple[int, int], float] = {}  # (sysid, compid) -> last heard t_s
 
     # ----------------------------------------------------------------- bytes
@@ -714,7 +715,13 @@ class VehicleProtocol:
 
     def _event(self, t_s: float, text: str) -> None:
         self._events.append((round(t_s, 3), text))
+        self._new_events.append((t_s, text))
         log.info("vehicle %d: %s (t=%.3f s)", self.sysid, text, t_s)
+
+    def drain_events(self) -> list[tuple[float, str]]:
+        """(t_s, text) of the mode, arming and failsafe changes since the last call."""
+        out, self._new_events = self._new_events, []
+        return out
 
     # ----------------------------------------------------------------- timers
     def update(self, t_s: float, state: Optional[VehicleStateLike]) -> list:
