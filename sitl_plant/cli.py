@@ -1,0 +1,293 @@
+"""`sitl-plant`: the MAVLink-speaking plant that stands in for PX4 SITL, and its control client.
+
+    sitl-plant [run] [--mission M.yaml | --vehicles N] [options]   serve in real time
+    sitl-plant poke --body load --impulse X,Y,Z                     impulse, N s (world ENU)
+    sitl-plant wind --velocity X,Y,Z                                steady wind, m/s
+    sitl-plant truth                                                true state as JSON
+    sitl-plant status                                               counters, slip, CPU
+    sitl-plant occlude --body NAME [--duration S]                   hide a body from mocap
+    sitl-plant stop                                                 stop a running plant
+
+Vehicle i (sysid i + 1) binds 127.0.0.1:14580+i and sends to 127.0.0.1:14540+i, so an
+application connects with udpin://0.0.0.0:14540+i exactly as to PX4 SITL. Logs go to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import signal
+import sys
+from dataclasses import replace
+from typing import Optional, Sequence
+
+log = logging.getLogger("sitl_plant")
+
+_CLIENT_CMDS = ("poke", "wind", "truth", "status", "occlude", "stop")
+_VECTOR_OPTS = ("--impulse", "--velocity")
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = _glue_negative_vectors(argv)
+    if argv and argv[0] in _CLIENT_CMDS:
+        return _client(argv)
+    if argv and argv[0] == "run":
+        argv = argv[1:]
+    return _run(argv)
+
+
+# ------------------------------------------------------------------------------------ run
+def _run_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="sitl-plant", description="Real-time quadrotor + cable-suspended load plant "
+        "speaking MAVLink 2 like PX4 SITL (one endpoint per vehicle) and streaming Vicon "
+        "UDP Object Stream frames. Subcommands for a running plant: " + ", ".join(_CLIENT_CMDS)
+        + " (sitl-plant CMD --help).")
+    src = ap.add_mutually_exclusive_group()
+    src.add_argument("--mission", metavar="YAML", help="mission file: vehicles, cable lengths, "
+                     "mocap names, connections, sim: section")
+    src.add_argument("--vehicles", type=int, metavar="N",
+                     help="N vehicles (1..8) with the paper's defaults (default 1)")
+    net = ap.add_argument_group("MAVLink endpoints")
+    net.add_argument("--bind-host", default="127.0.0.1", help="vehicle sockets bind here")
+    net.add_argument("--local-base-port", type=int, default=None,
+                     help="vehicle i binds this + i (default 14580; 0 = any free port)")
+    net.add_argument("--remote-host", default="127.0.0.1", help="telemetry goes to this host")
+    net.add_argument("--remote-base-port", type=int, default=None,
+                     help="vehicle i sends to this + i (default 14540, or the mission's "
+                     "udpin:// ports)")
+    net.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                     help="PX4 parameter for every vehicle, e.g. EKF2_EV_CTRL=1 (repeatable)")
+    mc = ap.add_argument_group("mocap stream (Vicon Tracker UDP Object Stream)")
+    mc.add_argument("--no-mocap", action="store_true", help="do not stream mocap")
+    mc.add_argument("--mocap-host", default=None, help="destination host (127.0.0.1)")
+    mc.add_argument("--mocap-port", type=int, default=None, help="destination port (51001)")
+    mc.add_argument("--mocap-rate", type=float, default=None, metavar="HZ",
+                    help="frames per second (50; up to 500)")
+    mc.add_argument("--mocap-noise-m", type=float, default=None,
+                    help="position noise standard deviation, m (0)")
+    mc.add_argument("--mocap-noise-rad", type=float, default=0.0,
+                    help="angle noise standard deviation, rad (0)")
+    mc.add_argument("--mocap-latency-s", type=float, default=None, help="latency, s (0)")
+    mc.add_argument("--mocap-drop", type=float, default=None, metavar="P",
+                    help="probability that a frame is dropped (0)")
+    mc.add_argument("--occlude", action="append", default=[], metavar="BODY[:START[:END]]",
+                    help="hide BODY (mocap name) from START to END s of plant time (repeatable)")
+    mc.add_argument("--mocap-seed", type=int, default=None, help="noise/drop seed")
+    run = ap.add_argument_group("run")
+    run.add_argument("--control-port", type=int, default=14600,
+                     help="localhost control port (14600; 0 = any free port)")
+    run.add_argument("--truth-log", default=None, metavar="PATH",
+                     help="write the true state to this MCAP file (topic /truth)")
+    run.add_argument("--truth-rate", type=float, default=50.0, metavar="HZ",
+                     help="true-state log rate (50)")
+    run.add_argument("--start", choices=("on_ground", "hovering"), default=None,
+                     help="start condition (mission's sim.start; default on_ground); hovering "
+                     "starts armed in AUTO.LOITER with the load at rest")
+    run.add_argument("--load-position", default=None, metavar="X,Y,Z",
+                     help="load start position, m (hovering default 0,0,1)")
+    run.add_argument("--disturbance-clock", choices=("offboard", "plant"), default="offboard",
+                     help="sim disturbance times count from the first arming in OFFBOARD "
+                     "(default) or from the plant's start")
+    run.add_argument("--tick", type=float, default=0.002, metavar="S", help="loop period (0.002)")
+    run.add_argument("--duration", type=float, default=None, metavar="S",
+                     help="stop by itself after S seconds")
+    run.add_argument("--status-interval", type=float, default=10.0, metavar="S",
+                     help="status line period on stderr (10; 0 = never)")
+    run.add_argument("--ready-file", default=None, metavar="PATH",
+                     help="write the bound addresses as JSON here once serving")
+    run.add_argument("--log-level", default="INFO",
+                     choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    return ap
+
+
+def _run(argv: list[str]) -> int:
+    args = _run_parser().parse_args(argv)
+    _setup_logging(args.log_level)
+    # Imports here, not at the top: the client subcommands stay fast.
+    from sitl_plant.control_port import parse_vector
+    from sitl_plant.mavlink_protocol import ProtocolConfig, ParamStore
+    from sitl_plant.mocap_stream import MocapConfig, Occlusion
+    from sitl_plant.plant_setup import mission_setup, paper_setup
+    from sitl_plant.server import PlantServer, ServerConfig
+
+    try:
+        if args.mission:
+            setup = mission_setup(_load_mission(args.mission), args.mission)
+        else:
+            setup = paper_setup(args.vehicles if args.vehicles is not None else 1)
+        if args.start is not None:
+            setup = replace(setup, start=args.start)
+        if args.load_position is not None:
+            setup = replace(setup, load_position_m=parse_vector(args.load_position))
+        elif setup.start == "hovering" and setup.load_position_m[2] <= 0.0:
+            setup = replace(setup, load_position_m=(setup.load_position_m[0],
+                                                    setup.load_position_m[1], 1.0))
+        if args.remote_base_port is not None:
+            setup = replace(setup, remote_ports=())
+        if args.local_base_port is not None:
+            setup = replace(setup, local_ports=())
+        params = {}
+        for item in args.param:
+            name, sep, value = item.partition("=")
+            if not sep:
+                raise ValueError(f"--param wants NAME=VALUE, got {item!r}")
+            params[name.strip().upper()] = float(value)
+        ParamStore(params)  # validate names and ranges now, with a clear message
+        mocap = None
+        if not args.no_mocap:
+            occl = tuple(_occlusion(o, Occlusion) for o in args.occlude)
+            mocap = MocapConfig(
+                rate_hz=_first(args.mocap_rate, setup.mocap_rate_hz, 50.0),
+                host=_first(args.mocap_host, setup.mocap_host, "127.0.0.1"),
+                port=_first(args.mocap_port, setup.mocap_port, 51001),
+                noise_position_m=_first(args.mocap_noise_m, setup.mocap_noise_m, 0.0),
+                noise_angle_rad=args.mocap_noise_rad,
+                latency_s=_first(args.mocap_latency_s, setup.mocap_latency_s, 0.0),
+                drop_probability=_first(args.mocap_drop, setup.mocap_dropout, 0.0),
+                occlusions=occl,
+                seed=_first(args.mocap_seed, setup.params.seed, 0))
+        config = ServerConfig(
+            tick_s=args.tick, bind_host=args.bind_host,
+            local_base_port=_first(args.local_base_port, None, 14580),
+            remote_host=args.remote_host,
+            remote_base_port=_first(args.remote_base_port, None, 14540),
+            control_port=args.control_port, mocap=mocap,
+            truth_log_path=_first(args.truth_log, setup.truth_log_path, None),
+            truth_log_rate_hz=args.truth_rate, status_interval_s=args.status_interval,
+            duration_s=args.duration, disturbance_clock=args.disturbance_clock,
+            protocol=ProtocolConfig(params=params))
+        server = PlantServer(setup, config)
+    except OSError as exc:
+        log.error("cannot open the plant's sockets: %s (another plant running? use other "
+                  "ports: --local-base-port, --control-port)", exc)
+        return 2
+    except Exception as exc:  # mission errors, bad values: one clear message, no traceback
+        log.error("%s", exc)
+        return 2
+
+    def on_signal(signum, _frame):
+        server.exit_reason = f"signal {signal.Signals(signum).name}"
+        server.stop()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    addr = server.addresses
+    for v in addr["vehicles"]:
+        log.info("vehicle %d (%s): udp %s:%d -> %s:%d (connect with udpin://0.0.0.0:%d)",
+                 v["sysid"], v["name"], *v["local"], *v["remote"], v["remote"][1])
+    if addr["mocap"]:
+        log.info("mocap: Vicon UDP Object Stream -> %s:%d at %g Hz (%s)", *addr["mocap"],
+                 config.mocap.rate_hz, ", ".join(setup.vehicle_mocap_names +
+                                                 (setup.load_mocap_name,)))
+    log.info("control port: 127.0.0.1:%d", addr["control_port"])
+    if args.ready_file:
+        with open(args.ready_file, "w") as f:
+            json.dump(addr, f)
+    log.info("sitl-plant ready")
+    summary = server.run()
+    return 0 if summary["plant"]["nonfinite_states"] == 0 else 1
+
+
+def _load_mission(path: str):
+    try:
+        from offboard.mission import load_mission
+    except ImportError as exc:  # the loader is another module's; say what is missing
+        raise RuntimeError(f"--mission needs offboard.mission.load_mission ({exc})") from exc
+    return load_mission(path)
+
+
+def _occlusion(text: str, cls):
+    name, *times = text.split(":")
+    start = float(times[0]) if len(times) >= 1 and times[0] else 0.0
+    end = float(times[1]) if len(times) >= 2 and times[1] else math.inf
+    return cls(name, start, end)
+
+
+def _first(*values):
+    for v in values:
+        if v is not None:
+            return v
+    return None
+
+
+# ------------------------------------------------------------------------------------ client
+def _client(argv: list[str]) -> int:
+    cmd, rest = argv[0], argv[1:]
+    ap = argparse.ArgumentParser(prog=f"sitl-plant {cmd}")
+    ap.add_argument("--control-port", type=int, default=14600, help="plant's control port")
+    ap.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for an answer")
+    if cmd == "poke":
+        ap.add_argument("--body", default="load", help="load, a vehicle name or index")
+        ap.add_argument("--impulse", required=True, metavar="X,Y,Z",
+                        help="impulse, N s, world ENU (0.02,0,0 swings the 22 g load ~15 deg)")
+    elif cmd == "wind":
+        ap.add_argument("--velocity", required=True, metavar="X,Y,Z", help="steady wind, m/s")
+    elif cmd == "occlude":
+        ap.add_argument("--body", required=True, help="mocap body or vehicle name, or load")
+        ap.add_argument("--duration", type=float, default=None, help="seconds (forever)")
+    elif cmd == "status":
+        ap.add_argument("--reset-slip", action="store_true",
+                        help="restart the slip and CPU statistics after answering")
+    args = ap.parse_args(rest)
+    from sitl_plant.control_port import parse_vector, request
+
+    try:
+        if cmd == "poke":
+            req = {"cmd": "poke", "body": _body(args.body),
+                   "impulse_n_s": list(parse_vector(args.impulse))}
+        elif cmd == "wind":
+            req = {"cmd": "wind", "velocity_m_s": list(parse_vector(args.velocity))}
+        elif cmd == "occlude":
+            req = {"cmd": "occlude", "body": args.body}
+            if args.duration is not None:
+                req["duration_s"] = args.duration
+        elif cmd == "status":
+            req = {"cmd": "status", "reset_slip": bool(args.reset_slip)}
+        else:
+            req = {"cmd": cmd}
+    except ValueError as exc:
+        print(f"sitl-plant {cmd}: {exc}", file=sys.stderr)
+        return 2
+    idempotent = cmd in ("truth", "status")
+    try:
+        reply = request(req, port=args.control_port, timeout_s=args.timeout,
+                        retries=2 if idempotent else 0)
+    except TimeoutError as exc:
+        print(f"sitl-plant {cmd}: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps(reply, indent=None if cmd in ("poke", "wind", "stop", "occlude") else 2))
+    return 0 if reply.get("ok") else 1
+
+
+def _body(text: str):
+    return int(text) if text.isdigit() else text
+
+
+def _glue_negative_vectors(argv: list[str]) -> list[str]:
+    """`--impulse -0.1,0,0` -> `--impulse=-0.1,0,0` (argparse takes -0.1,... for an option)."""
+    out = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a in _VECTOR_OPTS + ("--load-position",) and i + 1 < len(argv) and \
+                argv[i + 1].startswith("-"):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
+def _setup_logging(level: str) -> None:
+    logging.basicConfig(level=getattr(logging, level), stream=sys.stderr,
+                        format="%(asctime)s.%(msecs)03d %(levelname)s %(name)s: %(message)s",
+                        datefmt="%H:%M:%S")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,559 @@
+"""The real-time plant: the model paced against the monotonic clock, MAVLink and mocap edges.
+
+One thread, one `select` loop (the why: no GIL hand-offs between threads, so a tick starts
+within tens of microseconds of its deadline). Every `tick_s` (2 ms) the loop advances the
+model to the tick's time in fixed `dt_s` steps, runs each vehicle's protocol timers (telemetry,
+failsafes, navigator), sends the mocap frames due and writes the true-state log; between ticks
+it sleeps in `select.select` (microsecond timeout, unlike epoll's milliseconds) on the vehicle
+sockets and the control port, so a setpoint reaches the model's input as soon as it arrives.
+
+Real-time slip = how late a tick starts after its deadline. It is measured on every tick,
+reported in the status line and on the control port, warned about above `slip_warn_s`; past
+`max_catchup_s` behind, the plant drops the lost time (and says so) instead of racing.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import math
+import select
+import socket
+import time
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from sitl_plant.control_port import DEFAULT_CONTROL_PORT, ControlServer
+from sitl_plant.mavlink_protocol import ProtocolConfig, VehicleProtocol
+from sitl_plant.mavlink_vehicle import VehicleEndpoint
+from sitl_plant.mocap_stream import MocapConfig, MocapStreamer
+from sitl_plant.model import AttitudeTarget, PlantState
+from sitl_plant.plant_setup import (PX4_SITL_LOCAL_BASE_PORT, PX4_SITL_REMOTE_BASE_PORT,
+                                    PlantSetup)
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ServerConfig:
+    """Edges and pacing of the real-time plant.
+
+    tick_s: loop period, s (0.0005..0.01); the model steps dt_s inside it.
+    bind_host: address of the vehicle sockets (127.0.0.1: reachable from this machine only).
+    local_base_port: vehicle i binds this + i unless the setup names a port; 0: any free port.
+    remote_host, remote_base_port: vehicle i sends to remote_host:remote_base_port + i.
+    control_port: the localhost control port (0: any free port).
+    mocap: the mocap stream (None: no stream).
+    truth_log_path: MCAP file of the true state (topic /truth), None: no log.
+    truth_log_rate_hz: samples per second in that log.
+    status_interval_s: period of the status line on stderr (0: never).
+    slip_warn_s: a tick later than this is warned about (rate-limited).
+    max_catchup_s: further behind than this, the lost time is dropped.
+    duration_s: stop by itself after this long (None: until stopped).
+    disturbance_clock: "offboard": the sim disturbances' times count from the first time a
+        vehicle is armed in OFFBOARD (the mission's first task starts then); "plant": from
+        the plant's start.
+    peer_timeout_s: a MAVLink peer silent this long stops getting telemetry.
+    protocol: the PX4 stand-in's settings (parameters, rates, thresholds).
+    """
+
+    tick_s: float = 0.002
+    bind_host: str = "127.0.0.1"
+    local_base_port: int = PX4_SITL_LOCAL_BASE_PORT
+    remote_host: str = "127.0.0.1"
+    remote_base_port: int = PX4_SITL_REMOTE_BASE_PORT
+    control_port: int = DEFAULT_CONTROL_PORT
+    mocap: Optional[MocapConfig] = field(default_factory=MocapConfig)
+    truth_log_path: Optional[str] = None
+    truth_log_rate_hz: float = 50.0
+    status_interval_s: float = 10.0
+    slip_warn_s: float = 0.005
+    max_catchup_s: float = 0.1
+    duration_s: Optional[float] = None
+    disturbance_clock: str = "offboard"
+    peer_timeout_s: float = 10.0
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+
+    def __post_init__(self):
+        if not 0.0005 <= self.tick_s <= 0.01:
+            raise ValueError(f"tick_s {self.tick_s} outside 0.0005..0.01 s")
+        if self.disturbance_clock not in ("offboard", "plant"):
+            raise ValueError("disturbance_clock must be 'offboard' or 'plant'")
+
+
+class SlipStats:
+    """Tick lateness: a window (since the last status) and a whole-run histogram (10 us bins)."""
+
+    BIN_S = 1e-5
+    N_BINS = 100_000  # up to 1 s; later ticks land in the last bin
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        self._hist = [0] * self.N_BINS
+        self.count = 0
+        self.max_s = 0.0
+        self.window: list[float] = []
+
+    def add(self, late_s: float) -> None:
+        self.count += 1
+        if late_s > self.max_s:
+            self.max_s = late_s
+        b = int(late_s / self.BIN_S)
+        self._hist[b if b < self.N_BINS else self.N_BINS - 1] += 1
+        self.window.append(late_s)
+
+    def percentile_s(self, pct: float) -> float:
+        """Whole-run percentile (upper bin edge), s."""
+        if self.count == 0:
+            return 0.0
+        need = math.ceil(self.count * pct / 100.0)
+        acc = 0
+        for i, n in enumerate(self._hist):
+            acc += n
+            if acc >= need:
+                return (i + 1) * self.BIN_S
+        return self.max_s
+
+    def take_window(self) -> dict:
+        w = sorted(self.window)
+        self.window = []
+        if not w:
+            return {"ticks": 0, "p50_ms": 0.0, "p99_ms": 0.0, "max_ms": 0.0}
+        return {"ticks": len(w), "p50_ms": 1e3 * w[len(w) // 2],
+                "p99_ms": 1e3 * w[min(len(w) - 1, int(0.99 * len(w)))], "max_ms": 1e3 * w[-1]}
+
+    def summary(self) -> dict:
+        return {"ticks": self.count, "p50_ms": 1e3 * self.percentile_s(50),
+                "p99_ms": 1e3 * self.percentile_s(99), "p999_ms": 1e3 * self.percentile_s(99.9),
+                "max_ms": 1e3 * self.max_s}
+
+
+class PlantServer:
+    """The running plant. `run()` blocks until `stop()` (any thread or a signal handler) or
+    `duration_s`; everything else happens inside that call, in its thread."""
+
+    def __init__(self, setup: PlantSetup, config: ServerConfig = ServerConfig()):
+        self.setup = setup
+        self.config = config
+        self.plant = setup.build_plant()
+        self._dt = setup.params.dt_s
+        n = setup.n_vehicles
+        self.protocols = [VehicleProtocol(i, config.protocol, name=setup.vehicle_names[i])
+                          for i in range(n)]
+        self.endpoints: list[VehicleEndpoint] = []
+        self._socks: list = []
+        try:
+            for i, proto in enumerate(self.protocols):
+                local = _pick(setup.local_ports, i)
+                remote = _pick(setup.remote_ports, i)
+                if local is None:
+                    local = 0 if config.local_base_port == 0 else config.local_base_port + i
+                if remote is None:
+                    remote = config.remote_base_port + i
+                ep = VehicleEndpoint(proto, (config.bind_host, local),
+                                     (config.remote_host, remote), config.peer_timeout_s)
+                self.endpoints.append(ep)
+            self.control = ControlServer(self.handle_control, port=config.control_port)
+        except OSError:
+            self.close()
+            raise
+        self.mocap: Optional[MocapStreamer] = None
+        self._mocap_sock = None
+        self._mocap_dest = None
+        if config.mocap is not None:
+            self.mocap = MocapStreamer(config.mocap, setup.vehicle_mocap_names,
+                                       setup.load_mocap_name)
+            self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._mocap_sock.setblocking(False)
+            self._mocap_dest = (config.mocap.host, int(config.mocap.port))
+        self._stop = False
+        self._t0 = time.monotonic()
+        self._state: PlantState = self.plant.state()
+        self._applied = [None] * n
+        self.slip = SlipStats()
+        self.dropped_s = 0.0
+        self.nonfinite_states = 0
+        self.mocap_send_errors = 0
+        self._last_slip_warn = -math.inf
+        self._disturbances = list(setup.disturbances)
+        self._mission_t0: Optional[float] = 0.0 if config.disturbance_clock == "plant" else None
+        self._truth_log = None
+        self._next_truth_t = 0.0
+        self._next_status_t = config.status_interval_s
+        self._cpu_ref = (time.process_time(), time.monotonic())  # since start or reset_slip
+        self._cpu_window = self._cpu_ref  # since the last status line
+        self.exit_reason = ""
+        if setup.start == "hovering":
+            for i, proto in enumerate(self.protocols):
+                v = self._state.vehicles[i]  # the model starts at its static hover thrust
+                hover = v.thrust_n / setup.params.vehicles[i].max_thrust_n
+                proto.start_hovering(0.0, v, hover)
+        self._open_truth_log()
+
+    # ----------------------------------------------------------------- public
+    def clock(self) -> float:
+        """Plant time, s: monotonic seconds since start, less any time dropped by slip."""
+        return time.monotonic() - self._t0
+
+    def stop(self) -> None:
+        """Ask `run()` to return (safe from signal handlers and other threads)."""
+        self._stop = True
+
+    @property
+    def addresses(self) -> dict:
+        """Where everything listens and sends (for the ready line and tests)."""
+        return {
+            "vehicles": [{"sysid": p.sysid, "name": p.name, "local": list(e.local_address),
+                          "remote": list(e.remote)} for p, e in zip(self.protocols, self.endpoints)],
+            "control_port": self.control.port,
+            "mocap": None if self._mocap_dest is None else list(self._mocap_dest),
+        }
+
+    def run(self) -> dict:
+        """Serve until stopped. Returns the final status summary."""
+        cfg = self.config
+        tick = cfg.tick_s
+        fds = {ep.fileno(): ep for ep in self.endpoints}
+        control_fd = self.control.fileno()
+        rlist = list(fds) + [control_fd]
+        _tighten_timer_slack()
+        # Everything built so far lives for the whole run: keep it out of the collector's
+        # scans so a full collection cannot stall a tick.
+        gc.collect()
+        gc.freeze()
+        self._t0 = time.monotonic()
+        self._cpu_ref = self._cpu_window = (time.process_time(), self._t0)
+        k = 0  # ticks done
+        next_deadline = self._t0
+        log.info("plant running: %s", self.setup.source)
+        try:
+            while not self._stop:
+                now = time.monotonic()
+                if now >= next_deadline:
+                    late = now - next_deadline
+                    if late > cfg.max_catchup_s:
+                        # Hopelessly behind (machine stalled): drop the lost time, say so.
+                        self._t0 += late
+                        self.dropped_s += late
+                        next_deadline += late
+                        log.warning("real-time slip: %.1f ms behind, dropped (%.3f s in all)",
+                                    1e3 * late, self.dropped_s)
+                    self.slip.add(late)
+                    if late > cfg.slip_warn_s and now - self._last_slip_warn > 5.0:
+                        self._last_slip_warn = now
+                        log.warning("real-time slip: tick %.2f ms late at t=%.3f s",
+                                    1e3 * late, next_deadline - self._t0)
+                    k += 1
+                    self._tick(next_deadline - self._t0)
+                    next_deadline += tick
+                    if cfg.duration_s is not None and next_deadline - self._t0 >= cfg.duration_s:
+                        self.exit_reason = "duration reached"
+                        break
+                    continue  # look at the sockets before sleeping
+                timeout = next_deadline - time.monotonic()
+                try:
+                    ready, _, _ = select.select(rlist, [], [], timeout if timeout > 0 else 0.0)
+                except InterruptedError:
+                    continue
+                if not ready:
+                    continue
+                t = self.clock()
+                for fd in ready:
+                    if fd == control_fd:
+                        self.control.poll()
+                        continue
+                    ep = fds[fd]
+                    ep.receive(t, self._state.vehicles[ep.protocol.index])
+                    self._apply_target(ep.protocol.index)
+        finally:
+            if not self.exit_reason:
+                self.exit_reason = "stopped"
+            summary = self.status()
+            self.close()
+        log.info("plant stopped (%s) after %.1f s: slip p99 %.3f ms, max %.3f ms, cpu %.1f %%",
+                 self.exit_reason, summary["t_s"], summary["slip"]["p99_ms"],
+                 summary["slip"]["max_ms"], 100.0 * summary["cpu_fraction"])
+        return summary
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            ep.close()
+        if getattr(self, "control", None) is not None:
+            self.control.close()
+        if getattr(self, "_mocap_sock", None) is not None:
+            self._mocap_sock.close()
+        if getattr(self, "_truth_log", None) is not None:
+            try:
+                self._truth_log.close()
+            except Exception:  # a full disk must not hide the exit
+                log.exception("closing the truth log failed")
+            self._truth_log = None
+
+    # ----------------------------------------------------------------- the tick
+    def _tick(self, t_s: float) -> None:
+        plant = self.plant
+        steps = int(round(t_s / self._dt)) - int(round(plant.t_s / self._dt))
+        for _ in range(steps):
+            plant.step()
+        state = plant.state()
+        if not _finite_state(state):
+            # The model should never do this; keep the last good state for the edges.
+            self.nonfinite_states += 1
+            if self.nonfinite_states == 1:
+                log.error("model state is not finite at t=%.3f s", t_s)
+        else:
+            self._state = state
+        state = self._state
+        for i, (proto, ep) in enumerate(zip(self.protocols, self.endpoints)):
+            out = proto.update(t_s, state.vehicles[i])
+            if out:
+                ep.send(t_s, out)
+            self._apply_target(i)
+            if proto._new_events:
+                for te, text in proto.drain_events():
+                    self._log_event(te, {"kind": "vehicle", "vehicle": proto.name,
+                                         "sysid": proto.sysid, "text": text})
+        if self._mission_t0 is None and any(p.armed and p.mode[0] == 6 for p in self.protocols):
+            self._mission_t0 = t_s
+            log.info("mission clock starts at plant t=%.3f s (first vehicle armed in OFFBOARD)",
+                     t_s)
+        if self._disturbances and self._mission_t0 is not None:
+            tm = t_s - self._mission_t0
+            while self._disturbances and self._disturbances[0].at_s <= tm:
+                d = self._disturbances.pop(0)
+                plant.apply_impulse(d.body, d.impulse_n_s)
+                self._event(t_s, f"disturbance at mission t={d.at_s:g} s: {d.label}",
+                            kind="disturbance", body=d.body, impulse_n_s=list(d.impulse_n_s),
+                            mission_t_s=d.at_s)
+        if self.mocap is not None:
+            for data in self.mocap.update(t_s, state):
+                try:
+                    self._mocap_sock.sendto(data, self._mocap_dest)
+                except OSError:
+                    self.mocap_send_errors += 1
+        if self._truth_log is not None and t_s >= self._next_truth_t:
+            self._next_truth_t = t_s + 1.0 / self.config.truth_log_rate_hz
+            try:
+                self._truth_log.write("/truth", t_s, self._truth_record(t_s, state))
+            except Exception:
+                log.exception("truth log write failed; logging stops")
+                self._truth_log = None
+        if self.config.status_interval_s > 0 and t_s >= self._next_status_t:
+            self._next_status_t = t_s + self.config.status_interval_s
+            log.info("%s", self.status_line())
+
+    def _apply_target(self, i: int) -> None:
+        target = self.protocols[i].target
+        if target is self._applied[i]:
+            return
+        self._applied[i] = target
+        q, thrust = target
+        self.plant.set_target(i, AttitudeTarget(q_wxyz=tuple(q), thrust=thrust))
+
+    def _event(self, t_s: float, text: str, kind: str = "plant", **fields) -> None:
+        log.info("%s (t=%.3f s)", text, t_s)
+        self._log_event(t_s, {"kind": kind, "text": text, **fields})
+
+    def _log_event(self, t_s: float, payload: dict) -> None:
+        if self._truth_log is not None:
+            try:
+                self._truth_log.write("/event", t_s, {"t_s": t_s, **payload})
+            except Exception:  # noqa: BLE001 - logging must not stop the plant
+                pass
+
+    # ----------------------------------------------------------------- truth and status
+    def truth(self, state: Optional[PlantState] = None) -> dict:
+        """The true state as a JSON-able dict (world ENU, SI)."""
+        s = state or self._state
+        vehicles = []
+        for i, (v, p) in enumerate(zip(s.vehicles, self.protocols)):
+            vehicles.append({
+                "name": p.name, "mocap_body": self.setup.vehicle_mocap_names[i],
+                "sysid": p.sysid, "position_m": list(v.position_m),
+                "velocity_m_s": list(v.velocity_m_s), "q_wxyz": list(v.q_wxyz),
+                "omega_rad_s": list(v.omega_rad_s), "thrust_n": v.thrust_n,
+                "on_ground": v.on_ground, "armed": p.armed,
+                "mode": _mode(p),
+                "target_thrust": p.target[1],
+            })
+        return {
+            "t_s": s.t_s,
+            "vehicles": vehicles,
+            "load": {"mocap_body": self.setup.load_mocap_name,
+                     "position_m": list(s.load_position_m),
+                     "velocity_m_s": list(s.load_velocity_m_s), "on_ground": s.load_on_ground},
+            "cable_tension_n": list(s.cable_tension_n),
+            "cable_taut": list(s.cable_taut),
+            "cable_lengths_m": list(self.setup.params.cable_lengths_m),
+            "wind_m_s": list(s.wind_m_s),
+        }
+
+    def _truth_record(self, t_s: float, s: PlantState) -> dict:
+        """One /truth sample of the log, with the lockstep simulator's keys (load_m,
+        load_v_m_s, load_on_ground, tension_n, vehicles[].p_m/v_m_s/q) so the project's log
+        readers (offboard.logtrace) take it, plus the plant's extras."""
+        m0 = self._mission_t0
+        return {
+            "load_m": s.load_position_m, "load_v_m_s": s.load_velocity_m_s,
+            "load_on_ground": s.load_on_ground, "tension_n": s.cable_tension_n,
+            "cable_taut": s.cable_taut, "wind_m_s": s.wind_m_s,
+            "mission_t_s": None if m0 is None else t_s - m0,
+            "vehicles": [{"p_m": v.position_m, "v_m_s": v.velocity_m_s, "q": v.q_wxyz,
+                          "w_rad_s": v.omega_rad_s, "thrust_n": v.thrust_n,
+                          "on_ground": v.on_ground, "armed": p.armed, "mode": _mode(p)}
+                         for v, p in zip(s.vehicles, self.protocols)],
+        }
+
+    def status(self) -> dict:
+        cpu_now, wall_now = time.process_time(), time.monotonic()
+        cpu_ref, wall_ref = self._cpu_ref
+        return {
+            "t_s": self.clock(),
+            "slip": self.slip.summary(),
+            "dropped_s": self.dropped_s,
+            "cpu_fraction": (cpu_now - cpu_ref) / max(1e-9, wall_now - wall_ref),
+            "vehicles": [dict(p.status(), local=list(e.local_address), remote=list(e.remote),
+                              peers=[f"{a}:{b}" for a, b in e.peers],
+                              send_errors=e.send_errors)
+                         for p, e in zip(self.protocols, self.endpoints)],
+            "mocap": None if self.mocap is None else dict(self.mocap.status(),
+                                                          send_errors=self.mocap_send_errors),
+            "plant": {"rejected_targets": self.plant.rejected_targets,
+                      "clamped_targets": self.plant.clamped_targets,
+                      "nonfinite_states": self.nonfinite_states},
+            "mission_clock_t0_s": self._mission_t0,
+            "pending_disturbances": len(self._disturbances),
+        }
+
+    def status_line(self) -> str:
+        """One line for stderr: slip, CPU, and per vehicle mode and bad-input counters."""
+        w = self.slip.take_window()
+        cpu_now, wall_now = time.process_time(), time.monotonic()
+        c0, w0 = self._cpu_window
+        self._cpu_window = (cpu_now, wall_now)
+        cpu = (cpu_now - c0) / max(1e-9, wall_now - w0)
+        parts = [f"t={self.clock():.1f}s slip p50={w['p50_ms']:.2f} p99={w['p99_ms']:.2f} "
+                 f"max={w['max_ms']:.2f} ms cpu={100 * cpu:.0f}%"]
+        for p in self.protocols:
+            c = p.counters
+            bad = (f"crc={c['bad_crc']} garbage={c['garbage']} trunc={c['truncated']} "
+                   f"unknown={c['unknown_msg']} nan={c['setpoint_nan'] + c['setpoint_bad_q']} "
+                   f"clamped={c['thrust_clamped']} other_target={c['other_target']}")
+            parts.append(f"{p.sysid}:{_mode(p)}{' ARMED' if p.armed else ''}"
+                         f"{' FAILSAFE' if p.failsafe else ''} sp={c['setpoints']} "
+                         f"vision={c['vision_ok']}/{c['vision_rejected']}rej bad[{bad}]")
+        if self.mocap is not None:
+            m = self.mocap
+            parts.append(f"mocap sent={m.sent} dropped={m.dropped}")
+        return " | ".join(parts)
+
+    # ----------------------------------------------------------------- control port
+    def handle_control(self, req: dict) -> dict:
+        cmd = req.get("cmd")
+        t = self.clock()
+        if cmd == "ping":
+            return {"ok": True, "t_s": t, **self.addresses}
+        if cmd == "truth":
+            return {"ok": True, **self.truth()}
+        if cmd == "status":
+            out = {"ok": True, **self.status()}
+            if req.get("reset_slip"):
+                self.slip.reset()
+                self._cpu_ref = (time.process_time(), time.monotonic())
+            return out
+        if cmd == "poke":
+            body = self.setup.body_index(req.get("body", "load"))
+            imp = _vec3(req.get("impulse_n_s"), "impulse_n_s")
+            self.plant.apply_impulse(body, imp)
+            self._event(t, f"poke {req.get('body', 'load')} {imp} N s (control port)",
+                        kind="disturbance", body=body, impulse_n_s=list(imp))
+            return {"ok": True, "t_s": t, "body": body, "impulse_n_s": list(imp)}
+        if cmd == "wind":
+            vel = _vec3(req.get("velocity_m_s"), "velocity_m_s")
+            self.plant.set_wind(vel)
+            self._event(t, f"wind {vel} m/s (control port)")
+            return {"ok": True, "t_s": t, "velocity_m_s": list(vel)}
+        if cmd == "occlude":
+            if self.mocap is None:
+                raise ValueError("no mocap stream")
+            body = str(req.get("body", self.setup.load_mocap_name))
+            if body in self.setup.vehicle_names:
+                body = self.setup.vehicle_mocap_names[self.setup.vehicle_names.index(body)]
+            if body == "load":
+                body = self.setup.load_mocap_name
+            dur = float(req.get("duration_s", math.inf))
+            self.mocap.occlude(body, t, t + dur)
+            self._event(t, f"occlude {body} for {dur:g} s (control port)")
+            return {"ok": True, "t_s": t, "body": body, "until_s": t + dur}
+        if cmd == "stop":
+            self.exit_reason = "stop requested on the control port"
+            self.stop()
+            return {"ok": True, "t_s": t}
+        raise ValueError(f"unknown cmd {cmd!r}: ping, truth, status, poke, wind, occlude, stop")
+
+    # ----------------------------------------------------------------- truth log
+    def _open_truth_log(self) -> None:
+        path = self.config.truth_log_path
+        if not path:
+            return
+        from offboard.flightlog import FlightLog  # mcap import only when asked for
+
+        self._truth_log = FlightLog(path, flush_interval_s=0.5)
+        self._truth_log.write("/plant", 0.0, {
+            "source": self.setup.source,
+            "vehicles": list(self.setup.vehicle_names),
+            "vehicle_mocap_bodies": list(self.setup.vehicle_mocap_names),
+            "load_mocap_body": self.setup.load_mocap_name,
+            "cable_lengths_m": list(self.setup.params.cable_lengths_m),
+            "vehicle_mass_kg": [v.mass_kg for v in self.setup.params.vehicles],
+            "load_mass_kg": self.setup.params.load.mass_kg,
+            "dt_s": self._dt, "truth_rate_hz": self.config.truth_log_rate_hz,
+            "wall_clock_start_unix_s": time.time(),
+        })
+        log.info("true-state log: %s (topic /truth at %g Hz)", path, self.config.truth_log_rate_hz)
+
+
+def _tighten_timer_slack() -> None:
+    """Linux lets a sleeping thread wake up to 50 us late (timer slack) to save power; ask
+    for 1 us instead. Best effort: elsewhere, or refused, the default stays."""
+    try:
+        import ctypes
+        import sys
+
+        if sys.platform.startswith("linux"):
+            ctypes.CDLL(None, use_errno=True).prctl(29, 1000, 0, 0, 0)  # PR_SET_TIMERSLACK
+    except Exception:  # noqa: BLE001 - an optimisation only
+        pass
+
+
+def _pick(seq, i):
+    return seq[i] if i < len(seq) else None
+
+
+def _mode(p: VehicleProtocol) -> str:
+    from sitl_plant.mavlink_protocol import mode_name
+    return mode_name(*p.mode)
+
+
+def _vec3(value: Any, what: str) -> tuple[float, float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise ValueError(f"{what} must be a list of 3 numbers")
+    out = tuple(float(c) for c in value)
+    if not all(math.isfinite(c) for c in out):
+        raise ValueError(f"{what} must be finite")
+    return out
+
+
+def _finite_state(s: PlantState) -> bool:
+    vals = list(s.load_position_m) + list(s.load_velocity_m_s)
+    for v in s.vehicles:
+        vals.extend(v.position_m)
+        vals.extend(v.velocity_m_s)
+        vals.extend(v.q_wxyz)
+        vals.extend(v.omega_rad_s)
+    return all(math.isfinite(c) for c in vals)
+
+
+__all__ = ["PlantServer", "ServerConfig", "SlipStats"]
