@@ -207,6 +207,7 @@ class VehicleLink:
         self._in_mavsdk: set[concurrent.futures.Future] = set()   # blocking calls under way
         self._tasks: list[asyncio.Task] = []
         self._closed = False
+        self.system_id: Optional[int] = None     # MAVLink system id, once connected
 
         self._connected = False
         self._armed: Optional[bool] = None
@@ -264,11 +265,11 @@ class VehicleLink:
                 raise LinkTimeout(f"{self._who}: no autopilot heartbeat within {timeout_s} s")
             self._attach(system)
             self._connected = bool(await system.is_connected())
+            self.system_id = int(await system.get_system_id())
         except BaseException:
             await self.close()
             raise
-        self._log.info("%s: connected (system id %d)", self._who,
-                       await system.get_system_id())
+        self._log.info("%s: connected (system id %d)", self._who, self.system_id)
 
     def _attach(self, system) -> None:
         self._system = system
@@ -444,12 +445,16 @@ class VehicleLink:
 
     # ------------------------------------------------------------------ parameters
 
+    def _track(self, cf: concurrent.futures.Future) -> concurrent.futures.Future:
+        """Remember a blocking call under way in MAVSDK until it returns (close() waits)."""
+        self._in_mavsdk.add(cf)
+        cf.add_done_callback(self._in_mavsdk.discard)
+        return cf
+
     async def _blocking(self, what: str, fn: Callable, timeout_s: float):
         """Run a blocking MAVSDK call on this link's param executor, with a timeout."""
         executor = self._require(self._param_executor)
-        cf = executor.submit(fn)
-        self._in_mavsdk.add(cf)
-        cf.add_done_callback(self._in_mavsdk.discard)
+        cf = self._track(executor.submit(fn))
         try:
             return await asyncio.wait_for(asyncio.wrap_future(cf), timeout_s)
         except TimeoutError as e:
@@ -495,8 +500,8 @@ class VehicleLink:
             if self._setpoint_executor is None:
                 offboard.set_attitude(attitude)
             else:
-                await asyncio.get_running_loop().run_in_executor(
-                    self._setpoint_executor, offboard.set_attitude, attitude)
+                await asyncio.wrap_future(self._track(
+                    self._setpoint_executor.submit(offboard.set_attitude, attitude)))
         except OffboardError as e:
             raise CommandFailed(f"{self._who}: set_attitude failed: {e.result.name}",
                                 e.result) from e

@@ -307,6 +307,7 @@ async def test_non_finite_setpoints_and_poses_are_rejected(vehicles, links):
 async def test_vision_pose_reaches_the_right_vehicle_only(vehicles, links):
     v1, v2 = vehicles(sysid=1), vehicles(sysid=2)
     l1, l2 = await asyncio.gather(connected(links, v1, "q1"), connected(links, v2, "q2"))
+    assert (l1.system_id, l2.system_id) == (1, 2)
     p1, p2 = (1.0, 2.0, 3.0), (-4.0, 5.0, 0.5)
     q1 = quat_normalize((0.9, 0.1, -0.2, 0.3))
     q2 = quat_normalize((0.5, 0.5, 0.5, 0.5))
