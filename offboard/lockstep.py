@@ -138,6 +138,10 @@ class LockstepSim:
             bodies.append((names[i], tuple(np.add(v.position_m, noise[i])),
                            quat_wxyz_to_euler_xyz(v.q_wxyz)))
         bodies.append((names[-1], tuple(np.add(s.load_position_m, noise[-1])), (0.0, 0.0, 0.0)))
+        # Vicon sends an all-zero pose for "not seen": a true pose of exactly zero (a load at
+        # the origin with noise off) is moved by 1 um so it is not taken for that
+        bodies = [(name, p, e) if any(p) or any(e) else (name, (1e-6, 0.0, 0.0), e)
+                  for name, p, e in bodies]
         self._pending.append((t_s + self.config.mocap_latency_s,
                               encode_frame(self._frame_no, bodies)))
 
@@ -176,8 +180,13 @@ class LockstepSim:
         slack_since: list[Optional[float]] = [None] * n
         grounded_since: list[Optional[float]] = [None] * n
         failed = set()
+        pokes = sorted(cfg.disturbances, key=lambda d: d.t_s)
         while step < total_steps:
             t = step * dt
+            while pokes and pokes[0].t_s <= t + 0.5 * dt:
+                d = pokes.pop(0)
+                self._note({"t_s": t, "kind": "disturbance", "text": f"poke {d.body}",
+                            "body": d.body, "impulse_n_s": list(d.impulse_n_s)})
             if step % steps_per_mocap == 0 and step > 0:
                 self._sample_mocap(t)
             self._deliver_mocap(t)
@@ -185,9 +194,10 @@ class LockstepSim:
                 while self._switches and self._switches[0][0] <= t + 1e-9:
                     _, on = self._switches.pop(0)
                     self.runner.set_swing_control(on, t, source="operator")
-                tick = self.runner.update(t, self._estimate(t))
+                estimate = self._estimate(t)
+                tick = self.runner.update(t, estimate)
                 self._apply(tick)
-                self._log_tick(tick)
+                self._log_tick(tick, estimate)
                 if tick.finished:
                     break
                 if self.progress is not None:
@@ -231,7 +241,7 @@ class LockstepSim:
             q = frames.mavsdk_attitude_to_quat_enu_flu(roll_deg, pitch_deg, yaw_deg)
             self.plant.set_target(i, AttitudeTarget(q, thrust))
 
-    def _log_tick(self, tick: Tick) -> None:
+    def _log_tick(self, tick: Tick, estimate: SystemEstimate) -> None:
         if self.log is None:
             return
         for ev in tick.events:
@@ -239,15 +249,10 @@ class LockstepSim:
         if tick.finished:
             return
         s = self.plant.state()
-        self.log.write("/tick", tick.t_s, {
-            "task": tick.task_name, "kind": tick.task_kind, "segment": tick.segment,
-            "swing_on": tick.swing_on, "load_ref_m": tick.load_ref_m,
-            "vehicles": [{"setpoint": [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust],
-                          "ref_m": r.position_m, "rho_ref_m": r.rho_m}
-                         for sp, r in zip(tick.setpoints, tick.vehicle_refs)]})
+        self.log.write("/tick", tick.t_s, tick_payload(tick, estimate))
         self.log.write("/truth", tick.t_s, {
             "load_m": s.load_position_m, "load_v_m_s": s.load_velocity_m_s,
-            "tension_n": s.cable_tension_n,
+            "load_on_ground": s.load_on_ground, "tension_n": s.cable_tension_n,
             "vehicles": [{"p_m": v.position_m, "v_m_s": v.velocity_m_s, "q": v.q_wxyz}
                          for v in s.vehicles]})
 
@@ -301,12 +306,27 @@ class LockstepSim:
         if key in failed:
             return
         failed.add(key)
-        msg = f"t={t_s:.2f}s: {text}"
-        self.failures.append(msg)
-        ev = {"t_s": t_s, "kind": "failure", "text": text}
-        self.events.append(ev)
+        self.failures.append(f"t={t_s:.2f}s: {text}")
+        self._note({"t_s": t_s, "kind": "failure", "text": text})
+
+    def _note(self, event: dict) -> None:
+        self.events.append(event)
         if self.log is not None:
-            self.log.write("/event", t_s, ev)
+            self.log.write("/event", event["t_s"], event)
+
+
+def tick_payload(tick: Tick, estimate: SystemEstimate) -> dict:
+    """The /tick log message: what the runner was told and what it commanded (sim and fly)."""
+    return {
+        "task": tick.task_name, "kind": tick.task_kind, "segment": tick.segment,
+        "task_index": tick.task_index, "progress": tick.task_progress,
+        "swing_on": tick.swing_on, "swing_requested": tick.swing_requested,
+        "load_on_floor": tick.load_on_floor, "load_ref_m": tick.load_ref_m,
+        "load_est_m": estimate.load.position_m, "load_stale": estimate.load.stale,
+        "vehicles": [{"setpoint": [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust],
+                      "ref_m": r.position_m, "rho_ref_m": r.rho_m, "est_m": e.position_m,
+                      "est_v_m_s": e.velocity_m_s}
+                     for sp, r, e in zip(tick.setpoints, tick.vehicle_refs, estimate.vehicles)]}
 
 
 def print_progress(stream=sys.stderr) -> Callable[[float, str], None]:

@@ -400,6 +400,12 @@ class Control(_Model):
         "The runner's watchdog fires when no setpoint went out for 1/rate_hz + this: MAVSDK "
         "resends the last setpoint from its own thread, so PX4's offboard-loss failsafe "
         "(COM_OF_LOSS_T, 1 s) never fires by itself. Keep it below COM_OF_LOSS_T."))
+    feedforward_lead_s: Number = Field(0.1, ge=0, le=0.3, **_doc(
+        "How far ahead along the reference the acceleration feed-forward is taken. The "
+        "attitude loop, motor lag, mocap and the control period make the vehicle produce an "
+        "acceleration about 0.1 s after it is asked; on a 1 m circle at 1.25 rad/s this lead "
+        "takes the load's RMS error from 9 cm to 3 cm in simulation. 0 disables it.",
+        unit="s", range_="0..0.3"))
     geofence: Geofence = Field(default_factory=Geofence, **_doc(
         "Box every vehicle and the load must stay in; every task's positions are checked "
         "against it (vehicles at their formation offsets).", type_="mapping"))

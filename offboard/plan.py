@@ -53,7 +53,8 @@ def flight_plan(mission) -> FlightPlan:
         switches = tuple((float(s.at_s), bool(s.swing_control)) for s in t.switches)
         tasks.append(TaskSpec(t.kind, _task_name(t, i), bool(t.swing_control), switches, params))
     return FlightPlan(tuple(vehicles), load.mass_kg, formation, pid, swing, tuple(tasks),
-                      rate_hz=mission.control.rate_hz)
+                      rate_hz=mission.control.rate_hz,
+                      feedforward_lead_s=mission.control.feedforward_lead_s)
 
 
 def plant_params(mission) -> PlantParams:

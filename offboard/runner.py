@@ -17,7 +17,7 @@ seen by mocap. Every change is reported as an event.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Optional, Sequence
 
 import numpy as np
@@ -61,6 +61,9 @@ class FlightPlan:
     swing_gains: SwingPdGains
     tasks: tuple[TaskSpec, ...]
     rate_hz: float = 50.0
+    # s, 0..0.3: how far ahead the acceleration feed-forward is taken, to make up for the
+    # delay between asking an acceleration and the vehicle producing it
+    feedforward_lead_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -179,6 +182,15 @@ class MissionRunner:
         local = t_s - task.t_start_s
         traj_t = min(local, task.trajectory.duration_s)
         refs = vehicle_references(self.plan.formation, task.trajectory, traj_t, task.axis_mode)
+        lead = self.plan.feedforward_lead_s
+        if lead > 0.0:
+            # the acceleration asked now is produced about `lead` later (attitude loop, motor
+            # lag, mocap and the control period): feed forward the acceleration of then
+            ahead = vehicle_references(self.plan.formation, task.trajectory,
+                                       min(traj_t + lead, task.trajectory.duration_s),
+                                       task.axis_mode)
+            refs = [replace(r, acceleration_m_s2=a.acceleration_m_s2)
+                    for r, a in zip(refs, ahead)]
         load_ref = task.trajectory.update(traj_t).position_m
         on_floor = bool(task.trajectory.load_on_floor(traj_t))
         requested = self._requested_swing(task, local, t_s)

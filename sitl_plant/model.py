@@ -73,9 +73,13 @@ class LoadParams:
     """The paper's 22 g point-mass load.
 
     mass_kg: kg (paper 0.022). Range 0.001-5.
-    drag_quadratic_n_s2_m2: F = -k |v_air| v_air. Default chosen so a free 15 deg swing under a
-        vehicle held in place decays below 1 deg in about 12 s (paper: more than 8 s).
-    drag_linear_n_s_m: F = -c v_air, N s/m (models string and bearing losses). Range 0-0.1.
+    drag_quadratic_n_s2_m2: F = -k |v_air| v_air, N s^2/m^2. Range 0-0.1. With
+        drag_linear_n_s_m, chosen so a free 15 deg swing under vehicles hovering on their
+        position hold (eq. 13, shipped gains, swing control off) dies below 1 deg in 8-20 s
+        for one vehicle and 10-20 s for two (paper: more than 8 s; 10-15 s). Under a vehicle
+        held in place, drag alone is slower: the hovering vehicle's own motion matters.
+        0.006 is Cd A = 0.01 m^2, a small bag rather than a ball.
+    drag_linear_n_s_m: F = -c v_air, N s/m (string and attachment losses). Range 0-0.1.
     cable_axial_frequency_hz: sets cable stiffness k = m_L (2 pi f)^2, Hz. Range 20-100.
     cable_damping_ratio: axial damping ratio of the cable spring. Range 0-1.
     ground_friction_time_s: time constant with which friction stops the load sliding on the
@@ -83,8 +87,8 @@ class LoadParams:
     """
 
     mass_kg: float = 0.022
-    drag_quadratic_n_s2_m2: float = 0.02
-    drag_linear_n_s_m: float = 0.006
+    drag_quadratic_n_s2_m2: float = 0.006
+    drag_linear_n_s_m: float = 0.003
     cable_axial_frequency_hz: float = 50.0
     cable_damping_ratio: float = 0.5
     ground_friction_time_s: float = 0.05

@@ -182,26 +182,74 @@ def test_out_of_range_thrust_clamped(thrust, clamped):
     assert plant._veh[0].thrust_n <= plant.params.vehicles[0].max_thrust_n
 
 
+def _hover_with_position_hold(params, swing_deg_start, seconds):
+    """Vehicles hovering under the project's eq. 13 position hold (swing control off), fed
+    the true state at 50 Hz: the paper's free-swing experiment. Yields (t, swing_deg)."""
+    import numpy as np
+
+    from offboard import frames
+    from offboard.control import (LoadController, PositionPidGains, SwingPdGains, ThrustModel,
+                                  VehicleEstimate, VehicleLimits, VehicleReference)
+
+    n = len(params.vehicles)
+    plant = Plant.hovering(params, load_position_m=(0, 0, 1.0), swing_deg=swing_deg_start)
+    rest = Plant.hovering(params, load_position_m=(0, 0, 1.0)).state()
+    refs = [np.array(v.position_m) for v in rest.vehicles]
+    rho_refs = [np.array(rest.load_position_m) - r for r in refs]
+    from offboard.mission_schema import Gains
+
+    g = Gains()  # the shipped mission defaults
+    pid = PositionPidGains(kp=g.kp, ki=g.ki, kd=g.kd, integral_limit_m_s2=g.integral_limit_m_s2)
+    share = params.load.mass_kg / n
+    ctrls = [LoadController(pid, SwingPdGains(), VehicleLimits(),
+                            ThrustModel(v.mass_kg, share, v.hover_thrust))
+             for v in params.vehicles]
+    for _ in range(int(seconds * 50)):
+        s = plant.state()
+        load = np.array(s.load_position_m)
+        swing = 0.0
+        for i, (ctrl, v) in enumerate(zip(ctrls, s.vehicles)):
+            p, vel = np.array(v.position_m), np.array(v.velocity_m_s)
+            rho = load - p
+            cos = rho @ rho_refs[i] / (np.linalg.norm(rho) * np.linalg.norm(rho_refs[i]))
+            swing = max(swing, math.degrees(math.acos(min(1.0, cos))))
+            est = VehicleEstimate(p, vel, rho, np.array(s.load_velocity_m_s) - vel)
+            sp = ctrl.update(0.02, est, VehicleReference(refs[i], rho_m=rho_refs[i]), False)
+            q = frames.mavsdk_attitude_to_quat_enu_flu(*frames.to_mavsdk_attitude(sp)[:3])
+            plant.set_target(i, AttitudeTarget(q, sp.thrust))
+        yield s.t_s, swing
+        plant.advance(0.02)
+
+
 @pytest.mark.parametrize("n_vehicles, low_s, high_s", [(1, 8.0, 20.0), (2, 10.0, 20.0)])
-def test_free_swing_decay_matches_paper(n_vehicles, low_s, high_s):
-    """Load drag calibration: 15 deg free swing under held vehicles dies below 1 deg in 8-20 s."""
+def test_free_swing_under_hovering_vehicles_matches_paper(n_vehicles, low_s, high_s):
+    """Load drag calibration: a 15 deg free swing under vehicles hovering on their position
+    hold dies below 1 deg in 8-20 s (paper: more than 8 s for one, 10-15 s for two)."""
     params = PlantParams.paper(n_vehicles)
-    rest_plant = Plant.hovering(params, load_position_m=(0, 0, 1.0))
-    rest = rest_plant.state().load_position_m
-    plant = Plant.hovering(params, load_position_m=(0, 0, 1.0), swing_deg=15.0)
-    anchor = plant.state().vehicles[0].position_m
-    if n_vehicles == 2:
-        a, b = (v.position_m for v in plant.state().vehicles)
-        anchor = tuple((x + y) / 2 for x, y in zip(a, b))
-    for i in range(n_vehicles):
-        plant.pin_vehicle(i)
-    assert swing_deg(plant, anchor, rest) == pytest.approx(15.0, abs=0.5)
-    last_above = 0.0
-    for _ in range(int(25.0 / 0.01)):
-        plant.advance(0.01)
-        if swing_deg(plant, anchor, rest) > 1.0:
-            last_above = plant.t_s
+    last_above, first = 0.0, None
+    for t, swing in _hover_with_position_hold(params, 15.0, 30.0):
+        first = swing if first is None else first
+        if swing > 1.0:
+            last_above = t
+    assert 12.0 < first < 16.0
     assert low_s <= last_above <= high_s
+
+
+def test_air_drag_dissipates_what_the_drag_law_says():
+    """Under a vehicle held in place the swing loses exactly the work of the load's drag
+    (k |v|^3 + c v^2 integrated), within 2 %."""
+    params = PlantParams.paper(1)
+    plant = Plant.hovering(params, load_position_m=(0, 0, 1.0), swing_deg=15.0)
+    plant.pin_vehicle(0)
+    k, c = params.load.drag_quadratic_n_s2_m2, params.load.drag_linear_n_s_m
+    e0 = plant.energy_j()
+    work = 0.0
+    for _ in range(int(5.0 / params.dt_s)):
+        plant.step()
+        speed = math.hypot(*plant.state().load_velocity_m_s)
+        work += (k * speed ** 3 + c * speed ** 2) * params.dt_s
+    assert work > 0.0
+    assert e0 - plant.energy_j() == pytest.approx(work, rel=0.02)
 
 
 def test_rest_on_ground_without_penetration_and_lift_off_when_taut():

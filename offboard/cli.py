@@ -1,0 +1,167 @@
+"""`offboard`: fly, simulate and analyse cable-suspended load missions.
+
+Exit codes: 0 mission flown and passed, 1 mission failed (crash, swing over the limit, slack
+cable, geofence, did not finish), 2 bad input (mission file, arguments).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _load_mission_or_exit(path: str):
+    from .mission import MissionError, load_mission
+
+    try:
+        return load_mission(path)
+    except MissionError as exc:
+        print(exc, file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+    except OSError as exc:
+        print(f"{path}: {exc.strerror}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+def cmd_sim(args) -> int:
+    from .flightlog import FlightLog
+    from .lockstep import LockstepSim, print_progress
+    from .plan import flight_plan, plant_params, sim_config
+    from .plots import write_figures
+    from .report import build_report, summary_table
+
+    mission = _load_mission_or_exit(args.mission)
+    plan = flight_plan(mission)
+    config = sim_config(mission, seed=args.seed)
+    log = FlightLog(args.log) if args.log else None
+    try:
+        if log is not None:
+            log.write("/mission", 0.0, {"name": mission.name, "file": args.mission,
+                                        "vehicles": list(mission.vehicle_names),
+                                        "mode": "sim", "text": open(args.mission).read()})
+        sim = LockstepSim(plan, plant_params(mission), config, log=log,
+                          progress=None if args.quiet else print_progress())
+        result = sim.run()
+    finally:
+        if log is not None:
+            log.close()
+    report = build_report(mission.name, mission.vehicle_names, result.trace, result.events,
+                          result.disturbances, result.failures, result.sim_time_s,
+                          result.wall_time_s)
+    if args.report:
+        with open(args.report, "w") as f:
+            json.dump(report, f, indent=2)
+    if args.plot:
+        for path in write_figures(result.trace, mission.name, args.plot, mission.vehicle_names):
+            print(f"wrote {path}", file=sys.stderr)
+    print(summary_table(report))
+    return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def cmd_report(args) -> int:
+    from .logtrace import load_log
+    from .report import build_report, summary_table
+
+    contents = load_log(args.log)
+    names = contents.mission.get("vehicles") or [f"q{i + 1}" for i in
+                                                  range(contents.trace.vehicle_m.shape[0])]
+    failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
+                if e.get("kind") == "failure"]
+    report = build_report(contents.mission.get("name", "?"), names, contents.trace,
+                          contents.events, contents.disturbances, failures,
+                          contents.t_end_s, 0.0)
+    report["source"] = contents.source
+    text = json.dumps(report, indent=2)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text)
+    else:
+        print(text)
+    print(summary_table(report), file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_plot(args) -> int:
+    from .logtrace import load_log
+    from .plots import write_figures
+
+    contents = load_log(args.log)
+    name = contents.mission.get("name", "flight")
+    for path in write_figures(contents.trace, name, args.out, contents.mission.get("vehicles")):
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
+def cmd_check(args) -> int:
+    from .mission import MissionError, load_mission
+
+    bad = 0
+    for path in args.missions:
+        try:
+            m = load_mission(path)
+            dur = m.duration_s
+            print(f"{path}: ok ({len(m.vehicles)} vehicle(s), {len(m.tasks)} tasks"
+                  + (f", {dur:.0f} s)" if dur is not None else ")"))
+        except MissionError as exc:
+            bad += 1
+            print(exc, file=sys.stderr)
+    return EXIT_BAD_INPUT if bad else EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="offboard",
+        description="Fly, simulate and analyse missions of quadrotors carrying a "
+                    "cable-suspended load (paper: Cooperative Load Control and Transportation).",
+        epilog="Exit codes: 0 ok, 1 mission failed, 2 bad input.")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sim = sub.add_parser("sim", help="fly a mission in the in-process lockstep simulator",
+                         description="Run MISSION in lockstep: the flight controller at the "
+                         "mission's control rate against the plant model at 1 ms, simulated "
+                         "Vicon mocap with the mission's noise, latency and dropouts, and its "
+                         "disturbances. Prints a summary table; exits 1 if the mission failed.")
+    sim.add_argument("mission", help="mission YAML file")
+    sim.add_argument("--report", metavar="FILE", help="write the JSON report here")
+    sim.add_argument("--log", metavar="FILE", help="write an MCAP flight log here")
+    sim.add_argument("--plot", metavar="DIR", help="write paper-style PNG figures here")
+    sim.add_argument("--seed", type=int, help="override the mission's sim.seed")
+    sim.add_argument("--quiet", action="store_true", help="no progress display")
+    sim.set_defaults(func=cmd_sim)
+
+    rep = sub.add_parser("report", help="the report JSON of a flight log",
+                         description="Rebuild the mission report (same JSON as `offboard sim "
+                         "--report`) from an MCAP flight log.")
+    rep.add_argument("log", help="MCAP flight log")
+    rep.add_argument("--out", metavar="FILE", help="write the JSON here (default: stdout)")
+    rep.set_defaults(func=cmd_report)
+
+    plot = sub.add_parser("plot", help="paper-style figures of a flight log",
+                          description="Draw the load and vehicle positions over time, the "
+                          "swing angle and the path seen from above as PNG files.")
+    plot.add_argument("log", help="MCAP flight log")
+    plot.add_argument("--out", metavar="DIR", default=".", help="output folder (default .)")
+    plot.set_defaults(func=cmd_plot)
+
+    check = sub.add_parser("check", help="validate mission files",
+                           description="Validate mission files; errors name file:line:column, "
+                           "the field and what was expected.")
+    check.add_argument("missions", nargs="+", help="mission YAML files")
+    check.set_defaults(func=cmd_check)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,73 @@
+"""Rebuild a metrics Trace, the events and the disturbances from a flight log (MCAP).
+
+Works on logs of `offboard sim` (true state on /truth) and `offboard fly` (estimates on /tick,
+or the plant's truth when it was logged alongside). Tolerates a log cut short by a crash.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .flightlog import read_log
+from .lockstep import Disturbance
+from .metrics import TraceRecorder, Trace
+
+
+@dataclass
+class LogContents:
+    mission: dict
+    trace: Trace
+    events: list[dict]
+    disturbances: list[Disturbance]
+    source: str  # "truth" or "estimate"
+    t_end_s: float
+
+
+def load_log(path: str) -> LogContents:
+    mission: dict = {}
+    ticks: dict[float, dict] = {}
+    truth: dict[float, dict] = {}
+    events: list[dict] = []
+    for topic, t_s, msg in read_log(path):
+        if topic == "/mission":
+            mission = msg
+        elif topic == "/tick":
+            ticks[round(t_s, 4)] = msg
+        elif topic == "/truth":
+            truth[round(t_s, 4)] = msg
+        elif topic == "/event":
+            events.append(msg)
+    n = len(mission.get("vehicles", [])) or (len(next(iter(ticks.values()))["vehicles"])
+                                              if ticks else 1)
+    rec = TraceRecorder(n)
+    use_truth = bool(truth)
+    t_end = 0.0
+    for t in sorted(ticks):
+        tick = ticks[t]
+        if "vehicles" not in tick or not tick["vehicles"]:
+            continue
+        src = truth.get(t) if use_truth else None
+        if use_truth and src is None:
+            continue
+        if src is not None:
+            load = np.asarray(src["load_m"], float)
+            veh = np.array([v["p_m"] for v in src["vehicles"]], float)
+            tension = np.asarray(src["tension_n"], float)
+        else:
+            load = np.asarray(tick.get("load_est_m") or [np.nan] * 3, float)
+            veh = np.array([v.get("est_m") or [np.nan] * 3 for v in tick["vehicles"]], float)
+            tension = np.full(n, np.nan)
+        rho_ref = np.array([v["rho_ref_m"] for v in tick["vehicles"]], float)
+        vref = np.array([v["ref_m"] for v in tick["vehicles"]], float)
+        on_floor = bool(tick.get("load_on_floor", False)) or bool(
+            src.get("load_on_ground", False) if src else False)
+        rec.add(t, load, np.asarray(tick["load_ref_m"], float), load - veh, rho_ref, tension,
+                veh, vref, int(tick.get("segment", 0)), bool(tick.get("swing_on")), on_floor)
+        t_end = t
+    disturbances = [Disturbance(e["t_s"], e.get("body", "load"), tuple(e.get("impulse_n_s",
+                                                                            (0, 0, 0))))
+                    for e in events if e.get("kind") == "disturbance"]
+    return LogContents(mission, rec.trace(), events, disturbances,
+                       "truth" if use_truth else "estimate", t_end)
