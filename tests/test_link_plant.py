@@ -1,0 +1,237 @@
+"""VehicleLink end to end against the sitl-plant (a subprocess, `python -m sitl_plant.cli`).
+
+The plant runs in its own process (its real-time loop must not share our GIL), binds its
+vehicle sockets to any free port on 127.0.0.1 and sends vehicle i's telemetry to
+127.0.0.1:P+i, where the link listens (udpin://127.0.0.1:P+i); its control port (any free
+port, read from --ready-file) gives the true state and the per-vehicle counters.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytest.importorskip("sitl_plant.server")
+pytest.importorskip("sitl_plant.cli")
+from sitl_plant.control_port import request  # noqa: E402
+
+from offboard.control import AttitudeSetpoint  # noqa: E402
+from offboard.frames import ned_to_enu  # noqa: E402
+from offboard.link import LinkTimeout, VehicleLink  # noqa: E402
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _free_consecutive_udp_ports(n: int) -> int:
+    """A base port P with P..P+n-1 free on 127.0.0.1 a moment ago."""
+    for _ in range(50):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            base = s.getsockname()[1]
+        if base + n > 65535:
+            continue
+        socks = []
+        try:
+            for i in range(n):
+                k = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(k)
+                k.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for k in socks:
+                k.close()
+    raise RuntimeError("no free consecutive UDP ports")
+
+
+class Plant:
+    """A running sitl-plant subprocess: `urls`, `status()`, `truth()`."""
+
+    def __init__(self, tmp_path, n_vehicles: int):
+        self.base = _free_consecutive_udp_ports(n_vehicles)
+        ready = tmp_path / "plant-ready.json"
+        self.log_path = tmp_path / "plant.log"
+        cmd = [sys.executable, "-m", "sitl_plant.cli", "run", "--vehicles", str(n_vehicles),
+               "--local-base-port", "0", "--remote-host", "127.0.0.1",
+               "--remote-base-port", str(self.base), "--control-port", "0", "--no-mocap",
+               "--status-interval", "0", "--ready-file", str(ready), "--duration", "120"]
+        self._log = open(self.log_path, "w")
+        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=self._log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 15.0
+        while not (ready.exists() and ready.stat().st_size > 0):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError(f"sitl-plant did not start:\n{self.log_path.read_text()}")
+            time.sleep(0.05)
+        self.addresses = json.loads(ready.read_text())
+        self.control_port = self.addresses["control_port"]
+        self.urls = [f"udpin://127.0.0.1:{self.base + i}" for i in range(n_vehicles)]
+
+    def _ask(self, cmd: str) -> dict:
+        reply = request({"cmd": cmd}, port=self.control_port, timeout_s=2.0, retries=2)
+        assert reply.get("ok"), reply
+        return reply
+
+    def status(self) -> dict:
+        return self._ask("status")
+
+    def truth(self) -> dict:
+        return self._ask("truth")
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        self._log.close()
+
+
+@pytest.fixture
+def plant_factory(tmp_path):
+    started: list[Plant] = []
+
+    def make(n_vehicles: int = 1) -> Plant:
+        p = Plant(tmp_path, n_vehicles)
+        started.append(p)
+        return p
+
+    yield make
+    for p in started:
+        p.stop()
+
+
+@pytest.fixture
+async def links():
+    made: list[VehicleLink] = []
+
+    async def make(name: str, url: str) -> VehicleLink:
+        link = VehicleLink(name, url, logging.getLogger(f"test.plant.{name}"))
+        made.append(link)
+        await link.connect(timeout_s=10.0)
+        return link
+
+    yield make
+    for link in made:
+        await link.close()
+
+
+async def wait_for(predicate, timeout_s: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not met in time")
+        await asyncio.sleep(0.02)
+
+
+async def stream(link: VehicleLink, sp: AttitudeSetpoint, duration_s: float) -> int:
+    loop = asyncio.get_running_loop()
+    start, n = loop.time(), 0
+    while loop.time() - start < duration_s:
+        await link.send_attitude(sp)
+        n += 1
+        await asyncio.sleep(max(0.0, start + n * 0.02 - loop.time()))
+    return n
+
+
+async def test_fly_offboard_on_the_plant(plant_factory, links):
+    plant = plant_factory(1)
+    link = await links("quad1", plant.urls[0])
+    await wait_for(lambda: link.snapshot().position_ned_m is not None
+                   and link.snapshot().landed_state != "UNKNOWN")
+    s = link.snapshot()
+    truth = plant.truth()["vehicles"][0]
+    assert s.connected and s.armed is False and s.landed_state == "ON_GROUND"
+    assert s.position_enu_m == pytest.approx(truth["position_m"], abs=0.05)
+    hover = await link.get_param_float("MPC_THR_HOVER")
+    assert hover == pytest.approx(0.5)
+
+    await link.arm()
+    await wait_for(lambda: link.snapshot().armed)
+    climb = AttitudeSetpoint(0.0, 0.0, math.pi / 2, min(1.0, hover * 1.15))
+    await stream(link, climb, 0.5)                       # pre-stream
+    await link.start_offboard()
+    await wait_for(lambda: link.snapshot().is_offboard)
+    before = plant.status()["vehicles"][0]["counters"]["setpoints"]
+    n = await stream(link, climb, 2.0)
+    after = plant.status()["vehicles"][0]["counters"]["setpoints"]
+    assert n >= 95 and after - before >= n - 3
+    truth = plant.truth()["vehicles"][0]
+    assert truth["mode"] == "OFFBOARD" and truth["armed"]
+    assert truth["position_m"][2] > 0.1                  # the setpoints flew it: it climbed
+    assert truth["target_thrust"] == pytest.approx(climb.thrust, abs=1e-4)
+    await asyncio.sleep(0.3)
+    s = link.snapshot()
+    assert s.in_air and s.position_enu_m[2] > 0.1
+    assert ned_to_enu(s.position_ned_m) == s.position_enu_m
+
+    await link.stop_offboard()
+    await wait_for(lambda: link.snapshot().flight_mode == "HOLD")
+    await link.land()
+    await wait_for(lambda: link.snapshot().landed_state == "ON_GROUND", timeout_s=20.0)
+    if link.snapshot().armed:                 # the plant may auto-disarm after landing
+        await link.disarm()
+    await wait_for(lambda: link.snapshot().armed is False, timeout_s=5.0)
+
+
+async def test_vision_pose_reaches_the_right_vehicle_only(plant_factory, links):
+    plant = plant_factory(2)
+    l1, l2 = await asyncio.gather(links("quad1", plant.urls[0]), links("quad2", plant.urls[1]))
+    assert (l1.system_id, l2.system_id) == (1, 2)
+    truth = plant.truth()["vehicles"]
+    p1, q1 = truth[0]["position_m"], truth[0]["q_wxyz"]
+    p2, q2 = truth[1]["position_m"], truth[1]["q_wxyz"]
+    assert math.dist(p1, p2) > 0.3            # tell them apart by position
+    n1, n2 = 50, 30
+    for k in range(max(n1, n2)):
+        t_us = int(time.monotonic() * 1e6)
+        if k < n1:
+            await l1.send_vision_pose(t_us, p1, q1)
+        if k < n2:
+            await l2.send_vision_pose(t_us, p2, q2)
+        await asyncio.sleep(0.02)
+    await asyncio.sleep(0.2)
+    status = plant.status()["vehicles"]
+    for v, n in zip(status, (n1, n2)):
+        vis = v["vision"]
+        assert vis["accepted"] == n, vis
+        assert vis["rejected"] == {}, vis
+        assert vis["max_error_m"] < 0.01, vis   # ENU->NED right, and never the other's pose
+        assert list(vis["sources"].values()) == [n]
+
+
+async def test_setpoints_reach_the_plant_while_a_param_read_hangs(plant_factory, links):
+    """The plant ignores an unknown parameter name (as PX4 does): MAVSDK retries for ~3 s.
+    Meanwhile the plant's own view of setpoint age (sampled every 50 ms) stays small."""
+    plant = plant_factory(1)
+    link = await links("quad1", plant.urls[0])
+    sp = AttitudeSetpoint(0.0, 0.0, 0.0, 0.0)            # disarmed: only recorded
+    streaming = asyncio.ensure_future(stream(link, sp, 4.0))
+    await asyncio.sleep(0.3)
+    slow = asyncio.ensure_future(link.get_param_float("NO_SUCH_PARAM"))
+    ages, unknown = [], 0
+    while not slow.done():
+        v = (await asyncio.to_thread(plant.status))["vehicles"][0]
+        ages.append(v["setpoint_age_s"])
+        unknown = v["counters"]["param_unknown"]
+        await asyncio.sleep(0.05)
+    with pytest.raises(LinkTimeout) as info:
+        slow.result()
+    assert "NO_SUCH_PARAM" in str(info.value)
+    await streaming
+    assert unknown >= 1 and len(ages) >= 30            # ~3 s of samples while it hung
+    assert max(ages) < 0.1, ages
