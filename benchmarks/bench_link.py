@@ -1,8 +1,9 @@
 """VehicleLink setpoint latency: send_attitude call time and call-to-receive at the vehicle.
 
-The vehicle is the pymavlink stand-in of the tests (tests/test_link_standin.py), run in a child
-process so it does not share the GIL with the link; receive times are ``time.monotonic()`` in
-the child, which on Linux is the same clock as in this process. Each setpoint carries a unique
+The vehicle runs in a child process so it does not share the GIL with the link: the pymavlink
+stand-in of the tests (tests/test_link_standin.py), and/or the sitl-plant server (receive time
+taken where its protocol handles the message, i.e. after its select loop). Receive times are
+``time.monotonic()`` in the child, on Linux the same clock as in this process. Each setpoint carries a unique
 thrust value, so every call is matched to its first arrival (MAVSDK's 20 Hz resends repeat it).
 
 Cases (50 Hz on an absolute schedule, the application's rate):
@@ -15,7 +16,7 @@ Cases (50 Hz on an absolute schedule, the application's rate):
 Process CPU = CPU time of this process (loop + MAVSDK's threads) over wall time, busy work
 included in the busy cases.
 
-    .venv/bin/python benchmarks/bench_link.py [--seconds 10]
+    .venv/bin/python benchmarks/bench_link.py [--seconds 10] [--vehicle standin|plant|both]
 """
 
 from __future__ import annotations
@@ -52,6 +53,45 @@ def _standin_main(port: int, conn) -> None:
             with v._lock:
                 conn.send([(s.t_s, s.thrust) for s in v.setpoints])
     v.stop()
+
+
+def _plant_main(port: int, conn) -> None:
+    """The sitl-plant server (one vehicle, no mocap), with SET_ATTITUDE_TARGET arrivals
+    timestamped where its protocol handles them (a wrapper in this child process only)."""
+    import threading
+
+    sys.path[:0] = [ROOT]
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from sitl_plant.mavlink_protocol import VehicleProtocol
+    from sitl_plant.plant_setup import paper_setup
+    from sitl_plant.server import PlantServer, ServerConfig
+
+    arrivals: list[tuple[float, float]] = []
+    handle = VehicleProtocol.handle
+
+    def timed_handle(self, t_s, msg, state=None):
+        if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+            arrivals.append((time.monotonic(), float(msg.thrust)))
+        return handle(self, t_s, msg, state)
+
+    VehicleProtocol.handle = timed_handle
+    server = PlantServer(paper_setup(1), ServerConfig(
+        local_base_port=0, remote_base_port=port, control_port=0, mocap=None,
+        status_interval_s=0.0))
+
+    def serve_pipe() -> None:
+        while True:
+            msg = conn.recv()
+            if msg == "stop":
+                server.stop()
+                return
+            if msg == "dump":
+                conn.send(list(arrivals))
+
+    threading.Thread(target=serve_pipe, daemon=True).start()
+    conn.send("ready")
+    server.run()
 
 
 def _pct(xs: list[float], p: float) -> float:
@@ -135,11 +175,12 @@ async def _vision_case(port: int, seconds: float) -> dict:
             "c2r_p99_ms": float("nan"), "c2r_max_ms": float("nan")}
 
 
-async def _main(seconds: float) -> list[dict]:
+async def _main(seconds: float, vehicle: str) -> list[dict]:
     ctx = mp.get_context("spawn")
     port = free_udp_port()
     parent, child = ctx.Pipe()
-    proc = ctx.Process(target=_standin_main, args=(port, child), daemon=True)
+    target = _plant_main if vehicle == "plant" else _standin_main
+    proc = ctx.Process(target=target, args=(port, child), daemon=True)
     proc.start()
     assert parent.recv() == "ready"
     rows = []
@@ -161,21 +202,25 @@ async def _main(seconds: float) -> list[dict]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="per case (10)")
+    ap.add_argument("--vehicle", choices=("standin", "plant", "both"), default="both",
+                    help="the tests' pymavlink stand-in, the sitl-plant server, or both (both)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     logging.getLogger("mavsdk").setLevel(logging.CRITICAL)   # the busy cases make it retry
-    rows = asyncio.run(_main(args.seconds))
-    print(f"VehicleLink setpoints at 50 Hz, {args.seconds:g} s per case, loopback, "
-          f"{os.cpu_count()} CPUs")
-    print(f"{'case':<14} {'n':>5} {'recv':>5}  call median/p99/max (us)   "
-          f"call-to-receive median/p99/max (ms)  process CPU")
-    for r in rows:
-        recv = "-" if r["received"] is None else str(r["received"])
-        print(f"{r['case']:<14} {r['n']:>5} {recv:>5}  {r['call_median_us']:7.1f} "
-              f"{r['call_p99_us']:7.1f} {r['call_max_us']:8.1f}      "
-              f"{r['c2r_median_ms']:6.3f} {r['c2r_p99_ms']:6.3f} {r['c2r_max_ms']:7.3f}"
-              f"            {100 * r['cpu']:5.1f} %")
-    print(f"load average at the end: {os.getloadavg()[0]:.2f} (other processes share the CPUs)")
+    vehicles = ["standin", "plant"] if args.vehicle == "both" else [args.vehicle]
+    for vehicle in vehicles:
+        rows = asyncio.run(_main(args.seconds, vehicle))
+        print(f"\nVehicleLink -> {vehicle}: setpoints at 50 Hz, {args.seconds:g} s per case, "
+              f"loopback, {os.cpu_count()} CPUs")
+        print(f"{'case':<14} {'n':>5} {'recv':>5}  call median/p99/max (us)   "
+              f"call-to-receive median/p99/max (ms)  process CPU")
+        for r in rows:
+            recv = "-" if r["received"] is None else str(r["received"])
+            print(f"{r['case']:<14} {r['n']:>5} {recv:>5}  {r['call_median_us']:7.1f} "
+                  f"{r['call_p99_us']:7.1f} {r['call_max_us']:8.1f}      "
+                  f"{r['c2r_median_ms']:6.3f} {r['c2r_p99_ms']:6.3f} {r['c2r_max_ms']:7.3f}"
+                  f"            {100 * r['cpu']:5.1f} %")
+        print(f"load average: {os.getloadavg()[0]:.2f} (other processes share the CPUs)")
 
 
 if __name__ == "__main__":
