@@ -778,8 +778,10 @@ class VehicleProtocol:
         self._event(t_s, "started hovering, armed in AUTO.LOITER")
 
     def new_peer(self, t_s: float, state: Optional[VehicleStateLike] = None) -> list:
-        """A new address talked to us: introduce ourselves at once (heartbeat)."""
-        return [self._heartbeat()]
+        """A new address talked to us: introduce ourselves at once (heartbeat, and home so a
+        client need not wait for the 0.5 Hz stream)."""
+        home = self._home_position(t_s, state)
+        return [self._heartbeat()] + ([home] if home is not None else [])
 
     def _update_landed(self, t_s: float, state) -> None:
         if state.on_ground:

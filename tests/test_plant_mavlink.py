@@ -110,7 +110,7 @@ def test_heartbeat_once_a_second_and_at_once_on_state_change_or_new_peer():
     proto = VehicleProtocol(0)
     out = run(proto, 0.0, 3.0, GROUND)
     assert types(out).count("HEARTBEAT") == 4  # t = 0, 1, 2, 3
-    assert types(proto.new_peer(3.1)) == ["HEARTBEAT"]
+    assert types(proto.new_peer(3.1, GROUND)) == ["HEARTBEAT", "HOME_POSITION"]
     gcs = Gcs()
     proto.handle_datagram(3.2, gcs.arm(), GROUND)
     out = proto.update(3.202, GROUND)
