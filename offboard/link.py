@@ -427,6 +427,43 @@ class VehicleLink:
         action = self._require(self._action)
         await self._command("hold", action.hold_async, ActionResult.SUCCESS, timeout_s)
 
+    def land_now_threadsafe(self) -> bool:
+        """Send LAND from any thread, without the event loop (for the application's watchdog).
+
+        Fire and forget: hands the command to MAVSDK (which retries it until ACKed or ~2 s)
+        and returns at once; the outcome is only logged. Works while the loop is stuck, which
+        is when MAVSDK's 20 Hz resend would otherwise keep PX4 in OFFBOARD. Returns False if
+        the link is not connected or already closed (nothing sent).
+        """
+        action = self._action
+        if action is None or self._closed:
+            return False
+
+        def on_result(result, _user_data=None) -> None:   # MAVSDK callback thread
+            level = logging.INFO if result == ActionResult.SUCCESS else logging.ERROR
+            self._log.log(level, "%s: emergency land: %s", self._who,
+                          getattr(result, "name", result))
+
+        try:
+            action.land_async(on_result)
+        except RuntimeError:      # plugin destroyed by a close() racing this
+            return False
+        self._log.warning("%s: emergency land sent (from thread %s)", self._who,
+                          threading.current_thread().name)
+        return True
+
+    def land_now_threadsafe(self) -> None:
+        """Send LAND from any thread without waiting for the answer (the watchdog's path:
+        the event loop may be the thing that hangs). PX4 then leaves OFFBOARD, and MAVSDK
+        stops resending the last setpoint once it sees the mode change."""
+        action = self._action
+        if action is None or self._closed:
+            return
+        try:
+            action.land_async(lambda *_: None)
+        except Exception as e:  # noqa: BLE001 - a failsafe path must not raise
+            self._log.error("%s: land from the watchdog failed: %s", self._who, e)
+
     async def start_offboard(self, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
         """Switch to OFFBOARD. Setpoints must already be flowing (PX4 and MAVSDK both insist)."""
         offboard = self._require(self._offboard)

@@ -13,6 +13,7 @@ import gc
 import logging
 import math
 import statistics
+import threading
 import time
 
 import pytest
@@ -357,3 +358,26 @@ async def test_close_while_a_param_read_is_in_flight(vehicles, links):
     await link.close()
     with pytest.raises(LinkTimeout):
         await pending
+
+
+async def test_land_now_threadsafe_works_while_the_loop_is_stuck(vehicles, links):
+    v = vehicles()
+    link = await connected(links, v)
+    await link.arm()
+    await stream(link, AttitudeSetpoint(0.0, 0.0, 0.0, 0.5), 0.3)
+    await link.start_offboard()
+    await wait_for(lambda: v.main_mode == 6)
+    sent: list[bool] = []
+
+    def watchdog() -> None:
+        time.sleep(0.2)
+        sent.append(link.land_now_threadsafe())
+
+    th = threading.Thread(target=watchdog)
+    th.start()
+    time.sleep(1.0)                 # the event loop hangs; MAVSDK keeps resending at 20 Hz
+    th.join()
+    assert sent == [True]
+    assert v.main_mode == 4 and v.sub_mode == 6          # AUTO.LAND, reached without the loop
+    await link.close()
+    assert link.land_now_threadsafe() is False
