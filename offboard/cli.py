@@ -95,6 +95,47 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def cmd_fly(args) -> int:
+    import logging
+    import os
+
+    from .fly import FlyOptions, run_fly, sitl_plant
+
+    logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    mission = _load_mission_or_exit(args.mission)
+    options = FlyOptions(log_path=args.log, report_path=args.report, ctl_port=args.ctl_port,
+                         interactive=False if args.plain else None,
+                         stall_test=os.environ.get("OFFBOARD_TEST_HOOKS") == "1")
+    if args.report and not args.log:
+        options.log_path = args.report + ".mcap"
+    if not args.sitl:
+        return run_fly(mission, args.mission, options)
+    truth = (options.log_path or "flight.mcap") + ".truth.mcap"
+    options.truth_log_path = truth
+    with sitl_plant(args.mission, truth):
+        return run_fly(mission, args.mission, options)
+
+
+def cmd_ctl(args) -> int:
+    from .ctl import request
+
+    if args.action == "swing":
+        if args.state not in ("on", "off"):
+            print("offboard ctl swing needs on or off", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        req = {"cmd": "swing", "on": args.state == "on"}
+    else:
+        req = {"cmd": args.action}
+    try:
+        answer = request(req, port=args.port)
+    except TimeoutError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_FAILED
+    print(json.dumps(answer, indent=2))
+    return EXIT_OK if answer.get("ok") else EXIT_FAILED
+
+
 def cmd_check(args) -> int:
     from .mission import MissionError, load_mission
 
@@ -131,6 +172,36 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=int, help="override the mission's sim.seed")
     sim.add_argument("--quiet", action="store_true", help="no progress display")
     sim.set_defaults(func=cmd_sim)
+
+    fly = sub.add_parser("fly", help="fly a mission with real (or --sitl plant) vehicles",
+                         description="Fly MISSION: Vicon mocap over UDP, one MAVSDK link per "
+                         "vehicle, attitude/thrust offboard setpoints at the mission's rate. "
+                         "Ctrl-C lands (twice: abort to PX4's LAND). Exits 0 when the mission "
+                         "ends landed and disarmed, 1 on a failsafe or failure, 2 on a bad "
+                         "mission file (nothing armed).")
+    fly.add_argument("mission", help="mission YAML file")
+    fly.add_argument("--sitl", action="store_true",
+                     help="start the built-in MAVLink plant (sitl-plant) with the same mission, "
+                     "fly it, stop it")
+    fly.add_argument("--log", metavar="FILE", help="write the MCAP flight log here")
+    fly.add_argument("--report", metavar="FILE",
+                     help="write the report JSON here (from the plant's true state with --sitl)")
+    fly.add_argument("--ctl-port", type=int, default=14650, metavar="PORT",
+                     help="localhost UDP port of the control endpoint (default 14650)")
+    fly.add_argument("--plain", action="store_true",
+                     help="plain log lines instead of the live view")
+    fly.add_argument("--log-level", default="WARNING",
+                     choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    fly.set_defaults(func=cmd_fly)
+
+    ctl = sub.add_parser("ctl", help="talk to a running `offboard fly`",
+                         description="swing on|off: switch swing control at the next tick; "
+                         "status: the flight's state as JSON; land: land now (load first); "
+                         "abort: hand every vehicle to PX4's LAND at once.")
+    ctl.add_argument("action", choices=["swing", "status", "land", "abort"])
+    ctl.add_argument("state", nargs="?", help="on or off (for swing)")
+    ctl.add_argument("--port", type=int, default=14650, help="control port (default 14650)")
+    ctl.set_defaults(func=cmd_ctl)
 
     rep = sub.add_parser("report", help="the report JSON of a flight log",
                          description="Rebuild the mission report (same JSON as `offboard sim "

@@ -25,7 +25,27 @@ class LogContents:
     t_end_s: float
 
 
-def load_log(path: str) -> LogContents:
+def _truth_by_mission_time(truth_path: str, tick_times: list[float]) -> dict[float, dict]:
+    """The plant's /truth samples (stamped with its `mission_t_s`) matched to our ticks."""
+    times, samples = [], []
+    for topic, _t, msg in read_log(truth_path):
+        if topic == "/truth" and msg.get("mission_t_s") is not None:
+            times.append(msg["mission_t_s"])
+            samples.append(msg)
+    out: dict[float, dict] = {}
+    if not times:
+        return out
+    arr = np.asarray(times)
+    for t in tick_times:
+        k = int(np.clip(np.searchsorted(arr, t), 1, len(arr) - 1))
+        k = k if abs(arr[k] - t) < abs(arr[k - 1] - t) else k - 1
+        if abs(arr[k] - t) <= 0.03:
+            out[t] = samples[k]
+    return out
+
+
+def load_log(path: str, truth_path: str | None = None) -> LogContents:
+    """Read a flight log; `truth_path`: the plant's truth log of the same flight (--sitl)."""
     mission: dict = {}
     ticks: dict[float, dict] = {}
     truth: dict[float, dict] = {}
@@ -39,6 +59,12 @@ def load_log(path: str) -> LogContents:
             truth[round(t_s, 4)] = msg
         elif topic == "/event":
             events.append(msg)
+    if truth_path:
+        truth = _truth_by_mission_time(truth_path, sorted(ticks))
+        for topic, _t, msg in read_log(truth_path):  # pokes made through the plant
+            if topic == "/event" and msg.get("kind") == "disturbance" and \
+                    msg.get("mission_t_s") is not None:
+                events.append(dict(msg, t_s=msg["mission_t_s"]))
     n = len(mission.get("vehicles", [])) or (len(next(iter(ticks.values()))["vehicles"])
                                               if ticks else 1)
     rec = TraceRecorder(n)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -64,6 +64,9 @@ class FlightPlan:
     # s, 0..0.3: how far ahead the acceleration feed-forward is taken, to make up for the
     # delay between asking an acceleration and the vehicle producing it
     feedforward_lead_s: float = 0.0
+    # optional (task spec, trajectory, start (3,) m) -> trajectory, applied to each task's load
+    # trajectory as it begins (not to automatic entries); e.g. offboard.shaper.ZVFilter
+    trajectory_filter: Optional[Callable] = None
 
 
 @dataclass(frozen=True)
@@ -148,10 +151,11 @@ class MissionRunner:
         self._event(t_s, "swing_switch", f"swing control {'on' if on else 'off'} ({source})",
                     on=bool(on), source=source)
 
-    def request_hold(self, t_s: float, reason: str) -> None:
-        """Failsafe: hold the load reference where it is now, swing control off, until land."""
+    def request_hold(self, t_s: float, reason: str, duration_s: float = math.inf) -> None:
+        """Failsafe: hold the load reference where it is now, swing control off, for
+        `duration_s`, then land (the load set down first)."""
         here = self._current_ref_position(t_s)
-        spec = TaskSpec("hold", "failsafe hold", False, (), {"duration_s": math.inf})
+        spec = TaskSpec("hold", "failsafe hold", False, (), {"duration_s": duration_s})
         self._queue = [(TaskSpec("land", "failsafe land", False, (), {"duration_s": 6.0}), -1)]
         self._begin(spec, t_s, here, index=-1)
         self._event(t_s, "failsafe", f"hold: {reason}", action="hold")
@@ -256,6 +260,8 @@ class MissionRunner:
             self._queue.insert(0, (spec, index))
             spec = TaskSpec("waypoint", f"{spec.name} (entry)", spec.swing_control, (), {})
             traj, axis_mode = entry, "fixed"
+        elif self.plan.trajectory_filter is not None:
+            traj = self.plan.trajectory_filter(spec, traj, np.asarray(start_m, float))
         self.segment += 1
         self._task = _ActiveTask(spec, index, traj, t_s, axis_mode,
                                  getattr(traj, "arrival_t_s", 0.0))

@@ -1,0 +1,585 @@
+"""`offboard fly`: the asyncio flight application.
+
+Reads top to bottom like a MAVSDK example:
+
+1. load the mission (bad file: exit 2, nothing armed), open the flight log;
+2. listen to the Vicon stream, feed the estimator;
+3. connect one `VehicleLink` (one Mavsdk instance, one link) per vehicle;
+4. wait until mocap sees every body, forward each vehicle's own pose to it;
+5. pre-stream idle setpoints, arm, start OFFBOARD on every vehicle;
+6. run the outer loop at the mission's rate on absolute deadlines: estimate -> runner ->
+   setpoints for all vehicles, log, check the failsafes;
+7. when the runner is done (landed), disarm, close links and log.
+
+Safety (each leads to a defined action, logged as a /event "failsafe"):
+- watchdog thread: the loop missed its deadline by more than `control.watchdog_margin_s`
+  -> every vehicle is told to LAND from the watchdog thread (MAVSDK would otherwise keep
+  resending the last setpoint and PX4's offboard-loss failsafe would never fire);
+- load not seen by mocap: swing control off (runner) and the vehicles hold the load where it is;
+  still lost after `LOAD_LOST_LAND_S`: land;
+- a vehicle not seen by mocap: all vehicles hold for `VEHICLE_LOST_HOLD_S`, then land together
+  (the lost one flies on PX4's telemetry position meanwhile);
+- a vehicle leaves OFFBOARD by itself (noticed within a second): it is left to PX4, the others
+  hold and land;
+- a vehicle outside the geofence or tilted past its limit by more than `TILT_MARGIN_DEG`: land;
+- Ctrl-C / SIGTERM: land, disarm, close the log; a second one aborts at once: PX4's own LAND on
+  every vehicle, no more setpoints.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from mocap_input.estimator import MocapEstimator
+from mocap_input.receiver import ViconReceiver
+
+from .control import AttitudeSetpoint
+from .ctl import ControlServer
+from .flightlog import FlightLog
+from .lockstep import tick_payload
+from .plan import flight_plan
+from .runner import BodyEstimate, MissionRunner, SystemEstimate
+from .status_view import StatusView, VehicleRow
+
+log = logging.getLogger("offboard.fly")
+
+PRESTREAM_S = 1.0          # setpoints flowing before OFFBOARD (PX4 wants > 2 Hz beforehand)
+MOCAP_WAIT_S = 10.0        # every body must be seen within this before arming
+CONNECT_TIMEOUT_S = 15.0
+LOAD_LOST_LAND_S = 5.0     # hold this long without the load, then land
+VEHICLE_LOST_HOLD_S = 1.0  # hold this long when a vehicle is lost, then land together
+OFFBOARD_LOSS_S = 0.5      # a vehicle out of OFFBOARD for this long is taken as gone
+TILT_MARGIN_DEG = 15.0     # measured tilt above limits.tilt_max_deg + this: land
+DISARM_TIMEOUT_S = 10.0
+
+
+@dataclass
+class FlyOptions:
+    log_path: Optional[str] = None
+    report_path: Optional[str] = None
+    ctl_port: int = 14650
+    interactive: Optional[bool] = None  # None: when stdout is a terminal
+    truth_log_path: Optional[str] = None  # the plant's truth log (--sitl), for the report
+    stall_test: bool = False  # accept the `_stall` control command (tests only)
+
+
+@dataclass
+class _Health:
+    """Loop timing figures for the status view and the log."""
+
+    ticks: int = 0
+    overruns: int = 0
+    jitter_ms: list = field(default_factory=list)
+
+    def add(self, late_s: float) -> None:
+        self.ticks += 1
+        self.jitter_ms.append(late_s * 1e3)
+        if len(self.jitter_ms) > 500:
+            del self.jitter_ms[:250]
+
+    def p99_ms(self) -> float:
+        return float(np.percentile(self.jitter_ms, 99)) if self.jitter_ms else 0.0
+
+
+class FlightApp:
+    def __init__(self, mission, mission_path: str, options: FlyOptions, clock=time.monotonic):
+        self.mission = mission
+        self.mission_path = mission_path
+        self.options = options
+        self.clock = clock
+        self.plan = flight_plan(mission)
+        self.runner = MissionRunner(self.plan)
+        self.names = list(mission.vehicle_names)
+        self.bodies = [v.mocap_body for v in mission.vehicles]
+        self.load_body = mission.load.mocap_body
+        self.estimator = MocapEstimator(self.bodies + [self.load_body],
+                                        stale_after_s=mission.mocap.stale_after_s)
+        self.links = []
+        self.flog: Optional[FlightLog] = None
+        self.health = _Health()
+        self.period_s = 1.0 / mission.control.rate_hz
+        self.t0: Optional[float] = None  # mission time zero (monotonic)
+        self.last_tick_mono: Optional[float] = None
+        self.failures: list[str] = []
+        self.failsafe: Optional[str] = None
+        self._stop_requests = 0
+        self._aborted = False
+        self._abandoned: set[int] = set()  # vehicles left to PX4 (out of OFFBOARD)
+        self._offboard_lost_since: dict[int, float] = {}
+        self._load_lost_since: Optional[float] = None
+        self._vehicle_lost = False
+        self._stall_s = 0.0
+        self._watchdog_fired = threading.Event()
+        self._stop_watchdog = False
+        self._loop_done = False
+        self._tick_snapshot: dict = {}
+        self.view = StatusView(interactive=options.interactive)
+
+    # ------------------------------------------------------------------ helpers
+    def mission_time(self) -> float:
+        return 0.0 if self.t0 is None else self.clock() - self.t0
+
+    def event(self, kind: str, text: str, **data) -> None:
+        t = self.mission_time()
+        ev = {"t_s": t, "kind": kind, "text": text, **data}
+        log.warning(text) if kind in ("failsafe", "failure") else log.info(text)
+        if self.flog is not None:
+            self.flog.write("/event", t, ev)
+        self.view.note(text)
+
+    def _estimate(self, now: float) -> SystemEstimate:
+        vs = []
+        for i, body in enumerate(self.bodies):
+            e = self.estimator.estimate(body, now)
+            if e.stale and self.links:
+                snap = self.links[i].snapshot()  # fall back on PX4's own estimate
+                if snap.position_enu_m is not None:
+                    vs.append(BodyEstimate(snap.position_enu_m, snap.velocity_enu_m_s, True))
+                    continue
+            vs.append(BodyEstimate(e.position_m, e.velocity_m_s, e.stale))
+        e = self.estimator.estimate(self.load_body, now)
+        return SystemEstimate(tuple(vs), BodyEstimate(e.position_m, e.velocity_m_s, e.stale))
+
+    # ------------------------------------------------------------------ main flow
+    async def run(self) -> int:
+        from .link import VehicleLink
+
+        loop = asyncio.get_running_loop()
+        self._install_signals(loop)
+        if self.options.log_path:
+            self.flog = FlightLog(self.options.log_path)
+            self.flog.write("/mission", 0.0, {
+                "name": self.mission.name, "file": self.mission_path, "mode": "fly",
+                "vehicles": self.names, "text": open(self.mission_path).read()})
+        receiver = ViconReceiver(self.bodies + [self.load_body], self._on_frame,
+                                 clock=self.clock,
+                                 allowed_sources=self.mission.mocap.allowed_sources or None)
+        ctl = ControlServer(self._on_control)
+        watchdog = threading.Thread(target=self._watchdog, name="offboard-watchdog",
+                                    daemon=True)
+        vision_task = None
+        try:
+            await receiver.start(self.mission.mocap.host, self.mission.mocap.port)
+            await ctl.start(port=self.options.ctl_port)
+            self.event("start", f"mission {self.mission.name}: {len(self.names)} vehicle(s), "
+                       f"mocap on udp {self.mission.mocap.port}, control on udp "
+                       f"{ctl.port}")
+            self.links = [VehicleLink(v.name, v.connection, logging.getLogger(
+                f"offboard.link.{v.name}")) for v in self.mission.vehicles]
+            await asyncio.gather(*(link.connect(CONNECT_TIMEOUT_S) for link in self.links))
+            self.event("connected", "all vehicles connected")
+            await self._wait_for_mocap()
+            vision_task = asyncio.create_task(self._forward_vision(), name="vision")
+            await self._take_control()
+            watchdog.start()
+            code = await self._control_loop()
+            self._loop_done = True  # the watchdog watches the loop only while it flies
+            await self._finish()
+            return code
+        except (ConnectionError, TimeoutError, RuntimeError) as exc:
+            self.event("failure", f"flight aborted before take-off or during set-up: {exc}")
+            self.failures.append(str(exc))
+            await self._emergency_land()
+            return 1
+        finally:
+            self._stop_watchdog = True
+            if vision_task is not None:
+                vision_task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await vision_task
+            ctl.close()
+            receiver.close()
+            for link in self.links:
+                with contextlib.suppress(Exception):
+                    await link.close()
+            self.view.close()
+            if self.flog is not None:
+                self.flog.close()
+            self._write_report()
+
+    def _on_frame(self, t_s: float, frame) -> None:
+        self.estimator.add_frame(t_s, frame)
+
+    async def _wait_for_mocap(self) -> None:
+        deadline = self.clock() + MOCAP_WAIT_S
+        while True:
+            now = self.clock()
+            missing = [b for b in self.bodies + [self.load_body]
+                       if self.estimator.estimate(b, now).stale]
+            if not missing:
+                return
+            if now > deadline:
+                raise RuntimeError(f"mocap does not see {', '.join(missing)} after "
+                                   f"{MOCAP_WAIT_S:.0f} s (port {self.mission.mocap.port}): "
+                                   f"nothing armed")
+            await asyncio.sleep(0.05)
+
+    async def _forward_vision(self) -> None:
+        """Each vehicle gets its own mocap pose (never another's) at the mocap rate."""
+        period = 1.0 / self.mission.mocap.rate_hz
+        while True:
+            now = self.clock()
+            for link, body in zip(self.links, self.bodies):
+                e = self.estimator.estimate(body, now)
+                if not e.stale and e.q_wxyz is not None:
+                    with contextlib.suppress(ValueError):
+                        await link.send_vision_pose(int(now * 1e6), e.position_m, e.q_wxyz)
+            await asyncio.sleep(period)
+
+    async def _take_control(self) -> None:
+        idle = [AttitudeSetpoint(0.0, 0.0, v.yaw_rad, 0.0) for v in self.plan.vehicles]
+        t_end = self.clock() + PRESTREAM_S
+        while self.clock() < t_end:  # PX4 and MAVSDK want setpoints before OFFBOARD
+            for link, sp in zip(self.links, idle):
+                await link.send_attitude(sp)
+            await asyncio.sleep(self.period_s)
+        await asyncio.gather(*(link.arm() for link in self.links))
+        self.event("armed", "all vehicles armed")
+        for link, sp in zip(self.links, idle):
+            await link.send_attitude(sp)
+        await asyncio.gather(*(link.start_offboard() for link in self.links))
+        self.event("offboard", "all vehicles in OFFBOARD")
+
+    async def _control_loop(self) -> int:
+        self.t0 = self.clock()
+        next_t = self.t0
+        last_view = -1.0
+        while True:
+            next_t += self.period_s
+            delay = next_t - self.clock()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            now = self.clock()
+            late = now - next_t
+            if late > self.period_s:  # missed whole ticks: resynchronise, count it
+                self.health.overruns += 1
+                next_t = now
+            self.health.add(max(late, 0.0))
+            self.last_tick_mono = now
+            t = now - self.t0
+            if self._watchdog_fired.is_set():
+                return 1
+            if self._stall_s > 0:  # test hook: hang the loop as a bug would
+                time.sleep(self._stall_s)
+                self._stall_s = 0.0
+            estimate = self._estimate(now)
+            tick = self.runner.update(t, estimate)
+            await self._send(tick)
+            self._after_tick(t, tick, estimate)
+            if tick.finished:
+                return 0 if not self.failsafe else 1
+            if now - last_view >= 0.25:
+                last_view = now
+                self.view.render(self._rows(estimate, tick), self._task_line(tick))
+            if self._aborted:
+                return 130
+
+    async def _send(self, tick) -> None:
+        for i, (link, sp) in enumerate(zip(self.links, tick.setpoints)):
+            if i in self._abandoned:
+                continue
+            try:
+                await link.send_attitude(sp)
+            except ValueError as exc:  # nothing sent: MAVSDK resends the last one
+                self.event("error", str(exc))
+
+    def _after_tick(self, t: float, tick, estimate: SystemEstimate) -> None:
+        for ev in tick.events:
+            if self.flog is not None:
+                self.flog.write("/event", ev["t_s"], ev)
+            if ev["kind"] in ("task", "swing_switch", "failsafe", "land", "mission", "mocap"):
+                self.view.note(ev["text"])
+        if self.flog is not None:
+            payload = tick_payload(tick, estimate)
+            payload["loop"] = {"late_ms": self.health.jitter_ms[-1] if self.health.jitter_ms
+                               else 0.0, "overruns": self.health.overruns}
+            self.flog.write("/tick", t, payload)
+        self._check_failsafes(t, tick, estimate)
+
+    # ------------------------------------------------------------------ failsafes
+    def _trigger(self, t: float, reason: str, action: str) -> None:
+        if self.failsafe is not None and action != "land":
+            return
+        if self.failsafe == f"{action}: {reason}":
+            return
+        self.failsafe = f"{action}: {reason}"
+        self.event("failsafe", f"failsafe ({action}): {reason}", action=action)
+        if action == "hold_then_land":
+            self.runner.request_hold(t, reason, duration_s=VEHICLE_LOST_HOLD_S)
+        elif action == "hold":
+            self.runner.request_hold(t, reason, duration_s=LOAD_LOST_LAND_S)
+        else:
+            self.runner.request_land(t, reason)
+
+    def _check_failsafes(self, t: float, tick, estimate: SystemEstimate) -> None:
+        if tick.finished or tick.task_kind == "land":
+            return
+        now = self.clock()
+        # load lost: the runner already dropped swing control; hold, then land
+        if estimate.load.stale and not tick.load_on_floor:
+            if self._load_lost_since is None:
+                self._load_lost_since = now
+                self._trigger(t, "load not seen by mocap", "hold")
+        else:
+            self._load_lost_since = None
+        # a vehicle lost by mocap: all hold, then land together
+        for i, body in enumerate(self.bodies):
+            if self.estimator.estimate(body, now).stale and not self._vehicle_lost:
+                self._vehicle_lost = True
+                self._trigger(t, f"vehicle {self.names[i]} not seen by mocap", "hold_then_land")
+        # a vehicle out of OFFBOARD by itself
+        for i, link in enumerate(self.links):
+            if i in self._abandoned:
+                continue
+            snap = link.snapshot()
+            if snap.is_offboard:
+                self._offboard_lost_since.pop(i, None)
+                continue
+            since = self._offboard_lost_since.setdefault(i, now)
+            if now - since >= OFFBOARD_LOSS_S:
+                self._abandoned.add(i)
+                self._trigger(t, f"vehicle {self.names[i]} left OFFBOARD "
+                              f"({snap.flight_mode})", "hold_then_land")
+        # geofence and tilt
+        fence = self.mission.control.geofence
+        for i, v in enumerate(estimate.vehicles):
+            p = v.position_m
+            if any(not (fence.min_m[k] <= p[k] <= fence.max_m[k]) for k in range(3)):
+                self._trigger(t, f"vehicle {self.names[i]} outside the geofence at "
+                              f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m", "land")
+            q = self.links[i].snapshot().attitude_q_enu if self.links else None
+            if q is not None:
+                tilt = math.degrees(math.acos(max(-1.0, min(1.0, 1 - 2 * (q[1] ** 2 + q[2] ** 2)))))
+                limit = self.mission.vehicles[i].limits.tilt_max_deg + TILT_MARGIN_DEG
+                if tilt > limit:
+                    self._trigger(t, f"vehicle {self.names[i]} tilted {tilt:.0f} deg "
+                                  f"(limit {limit:.0f})", "land")
+
+    def _watchdog(self) -> None:
+        """Thread: if the loop stops ticking, LAND every vehicle from here (MAVSDK's own
+        20 Hz resend would otherwise hide the hang from PX4)."""
+        margin = self.mission.control.watchdog_margin_s
+        while not self._stop_watchdog:
+            time.sleep(0.01)
+            last = self.last_tick_mono
+            if last is None or self._loop_done:
+                continue
+            late = self.clock() - last
+            if late > self.period_s + margin:
+                self._watchdog_fired.set()
+                for link in self.links:
+                    link.land_now_threadsafe()
+                log.error("watchdog: control loop %.0f ms late: LAND sent to every vehicle",
+                          late * 1e3)
+                return
+
+    # ------------------------------------------------------------------ ending
+    async def _finish(self) -> None:
+        if self._watchdog_fired.is_set():
+            self.event("failsafe", f"watchdog: control loop stalled (more than "
+                       f"{self.mission.control.watchdog_margin_s * 1e3:.0f} ms late): "
+                       f"every vehicle told to LAND", action="watchdog")
+            await self._wait_landed_and_disarm(stream=False)
+            return
+        if self._aborted:
+            await self._emergency_land()
+            return
+        await self._wait_landed_and_disarm(stream=True)
+
+    async def _wait_landed_and_disarm(self, stream: bool) -> None:
+        idle = [AttitudeSetpoint(0.0, 0.0, v.yaw_rad, v.limits.thrust_min)
+                for v in self.plan.vehicles]
+        for i, link in enumerate(self.links):
+            if i in self._abandoned or not stream:
+                continue
+            with contextlib.suppress(Exception):
+                await link.send_attitude(idle[i])
+        deadline = self.clock() + DISARM_TIMEOUT_S
+        pending = set(range(len(self.links)))
+        while pending and self.clock() < deadline:
+            for i in list(pending):
+                link = self.links[i]
+                snap = link.snapshot()
+                if snap.armed is False:
+                    pending.discard(i)
+                    continue
+                if stream and i not in self._abandoned:
+                    try:
+                        await link.disarm(timeout_s=2.0)
+                    except Exception as exc:  # noqa: BLE001 - keep trying until the deadline
+                        log.info("disarm %s: %s", link.name, exc)
+            await asyncio.sleep(0.2)
+        if pending:
+            self.event("failure", "not disarmed: " + ", ".join(self.links[i].name
+                                                               for i in pending))
+        else:
+            self.event("disarmed", "all vehicles disarmed")
+
+    async def _emergency_land(self) -> None:
+        """PX4's own LAND on every vehicle we were flying; then wait for disarm."""
+        for link in self.links:
+            with contextlib.suppress(Exception):
+                await link.land(timeout_s=2.0)
+        if any(link.snapshot().armed for link in self.links):
+            await self._wait_landed_and_disarm(stream=False)
+
+    def _write_report(self) -> None:
+        if not (self.options.report_path and self.options.log_path):
+            return
+        import json
+
+        from .logtrace import load_log
+        from .report import build_report
+
+        contents = load_log(self.options.log_path, truth_path=self.options.truth_log_path)
+        failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
+                    if e.get("kind") in ("failure", "failsafe")]
+        rep = build_report(self.mission.name, self.names, contents.trace, contents.events,
+                           contents.disturbances, failures, contents.t_end_s, 0.0)
+        rep["source"] = contents.source
+        with open(self.options.report_path, "w") as f:
+            json.dump(rep, f, indent=2)
+
+    # ------------------------------------------------------------------ operator
+    def _install_signals(self, loop) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, self._on_stop_signal, sig)
+
+    def _on_stop_signal(self, sig) -> None:
+        self._stop_requests += 1
+        t = self.mission_time()
+        if self._stop_requests == 1 and self.t0 is not None:
+            self.event("operator", f"{signal.Signals(sig).name}: landing (again to abort)")
+            self.runner.request_land(t, signal.Signals(sig).name)
+        else:
+            self.event("operator", f"{signal.Signals(sig).name}: abort: PX4 LAND on every "
+                       f"vehicle")
+            self._aborted = True
+            if self.t0 is None:  # not flying yet: stop set-up at once
+                raise KeyboardInterrupt
+
+    def _on_control(self, request: dict) -> dict:
+        cmd = request.get("cmd")
+        t = self.mission_time()
+        if cmd == "swing":
+            on = bool(request.get("on"))
+            self.runner.set_swing_control(on, t, source="operator")
+            return {"ok": True, "swing_control": on}
+        if cmd == "status":
+            return {"ok": True, **self.status()}
+        if cmd == "land":
+            self.runner.request_land(t, "operator (offboard ctl land)")
+            return {"ok": True}
+        if cmd == "abort":
+            self.event("operator", "abort (offboard ctl abort): PX4 LAND on every vehicle")
+            self._aborted = True
+            return {"ok": True}
+        if cmd == "_stall" and self.options.stall_test:
+            self._stall_s = float(request.get("seconds", 1.0))
+            return {"ok": True}
+        raise ValueError(f"unknown command {cmd!r}: swing, status, land, abort")
+
+    def toggle_swing(self) -> None:
+        on = not self._tick_snapshot.get("swing_requested", False)
+        self.runner.set_swing_control(on, self.mission_time(), source="key s")
+
+    def status(self) -> dict:
+        now = self.clock()
+        vehicles = []
+        for i, link in enumerate(self.links):
+            snap = link.snapshot()
+            e = self.estimator.estimate(self.bodies[i], now)
+            vehicles.append({"name": link.name, "connected": snap.connected,
+                             "mode": snap.flight_mode, "armed": snap.armed,
+                             "position_m": e.position_m, "mocap_age_s": e.age_s})
+        return {"t_s": self.mission_time(), "vehicles": vehicles, "failsafe": self.failsafe,
+                "loop": {"ticks": self.health.ticks, "overruns": self.health.overruns,
+                         "jitter_p99_ms": self.health.p99_ms()},
+                **self._tick_snapshot}
+
+    def _rows(self, estimate: SystemEstimate, tick) -> list[VehicleRow]:
+        self._tick_snapshot = {"task": tick.task_name, "progress": tick.task_progress,
+                               "swing_on": tick.swing_on,
+                               "swing_requested": tick.swing_requested}
+        rows = []
+        now = self.clock()
+        load = np.asarray(estimate.load.position_m, float)
+        for i, link in enumerate(self.links):
+            snap = link.snapshot()
+            p = np.asarray(estimate.vehicles[i].position_m, float)
+            swing = float("nan")
+            if tick.vehicle_refs:
+                rho, rr = load - p, np.asarray(tick.vehicle_refs[i].rho_m)
+                c = rho @ rr / max(np.linalg.norm(rho) * np.linalg.norm(rr), 1e-9)
+                swing = math.degrees(math.acos(max(-1.0, min(1.0, c))))
+            rows.append(VehicleRow(
+                name=link.name, link="ok" if snap.connected else "LOST",
+                mode=snap.flight_mode, armed=bool(snap.armed), position_m=tuple(p),
+                swing_deg=swing, swing_on=tick.swing_on,
+                mocap_age_s=self.estimator.estimate(self.bodies[i], now).age_s,
+                loop_hz=1.0 / self.period_s, jitter_p99_ms=self.health.p99_ms()))
+        return rows
+
+    def _task_line(self, tick) -> str:
+        return (f"t={self.mission_time():6.1f}s  task {tick.task_name} ({tick.task_kind}) "
+                f"{100 * tick.task_progress:3.0f}%  swing control "
+                f"{'ON' if tick.swing_on else 'off'}"
+                + (f"  FAILSAFE {self.failsafe}" if self.failsafe else ""))
+
+
+# ---------------------------------------------------------------------- --sitl
+@contextlib.contextmanager
+def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=()):
+    """Start `sitl-plant` with the same mission, yield its addresses, stop it afterwards."""
+    import json
+
+    with tempfile.TemporaryDirectory() as tmp:
+        ready = os.path.join(tmp, "ready.json")
+        cmd = [sys.executable, "-m", "sitl_plant.cli", "--mission", mission_path,
+               "--ready-file", ready, "--control-port", "0", "--status-interval", "0",
+               *extra_args]
+        if truth_log:
+            cmd += ["--truth-log", truth_log]
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
+        try:
+            deadline = time.monotonic() + 20.0
+            while not os.path.exists(ready):
+                if proc.poll() is not None:
+                    raise RuntimeError(f"sitl-plant exited with {proc.returncode}")
+                if time.monotonic() > deadline:
+                    raise RuntimeError("sitl-plant did not get ready within 20 s")
+                time.sleep(0.05)
+            time.sleep(0.05)
+            with open(ready) as f:
+                yield json.load(f)
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+
+
+def run_fly(mission, mission_path: str, options: FlyOptions) -> int:
+    app = FlightApp(mission, mission_path, options)
+    try:
+        return asyncio.run(app.run())
+    except KeyboardInterrupt:
+        return 130
