@@ -185,6 +185,7 @@ class FlightApp:
             await self._wait_for_mocap()
             vision_task = asyncio.create_task(self._forward_vision(), name="vision")
             await self._take_control()
+            self._keys_on(loop)
             watchdog.start()
             code = await self._control_loop()
             self._loop_done = True  # the watchdog watches the loop only while it flies
@@ -201,6 +202,7 @@ class FlightApp:
                 vision_task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await vision_task
+            self._keys_off(loop)
             ctl.close()
             receiver.close()
             for link in self.links:
@@ -493,6 +495,35 @@ class FlightApp:
             self._stall_s = float(request.get("seconds", 1.0))
             return {"ok": True}
         raise ValueError(f"unknown command {cmd!r}: swing, status, land, abort")
+
+    def _keys_on(self, loop) -> None:
+        """On a terminal: key `s` toggles swing control (cbreak mode, restored at exit)."""
+        self._tty_saved = None
+        if not (self.view.interactive and sys.stdin.isatty()):
+            return
+        import termios
+        import tty
+
+        fd = sys.stdin.fileno()
+        self._tty_saved = termios.tcgetattr(fd)
+        tty.setcbreak(fd)
+
+        def on_key() -> None:
+            ch = os.read(fd, 1)
+            if ch in (b"s", b"S"):
+                self.toggle_swing()
+
+        loop.add_reader(fd, on_key)
+
+    def _keys_off(self, loop) -> None:
+        if getattr(self, "_tty_saved", None) is None:
+            return
+        import termios
+
+        fd = sys.stdin.fileno()
+        loop.remove_reader(fd)
+        termios.tcsetattr(fd, termios.TCSADRAIN, self._tty_saved)
+        self._tty_saved = None
 
     def toggle_swing(self) -> None:
         on = not self._tick_snapshot.get("swing_requested", False)
