@@ -97,6 +97,9 @@ def _run_parser() -> argparse.ArgumentParser:
                      help="stop by itself after S seconds")
     run.add_argument("--status-interval", type=float, default=10.0, metavar="S",
                      help="status line period on stderr (10; 0 = never)")
+    run.add_argument("--realtime", action="store_true",
+                     help="ask for real-time scheduling (SCHED_FIFO, else nice -10) so a busy "
+                     "machine delays ticks less; needs root or CAP_SYS_NICE")
     run.add_argument("--ready-file", default=None, metavar="PATH",
                      help="write the bound addresses as JSON here once serving")
     run.add_argument("--log-level", default="INFO",
@@ -159,7 +162,7 @@ def _run(argv: list[str]) -> int:
             truth_log_path=_first(args.truth_log, setup.truth_log_path, None),
             truth_log_rate_hz=args.truth_rate, status_interval_s=args.status_interval,
             duration_s=args.duration, disturbance_clock=args.disturbance_clock,
-            protocol=ProtocolConfig(params=params))
+            realtime=args.realtime, protocol=ProtocolConfig(params=params))
         server = PlantServer(setup, config)
     except OSError as exc:
         log.error("cannot open the plant's sockets: %s (another plant running? use other "

@@ -325,6 +325,7 @@ class VehicleProtocol:
         # offboard setpoints
         self._sp: Optional[tuple[tuple[float, float, float, float], float]] = None
         self._last_sp_t: Optional[float] = None
+        self.last_setpoint_stamp_ms: Optional[int] = None
         self.target: tuple[tuple[float, float, float, float], float] = ((1.0, 0.0, 0.0, 0.0), 0.0)
         # navigator
         self._nav = NavController(hover_thrust=self.params["MPC_THR_HOVER"])
@@ -454,6 +455,7 @@ class VehicleProtocol:
         q_enu = quat_ned_frd_to_enu_flu(q)
         self._sp = (q_enu, thrust)
         self._last_sp_t = t_s
+        self.last_setpoint_stamp_ms = int(msg.time_boot_ms)  # the sender's, for latency probes
         if self.armed and self.mode == MODE_OFFBOARD:
             self.target = self._sp
         return []
@@ -983,6 +985,7 @@ class VehicleProtocol:
             "failsafe": self.failsafe,
             "landed": self.landed,
             "setpoint_age_s": None if self._last_sp_t is None else round(t - self._last_sp_t, 4),
+            "last_setpoint_stamp_ms": self.last_setpoint_stamp_ms,
             "counters": dict(self.counters),
             "vision": {
                 "accepted": vr.accepted,

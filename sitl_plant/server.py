@@ -54,6 +54,8 @@ class ServerConfig:
         vehicle is armed in OFFBOARD (the mission's first task starts then); "plant": from
         the plant's start.
     peer_timeout_s: a MAVLink peer silent this long stops getting telemetry.
+    realtime: ask the OS for real-time scheduling (SCHED_FIFO 10, else nice -10) so other
+        processes on a busy machine cannot delay ticks; needs root or CAP_SYS_NICE.
     protocol: the PX4 stand-in's settings (parameters, rates, thresholds).
     """
 
@@ -72,6 +74,7 @@ class ServerConfig:
     duration_s: Optional[float] = None
     disturbance_clock: str = "offboard"
     peer_timeout_s: float = 10.0
+    realtime: bool = False
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
 
     def __post_init__(self):
@@ -172,6 +175,7 @@ class PlantServer:
         self._t0 = time.monotonic()
         self._state: PlantState = self.plant.state()
         self._applied = [None] * n
+        self._sp_rx_monotonic: list[Optional[float]] = [None] * n
         self.slip = SlipStats()
         self.dropped_s = 0.0
         self.nonfinite_states = 0
@@ -219,6 +223,8 @@ class PlantServer:
         control_fd = self.control.fileno()
         rlist = list(fds) + [control_fd]
         _tighten_timer_slack()
+        if cfg.realtime:
+            log.info("scheduling: %s", _raise_priority())
         # Everything built so far lives for the whole run: keep it out of the collector's
         # scans so a full collection cannot stall a tick.
         gc.collect()
@@ -259,14 +265,19 @@ class PlantServer:
                     continue
                 if not ready:
                     continue
-                t = self.clock()
+                woke = time.monotonic()
+                t = woke - self._t0
                 for fd in ready:
                     if fd == control_fd:
                         self.control.poll()
                         continue
                     ep = fds[fd]
-                    ep.receive(t, self._state.vehicles[ep.protocol.index])
-                    self._apply_target(ep.protocol.index)
+                    i = ep.protocol.index
+                    n_sp = ep.protocol.counters["setpoints"]
+                    ep.receive(t, self._state.vehicles[i])
+                    self._apply_target(i)
+                    if ep.protocol.counters["setpoints"] != n_sp:
+                        self._sp_rx_monotonic[i] = woke  # for latency probes (same clock)
         finally:
             if not self.exit_reason:
                 self.exit_reason = "stopped"
@@ -416,8 +427,9 @@ class PlantServer:
             "cpu_fraction": (cpu_now - cpu_ref) / max(1e-9, wall_now - wall_ref),
             "vehicles": [dict(p.status(), local=list(e.local_address), remote=list(e.remote),
                               peers=[f"{a}:{b}" for a, b in e.peers],
-                              send_errors=e.send_errors)
-                         for p, e in zip(self.protocols, self.endpoints)],
+                              send_errors=e.send_errors,
+                              last_setpoint_rx_monotonic_s=self._sp_rx_monotonic[i])
+                         for i, (p, e) in enumerate(zip(self.protocols, self.endpoints))],
             "mocap": None if self.mocap is None else dict(self.mocap.status(),
                                                           send_errors=self.mocap_send_errors),
             "plant": {"rejected_targets": self.plant.rejected_targets,
@@ -526,6 +538,22 @@ def _tighten_timer_slack() -> None:
             ctypes.CDLL(None, use_errno=True).prctl(29, 1000, 0, 0, 0)  # PR_SET_TIMERSLACK
     except Exception:  # noqa: BLE001 - an optimisation only
         pass
+
+
+def _raise_priority() -> str:
+    """SCHED_FIFO priority 10 if allowed, else nice -10, else nothing; says which."""
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        return "SCHED_FIFO 10"
+    except (AttributeError, OSError, PermissionError):
+        pass
+    try:
+        os.nice(-10)
+        return "nice -10"
+    except OSError as exc:
+        return f"normal (no permission for more: {exc})"
 
 
 def _pick(seq, i):
