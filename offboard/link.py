@@ -265,6 +265,7 @@ class VehicleLink:
                 raise LinkTimeout(f"{self._who}: no autopilot heartbeat within {timeout_s} s")
             self._attach(system)
             self._connected = bool(await system.is_connected())
+            await self._seed_from_heartbeat()
             self.system_id = int(await system.get_system_id())
         except BaseException:
             await self.close()
@@ -296,6 +297,16 @@ class VehicleLink:
         for topic, (subscribe, apply) in watches.items():
             self._tasks.append(asyncio.create_task(self._watch(topic, subscribe, apply),
                                                    name=f"link-{self.name}-{topic}"))
+
+    async def _seed_from_heartbeat(self) -> None:
+        """Armed and flight mode from MAVSDK's cache: a heartbeat has been seen by now, while
+        the subscriptions only report the next one (up to 1 s later)."""
+        tel = self._telemetry
+        armed, mode = await asyncio.gather(tel.armed(), tel.flight_mode())
+        if self._armed is None:
+            self._armed = bool(armed)
+        if self._flight_mode == FlightMode.UNKNOWN:
+            self._flight_mode = FlightMode(mode)
 
     async def _watch(self, topic: str, subscribe, apply) -> None:
         try:
@@ -432,8 +443,9 @@ class VehicleLink:
 
         Fire and forget: hands the command to MAVSDK (which retries it until ACKed or ~2 s)
         and returns at once; the outcome is only logged. Works while the loop is stuck, which
-        is when MAVSDK's 20 Hz resend would otherwise keep PX4 in OFFBOARD. Returns False if
-        the link is not connected or already closed (nothing sent).
+        is when MAVSDK's 20 Hz resend would otherwise keep PX4 in OFFBOARD (PX4 leaves
+        OFFBOARD, and MAVSDK stops resending once it sees the mode change). Never raises;
+        returns False if nothing was sent (not connected, closed, or MAVSDK refused).
         """
         action = self._action
         if action is None or self._closed:
@@ -446,23 +458,13 @@ class VehicleLink:
 
         try:
             action.land_async(on_result)
-        except RuntimeError:      # plugin destroyed by a close() racing this
+        except Exception as e:  # noqa: BLE001 - a failsafe path must not raise
+            # e.g. the plugin destroyed by a close() racing this
+            self._log.error("%s: emergency land not sent: %s", self._who, e)
             return False
         self._log.warning("%s: emergency land sent (from thread %s)", self._who,
                           threading.current_thread().name)
         return True
-
-    def land_now_threadsafe(self) -> None:
-        """Send LAND from any thread without waiting for the answer (the watchdog's path:
-        the event loop may be the thing that hangs). PX4 then leaves OFFBOARD, and MAVSDK
-        stops resending the last setpoint once it sees the mode change."""
-        action = self._action
-        if action is None or self._closed:
-            return
-        try:
-            action.land_async(lambda *_: None)
-        except Exception as e:  # noqa: BLE001 - a failsafe path must not raise
-            self._log.error("%s: land from the watchdog failed: %s", self._who, e)
 
     async def start_offboard(self, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
         """Switch to OFFBOARD. Setpoints must already be flowing (PX4 and MAVSDK both insist)."""

@@ -381,3 +381,10 @@ async def test_land_now_threadsafe_works_while_the_loop_is_stuck(vehicles, links
     assert v.main_mode == 4 and v.sub_mode == 6          # AUTO.LAND, reached without the loop
     await link.close()
     assert link.land_now_threadsafe() is False
+
+
+async def test_armed_and_mode_known_right_after_connect(vehicles, links):
+    v = vehicles()
+    link = await connected(links, v)
+    s = link.snapshot()
+    assert s.armed is False and s.flight_mode == "HOLD"
