@@ -18,6 +18,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import signal
 import sys
 from dataclasses import replace
@@ -188,8 +189,11 @@ def _run(argv: list[str]) -> int:
                                                  (setup.load_mocap_name,)))
     log.info("control port: 127.0.0.1:%d", addr["control_port"])
     if args.ready_file:
-        with open(args.ready_file, "w") as f:
+        # write then rename: a reader polling for the file never sees half of it
+        tmp = f"{args.ready_file}.tmp{os.getpid()}"
+        with open(tmp, "w") as f:
             json.dump(addr, f)
+        os.replace(tmp, args.ready_file)
     log.info("sitl-plant ready")
     summary = server.run()
     return 0 if summary["plant"]["nonfinite_states"] == 0 else 1

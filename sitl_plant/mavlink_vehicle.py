@@ -31,7 +31,8 @@ class VehicleEndpoint:
     def __init__(self, protocol: VehicleProtocol, bind: tuple[str, int],
                  remote: tuple[str, int], peer_timeout_s: float = 10.0):
         self.protocol = protocol
-        self.remote = (remote[0], int(remote[1]))
+        # as an IP, so a peer that is the remote is recognised (and not sent to twice)
+        self.remote = (socket.gethostbyname(remote[0]), int(remote[1]))
         self.peer_timeout_s = peer_timeout_s
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

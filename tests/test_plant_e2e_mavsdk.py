@@ -125,6 +125,11 @@ async def test_mavsdk_connects_reads_telemetry_arms_flies_offboard_and_disarms(t
             assert await v.param.get_param_float("COM_OF_LOSS_T") == pytest.approx(1.0)
             assert await v.param.get_param_int("COM_OBL_RC_ACT") == 4
             assert await v.param.get_param_int("EKF2_EV_CTRL") == 0
+            await v.param.set_param_float("MPC_LAND_SPEED", 0.9)
+            assert await v.param.get_param_float("MPC_LAND_SPEED") == pytest.approx(0.9)
+            await v.param.set_param_int("COM_OBL_RC_ACT", 5)
+            assert await v.param.get_param_int("COM_OBL_RC_ACT") == 5
+            await v.param.set_param_int("COM_OBL_RC_ACT", 4)
             # arm, pre-stream setpoints, offboard
             await v.act.arm()
             await v.until(v.tel.armed, bool)
