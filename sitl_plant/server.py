@@ -499,11 +499,36 @@ class PlantServer:
             self.mocap.occlude(body, t, t + dur)
             self._event(t, f"occlude {body} for {dur:g} s (control port)")
             return {"ok": True, "t_s": t, "body": body, "until_s": t + dur}
+        if cmd == "mode":
+            # the vehicle changes mode by itself (as PX4 on a failsafe or an RC mode switch)
+            from sitl_plant.mavlink_protocol import MODE_HOLD, MODE_LAND
+
+            i = self.setup.body_index(req.get("vehicle", 0))
+            modes = {"AUTO.LOITER": MODE_HOLD, "HOLD": MODE_HOLD, "AUTO.LAND": MODE_LAND,
+                     "LAND": MODE_LAND}
+            name = str(req.get("mode", "AUTO.LOITER")).upper()
+            if i == "load" or name not in modes:
+                raise ValueError("mode wants a vehicle and one of " + ", ".join(modes))
+            self.protocols[i]._set_mode(t, modes[name], self._state.vehicles[i])
+            self._event(t, f"vehicle {self.protocols[i].name} to {name} (control port)")
+            return {"ok": True, "t_s": t, "vehicle": i, "mode": _mode(self.protocols[i])}
+        if cmd == "spin":
+            # a blow on a rotor arm: add body rates (FLU, rad/s) to vehicle i
+            i = self.setup.body_index(req.get("body", 0))
+            dw = _vec3(req.get("omega_rad_s"), "omega_rad_s")
+            if i == "load":
+                raise ValueError("spin wants a vehicle")
+            w = self.plant._veh[i].w
+            for k in range(3):
+                w[k] += dw[k]
+            self._event(t, f"spin {self.protocols[i].name} {dw} rad/s (control port)")
+            return {"ok": True, "t_s": t, "body": i, "omega_rad_s": list(dw)}
         if cmd == "stop":
             self.exit_reason = "stop requested on the control port"
             self.stop()
             return {"ok": True, "t_s": t}
-        raise ValueError(f"unknown cmd {cmd!r}: ping, truth, status, poke, wind, occlude, stop")
+        raise ValueError(f"unknown cmd {cmd!r}: ping, truth, status, poke, wind, occlude, "
+                         f"mode, spin, stop")
 
     # ----------------------------------------------------------------- truth log
     def _open_truth_log(self) -> None:
