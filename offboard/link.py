@@ -10,12 +10,14 @@ machine; see ``benchmarks/bench_link.py`` and the tests):
 * **setpoints** (:meth:`VehicleLink.send_attitude`): the *blocking* ``Offboard.set_attitude`` of
   the plugin, called directly on the event-loop thread. It does not wait for anything: it
   serialises SET_ATTITUDE_TARGET, sends it on the caller's thread, restarts MAVSDK's 20 Hz
-  resend timer and returns. Measured about 20-50 us a call (p99 well under 1 ms), also while
-  parameter reads and commands are waiting for answers. Going through ``run_in_executor``
-  instead costs a thread hop (about 0.1-0.4 ms) and, with the default executor, queues the
-  setpoint behind ACK-waiting calls for up to seconds (FACTS.md). Pass
-  ``setpoint_executor=`` (for example a one-thread ``ThreadPoolExecutor``) to take the call off
-  the loop thread anyway; that executor is then used for setpoints only.
+  resend timer and returns. Measured (``benchmarks/bench_link.py``, 2 shared CPUs, 50 Hz):
+  median 0.1-0.2 ms a call (20 us in a tight loop), call-to-receive at the vehicle 0.2-0.3 ms
+  median and about 1 ms p99, the same while a param read of an unknown name, a command and a
+  saturated default executor are in flight. A dedicated one-thread executor measured 2-3x
+  slower (0.35-0.6 ms median a call: the hop and the wake-up back to the loop), with no gain
+  in the tail; the default executor would queue setpoints behind ACK-waiting calls for seconds
+  (FACTS.md). ``setpoint_executor=`` still takes the call off the loop thread if wanted; that
+  executor is then used for setpoints only.
 * **commands** (arm, disarm, land, hold, start/stop offboard): the plugins' callback variants
   (``arm_async`` etc.), turned into asyncio futures. No thread waits for the ACK, so a slow
   vehicle cannot use up a thread pool.
