@@ -22,11 +22,9 @@ from offboard.control import AttitudeSetpoint
 from offboard.frames import (enu_to_ned, euler_zyx_to_quat, quat_enu_flu_to_ned_frd,
                              quat_normalize, to_mavsdk_attitude)
 from offboard.link import CommandFailed, LinkError, LinkTimeout, VehicleLink
-from test_link_standin import StandInVehicle, free_udp_port
+from test_link_standin import StandInVehicle, free_udp_port, stream, wait_for
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(40)]
-
-SETPOINT_PERIOD_S = 0.02   # 50 Hz
 
 
 @pytest.fixture
@@ -63,30 +61,6 @@ async def connected(links, vehicle: StandInVehicle, name: str = "q1", **kw) -> V
     link = links(name, vehicle.url, **kw)
     await link.connect(timeout_s=8.0)
     return link
-
-
-async def wait_for(predicate, timeout_s: float = 5.0, period_s: float = 0.02) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        await asyncio.sleep(period_s)
-
-
-async def stream(link: VehicleLink, sp: AttitudeSetpoint, duration_s: float,
-                 call_times: list | None = None) -> int:
-    """Send ``sp`` at 50 Hz on an absolute schedule for ``duration_s``; returns the count."""
-    loop = asyncio.get_running_loop()
-    start = loop.time()
-    n = 0
-    while loop.time() - start < duration_s:
-        t = time.perf_counter()
-        await link.send_attitude(sp)
-        if call_times is not None:
-            call_times.append(time.perf_counter() - t)
-        n += 1
-        await asyncio.sleep(max(0.0, start + n * SETPOINT_PERIOD_S - loop.time()))
-    return n
 
 
 def max_gap_s(received) -> float:

@@ -1,104 +1,42 @@
-"""VehicleLink end to end against the sitl-plant (a subprocess, `python -m sitl_plant.cli`).
+"""VehicleLink end to end against the sitl-plant in a child process.
 
-The plant runs in its own process (its real-time loop must not share our GIL), binds its
-vehicle sockets to any free port on 127.0.0.1 and sends vehicle i's telemetry to
-127.0.0.1:P+i, where the link listens (udpin://127.0.0.1:P+i); its control port (any free
-port, read from --ready-file) gives the true state and the per-vehicle counters.
+The plant (tests/test_plant_e2e_helpers.PlantProcess: `sitl-plant` on free loopback ports)
+sends vehicle i's telemetry to 127.0.0.1:P+i, where the link listens (udpin://127.0.0.1:P+i);
+its control port gives the true state and the per-vehicle counters.
 """
 
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import math
-import os
-import socket
-import subprocess
-import sys
 import time
 
 import pytest
 
 pytest.importorskip("sitl_plant.server")
-pytest.importorskip("sitl_plant.cli")
-from sitl_plant.control_port import request  # noqa: E402
+from test_plant_e2e_helpers import PlantProcess  # noqa: E402
 
 from offboard.control import AttitudeSetpoint  # noqa: E402
 from offboard.frames import ned_to_enu  # noqa: E402
 from offboard.link import LinkTimeout, VehicleLink  # noqa: E402
+from test_link_standin import stream, wait_for  # noqa: E402
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
+class Plant(PlantProcess):
+    """The plant without mocap, with the two questions these tests ask."""
 
-def _free_consecutive_udp_ports(n: int) -> int:
-    """A base port P with P..P+n-1 free on 127.0.0.1 a moment ago."""
-    for _ in range(50):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + n > 65535:
-            continue
-        socks = []
-        try:
-            for i in range(n):
-                k = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(k)
-                k.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for k in socks:
-                k.close()
-    raise RuntimeError("no free consecutive UDP ports")
-
-
-class Plant:
-    """A running sitl-plant subprocess: `urls`, `status()`, `truth()`."""
-
-    def __init__(self, tmp_path, n_vehicles: int):
-        self.base = _free_consecutive_udp_ports(n_vehicles)
-        ready = tmp_path / "plant-ready.json"
-        self.log_path = tmp_path / "plant.log"
-        cmd = [sys.executable, "-m", "sitl_plant.cli", "run", "--vehicles", str(n_vehicles),
-               "--local-base-port", "0", "--remote-host", "127.0.0.1",
-               "--remote-base-port", str(self.base), "--control-port", "0", "--no-mocap",
-               "--status-interval", "0", "--ready-file", str(ready), "--duration", "120"]
-        self._log = open(self.log_path, "w")
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=self._log, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 15.0
-        while not (ready.exists() and ready.stat().st_size > 0):
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.stop()
-                raise RuntimeError(f"sitl-plant did not start:\n{self.log_path.read_text()}")
-            time.sleep(0.05)
-        self.addresses = json.loads(ready.read_text())
-        self.control_port = self.addresses["control_port"]
-        self.urls = [f"udpin://127.0.0.1:{self.base + i}" for i in range(n_vehicles)]
-
-    def _ask(self, cmd: str) -> dict:
-        reply = request({"cmd": cmd}, port=self.control_port, timeout_s=2.0, retries=2)
-        assert reply.get("ok"), reply
-        return reply
+    def __init__(self, n: int, tmp_dir):
+        super().__init__(n, args=("--no-mocap", "--status-interval", "0"), tmp_dir=tmp_dir)
+        self.urls = [self.url(i) for i in range(n)]
 
     def status(self) -> dict:
-        return self._ask("status")
+        return self.ctl("status")
 
     def truth(self) -> dict:
-        return self._ask("truth")
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        self._log.close()
+        return self.ctl("truth")
 
 
 @pytest.fixture
@@ -106,7 +44,7 @@ def plant_factory(tmp_path):
     started: list[Plant] = []
 
     def make(n_vehicles: int = 1) -> Plant:
-        p = Plant(tmp_path, n_vehicles)
+        p = Plant(n_vehicles, tmp_path).start()
         started.append(p)
         return p
 
@@ -128,24 +66,6 @@ async def links():
     yield make
     for link in made:
         await link.close()
-
-
-async def wait_for(predicate, timeout_s: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        await asyncio.sleep(0.02)
-
-
-async def stream(link: VehicleLink, sp: AttitudeSetpoint, duration_s: float) -> int:
-    loop = asyncio.get_running_loop()
-    start, n = loop.time(), 0
-    while loop.time() - start < duration_s:
-        await link.send_attitude(sp)
-        n += 1
-        await asyncio.sleep(max(0.0, start + n * 0.02 - loop.time()))
-    return n
 
 
 async def test_fly_offboard_on_the_plant(plant_factory, links):

@@ -16,11 +16,14 @@ What it does:
 * records SET_ATTITUDE_TARGET, ODOMETRY and VISION_POSITION_ESTIMATE with receive times
   (``time.monotonic``) in ``setpoints`` and ``vision``.
 
-This file holds no tests; ``test_link.py`` imports it (pytest puts ``tests/`` on sys.path).
+Also the two asyncio helpers the link tests share (`wait_for`, `stream`). This file holds no
+tests; ``test_link.py`` and ``test_link_plant.py`` import it (pytest puts ``tests/`` on
+sys.path).
 """
 
 from __future__ import annotations
 
+import asyncio
 import socket
 import threading
 import time
@@ -34,6 +37,34 @@ MAIN_MODE_OFFBOARD = 6
 SUB_MODE_AUTO_LOITER = 3
 SUB_MODE_AUTO_LAND = 6
 PREARM_CHECK_BIT = 0x10000000
+
+
+SETPOINT_PERIOD_S = 0.02   # 50 Hz, the application's rate
+
+
+async def wait_for(predicate, timeout_s: float = 5.0, period_s: float = 0.02) -> None:
+    """Poll ``predicate`` on the event loop until true; AssertionError after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not met in time")
+        await asyncio.sleep(period_s)
+
+
+async def stream(link, sp, duration_s: float, call_times: list | None = None) -> int:
+    """``link.send_attitude(sp)`` at 50 Hz on an absolute schedule for ``duration_s``; returns
+    the count. ``call_times`` collects each call's duration (s) when given."""
+    loop = asyncio.get_running_loop()
+    start = loop.time()
+    n = 0
+    while loop.time() - start < duration_s:
+        t = time.perf_counter()
+        await link.send_attitude(sp)
+        if call_times is not None:
+            call_times.append(time.perf_counter() - t)
+        n += 1
+        await asyncio.sleep(max(0.0, start + n * SETPOINT_PERIOD_S - loop.time()))
+    return n
 
 
 def free_udp_port() -> int:
