@@ -399,6 +399,8 @@ class VehicleProtocol:
             self.counters["other_target"] += 1
             return []
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if src not in self.peers and len(self.peers) >= 32:  # bounded, whatever is sent
+            del self.peers[min(self.peers, key=self.peers.get)]
         self.peers[src] = t_s
         handler = self._HANDLERS.get(msg.get_msgId())
         if handler is None:
@@ -842,7 +844,7 @@ class VehicleProtocol:
     def _update_target(self, t_s: float, state) -> None:
         if not self.armed or state is None:
             yaw = yaw_of(state.q_wxyz) if state is not None else 0.0
-            self.target = ((math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)), 0.0)
+            self._set_target(((math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)), 0.0))
             return
         if self.mode == MODE_OFFBOARD:
             if self._sp is not None:
@@ -862,10 +864,16 @@ class VehicleProtocol:
         elif self.landed:
             # Hold on the ground: idle, like PX4 spinning at idle before take-off
             yaw = self._hold_yaw
-            self.target = ((math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)), 0.0)
+            self._set_target(((math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)), 0.0))
         else:
             self.target = self._nav.hold(dt, state.position_m, state.velocity_m_s,
                                          self._hold_pos, self._hold_yaw)
+
+    def _set_target(self, target) -> None:
+        # Same values, same object: the server re-sends a target to the model only when the
+        # object changes.
+        if target != self.target:
+            self.target = target
 
     # ----------------------------------------------------------------- telemetry
     def _heartbeat_key(self) -> tuple[int, int, int]:
