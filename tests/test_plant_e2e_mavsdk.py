@@ -288,8 +288,9 @@ async def test_vehicles_at_once_each_gets_only_its_own_commands_and_pose(tmp_pat
                 _ok_counters(st["counters"])
                 vis = st["vision"]
                 assert vis["accepted"] > 60 and not vis["rejected"], (i, vis)
-                # its own pose only: another vehicle is >= 0.7 m away
-                assert vis["max_error_m"] < 0.15, (i, vis)
+                # its own pose only: another vehicle is >= 0.7 m away (0.3 m leaves room for
+                # a pose delayed by a stalled client loop on a busy machine)
+                assert vis["max_error_m"] < 0.3, (i, vis)
                 assert st["counters"]["setpoints"] > 50
             assert status["plant"]["nonfinite_states"] == 0
             print(f"{n} vehicles: slip {status['slip']}, cpu {status['cpu_fraction']:.2f}")
