@@ -152,6 +152,36 @@ def cmd_check(args) -> int:
     return EXIT_BAD_INPUT if bad else EXIT_OK
 
 
+def cmd_paper(args) -> int:
+    import os
+    import time
+
+    from . import paper
+
+    if args.jobs is not None and args.jobs < 1:
+        print("--jobs must be at least 1", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    jobs = args.jobs or min(2, os.cpu_count() or 1)
+    t0 = time.perf_counter()
+
+    def progress(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    flown = None
+    if args.realtime:
+        ok, why = paper.realtime_support()
+        if not ok:
+            print(f"offboard paper: {why}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        flown = paper.fly_realtime(args.out, progress=progress)
+    result = paper.run_paper(args.out, quick=args.quick, jobs=jobs, progress=progress,
+                             paper_results=flown)
+    print(f"wrote {result.report_path} and {len(result.figures)} figures from {result.runs} "
+          f"runs in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    print(result.report_path)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="offboard",
@@ -222,6 +252,24 @@ def build_parser() -> argparse.ArgumentParser:
                            "the field and what was expected.")
     check.add_argument("missions", nargs="+", help="mission YAML files")
     check.set_defaults(func=cmd_check)
+
+    pap = sub.add_parser("paper", help="run the paper's experiments and studies beyond it, "
+                         "write report.md and figures",
+                         description="Run the shipped fig07-fig14 missions (lockstep unless "
+                         "--realtime), sweeps of cable length and load mass, a ZV input shaper "
+                         "against swing control and mocap quality; write DIR/report.md, the "
+                         "figures (PNG) and every run's JSON report (DIR/runs/). Progress on "
+                         "stderr, one line per run.")
+    pap.add_argument("--out", metavar="DIR", default="out/paper",
+                     help="output folder (default out/paper)")
+    pap.add_argument("--quick", action="store_true",
+                     help="coarse sweeps with short windows (CI: well under 2 min)")
+    pap.add_argument("--realtime", action="store_true",
+                     help="fly the paper's missions through the MAVLink plant with `offboard "
+                     "fly --sitl` (the sweeps stay lockstep)")
+    pap.add_argument("--jobs", type=int, metavar="N",
+                     help="parallel lockstep runs (default: up to 2, the CPU count)")
+    pap.set_defaults(func=cmd_paper)
     return ap
 
 
