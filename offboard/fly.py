@@ -64,6 +64,8 @@ LOAD_LOST_LAND_S = 5.0     # hold this long without the load, then land
 VEHICLE_LOST_HOLD_S = 1.0  # hold this long when a vehicle is lost, then land together
 OFFBOARD_LOSS_S = 0.5      # a vehicle out of OFFBOARD for this long is taken as gone
 TILT_MARGIN_DEG = 15.0     # measured tilt above limits.tilt_max_deg + this: land
+MOCAP_LOST_TICKS = 2       # a body stale on this many ticks in a row is lost (one late tick
+                           # can find the newest frames still unread in the socket)
 DISARM_TIMEOUT_S = 10.0
 
 
@@ -122,6 +124,7 @@ class FlightApp:
         self._offboard_lost_since: dict[int, float] = {}
         self._load_lost_since: Optional[float] = None
         self._vehicle_lost = False
+        self._stale_ticks: dict[str, int] = {}
         self._stall_s = 0.0
         self._watchdog_fired = threading.Event()
         self._stop_watchdog = False
@@ -332,7 +335,7 @@ class FlightApp:
             return
         now = self.clock()
         # load lost: the runner already dropped swing control; hold, then land
-        if estimate.load.stale and not tick.load_on_floor:
+        if self._lost(self.load_body, estimate.load.stale) and not tick.load_on_floor:
             if self._load_lost_since is None:
                 self._load_lost_since = now
                 self._trigger(t, "load not seen by mocap", "hold")
@@ -340,7 +343,8 @@ class FlightApp:
             self._load_lost_since = None
         # a vehicle lost by mocap: all hold, then land together
         for i, body in enumerate(self.bodies):
-            if self.estimator.estimate(body, now).stale and not self._vehicle_lost:
+            if self._lost(body, self.estimator.estimate(body, now).stale) and \
+                    not self._vehicle_lost:
                 self._vehicle_lost = True
                 self._trigger(t, f"vehicle {self.names[i]} not seen by mocap", "hold_then_land")
         # a vehicle out of OFFBOARD by itself
@@ -370,6 +374,13 @@ class FlightApp:
                 if tilt > limit:
                     self._trigger(t, f"vehicle {self.names[i]} tilted {tilt:.0f} deg "
                                   f"(limit {limit:.0f})", "land")
+
+    def _lost(self, body: str, stale: bool) -> bool:
+        """Stale on MOCAP_LOST_TICKS ticks in a row: after a late wake-up (the process not
+        scheduled) the tick can run before the loop has read the frames that did arrive."""
+        n = self._stale_ticks.get(body, 0) + 1 if stale else 0
+        self._stale_ticks[body] = n
+        return n >= MOCAP_LOST_TICKS
 
     def _watchdog(self) -> None:
         """Thread: if the loop stops ticking, LAND every vehicle from here (MAVSDK's own
