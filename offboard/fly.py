@@ -20,7 +20,7 @@ Safety (each leads to a defined action, logged as a /event "failsafe"):
 - a vehicle not seen by mocap: all vehicles hold for `VEHICLE_LOST_HOLD_S`, then land together
   (the lost one flies on PX4's telemetry position meanwhile);
 - a vehicle leaves OFFBOARD by itself (noticed within a second): it is left to PX4, the others
-  hold and land;
+  hold and land (if PX4 only holds it, in HOLD, it is told to LAND as they land);
 - a vehicle outside the geofence or tilted past its limit by more than `TILT_MARGIN_DEG`: land;
 - Ctrl-C / SIGTERM: land, disarm, close the log; a second one aborts at once: PX4's own LAND on
   every vehicle, no more setpoints.
@@ -121,6 +121,7 @@ class FlightApp:
         self._stop_requests = 0
         self._aborted = False
         self._abandoned: set[int] = set()  # vehicles left to PX4 (out of OFFBOARD)
+        self._abandoned_told_to_land: set[int] = set()
         self._offboard_lost_since: dict[int, float] = {}
         self._load_lost_since: Optional[float] = None
         self._vehicle_lost = False
@@ -313,6 +314,8 @@ class FlightApp:
             payload["loop"] = {"late_ms": self.health.jitter_ms[-1] if self.health.jitter_ms
                                else 0.0, "overruns": self.health.overruns}
             self.flog.write("/tick", t, payload)
+        if self._abandoned and (tick.task_kind == "land" or tick.finished):
+            self._land_abandoned(t)
         self._check_failsafes(t, tick, estimate)
 
     # ------------------------------------------------------------------ failsafes
@@ -374,6 +377,19 @@ class FlightApp:
                 if tilt > limit:
                     self._trigger(t, f"vehicle {self.names[i]} tilted {tilt:.0f} deg "
                                   f"(limit {limit:.0f})", "land")
+
+    def _land_abandoned(self, t: float) -> None:
+        """The others land: a vehicle that left OFFBOARD into PX4's Hold would hover on, so
+        PX4 is told to LAND it with them (one flown by a pilot, or already landing or
+        returning under PX4, is left alone)."""
+        for i in sorted(self._abandoned - self._abandoned_told_to_land):
+            link = self.links[i]
+            if link.snapshot().flight_mode != "HOLD":
+                continue
+            self._abandoned_told_to_land.add(i)
+            link.land_now_threadsafe()
+            self.event("failsafe", f"vehicle {link.name} holds in PX4's HOLD: PX4 LAND "
+                       f"as the others land", action="land")
 
     def _lost(self, body: str, stale: bool) -> bool:
         """Stale on MOCAP_LOST_TICKS ticks in a row: after a late wake-up (the process not
