@@ -23,7 +23,7 @@ Safety (each leads to a defined action, logged as a /event "failsafe"):
   hold and land (if PX4 only holds it, in HOLD, it is told to LAND as they land);
 - a vehicle outside the geofence or tilted past its limit by more than `TILT_MARGIN_DEG`: land;
 - Ctrl-C / SIGTERM: land, disarm, close the log; a second one aborts at once: PX4's own LAND on
-  every vehicle, no more setpoints.
+  every vehicle, no more setpoints. Either way the exit code is 130 (the mission did not finish).
 """
 
 from __future__ import annotations
@@ -286,8 +286,8 @@ class FlightApp:
             tick = self.runner.update(t, estimate)
             await self._send(tick)
             self._after_tick(t, tick, estimate)
-            if tick.finished:
-                return 0 if not self.failsafe else 1
+            if tick.finished:  # stopped by a signal: landed, but not the mission (130)
+                return 1 if self.failsafe else 130 if self._stop_requests else 0
             if now - last_view >= 0.25:
                 last_view = now
                 self.view.render(self._rows(estimate, tick), self._task_line(tick))
