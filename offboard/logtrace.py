@@ -61,10 +61,19 @@ def load_log(path: str, truth_path: str | None = None) -> LogContents:
             events.append(msg)
     if truth_path:
         truth = _truth_by_mission_time(truth_path, sorted(ticks))
-        for topic, _t, msg in read_log(truth_path):  # pokes made through the plant
-            if topic == "/event" and msg.get("kind") == "disturbance" and \
-                    msg.get("mission_t_s") is not None:
+        offsets, pokes = [], []
+        for topic, t, msg in read_log(truth_path):  # pokes made through the plant
+            if topic == "/truth" and msg.get("mission_t_s") is not None and len(offsets) < 50:
+                offsets.append(t - msg["mission_t_s"])  # plant time of mission time 0
+            elif topic == "/event" and msg.get("kind") == "disturbance":
+                pokes.append(msg)
+        t0 = float(np.median(offsets)) if offsets else None
+        for msg in pokes:
+            if msg.get("mission_t_s") is not None:
                 events.append(dict(msg, t_s=msg["mission_t_s"]))
+            elif t0 is not None and msg.get("t_s") is not None and msg["t_s"] >= t0:
+                # a poke on the plant's control port: stamped with plant time only
+                events.append(dict(msg, t_s=msg["t_s"] - t0, mission_t_s=msg["t_s"] - t0))
     n = len(mission.get("vehicles", [])) or (len(next(iter(ticks.values()))["vehicles"])
                                               if ticks else 1)
     rec = TraceRecorder(n)
