@@ -449,7 +449,7 @@ FULL = Sweeps(
     mocap_window_s=24.0)
 
 QUICK = Sweeps(
-    lengths_m=(0.5, 1.0, 2.0), masses_kg=(0.01, 0.2),
+    lengths_m=(0.5, 2.0), masses_kg=(0.01, 0.2),
     robust_poke_window_s=9.0, robust_step_window_s=10.0,
     shaper_lengths_m=(0.5, 1.0, 2.0), shaper_window_s=10.0,
     mocap_rates_hz=(20.0, 200.0), mocap_noises_m=(0.005,),
@@ -1287,8 +1287,11 @@ def shaper_summary(winners: Sequence[dict], nominal: float) -> str:
                       ("poke_settle", "settle after a poke in the hold")):
         zv = [f"{w['cable_m']:g}" for w in winners if w[key] == "ZV shaper"]
         sc = [f"{w['cable_m']:g}" for w in winners if w[key] == "swing control"]
-        lines.append(f"- {what}: ZV shaper wins at cable {', '.join(zv) or 'none'} m; swing "
-                     f"control at {', '.join(sc) or 'none'} m (shaper tuned to {nominal:g} m).")
+        def where(xs):
+            return f"at cable {', '.join(xs)} m" if xs else "nowhere"
+
+        lines.append(f"- {what}: ZV shaper wins {where(zv)}; swing control {where(sc)} "
+                     f"(shaper tuned to {nominal:g} m).")
     return "\n".join(lines)
 
 
@@ -1530,6 +1533,9 @@ def render_report(records: dict[str, dict], rob: list, shp: list, moc: list, sw:
         shaper_summary(winners, nominal),
         "",
         shaper_frequency_note(shp),
+        "",
+        "Each cell: the winner, then (ZV shaper vs swing control); settle and times in s, "
+        "swing in deg.",
         "",
         shaper_winner_table(winners),
         "",
