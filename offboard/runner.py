@@ -28,6 +28,7 @@ from .formation import Formation, VehicleRef, vehicle_references
 from .trajectories import Circle, Hold, Land, TakeOff, Trajectory, Waypoint
 
 ENTRY_SPEED_M_S = 0.4  # peak speed of automatic entry moves (to a circle's start), m/s
+ENTRY_MIN_S = 2.0  # shortest automatic move, s
 
 
 @dataclass(frozen=True)
@@ -282,8 +283,7 @@ class MissionRunner:
         if spec.kind == "hold":
             pos = start if p.get("position_m") is None else np.asarray(p["position_m"], float)
             if np.linalg.norm(pos - start) > 1e-6:  # move there first, then hold
-                move = Waypoint(start, pos, speed_m_s=ENTRY_SPEED_M_S, profile="smooth",
-                                yaw_rad=yaw)
+                move = _entry_move(start, pos, yaw)
                 return _Timed(move, move.duration_s + p["duration_s"], move.arrival_t_s), \
                     "fixed", None
             return _Timed(Hold(pos, yaw), p["duration_s"]), "fixed", None
@@ -301,8 +301,7 @@ class MissionRunner:
                             spin_up_s=p.get("spin_up_s", 3.0), yaw_rad=yaw)
             begin = circle.start_position_m
             if np.linalg.norm(begin - start) > 0.02:
-                entry = Waypoint(start, begin, speed_m_s=ENTRY_SPEED_M_S, profile="smooth",
-                                 yaw_rad=yaw)
+                entry = _entry_move(start, begin, yaw)
                 return None, None, _Timed(entry, entry.duration_s + 1.0, entry.arrival_t_s)
             return circle, ("radial" if f.n_vehicles > 1 else "fixed"), None
         if spec.kind == "land":
@@ -343,6 +342,14 @@ class MissionRunner:
     def _drain(self) -> tuple[dict, ...]:
         out, self._events = tuple(self._events), []
         return out
+
+
+def _entry_move(start: np.ndarray, goal: np.ndarray, yaw_rad: float) -> Waypoint:
+    """An automatic move at ENTRY_SPEED_M_S peak, never shorter than ENTRY_MIN_S: a move of a
+    few millimetres (mocap noise at the start) must not become a violent 30 ms jerk."""
+    probe = Waypoint(start, goal, speed_m_s=ENTRY_SPEED_M_S, profile="smooth", yaw_rad=yaw_rad)
+    return Waypoint(start, goal, duration_s=max(probe.duration_s, ENTRY_MIN_S), profile="smooth",
+                    yaw_rad=yaw_rad)
 
 
 class _Timed:

@@ -164,3 +164,18 @@ def test_failsafe_hold_keeps_the_reference_and_drops_swing_control():
     assert ticks[-1].task_name == "failsafe hold"
     assert ticks[-1].load_ref_m == pytest.approx(here, abs=0.05)
     assert not ticks[-1].swing_on
+
+
+def test_a_hold_a_few_mm_away_moves_gently():
+    """Mocap noise puts the start a few mm off the hold point: the move must stay gentle."""
+    tasks = [TaskSpec("hold", "h", True, (), {"position_m": (0.003, 0.0, 1.0),
+                                              "duration_s": 3.0})]
+    runner = MissionRunner(plan(tasks))
+    hover = SystemEstimate((BodyEstimate((0, 0, 2.0), (0, 0, 0)),),
+                           BodyEstimate((0, 0, 1.0), (0, 0, 0)))
+    ticks, _ = fly(runner, hover, 2.5)
+    worst = max(np.linalg.norm(t.vehicle_refs[0].acceleration_m_s2) for t in ticks)
+    assert worst < 0.05
+    tilt = max(math.degrees(math.acos(-t.vehicle_refs[0].rho_m[2] /
+                                      np.linalg.norm(t.vehicle_refs[0].rho_m))) for t in ticks)
+    assert tilt < 0.5
