@@ -637,7 +637,13 @@ def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=()):
 
 def run_fly(mission, mission_path: str, options: FlyOptions) -> int:
     app = FlightApp(mission, mission_path, options)
+    # select() sleeps to the microsecond; epoll (asyncio's default) rounds every timeout up to
+    # the next millisecond, so each tick would wake 0-1 ms late
+    import selectors
+
     try:
-        return asyncio.run(app.run())
+        with asyncio.Runner(loop_factory=lambda: asyncio.SelectorEventLoop(
+                selectors.SelectSelector())) as runner:
+            return runner.run(app.run())
     except KeyboardInterrupt:
         return 130
