@@ -7,8 +7,9 @@ Reads top to bottom like a MAVSDK example:
 3. connect one `VehicleLink` (one Mavsdk instance, one link) per vehicle;
 4. wait until mocap sees every body, forward each vehicle's own pose to it;
 5. pre-stream idle setpoints, arm, start OFFBOARD on every vehicle;
-6. run the outer loop at the mission's rate on absolute deadlines: estimate -> runner ->
-   setpoints for all vehicles, log, check the failsafes;
+6. run the outer loop at the mission's rate on absolute deadlines, their phase steered to just
+   after the mocap frames' arrival: estimate -> runner -> setpoints for all vehicles, log,
+   check the failsafes;
 7. when the runner is done (landed), disarm, close links and log.
 
 Safety (each leads to a defined action, logged as a /event "failsafe"):
@@ -67,6 +68,9 @@ TILT_MARGIN_DEG = 15.0     # measured tilt above limits.tilt_max_deg + this: lan
 MOCAP_LOST_TICKS = 2       # a body stale on this many ticks in a row is lost (one late tick
                            # can find the newest frames still unread in the socket)
 DISARM_TIMEOUT_S = 10.0
+MOCAP_LEAD_S = 0.0015      # ticks are steered to this long after a mocap frame arrives
+MOCAP_GAIN = 0.2           # fraction of the phase error taken out per tick
+MOCAP_STEP_S = 0.001       # at most this much per tick (tick intervals stay period +- 1 ms)
 
 
 @dataclass
@@ -126,6 +130,10 @@ class FlightApp:
         self._load_lost_since: Optional[float] = None
         self._vehicle_lost = False
         self._stale_ticks: dict[str, int] = {}
+        self._last_frame_t: Optional[float] = None  # arrival of the newest mocap datagram
+        ratio = mission.mocap.rate_hz / mission.control.rate_hz
+        self._mocap_period_s = 1.0 / mission.mocap.rate_hz
+        self._mocap_lock = ratio >= 1.0 and abs(ratio - round(ratio)) < 1e-6
         self._stall_s = 0.0
         self._watchdog_fired = threading.Event()
         self._stop_watchdog = False
@@ -219,6 +227,7 @@ class FlightApp:
 
     def _on_frame(self, t_s: float, frame) -> None:
         self.estimator.add_frame(t_s, frame)
+        self._last_frame_t = t_s
 
     async def _wait_for_mocap(self) -> None:
         deadline = self.clock() + MOCAP_WAIT_S
@@ -265,7 +274,7 @@ class FlightApp:
         next_t = self.t0
         last_view = -1.0
         while True:
-            next_t += self.period_s
+            next_t = self._align_to_mocap(next_t + self.period_s)
             delay = next_t - self.clock()
             if delay > 0:
                 await asyncio.sleep(delay)
@@ -293,6 +302,17 @@ class FlightApp:
                 self.view.render(self._rows(estimate, tick), self._task_line(tick))
             if self._aborted:
                 return 130
+
+    def _align_to_mocap(self, next_t: float) -> float:
+        """Steer the next deadline to MOCAP_LEAD_S after a mocap frame's arrival, so a frame
+        waits about that long for the tick that uses it instead of up to a whole period (the
+        stream and the loop run at the same rate, or the stream at a multiple of it, with an
+        arbitrary phase). Small steps; nothing while the stream is silent."""
+        a, p = self._last_frame_t, self._mocap_period_s
+        if not self._mocap_lock or a is None or self.clock() - a > p:
+            return next_t
+        e = (next_t - a - MOCAP_LEAD_S + 0.5 * p) % p - 0.5 * p
+        return next_t - max(-MOCAP_STEP_S, min(MOCAP_STEP_S, MOCAP_GAIN * e))
 
     async def _send(self, tick) -> None:
         for i, (link, sp) in enumerate(zip(self.links, tick.setpoints)):
