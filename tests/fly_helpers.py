@@ -144,6 +144,7 @@ class FlyRig:
         self.plant_proc: Optional[subprocess.Popen] = None
         self.fly_proc: Optional[subprocess.Popen] = None
         self.plant_port: Optional[int] = None
+        self.plant_addresses: dict = {}  # the plant's --ready-file: vehicles, control, mocap
         self.fly_started_mono = 0.0
         self.exit_code: Optional[int] = None
         self.app_t0_mono: Optional[float] = None    # the app's mission time 0, monotonic
@@ -169,7 +170,8 @@ class FlyRig:
                                    + self.plant_err.read_text())
             if ready.exists():
                 try:
-                    self.plant_port = json.loads(ready.read_text())["control_port"]
+                    self.plant_addresses = json.loads(ready.read_text())
+                    self.plant_port = self.plant_addresses["control_port"]
                     return self
                 except ValueError:
                     pass
