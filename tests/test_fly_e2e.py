@@ -8,7 +8,7 @@ changes, blows) or signals, and judges the flight from the plant's true state, t
 flight log and report, and the exit code. Times of the two children and of the test are put on
 one line through CLOCK_MONOTONIC (FlyRig.sync_clocks).
 
-What is proved, one test each (the figures are printed; `pytest -rP` shows them):
+What is proved, one test each (each prints its measured figures; `pytest -s` shows them):
 - one vehicle: take-off with the load, a poke with swing control off, `offboard ctl swing on`
   while it swings, the swing settles within 2.5 s (true state), waypoint, circle, land,
   disarmed;
@@ -47,7 +47,7 @@ REPORT_VS_TRUTH_DEG = 0.5     # the app's report against the plant's truth, peak
 
 
 def figure(text: str) -> None:
-    """A measured figure for the record (shown by `pytest -rP`)."""
+    """A measured figure for the record (shown by `pytest -s`)."""
     print(f"FIGURE {text}")
 
 
