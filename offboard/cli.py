@@ -1,7 +1,8 @@
 """`offboard`: fly, simulate and analyse cable-suspended load missions.
 
 Exit codes: 0 mission flown and passed, 1 mission failed (crash, swing over the limit, slack
-cable, geofence, did not finish), 2 bad input (mission file, arguments).
+cable, geofence, did not finish, a failsafe in flight), 2 bad input (mission file, arguments),
+130 stopped by Ctrl-C or SIGTERM.
 """
 
 from __future__ import annotations
@@ -187,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="offboard",
         description="Fly, simulate and analyse missions of quadrotors carrying a "
                     "cable-suspended load (paper: Cooperative Load Control and Transportation).",
-        epilog="Exit codes: 0 ok, 1 mission failed, 2 bad input.")
+        epilog="Exit codes: 0 ok, 1 mission failed, 2 bad input, 130 stopped by a signal.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("sim", help="fly a mission in the in-process lockstep simulator",
@@ -206,9 +207,9 @@ def build_parser() -> argparse.ArgumentParser:
     fly = sub.add_parser("fly", help="fly a mission with real (or --sitl plant) vehicles",
                          description="Fly MISSION: Vicon mocap over UDP, one MAVSDK link per "
                          "vehicle, attitude/thrust offboard setpoints at the mission's rate. "
-                         "Ctrl-C lands (twice: abort to PX4's LAND). Exits 0 when the mission "
-                         "ends landed and disarmed, 1 on a failsafe or failure, 2 on a bad "
-                         "mission file (nothing armed).")
+                         "Ctrl-C or SIGTERM lands (twice: abort to PX4's LAND). Exits 0 when "
+                         "the mission ends landed and disarmed, 1 on a failsafe or failure, 2 "
+                         "on a bad mission file (nothing armed), 130 when stopped by a signal.")
     fly.add_argument("mission", help="mission YAML file")
     fly.add_argument("--sitl", action="store_true",
                      help="start the built-in MAVLink plant (sitl-plant) with the same mission, "

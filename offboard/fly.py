@@ -16,8 +16,10 @@ Safety (each leads to a defined action, logged as a /event "failsafe"):
 - watchdog thread: the loop missed its deadline by more than `control.watchdog_margin_s`
   -> every vehicle is told to LAND from the watchdog thread (MAVSDK would otherwise keep
   resending the last setpoint and PX4's offboard-loss failsafe would never fire);
-- load not seen by mocap: swing control off (runner) and the vehicles hold the load where it is;
-  still lost after `LOAD_LOST_LAND_S`: land;
+- load not seen by mocap: swing control off (runner) and the vehicles hold the load where it is
+  for `LOAD_LOST_LAND_S`, then land (the mission does not resume by itself, even if the load
+  is seen again: the operator lands and starts again);
+- an exception in a control step: PX4's LAND on every vehicle, exit 1;
 - a vehicle not seen by mocap: all vehicles hold for `VEHICLE_LOST_HOLD_S`, then land together
   (the lost one flies on PX4's telemetry position meanwhile);
 - a vehicle leaves OFFBOARD by itself (noticed within a second): it is left to PX4, the others
@@ -292,7 +294,16 @@ class FlightApp:
                 time.sleep(self._stall_s)
                 self._stall_s = 0.0
             estimate = self._estimate(now)
-            tick = self.runner.update(t, estimate)
+            try:
+                tick = self.runner.update(t, estimate)
+            except Exception as exc:  # noqa: BLE001 - a bug in the core must not leave
+                # the vehicles on MAVSDK's resent last setpoint: hand them to PX4's LAND
+                log.exception("control step failed")
+                self.failsafe = f"abort: control step failed: {exc}"
+                self.event("failsafe", f"control step failed ({type(exc).__name__}: {exc}): "
+                           f"PX4 LAND on every vehicle", action="abort")
+                self._aborted = True
+                return 1
             await self._send(tick)
             self._after_tick(t, tick, estimate)
             if tick.finished:  # stopped by a signal: landed, but not the mission (130)

@@ -348,6 +348,16 @@ class Plant:
         v[1] += jy * inv
         v[2] += jz * inv
 
+    def apply_angular_impulse(self, i: int, delta_omega_rad_s: Sequence[float]) -> None:
+        """Add body rates (FLU, rad/s) to vehicle i at once: a blow on a rotor arm."""
+        d = [float(c) for c in delta_omega_rad_s]
+        if not all(math.isfinite(c) for c in d):
+            raise ValueError("delta_omega_rad_s must be finite")
+        veh = self._veh[i]
+        veh.on_ground = False
+        for k in range(3):
+            veh.w[k] += d[k]
+
     def schedule_impulse(self, t_s: float, body: Body, impulse_n_s: Sequence[float]) -> None:
         """Apply `impulse_n_s` to `body` at the first step whose time reaches t_s."""
         self._scheduled.append((float(t_s), body, tuple(float(c) for c in impulse_n_s)))

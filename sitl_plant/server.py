@@ -518,9 +518,7 @@ class PlantServer:
             dw = _vec3(req.get("omega_rad_s"), "omega_rad_s")
             if i == "load":
                 raise ValueError("spin wants a vehicle")
-            w = self.plant._veh[i].w
-            for k in range(3):
-                w[k] += dw[k]
+            self.plant.apply_angular_impulse(i, dw)
             self._event(t, f"spin {self.protocols[i].name} {dw} rad/s (control port)")
             return {"ok": True, "t_s": t, "body": i, "omega_rad_s": list(dw)}
         if cmd == "stop":
