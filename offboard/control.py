@@ -22,7 +22,22 @@ The law, per vehicle and per tick (paper section III, eq. 13, 16, 17, 14):
   eq. 13 alone, the paper's free-swing runs.
 * eq. 14: the force direction ``a + g e3`` gives roll and pitch (ZYX, for the commanded yaw) so
   that body z is along it, and ``thrust_N = (m_Q + m_L_share) |a + g e3|``; normalised by
-  ``max_thrust_N = m_Q g / hover_thrust`` (PX4's MPC_THR_HOVER without the load).
+  ``max_thrust_N = m_Q g / hover_thrust`` (PX4's MPC_THR_HOVER without the load). With the
+  cable reference ``rho_des`` known (always, in the controller) the horizontal force is
+  ``m_Q a_h + m_L_share g c_h / c_z`` (``c = rho_des``): the vehicle's own mass accelerates and
+  the cable's expected pull is compensated. For a vertical cable that is ``m_Q a_h``; for two
+  vehicles at 30 deg it removes the 0.062 N inward pull per vehicle that the printed eq. 14
+  leaves to the integrator (a 1 cm position error and a 0.9 deg cable-angle error at hover);
+  on a circle it is the load's centripetal force.
+
+Two additions that the paper does not have, both physically motivated and both inert at a hold
+and on a step reference:
+
+* integral separation (``PositionPidGains.integral_zone_m``): the integrator runs only near the
+  reference, so a setpoint step does not wind it up;
+* cable-lag compensation (``SwingPdGains.lag_adapt_s``): air drag makes the load hang back
+  along its velocity; the lag is estimated from rho and both references are shifted by it, so
+  the load stays on its path and eq. 16 does not fight a steady offset that is not a swing.
 
 Limits are applied in this order: horizontal acceleration (norm), vertical acceleration, tilt
 (vertical component kept, horizontal shrunk), normalised thrust. The attitude and thrust that
@@ -56,6 +71,10 @@ __all__ = [
 
 GRAVITY_M_S2 = 9.81
 """Standard gravity used by the controller (m/s^2); the same value as sitl_plant.model."""
+
+_LAG_MIN_SPEED_M_S = 0.3   # cable-lag estimate only while the load's reference is this fast
+_JERK_CAP_M_S3 = 5.0       # clamp of the differenced reference jerk (cable-lag shift only)
+_JERK_FILTER_S = 0.1       # its low-pass time constant
 
 Vec3 = tuple[float, float, float]
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
@@ -114,25 +133,35 @@ class PositionPidGains:
         Default (2.0, 2.0, 3.0).
     integral_limit_m_s2: bound on the integral term's contribution ``|Ki int(e_p)|`` per axis,
         m/s^2, in [0, 5]. Default 1.5.
+    integral_zone_m: integral separation, m, > 0 (inf: always integrate). Default 0.3. The
+        horizontal axes are integrated only while the horizontal position error is within
+        this; outside, their integral is held (z always integrates: a hover-thrust mismatch
+        must be trimmed whatever its size, and nothing steps vertically). It trims steady
+        horizontal errors at a hold (up to kp * 0.3 m = 0.5 m/s^2 of bias with the shipped
+        kp), and a setpoint step (the paper's 2.8 m waypoint jump) does not wind it up into an
+        overshoot whose slow return keeps the load tilted. Measured in the lockstep sim with
+        the shipped gains: 4 cm overshoot with 0.3 m, 7 cm with 0.5 m; without a zone the
+        swing-controlled step needs 2.6 s instead of 1.9 s to settle.
 
-    The horizontal defaults are soft on purpose: the swing loop needs the vehicle to move, and
-    a stiff position loop fights it (the coupled mode then decays slowly). They were picked
-    together with :class:`SwingPdGains` on a planar model (lagged double integrator, 1 m
-    pendulum, 50 Hz) for the fastest settling that stays fast with 0.15 s attitude lag or
-    40 ms of estimate delay; tests/test_control.py measures the result. The vertical gains
-    are stiffer because nothing swings vertically (about omega_n 2 rad/s, zeta 0.75).
+    The kp/ki/kd defaults here are the library's (tests/test_control.py's planar model uses
+    them). The gains a mission flies come from ``offboard/mission_schema.py`` class ``Gains``
+    (the one place they are tuned, with the reasons); the mission-to-plan mapping does not set
+    ``integral_zone_m``, so this default is the shipped value.
     """
 
     kp: Sequence[float] = (1.0, 1.0, 4.0)
     ki: Sequence[float] = (0.2, 0.2, 1.0)
     kd: Sequence[float] = (2.0, 2.0, 3.0)
     integral_limit_m_s2: float = 1.5
+    integral_zone_m: float = 0.3
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kp", _check3("kp", self.kp, 0.0, 20.0))
         object.__setattr__(self, "ki", _check3("ki", self.ki, 0.0, 10.0))
         object.__setattr__(self, "kd", _check3("kd", self.kd, 0.0, 20.0))
         _check("integral_limit_m_s2", self.integral_limit_m_s2, 0.0, 5.0)
+        if not (self.integral_zone_m > 0.0):   # inf allowed, NaN refused
+            raise ValueError(f"integral_zone_m = {self.integral_zone_m!r} must be > 0")
 
 
 @dataclass(frozen=True)
@@ -144,18 +173,35 @@ class SwingPdGains:
         load hangs to, i.e. under it; linearised they raise the swing frequency to
         ``sqrt(g/L + kp_load)``.
     kd_load: gain on ``rho_dot - rho_dot_des``, (m/s^2)/(m/s) = 1/s, in [0, 20]. Default 2.0.
-        This is the damping: linearised, the swing gets ``-kd_load * theta'``. More is not
-        faster: with the position loop and the attitude lag the settling time grows again
-        above about 2.5 (planar model, see tests).
+        Linearised with the vehicle following exactly, the swing gets ``-kd_load * theta'``;
+        with the position loop and the attitude lag the coupled modes are damped by kp_load
+        and kd_load together, and more kd_load is not faster.
     switch_ramp_s: time for the swing term's weight to go 0 -> 1 (or 1 -> 0) when swing control
         is switched, s, in [0, 2]. Default 0.3. 0 switches in one tick (not bumpless). The
         command jump on the switching tick is at most ``dt_s / switch_ramp_s`` of the swing
         term (about 7 % at 50 Hz with 0.3 s).
+    lag_adapt_s: time constant of the cable-lag estimate, s, in [0, 30]; 0 switches the
+        compensation off. Default 2.0. Air drag on the load makes its cable hang back along
+        the load's velocity, by about ``kappa * v_L`` (kappa in s; 22 g, Cd A 0.01 m^2 at
+        1.25 m/s: 6 cm, kappa 0.05 s), which eq. 19-23 do not know: the load trails its
+        circle by that much, and the swing term would fight a steady offset that is not a
+        swing. ``kappa`` is estimated from the measured ``rho - rho_des`` along the load's
+        reference velocity while that is faster than 0.3 m/s, low-passed over lag_adapt_s
+        (a swing averages out), and the references are moved by it: the vehicle
+        ``kappa v_L`` ahead, rho_des ``kappa v_L`` back (so neither eq. 13 nor eq. 16 sees
+        the drag offset as an error). At a hold or on a step reference (v_L = 0) it does
+        nothing.
+    lag_max_s: bound on kappa, s, in [0, 0.5]. Default 0.2.
+
+    kp_load/kd_load defaults here are the library's; missions fly ``mission_schema.Gains``.
+    The mission-to-plan mapping sets neither lag field, so their defaults are the shipped ones.
     """
 
     kp_load: float | Sequence[float] = 4.0
     kd_load: float | Sequence[float] = 2.0
     switch_ramp_s: float = 0.3
+    lag_adapt_s: float = 2.0
+    lag_max_s: float = 0.2
 
     def __post_init__(self) -> None:
         # one number for x and y alike, or (x, y); stored as (x, y)
@@ -168,6 +214,8 @@ class SwingPdGains:
                 _check(f"{name}.{axis}", float(c), 0.0, 20.0)
             object.__setattr__(self, name, (float(pair[0]), float(pair[1])))
         _check("switch_ramp_s", self.switch_ramp_s, 0.0, 2.0)
+        _check("lag_adapt_s", self.lag_adapt_s, 0.0, 30.0)
+        _check("lag_max_s", self.lag_max_s, 0.0, 0.5)
 
 
 @dataclass(frozen=True)
@@ -326,7 +374,9 @@ class ThrustAttitude:
 
 
 def acceleration_to_attitude(acceleration_m_s2: Sequence[float], yaw_rad: float,
-                             model: ThrustModel, limits: VehicleLimits) -> ThrustAttitude:
+                             model: ThrustModel, limits: VehicleLimits,
+                             cable_direction: Optional[Sequence[float]] = None
+                             ) -> ThrustAttitude:
     """Eq. 14: desired world acceleration (ENU, z up, m/s^2) and yaw (rad) -> attitude, thrust.
 
     Body z is put along ``f = a + g e3`` after the limits; roll and pitch are the ZYX angles
@@ -360,6 +410,13 @@ def acceleration_to_attitude(acceleration_m_s2: Sequence[float], yaw_rad: float,
 
     # Force direction; fz >= g - vmax >= 0.1 g > 0, so the tilt is always defined.
     fx, fy, fz = ax, ay, az + g
+    pull = _cable_pull(cable_direction, g)
+    m_q, m_l = model.vehicle_mass_kg, model.load_mass_share_kg
+    m_tot = model.total_mass_kg
+    if pull is not None:
+        # horizontal force m_Q a + (the cable's expected pull compensated), per unit total mass
+        fx = (m_q * ax + m_l * pull[0]) / m_tot
+        fy = (m_q * ay + m_l * pull[1]) / m_tot
     h = math.hypot(fx, fy)
     h_max = fz * math.tan(math.radians(limits.tilt_max_deg))
     if h > h_max:
@@ -385,8 +442,29 @@ def acceleration_to_attitude(acceleration_m_s2: Sequence[float], yaw_rad: float,
 
     a_per_n = thrust_n / model.total_mass_kg
     applied = (ux * a_per_n, uy * a_per_n, uz * a_per_n - g)
+    if pull is not None:
+        applied = ((m_tot * applied[0] - m_l * pull[0]) / m_q,
+                   (m_tot * applied[1] - m_l * pull[1]) / m_q, applied[2])
     return ThrustAttitude(AttitudeSetpoint(roll, pitch, float(yaw_rad), thrust), thrust_n,
                           applied, limited)
+
+
+def _cable_pull(cable_direction: Optional[Sequence[float]], g: float
+                ) -> Optional[tuple[float, float]]:
+    """Horizontal acceleration ``g c_h / c_z`` the load has if the cable hangs along ``c``.
+
+    ``c``: the desired cable direction (rho_des; any length, pointing from the vehicle to the
+    load). With the load share's weight carried along ``c`` (tension ``m_L g / -c_z``), the
+    cable's horizontal pull on the vehicle is ``-m_L g c_h / c_z``'s opposite. None when ``c``
+    is missing, non-finite or not pointing clearly down (then eq. 14 as printed applies).
+    """
+    if cable_direction is None:
+        return None
+    cx, cy, cz = _vec3(cable_direction)
+    n = math.sqrt(cx * cx + cy * cy + cz * cz)
+    if not (math.isfinite(n) and n > 0.0) or cz > -0.5 * n:
+        return None
+    return (g * cx / cz, g * cy / cz)
 
 
 # --------------------------------------------------------------------------- controller
@@ -449,6 +527,9 @@ class LoadController:
     def reset(self) -> None:
         """Forget the integrator, the switch ramp and the last outputs (not the counters)."""
         self._integral_m_s: list[float] = [0.0, 0.0, 0.0]
+        self._kappa_s = 0.0
+        self._prev_a_ref = None
+        self._jerk = (0.0, 0.0)
         self._swing_weight: Optional[float] = None
         self._last_yaw_rad: Optional[float] = None
         self.last_terms: Optional[ControlTerms] = None
@@ -528,6 +609,22 @@ class LoadController:
 
         w = self._advance_weight(dt_s, swing_control)
 
+        # Cable lag (air drag on the load): move the references by kappa * v_L, see
+        # SwingPdGains.lag_adapt_s. v_L, the load's reference velocity = v_ref + rho_dot_ref.
+        rho_ref, rho_dot_ref = _vec3(reference.rho_m), _vec3(reference.rho_rate_m_s)
+        refs_ok = _finite(rho_ref, rho_dot_ref)
+        v_l_ref = (v_ref[0] + rho_dot_ref[0], v_ref[1] + rho_dot_ref[1])
+        jerk = self._jerk_estimate(dt_s, a_ref)
+        kap = self._kappa_s if self.swing.lag_adapt_s > 0.0 else 0.0
+        if kap > 0.0 and refs_ok:
+            sx, sy = kap * v_l_ref[0], kap * v_l_ref[1]          # shift, m
+            dx, dy = kap * a_ref[0], kap * a_ref[1]              # its rate (a_Q ~ a_L), m/s
+            p_ref = (p_ref[0] + sx, p_ref[1] + sy, p_ref[2])
+            v_ref = (v_ref[0] + dx, v_ref[1] + dy, v_ref[2])
+            a_ref = (a_ref[0] + kap * jerk[0], a_ref[1] + kap * jerk[1], a_ref[2])
+            rho_ref = (rho_ref[0] - sx, rho_ref[1] - sy, rho_ref[2])
+            rho_dot_ref = (rho_dot_ref[0] - dx, rho_dot_ref[1] - dy, rho_dot_ref[2])
+
         # Eq. 13 with the integrator as it stands (updated after the output is known).
         e_p = tuple(p[k] - p_ref[k] for k in range(3))
         e_v = tuple(v[k] - v_ref[k] for k in range(3))
@@ -539,7 +636,6 @@ class LoadController:
         a_l: Vec3 = _ZERO3
         if w > 0.0 and estimate.rho_m is not None and estimate.rho_rate_m_s is not None:
             rho, rho_dot = _vec3(estimate.rho_m), _vec3(estimate.rho_rate_m_s)
-            rho_ref, rho_dot_ref = _vec3(reference.rho_m), _vec3(reference.rho_rate_m_s)
             if _finite(rho[:2], rho_dot[:2], rho_ref[:2], rho_dot_ref[:2]):
                 full = swing_pd_acceleration(
                     self.swing,
@@ -549,14 +645,55 @@ class LoadController:
 
         # Eq. 17 and eq. 14.
         a_cmd = (a_q[0] + a_l[0], a_q[1] + a_l[1], a_q[2] + a_l[2])
-        out = acceleration_to_attitude(a_cmd, yaw, self.model, self.limits)
+        out = acceleration_to_attitude(a_cmd, yaw, self.model, self.limits,
+                                       rho_ref if refs_ok else None)
 
+        self._adapt_lag(dt_s, estimate, reference, v_l_ref)
         self._integrate(dt_s, e_p, a_cmd, out.applied_acceleration_m_s2)
 
         self.last_terms = ControlTerms(a_q, i_term, a_l, w, a_cmd,
                                        out.applied_acceleration_m_s2, out.limited)
         self.last_setpoint = out.setpoint
         return out.setpoint
+
+    def _jerk_estimate(self, dt_s: float, a_ref: Vec3) -> tuple[float, float]:
+        """Horizontal jerk of the reference (m/s^3): a_ref differenced, clamped, low-passed.
+
+        Only the cable-lag shift uses it (its acceleration is kappa * jerk); the clamp keeps a
+        reference that jumps (a step, a task change) from kicking the command.
+        """
+        prev = self._prev_a_ref
+        self._prev_a_ref = (a_ref[0], a_ref[1])
+        if prev is None or dt_s <= 0.0:
+            return self._jerk
+        cap = _JERK_CAP_M_S3
+        raw = [min(max((a_ref[k] - prev[k]) / dt_s, -cap), cap) for k in range(2)]
+        f = min(dt_s / _JERK_FILTER_S, 1.0)
+        self._jerk = (self._jerk[0] + f * (raw[0] - self._jerk[0]),
+                      self._jerk[1] + f * (raw[1] - self._jerk[1]))
+        return self._jerk
+
+    def _adapt_lag(self, dt_s: float, estimate: VehicleEstimate, reference: VehicleReference,
+                   v_l_ref: tuple[float, float]) -> None:
+        """Update kappa (s) from the cable's offset along the load's reference velocity."""
+        tau = self.swing.lag_adapt_s
+        if tau <= 0.0 or dt_s <= 0.0 or estimate.rho_m is None:
+            return
+        u2 = v_l_ref[0] ** 2 + v_l_ref[1] ** 2
+        if not (u2 >= _LAG_MIN_SPEED_M_S ** 2):     # also False for NaN
+            return
+        rho, rho_ref = _vec3(estimate.rho_m), _vec3(reference.rho_m)
+        if not _finite(rho, rho_ref):
+            return
+        # the offset against the *unshifted* reference: -(e . v_L) / |v_L|^2 is kappa now
+        inst = -((rho[0] - rho_ref[0]) * v_l_ref[0] + (rho[1] - rho_ref[1]) * v_l_ref[1]) / u2
+        k = self._kappa_s + min(dt_s / tau, 1.0) * (inst - self._kappa_s)
+        self._kappa_s = min(max(k, 0.0), self.swing.lag_max_s)
+
+    @property
+    def cable_lag_s(self) -> float:
+        """Current cable-lag estimate kappa, s (see SwingPdGains.lag_adapt_s)."""
+        return self._kappa_s
 
     def _integrate(self, dt_s: float, e_p: Sequence[float], commanded: Vec3,
                    applied: Vec3) -> None:
@@ -566,14 +703,21 @@ class LoadController:
         only moves if that moves the output back towards the feasible side: integrating
         ``e_p`` changes the output by ``-Ki e_p dt``, so it is skipped when that change has the
         sign of ``commanded - applied``.
+
+        Integral separation: x and y are integrated only while the horizontal error
+        ``|e_p,xy|`` is within ``PositionPidGains.integral_zone_m`` (held, not reset, outside);
+        z always.
         """
         if dt_s <= 0.0:
             return
         lim = self.pid.integral_limit_m_s2
+        inside_xy = math.hypot(e_p[0], e_p[1]) <= self.pid.integral_zone_m
         for k in range(3):
             ki = self.pid.ki[k]
             if ki <= 0.0:
                 self._integral_m_s[k] = 0.0
+                continue
+            if k < 2 and not inside_xy:
                 continue
             excess = commanded[k] - applied[k]     # > 0: saturated high on this axis
             push = -ki * e_p[k]                    # sign of the output change integration makes

@@ -236,6 +236,76 @@ def test_swing_term_uses_rho_reference_and_ignores_unknown_rho():
         assert math.isfinite(sp.thrust)
 
 
+# --------------------------------------------------------------------------- cable pull, lag
+
+@pytest.mark.parametrize("yaw", [0.0, 1.2])
+def test_eq14_compensates_the_expected_cable_pull(yaw):
+    """Two vehicles at a 30 deg formation: each cable pulls its vehicle inwards by
+    m_L/2 g tan 30 (0.062 N). Eq. 14 with the cable reference puts that into the thrust, so
+    hovering needs no position error (the printed eq. 14 leaves it to the integrator)."""
+    model, limits = ThrustModel(0.5, 0.011, 0.5), VehicleLimits()
+    c = (-math.sin(math.radians(30)), 0.0, -math.cos(math.radians(30)))   # vehicle on +x
+    out = acceleration_to_attitude((0.0, 0.0, 0.0), yaw, model, limits, c)
+    force = body_z(out.setpoint) * out.thrust_n
+    pull = 0.011 * G * math.tan(math.radians(30))
+    assert force == pytest.approx([pull, 0.0, model.total_mass_kg * G], abs=1e-9)
+    assert out.applied_acceleration_m_s2 == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    # with an acceleration asked: the vehicle's own mass accelerates, the cable pulls as before
+    out = acceleration_to_attitude((1.0, -0.5, 0.0), yaw, model, limits, c)
+    force = body_z(out.setpoint) * out.thrust_n
+    assert force[:2] == pytest.approx([0.5 * 1.0 + pull, 0.5 * -0.5], abs=1e-9)
+    assert out.applied_acceleration_m_s2 == pytest.approx((1.0, -0.5, 0.0), abs=1e-9)
+    # a vertical cable (one vehicle, hover geometry) or none: eq. 14 as printed
+    plain = acceleration_to_attitude((1.0, -0.5, 0.0), yaw, model, limits)
+    vertical = acceleration_to_attitude((1.0, -0.5, 0.0), yaw, model, limits, (0, 0, -1.0))
+    assert body_z(vertical.setpoint)[:2] * vertical.thrust_n == pytest.approx(
+        [0.5 * 1.0, 0.5 * -0.5], abs=1e-9)
+    assert produced_acceleration(plain.setpoint, model) == pytest.approx([1.0, -0.5, 0.0])
+    # a cable reference that does not point down is ignored
+    side = acceleration_to_attitude((1.0, -0.5, 0.0), yaw, model, limits, (1.0, 0.0, -0.1))
+    assert side.setpoint == plain.setpoint
+
+
+def _lagging_load(ctl, seconds, v_load=(1.0, 0.0, 0.0), lag_m=0.05, swing=True):
+    """A vehicle flying straight at constant speed on its reference; its load hangs lag_m
+    behind the reference cable (air drag). Returns the controller's last terms."""
+    v = np.array(v_load)
+    for k in range(round(seconds / DT)):
+        p = np.array([0.0, 0.0, 2.0]) + v * k * DT
+        back = -lag_m * v / max(np.linalg.norm(v), 1e-9)
+        est = VehicleEstimate(p, v, (back[0], back[1], -1.0), (0.0, 0.0, 0.0))
+        ctl.update(DT, est, VehicleReference(p, velocity_m_s=v), swing)
+    return ctl.last_terms
+
+
+def test_cable_lag_is_learnt_and_compensated():
+    no_i = PositionPidGains(ki=(0.0, 0.0, 0.0))
+    ctl = LoadController(pid=no_i)
+    terms = _lagging_load(ctl, 15.0)
+    assert ctl.cable_lag_s == pytest.approx(0.05, rel=1e-3)          # 5 cm at 1 m/s
+    # the references are moved: rho_des 5 cm back (no swing term for the drag offset), the
+    # vehicle 5 cm ahead (eq. 13 pulls it forward so the load itself is on its path)
+    assert terms.swing_term_m_s2 == pytest.approx((0.0, 0.0, 0.0), abs=1e-3)  # 2e-4 m left
+    assert terms.position_term_m_s2[0] == pytest.approx(1.0 * 0.05, rel=1e-2)  # kp * shift
+    # without the compensation the swing term fights the offset and nothing moves ahead
+    off = LoadController(pid=no_i, swing=SwingPdGains(lag_adapt_s=0.0))
+    terms = _lagging_load(off, 15.0)
+    assert off.cable_lag_s == 0.0
+    assert terms.swing_term_m_s2[0] == pytest.approx(4.0 * -0.05)
+    assert terms.position_term_m_s2[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_cable_lag_not_learnt_at_a_hold_and_bounded():
+    ctl = LoadController()
+    _lagging_load(ctl, 10.0, v_load=(0.2, 0.0, 0.0))      # below 0.3 m/s: not learnt
+    assert ctl.cable_lag_s == 0.0
+    _lagging_load(ctl, 30.0, lag_m=1.0)                   # absurd offset: clamped
+    assert ctl.cable_lag_s == pytest.approx(ctl.swing.lag_max_s)
+    lead = LoadController()
+    _lagging_load(lead, 10.0, lag_m=-0.05)                # load ahead: kappa stays >= 0
+    assert lead.cable_lag_s == 0.0
+
+
 # --------------------------------------------------------------------------- robustness
 
 def test_non_finite_estimate_gives_safe_setpoint_and_keeps_integrator():
@@ -259,12 +329,12 @@ def test_non_finite_estimate_gives_safe_setpoint_and_keeps_integrator():
 
 def test_reset_clears_state():
     ctl = LoadController()
-    ref = VehicleReference((1.0, 0.0, 1.5))
+    ref = VehicleReference((0.3, 0.0, 1.5))                     # inside the integral zone
     for _ in range(20):
         ctl.update(DT, hover_estimate(), ref, True)
     assert ctl.integral_m_s[0] != 0.0 and ctl.swing_weight == 1.0
     ctl.reset()
-    assert ctl.integral_m_s == (0.0, 0.0, 0.0)
+    assert ctl.integral_m_s == (0.0, 0.0, 0.0) and ctl.cable_lag_s == 0.0
     assert ctl.last_acceleration_m_s2 is None and ctl.last_decomposition_m_s2 is None
 
 
@@ -272,7 +342,7 @@ def test_reset_clears_state():
 
 def test_integrator_clamp():
     # Small error, no saturation: integrates e*t until |Ki int| reaches the limit.
-    pid = PositionPidGains(ki=(0.2, 0.2, 1.0), integral_limit_m_s2=1.5)
+    pid = PositionPidGains(ki=(0.2, 0.2, 1.0), integral_limit_m_s2=1.5, integral_zone_m=math.inf)
     ctl = LoadController(pid=pid)
     ref = VehicleReference((0.5, 0.0, 1.5))                     # e_p x = -0.5 m
     for _ in range(50):                                          # 1 s
@@ -285,22 +355,48 @@ def test_integrator_clamp():
 
 
 def test_no_windup_while_saturated_in_the_same_direction():
-    ctl = LoadController()                                       # horizontal limit 5 m/s^2
+    always = PositionPidGains(integral_zone_m=math.inf)          # no integral separation here
+    ctl = LoadController(pid=always)                             # horizontal limit 5 m/s^2
     ref = VehicleReference((10.0, 0.0, 1.5))                     # 10 m away: a_Q x = 10 > 5
     for _ in range(250):                                         # 5 s held at the limit
         ctl.update(DT, hover_estimate(), ref, False)
     assert ctl.last_terms.limited
     assert ctl.integral_m_s[0] == 0.0   # without the check it would be at its clamp (-7.5 m s)
     # Same error, limits wide enough: integrates normally.
-    wide = LoadController(limits=VehicleLimits(max_horizontal_accel_m_s2=20.0, tilt_max_deg=60))
+    wide = LoadController(pid=always,
+                          limits=VehicleLimits(max_horizontal_accel_m_s2=20.0, tilt_max_deg=60))
     for _ in range(250):
         wide.update(DT, hover_estimate(), ref, False)
     assert not wide.last_terms.limited
     assert wide.integral_m_s[0] == pytest.approx(-7.5)          # -10 m * 5 s, clamped at -7.5
 
 
+def test_integral_separation_holds_the_integral_outside_the_zone():
+    ctl = LoadController(pid=PositionPidGains(integral_zone_m=0.5))
+    edge, near = VehicleReference((0.4, 0.3, 1.5)), VehicleReference((0.3, 0.3, 1.5))
+    for _ in range(50):                        # |e_xy| = 0.5 m: on the edge, integrates
+        ctl.update(DT, hover_estimate(), edge, False)
+    assert ctl.integral_m_s[:2] == pytest.approx((-0.4, -0.3))
+    step = VehicleReference((-1.0, -1.0, 1.5))  # a 2.8 m step: held, not reset, not wound up
+    for _ in range(100):
+        ctl.update(DT, hover_estimate(), step, False)
+    assert ctl.integral_m_s[:2] == pytest.approx((-0.4, -0.3))
+    for _ in range(50):
+        ctl.update(DT, hover_estimate(), near, False)
+    assert ctl.integral_m_s[:2] == pytest.approx((-0.7, -0.6))
+    # z is always integrated (a hover-thrust mismatch), whatever the horizontal error
+    ctl2 = LoadController(pid=PositionPidGains(integral_zone_m=0.3))
+    for _ in range(50):
+        ctl2.update(DT, hover_estimate(), VehicleReference((2.0, 0.0, 2.1)), False)
+    assert ctl2.integral_m_s == pytest.approx((0.0, 0.0, -0.6))
+    assert PositionPidGains().integral_zone_m == 0.3
+    with pytest.raises(ValueError):
+        PositionPidGains(integral_zone_m=0.0)
+
+
 def test_integrator_may_unwind_while_saturated():
-    ctl = LoadController()
+    always = PositionPidGains(integral_zone_m=math.inf)          # no integral separation here
+    ctl = LoadController(pid=always)
     # Charge the integrator: vehicle 0.5 m beyond the reference for 20 s -> int = +7.5 (clamp).
     for _ in range(1000):
         ctl.update(DT, hover_estimate(position=(0.5, 0.0, 1.5)), VehicleReference((0, 0, 1.5)),
@@ -316,7 +412,7 @@ def test_integrator_may_unwind_while_saturated():
     ctl.update(DT, hover_estimate(position=(-0.5, 0.0, 1.5)), ref, False)
     # e_p < 0 now pushes the output up, into the limit: not integrated.
     assert ctl.integral_m_s[0] == pytest.approx(charged)
-    ctl2 = LoadController()
+    ctl2 = LoadController(pid=always)
     for _ in range(10):
         ctl2.update(DT, hover_estimate(position=(0.5, 0.0, 1.5)), ref, False)
     assert ctl2.last_terms.limited
