@@ -349,32 +349,52 @@ class Gains(_Model):
     """Outer-loop gains, shared by all vehicles.
 
     TUNING: these defaults are the one place the controller's gains come from (paper hardware:
-    m_Q 0.5 kg, L 1 m, 50 Hz). Position loop: omega_n ~ sqrt(kp) ~ 1.6-1.7 rad/s, zeta ~
-    kd / (2 sqrt(kp)) ~ 0.7-0.8. Swing loop (planar, vehicle following exactly): kd_load adds
-    kd_load to the pendulum's 2 zeta omega_n (omega_n = 3.13 rad/s for 1 m), so 2.0 gives
-    zeta ~ 0.3, the paper's 4-5 s settling; kp_load stiffens the pendulum (g/L + kp_load).
+    m_Q 0.5 kg, L 1 m, 50 Hz). The four horizontal gains are one full-state feedback on
+    (vehicle error, its rate, swing, its rate) and were searched together: on a reduced model
+    of the lockstep sim (vehicle acceleration = the command through 20 ms dead time and a
+    18 rad/s, zeta 0.85 second-order lag, fitted to the PX4-like inner loop; 50 Hz hold;
+    pendulum with the load's drag; the 5 m/s^2 limit), then in the lockstep sim, for the
+    15 deg poke and the 2.83 m step reference with swing control on, one and two vehicles:
+    swing below 1 deg for good within 2 s, also at 0.7 deg (margin), and no worse than about
+    3 s under plant changes (inner loop 30 % slower, 15 ms more delay, load drag x0.5 / x2,
+    load mass x0.5 / x1.5). Measured in the lockstep sim (1 mm mocap noise, one / two
+    vehicles): poke 1.45 s / 1.40 s, step 1.86-1.87 s / 1.74 s, free swing after a poke
+    13.7 s / 15.6 s, circles 3.0 cm / 2.2 cm RMS (tests/test_sim_performance.py).
+    What it costs: the horizontal position loop is soft and well damped (omega_n 1.26 rad/s,
+    zeta 1.46), so after a 2.8 m step the load is within 30 cm of the goal after 4.8-5.2 s
+    and within 10 cm after 6.6-7.6 s. The swing is quiet because the approach is gentle: a
+    load decelerating at 0.17 m/s^2 already hangs 1 deg off. Stiffer sets (kp 3-4) arrive in
+    3-4 s but leave a swing that needs 2.4-2.7 s to die below 1 deg; sets that settle faster
+    than about 1.8 s do it by parking the swing just under 1 deg and fall apart with the
+    plant changes above. With the plant changes this set needs up to 2.7 s (slower inner
+    loop) and 3.0 s (half the load drag) on the one-vehicle step. kp_load 7 stiffens the
+    pendulum (sqrt(g/L + kp_load) = 4.1 rad/s); with kd_load 0.95 and the vehicle's lag it
+    damps the coupled modes (more kd_load is slower). The integrator runs only within 0.3 m
+    of the reference (control.PositionPidGains.integral_zone_m), so the step does not wind
+    it up.
     """
 
-    kp: PositiveGain3 = Field((2.5, 2.5, 3.0), **_doc(
+    kp: PositiveGain3 = Field((1.6, 1.6, 3.0), **_doc(
         "Position P gain K_po of eq. 13, per axis [x, y, z] or one number for all.",
         unit="1/s^2", type_="number or [x, y, z]", range_="> 0"))
     ki: NonNegativeGain3 = Field((0.3, 0.3, 0.4), **_doc(
         "Position I gain K_io of eq. 13 (0 disables the integral).",
         unit="1/s^3", type_="number or [x, y, z]", range_=">= 0"))
-    kd: PositiveGain3 = Field((2.5, 2.5, 2.5), **_doc(
+    kd: PositiveGain3 = Field((3.7, 3.7, 2.5), **_doc(
         "Position D gain K_do of eq. 13.", unit="1/s", type_="number or [x, y, z]",
         range_="> 0"))
     integral_limit_m_s2: Number = Field(1.0, gt=0, le=10, **_doc(
         "Anti-windup: clamp on each axis of the integral term's acceleration, K_io * integral."))
-    kp_load: NonNegativeGain2 = Field((1.0, 1.0), **_doc(
+    kp_load: NonNegativeGain2 = Field((7.0, 7.0), **_doc(
         "Swing P gain K_pL on rho - rho_des (horizontal, [x, y] or one number). Sign as derived "
         "by the project (eq. 16 corrected): a_L = +K_pL (rho - rho_des) + K_dL (rho' - rho'_des), "
         "rho = load minus vehicle; positive gains DAMP the swing (the vehicle accelerates with "
         "the load's motion relative to it). Eq. 16 as printed has the opposite sign and pumps "
         "energy into the swing.", unit="1/s^2", type_="number or [x, y]", range_=">= 0"))
-    kd_load: PositiveGain2 = Field((2.0, 2.0), **_doc(
+    kd_load: PositiveGain2 = Field((0.95, 0.95), **_doc(
         "Swing D gain K_dL on rho' - rho'_des; positive damps (same sign convention as "
-        "kp_load). About 2 zeta omega_n of the swing: 2.0 ~ zeta 0.3 for L = 1 m.",
+        "kp_load). With the vehicle following exactly it adds K_dL to the pendulum's "
+        "2 zeta omega_n; with the vehicle's lag more is not faster.",
         unit="1/s", type_="number or [x, y]", range_="> 0"))
 
 
