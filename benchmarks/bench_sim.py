@@ -1,0 +1,144 @@
+"""Real-time factor of whole missions in the lockstep simulator (model + mocap + runner).
+
+Usage: python benchmarks/bench_sim.py [--seconds S] [--repeats R]
+Targets (issue, 2-core machine): a 60 s mission runs >= 20x real time with one vehicle and
+>= 10x with two. Everything `offboard sim` does is timed: the plant at 1 ms, Vicon datagrams
+encoded and decoded at 50 Hz with 1 mm noise, the estimator, the runner and the controllers at
+50 Hz, the trace at 100 Hz, the report. The best of R runs is reported (the machine is shared).
+
+The mission: take-off, a hold with a 15 deg poke (swing control switched on half-way), a
+waypoint to a circle's start, a circle (one vehicle 1.25 rad/s, two 0.75 rad/s, the paper's
+rates), land; the hold is stretched so the mission lasts S seconds. Below 45 s only take-off,
+the hold and land remain (tests/test_sim_performance.py runs a short one to check it works).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from offboard.lockstep import LockstepSim  # noqa: E402
+from offboard.mission import parse_mission  # noqa: E402
+from offboard.plan import flight_plan, plant_params, sim_config  # noqa: E402
+from offboard.report import build_report  # noqa: E402
+
+TARGETS = {1: 20.0, 2: 10.0}
+
+_VEHICLE = """  - name: q{i}
+    mocap_body: quad{i}
+    connection: udpin://0.0.0.0:{port}
+    mass_kg: 0.5
+    hover_thrust: 0.5
+"""
+
+
+def mission_text(n: int, duration_s: float, hold_s: float | None = None) -> str:
+    """A mission of about duration_s seconds for n (1 or 2) vehicles."""
+    full = duration_s >= 45.0
+    takeoff, land = 5.0, 5.0
+    omega = 1.25 if n == 1 else 0.75
+    circle_s = 3.0 + 2.0 * 3.14159265 / omega + 3.0 if full else 0.0   # spin up, 1 turn, down
+    move_s = 6.0 if full else 0.0
+    if hold_s is None:
+        hold_s = max(duration_s - takeoff - land - circle_s - move_s, 2.0)
+    vehicles = "".join(_VEHICLE.format(i=i + 1, port=14540 + i) for i in range(n))
+    formation = "  formation_half_angle_deg: 30\n" if n > 1 else ""
+    poke_dir = 0 if n == 1 else 90
+    tasks = f"""  - kind: takeoff
+    height_m: 1.0
+    duration_s: {takeoff}
+  - kind: hold
+    name: poke
+    position_m: [0, 0, 1.0]
+    duration_s: {hold_s:.3f}
+    swing_control: off
+    switches:
+      - {{at_s: {hold_s / 2:.3f}, swing_control: on}}
+"""
+    if full:
+        tasks += f"""  - kind: waypoint
+    name: to-circle
+    to_m: [1.0, 0, 1.0]
+    duration_s: 4
+    hold_s: 2
+    swing_control: on
+  - kind: circle
+    name: circle
+    centre_m: [0, 0]
+    height_m: 1.0
+    radius_m: 1.0
+    omega_rad_s: {omega}
+    revolutions: 1
+    spin_up_s: 3
+    swing_control: on
+"""
+    tasks += f"""  - kind: land
+    duration_s: {land}
+    swing_control: on
+"""
+    return f"""name: bench{n}
+vehicles:
+{vehicles}load:
+  mocap_body: load
+  mass_kg: 0.022
+  cable_lengths_m: [{", ".join(["1.0"] * n)}]
+{formation}tasks:
+{tasks}sim:
+  seed: 1
+  disturbances:
+    - {{at_s: {takeoff + 1.0}, body: load, swing_deg: 15, direction_deg: {poke_dir}}}
+"""
+
+
+def build_mission(n: int, duration_s: float):
+    """The parsed mission, its hold stretched so that it lasts duration_s (timeline known)."""
+    first = parse_mission(mission_text(n, duration_s), f"bench{n}.yaml")
+    hold = first.tasks[1].duration_s + (duration_s - (first.duration_s or duration_s))
+    return parse_mission(mission_text(n, duration_s, hold_s=max(hold, 2.0)), f"bench{n}.yaml")
+
+
+def run_once(n: int, duration_s: float) -> dict:
+    mission = build_mission(n, duration_s)
+    wall0 = time.perf_counter()
+    r = LockstepSim(flight_plan(mission), plant_params(mission), sim_config(mission)).run()
+    build_report(mission.name, mission.vehicle_names, r.trace, r.events, r.disturbances,
+                 r.failures, r.sim_time_s, r.wall_time_s)
+    wall = time.perf_counter() - wall0
+    return {"vehicles": n, "sim_time_s": r.sim_time_s, "wall_time_s": wall,
+            "realtime_factor": r.sim_time_s / wall, "ok": not r.failures}
+
+
+def run(duration_s: float = 60.0, repeats: int = 3) -> list[dict]:
+    """Best-of-`repeats` figures for one and two vehicles."""
+    rows = []
+    for n in (1, 2):
+        best = max((run_once(n, duration_s) for _ in range(max(repeats, 1))),
+                   key=lambda row: row["realtime_factor"])
+        best["target"] = TARGETS[n]
+        rows.append(best)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="mission length, s")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per case, best reported")
+    args = ap.parse_args(argv)
+    rows = run(args.seconds, args.repeats)
+    print(f"{'vehicles':>8} {'sim s':>7} {'wall s':>7} {'realtime x':>11} {'target':>7}")
+    missed = False
+    for r in rows:
+        good = r["realtime_factor"] >= r["target"] and r["ok"]
+        missed |= not good
+        print(f"{r['vehicles']:>8} {r['sim_time_s']:>7.1f} {r['wall_time_s']:>7.2f} "
+              f"{r['realtime_factor']:>10.1f}x {r['target']:>6.0f}x "
+              f"{'ok' if good else 'MISS'}{'' if r['ok'] else ' (mission failed)'}")
+    return 1 if missed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
