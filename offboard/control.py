@@ -140,8 +140,10 @@ class PositionPidGains:
         horizontal errors at a hold (up to kp * 0.3 m = 0.5 m/s^2 of bias with the shipped
         kp), and a setpoint step (the paper's 2.8 m waypoint jump) does not wind it up into an
         overshoot whose slow return keeps the load tilted. Measured in the lockstep sim with
-        the shipped gains: 4 cm overshoot with 0.3 m, 7 cm with 0.5 m; without a zone the
-        swing-controlled step needs 2.6 s instead of 1.9 s to settle.
+        the shipped gains, one vehicle, swing control on: 4 cm overshoot with 0.3 m (7 cm with
+        0.5 m); without a zone 47 cm, the load back within 30 cm of the goal only after 12 s,
+        and the swing hangs about 1 deg off for seconds (below 0.7 deg after 3.8 s instead of
+        1.9 s).
 
     The kp/ki/kd defaults here are the library's (tests/test_control.py's planar model uses
     them). The gains a mission flies come from ``offboard/mission_schema.py`` class ``Gains``
