@@ -61,7 +61,6 @@ class SimConfig:
     initial_swing_deg: float = 0.0
     disturbances: tuple[Disturbance, ...] = ()
     operator_switches: tuple[tuple[float, bool], ...] = ()
-    record_rate_hz: float = 100.0
     max_duration_s: float = 3600.0
     swing_limit_deg: float = 45.0
     allow_slack_in_flight: bool = False
@@ -166,7 +165,6 @@ class LockstepSim:
         dt = plant.params.dt_s
         steps_per_tick = max(1, int(round(1.0 / (cfg.control_rate_hz * dt))))
         steps_per_mocap = max(1, int(round(1.0 / (cfg.mocap_rate_hz * dt))))
-        steps_per_rec = max(1, int(round(1.0 / (cfg.record_rate_hz * dt))))
         n = plant.n_vehicles
         rec = TraceRecorder(n)
         # the first estimate needs mocap: deliver one frame before the first tick
@@ -200,6 +198,9 @@ class LockstepSim:
                 self._log_tick(tick, estimate)
                 if tick.finished:
                     break
+                # the true state and the reference of the same instant (the trace runs at the
+                # control rate: a reference 10-20 ms old would bias the tracking error)
+                self._record(rec, tick, slack_since, grounded_since, failed)
                 if self.progress is not None:
                     frac = self._progress_fraction(t)
                     if frac - last_progress >= 0.02:
@@ -207,8 +208,6 @@ class LockstepSim:
                         self.progress(frac, f"{tick.task_name} t={t:5.1f}s")
             plant.step()
             step += 1
-            if step % steps_per_rec == 0 and tick is not None:
-                self._record(rec, tick, slack_since, grounded_since, failed)
         if self.progress is not None:
             self.progress(1.0, "done")
         wall = time.perf_counter() - wall0

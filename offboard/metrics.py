@@ -20,7 +20,7 @@ import numpy as np
 
 @dataclass
 class Trace:
-    """Time series, sampled uniformly enough for metrics (100 Hz is plenty).
+    """Time series at the control rate (50 Hz by default): state and reference of one instant.
 
     t_s: (T,); load_m, load_ref_m: (T, 3); rho_m, rho_ref_m: (N, T, 3); tension_n: (N, T);
     vehicle_m, vehicle_ref_m: (N, T, 3); segment: (T,) task index; swing_on: (T,) bool.

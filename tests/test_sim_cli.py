@@ -100,9 +100,9 @@ def test_report_and_plot_from_the_flight_log(tmp_path):
     assert main(["report", str(log), "--out", str(out)]) == 0
     rep = json.loads(out.read_text())
     assert [s["name"] for s in rep["segments"]] == [s["name"] for s in sim_rep["segments"]]
-    # the log holds the true state at the control rate (50 Hz) against 100 Hz in the sim
+    # the log holds the same true state at the control rate as the sim trace
     assert rep["disturbances"][0]["peak_swing_deg"] == pytest.approx(
-        sim_rep["disturbances"][0]["peak_swing_deg"], abs=0.5)
+        sim_rep["disturbances"][0]["peak_swing_deg"], abs=0.2)
     figs = tmp_path / "figs"
     assert main(["plot", str(log), "--out", str(figs)]) == 0
     for png in ("short_positions.png", "short_top.png"):
