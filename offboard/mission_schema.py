@@ -803,6 +803,10 @@ def _circle_entry(problem, here: Path, pos, previous: str, task: CircleTask, n: 
     return phase
 
 
+VERTICAL_PAUSE_S = 0.5  # the pause inside take-off and land (offboard.trajectories)
+MAX_VERTICAL_ACCEL_M_S2 = 4.0  # the controller's vertical limit (control.VehicleLimits)
+
+
 def _analyse(m: Mission) -> tuple[tuple[TaskTiming, ...], list[tuple[Path, str]]]:
     """All cross-field checks; returns the static timeline and (path, message) problems."""
     problems: list[tuple[Path, str]] = []
@@ -954,6 +958,23 @@ def _analyse(m: Mission) -> tuple[tuple[TaskTiming, ...], list[tuple[Path, str]]
                          f"{_fmt_pos(pos)}: move it there with a waypoint first "
                          f"(profile step for a deliberate jump)")
 
+    def vertical_check(loc: Path, duration_s: float, load_height_m: float, what: str) -> None:
+        # Take-off and land move the load reference in two quintic segments (vehicles to the
+        # taut cable, then the load) split by a 0.5 s pause (offboard.trajectories._Vertical);
+        # a quintic over d metres in T seconds peaks at 10/sqrt(3) d / T^2. Above the
+        # controller's vertical limit the cable geometry nears free fall and cannot be flown.
+        n_veh = len(m.vehicles)
+        alpha = math.radians(load.formation_half_angle_deg) if n_veh > 1 else 0.0
+        d_a = min(load.cable_lengths_m) * math.cos(alpha)
+        d_b = max(load_height_m, 1e-3)
+        total = d_a + d_b
+        need = VERTICAL_PAUSE_S + total * math.sqrt(10.0 / math.sqrt(3.0) / (
+            MAX_VERTICAL_ACCEL_M_S2 * min(d_a, d_b)))
+        if duration_s < need:
+            problem(loc, f"expected at least {need:.1f} s: {what} {total:.2f} m in "
+                         f"{duration_s:g} s asks more than {MAX_VERTICAL_ACCEL_M_S2:g} m/s^2 "
+                         f"of vertical acceleration")
+
     for i, task in enumerate(m.tasks):
         here: Path = ("tasks", i)
         if task.name is not None:
@@ -984,6 +1005,7 @@ def _analyse(m: Mission) -> tuple[tuple[TaskTiming, ...], list[tuple[Path, str]]
                         f"climbing {climb_m:.2f} m in {task.duration_s:g} s exceeds "
                         f"limits.max_speed_m_s ({max_speed:g})")
             fence(here + ("height_m",), end, "height_m")
+            vertical_check(here + ("duration_s",), task.duration_s, task.height_m, "climbing")
             airborne = True
 
         elif isinstance(task, HoldTask):
@@ -1092,6 +1114,8 @@ def _analyse(m: Mission) -> tuple[tuple[TaskTiming, ...], list[tuple[Path, str]]
 
         elif isinstance(task, LandTask):
             duration = task.duration_s
+            if pos[2] is not None:
+                vertical_check(here + ("duration_s",), task.duration_s, pos[2], "landing")
             end = (pos[0], pos[1], 0.0)
             airborne = False
 

@@ -681,3 +681,11 @@ def test_fuzz_mutations_raise_only_mission_error(text):
                 assert 1 <= issue.line <= text.count("\n") + 1
     else:
         assert isinstance(mission, Mission)
+
+
+def test_too_fast_takeoff_is_rejected_with_the_duration_it_needs(tmp_path):
+    text = BASE.replace("  - kind: takeoff\n", "  - kind: takeoff\n    duration_s: 2\n", 1)
+    assert "duration_s: 2" in text
+    with pytest.raises(MissionError) as exc:
+        parse_mission(text, "fast.yaml")
+    assert "tasks[0].duration_s" in str(exc.value) and "expected at least" in str(exc.value)
