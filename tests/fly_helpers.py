@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import random
 import signal
 import socket
 import subprocess
@@ -26,28 +25,10 @@ from typing import Callable, Optional
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-_rng = random.Random(os.getpid() ^ int(time.time() * 1e3))
 
 
-# ------------------------------------------------------------------------------ ports
-def free_udp_ports(n: int, tries: int = 200) -> int:
-    """Base of n consecutive UDP ports free on 127.0.0.1 right now (random start, so parallel
-    runs do not collide)."""
-    for _ in range(tries):
-        base = _rng.randrange(20000, 60000 - n)
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free block of UDP ports")
+# ports: the plant tests' helper (one implementation)
+from test_plant_e2e_helpers import free_udp_ports  # noqa: E402
 
 
 # ------------------------------------------------------------------------------ missions
