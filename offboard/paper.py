@@ -478,7 +478,7 @@ def robust_specs(sw: Sweeps, missions_dir: Path = MISSIONS_DIR) -> list[RunSpec]
                      "swing_control": True},
                     {"kind": "waypoint", "name": "step", "to_m": [-1.0, -1.0, 1.0],
                      "profile": "step", "hold_s": sw.robust_step_window_s, "swing_control": True},
-                    {"kind": "land", "duration_s": 3.0, "swing_control": True},
+                    {"kind": "land", "duration_s": 6.0, "swing_control": True},
                 ]
                 sim = {"seed": seed, "start": "hovering", "start_position_m": [1.0, 1.0, 1.0],
                        "disturbances": [{"at_s": 1.0, "body": "load", "swing_deg": 15,
@@ -525,7 +525,7 @@ def shaper_specs(sw: Sweeps, missions_dir: Path = MISSIONS_DIR,
                 {"kind": "waypoint", "name": "step", "to_m": [-1.0, -1.0, z], "profile": "step",
                  "hold_s": W, "swing_control": on},
                 {"kind": "hold", "name": "poke", "duration_s": 1.0 + W, "swing_control": on},
-                {"kind": "land", "duration_s": 3.0, "swing_control": True},
+                {"kind": "land", "duration_s": 6.0, "swing_control": True},
             ]
             sim = {"seed": seed, "start": "hovering", "start_position_m": [1.0, 1.0, z],
                    "disturbances": [{"at_s": settle + W + 1.0, "body": "load", "swing_deg": 15,
@@ -561,7 +561,7 @@ def mocap_specs(sw: Sweeps, missions_dir: Path = MISSIONS_DIR) -> list[RunSpec]:
         for on in (True, False):
             tasks = [{"kind": "hold", "name": "poke", "duration_s": 1.0 + sw.mocap_window_s,
                       "swing_control": on},
-                     {"kind": "land", "duration_s": 3.0, "swing_control": True}]
+                     {"kind": "land", "duration_s": 6.0, "swing_control": True}]
             sim = {"seed": seed, "start": "hovering", "start_position_m": [0.0, 0.0, 1.0],
                    "mocap": {"noise_m": setting["noise_m"], "latency_s": setting["latency_s"]},
                    "disturbances": [{"at_s": 1.0, "body": "load", "swing_deg": 15,
