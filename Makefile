@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo sim-demo test bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -12,9 +12,16 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[test]'
 	touch $(STAMP)
 
+# the main job: the demo mission flown in real time on the built-in MAVLink plant, then plotted
 demo: $(STAMP)
 	mkdir -p out
-	$(BIN)/offboard sim missions/demo.yaml --report out/demo.json --log out/demo.mcap --plot out
+	$(BIN)/offboard fly --sitl missions/demo.yaml --log out/demo.mcap --report out/demo.json
+	$(BIN)/offboard plot out/demo.mcap --out out
+
+# the same mission in the lockstep simulator, faster than real time
+sim-demo: $(STAMP)
+	mkdir -p out
+	$(BIN)/offboard sim missions/demo.yaml --report out/demo-sim.json --log out/demo-sim.mcap --plot out
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
