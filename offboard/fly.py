@@ -509,10 +509,14 @@ class FlightApp:
         failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
                     if e.get("kind") in ("failure", "failsafe")]
         rep = build_report(self.mission.name, self.names, contents.trace, contents.events,
-                           contents.disturbances, failures, contents.t_end_s, 0.0)
+                           contents.disturbances, failures, contents.t_end_s,
+                           contents.t_end_s)  # flown in real time
         rep["source"] = contents.source
         with open(self.options.report_path, "w") as f:
             json.dump(rep, f, indent=2)
+        from .report import summary_table
+
+        print(summary_table(rep), flush=True)
 
     # ------------------------------------------------------------------ operator
     def _install_signals(self, loop) -> None:
