@@ -99,6 +99,15 @@ def quat_normalize(q_wxyz: Sequence[float]) -> tuple[float, float, float, float]
     return (w / n, x / n, y / n, z / n)
 
 
+def body_flu_to_frd(v: Sequence[float]) -> tuple[float, float, float]:
+    """A body-frame vector (e.g. body rates) from FLU to FRD: B = diag(1, -1, -1), its own
+    inverse, so the same map serves FRD -> FLU."""
+    return (float(v[0]), -float(v[1]), -float(v[2]))
+
+
+body_frd_to_flu = body_flu_to_frd
+
+
 def quat_enu_flu_to_ned_frd(q_wxyz: Sequence[float]) -> tuple[float, float, float, float]:
     """Attitude quaternion body FLU -> world ENU  into  body FRD -> world NED.
 

@@ -23,8 +23,8 @@ from typing import Any, Callable, Optional, Protocol, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.frames import (enu_to_ned, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu,
-                             quat_to_euler_zyx)
+from offboard.frames import (body_flu_to_frd, enu_to_ned, quat_enu_flu_to_ned_frd,
+                             quat_ned_frd_to_enu_flu, quat_to_euler_zyx)
 from sitl_plant.px4_modes import NavController, yaw_of
 
 log = logging.getLogger(__name__)
@@ -932,7 +932,7 @@ class VehicleProtocol:
                 roll, pitch, yaw = quat_to_euler_zyx(q_ned)
             except ValueError:
                 return None
-            p, q, r = _finite(_body_flu_to_frd(state.omega_rad_s))
+            p, q, r = _finite(body_flu_to_frd(state.omega_rad_s))
             if msgid == mavlink.MAVLINK_MSG_ID_ATTITUDE:
                 return mavlink.MAVLink_attitude_message(ms, roll, pitch, yaw, p, q, r)
             w, x, y, z = q_ned
@@ -1074,11 +1074,6 @@ def _tilt_rad(q_wxyz: Sequence[float]) -> float:
     cos_tilt = 1.0 - 2.0 * (x * x + y * y) / n2
     return math.acos(max(-1.0, min(1.0, cos_tilt)))
 
-
-def _body_flu_to_frd(v: Sequence[float]) -> tuple[float, float, float]:
-    # TODO(frames owner): offboard.frames has no body-vector FLU -> FRD helper yet; this is
-    # the body map B = diag(1, -1, -1) of its module docstring. Move it there when it lands.
-    return (float(v[0]), -float(v[1]), -float(v[2]))
 
 
 def _finite(v: Sequence[float]) -> tuple[float, ...]:

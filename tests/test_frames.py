@@ -264,3 +264,12 @@ def test_gimbal_lock_both_signs(roll, pitch, yaw):
     r, p, y = F.quat_to_euler_zyx(q)
     assert r == 0.0
     assert same_rotation(F.euler_zyx_to_quat(r, p, y), q, tol=1e-6)
+
+
+def test_body_flu_frd_map_matches_the_quaternion_conversion():
+    """A body rate about FLU x/y/z seen in FRD: the same physical rotation both ways."""
+    from offboard.frames import body_flu_to_frd, body_frd_to_flu
+
+    w = (0.3, -0.7, 1.1)
+    assert body_flu_to_frd(w) == (0.3, 0.7, -1.1)
+    assert body_frd_to_flu(body_flu_to_frd(w)) == w
