@@ -376,16 +376,15 @@ class FlightApp:
         else:
             self._load_lost_since = None
         # a vehicle lost by mocap: all hold, then land together
-        for i, body in enumerate(self.bodies):
-            if self._lost(body, self.estimator.estimate(body, now).stale) and \
-                    not self._vehicle_lost:
+        for i, body in enumerate(self.bodies):  # the tick's estimate says stale already
+            if self._lost(body, estimate.vehicles[i].stale) and not self._vehicle_lost:
                 self._vehicle_lost = True
                 self._trigger(t, f"vehicle {self.names[i]} not seen by mocap", "hold_then_land")
+        snaps = [link.snapshot() for link in self.links]  # one read per vehicle per tick
         # a vehicle out of OFFBOARD by itself
-        for i, link in enumerate(self.links):
+        for i, snap in enumerate(snaps):
             if i in self._abandoned:
                 continue
-            snap = link.snapshot()
             if snap.is_offboard:
                 self._offboard_lost_since.pop(i, None)
                 continue
@@ -401,7 +400,7 @@ class FlightApp:
             if any(not (fence.min_m[k] <= p[k] <= fence.max_m[k]) for k in range(3)):
                 self._trigger(t, f"vehicle {self.names[i]} outside the geofence at "
                               f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m", "land")
-            q = self.links[i].snapshot().attitude_q_enu if self.links else None
+            q = snaps[i].attitude_q_enu if snaps else None
             if q is not None:
                 tilt = math.degrees(math.acos(max(-1.0, min(1.0, 1 - 2 * (q[1] ** 2 + q[2] ** 2)))))
                 limit = self.mission.vehicles[i].limits.tilt_max_deg + TILT_MARGIN_DEG
