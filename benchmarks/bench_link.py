@@ -34,8 +34,8 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path[:0] = [ROOT, os.path.join(ROOT, "tests")]
 
-from offboard.control import AttitudeSetpoint  # noqa: E402
-from offboard.link import LinkError, VehicleLink  # noqa: E402
+from offboard.core.control import AttitudeSetpoint  # noqa: E402
+from offboard.flight.link import LinkError, VehicleLink  # noqa: E402
 from test_link_standin import StandInVehicle, free_udp_port  # noqa: E402
 
 PERIOD_S = 0.02

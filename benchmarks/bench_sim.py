@@ -21,10 +21,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from offboard.lockstep import LockstepSim  # noqa: E402
-from offboard.mission import parse_mission  # noqa: E402
-from offboard.plan import flight_plan, plant_params, sim_config  # noqa: E402
-from offboard.report import build_report  # noqa: E402
+from offboard.sim.lockstep import LockstepSim  # noqa: E402
+from offboard.mission.loader import parse_mission  # noqa: E402
+from offboard.mission.plan import flight_plan, plant_params
+from offboard.mission.sim_setup import sim_config  # noqa: E402
+from offboard.analysis.report import build_report  # noqa: E402
 
 TARGETS = {1: 20.0, 2: 10.0}
 

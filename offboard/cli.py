@@ -15,7 +15,7 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def _load_mission_or_exit(path: str):
-    from .mission import MissionError, load_mission
+    from offboard.mission.loader import MissionError, load_mission
 
     try:
         return load_mission(path)
@@ -28,11 +28,11 @@ def _load_mission_or_exit(path: str):
 
 
 def cmd_sim(args) -> int:
-    from .flightlog import FlightLog
-    from .lockstep import LockstepSim, print_progress
-    from .plan import flight_plan, plant_params, sim_config
-    from .plots import write_figures
-    from .report import build_report, summary_table
+    from offboard.analysis.flightlog import FlightLog
+    from offboard.sim.lockstep import LockstepSim, print_progress
+    from offboard.mission.plan import flight_plan, plant_params
+    from offboard.mission.sim_setup import sim_config
+    from offboard.analysis.report import build_report, summary_table
 
     mission = _load_mission_or_exit(args.mission)
     plan = flight_plan(mission)
@@ -56,6 +56,8 @@ def cmd_sim(args) -> int:
         with open(args.report, "w") as f:
             json.dump(report, f, indent=2)
     if args.plot:
+        from offboard.analysis.plots import write_figures  # matplotlib: only when asked for
+
         for path in write_figures(result.trace, mission.name, args.plot, mission.vehicle_names):
             print(f"wrote {path}", file=sys.stderr)
     print(summary_table(report))
@@ -63,8 +65,8 @@ def cmd_sim(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .logtrace import load_log
-    from .report import build_report, summary_table
+    from offboard.analysis.logtrace import load_log
+    from offboard.analysis.report import build_report, summary_table
 
     contents = load_log(args.log)
     names = contents.mission.get("vehicles") or [f"q{i + 1}" for i in
@@ -86,8 +88,8 @@ def cmd_report(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .logtrace import load_log
-    from .plots import write_figures
+    from offboard.analysis.logtrace import load_log
+    from offboard.analysis.plots import write_figures
 
     contents = load_log(args.log)
     name = contents.mission.get("name", "flight")
@@ -100,7 +102,7 @@ def cmd_fly(args) -> int:
     import logging
     import os
 
-    from .fly import FlyOptions, run_fly, sitl_plant
+    from offboard.flight.app import FlyOptions, run_fly, sitl_plant
 
     logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -119,7 +121,7 @@ def cmd_fly(args) -> int:
 
 
 def cmd_ctl(args) -> int:
-    from .ctl import request
+    from offboard.flight.ctl import request
 
     if args.action == "swing":
         if args.state not in ("on", "off"):
@@ -138,7 +140,7 @@ def cmd_ctl(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from .mission import MissionError, load_mission
+    from offboard.mission.loader import MissionError, load_mission
 
     bad = 0
     for path in args.missions:
@@ -157,7 +159,7 @@ def cmd_paper(args) -> int:
     import os
     import time
 
-    from . import paper
+    from offboard.studies import paper
 
     if args.jobs is not None and args.jobs < 1:
         print("--jobs must be at least 1", file=sys.stderr)

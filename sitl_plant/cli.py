@@ -201,9 +201,9 @@ def _run(argv: list[str]) -> int:
 
 def _load_mission(path: str):
     try:
-        from offboard.mission import load_mission
+        from offboard.mission.loader import load_mission
     except ImportError as exc:  # the loader is another module's; say what is missing
-        raise RuntimeError(f"--mission needs offboard.mission.load_mission ({exc})") from exc
+        raise RuntimeError(f"--mission needs offboard.mission.loader.load_mission ({exc})") from exc
     return load_mission(path)
 
 

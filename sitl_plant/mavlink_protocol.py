@@ -9,7 +9,7 @@ Land. `target` is what the model's inner loop should get now. The socket part
 What a PX4-like vehicle must do for MAVSDK is in FACTS.md sections 2 and 3; the choices made
 where PX4 has more states than this plant are said where they are made. Time is the plant
 clock in seconds (any origin, monotonic). World ENU / body FLU inside; NED / FRD only on the
-wire, through `offboard.frames`.
+wire, through `offboard.core.frames`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Any, Callable, Optional, Protocol, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.frames import (body_flu_to_frd, enu_to_ned, quat_enu_flu_to_ned_frd,
+from offboard.core.frames import (body_flu_to_frd, enu_to_ned, quat_enu_flu_to_ned_frd,
                              quat_ned_frd_to_enu_flu, quat_to_euler_zyx)
 from sitl_plant.px4_modes import NavController, yaw_of
 

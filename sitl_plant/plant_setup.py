@@ -112,13 +112,14 @@ def paper_setup(n_vehicles: int = 1) -> PlantSetup:
 
 
 def mission_setup(mission: Any, path: str = "") -> PlantSetup:
-    """PlantSetup from a validated `offboard.mission_schema.Mission`.
+    """PlantSetup from a validated `offboard.mission.schema.Mission`.
 
     The model parameters, start condition, mocap imperfections and disturbances come from
-    `offboard.plan` (`plant_params`, `sim_config`), the same mapping the lockstep simulator
-    uses, so a mission flies the same plant in both.
+    `offboard.mission.plan.plant_params` and `offboard.mission.sim_setup.sim_config`, the same
+    mapping the lockstep simulator uses, so a mission flies the same plant in both.
     """
-    from offboard.plan import plant_params, sim_config  # the mission's one mapping
+    from offboard.mission.plan import plant_params
+    from offboard.mission.sim_setup import sim_config  # the mission's one mapping
 
     params = plant_params(mission)
     params = replace(params, seed=int(params.seed) % (2**32))

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-from offboard.frames import quat_to_euler_zyx
+from offboard.core.frames import quat_to_euler_zyx
 
 GRAVITY_M_S2 = 9.81
 

@@ -404,7 +404,7 @@ class PlantServer:
     def _truth_record(self, t_s: float, s: PlantState) -> dict:
         """One /truth sample of the log, with the lockstep simulator's keys (load_m,
         load_v_m_s, load_on_ground, tension_n, vehicles[].p_m/v_m_s/q) so the project's log
-        readers (offboard.logtrace) take it, plus the plant's extras."""
+        readers (offboard.analysis.logtrace) take it, plus the plant's extras."""
         m0 = self._mission_t0
         return {
             "load_m": s.load_position_m, "load_v_m_s": s.load_velocity_m_s,
@@ -533,7 +533,7 @@ class PlantServer:
         path = self.config.truth_log_path
         if not path:
             return
-        from offboard.flightlog import FlightLog  # mcap import only when asked for
+        from offboard.analysis.flightlog import FlightLog  # mcap import only when asked for
 
         self._truth_log = FlightLog(path, flush_interval_s=0.5)
         self._truth_log.write("/plant", 0.0, {

@@ -288,7 +288,7 @@ class _suppress:
 
 # ------------------------------------------------------------------------------ logs
 def read_topics(path: Path) -> dict[str, list[tuple[float, dict]]]:
-    from offboard.flightlog import read_log
+    from offboard.analysis.flightlog import read_log
 
     out: dict[str, list] = {}
     for topic, t, msg in read_log(str(path)):
@@ -337,14 +337,14 @@ def truth_series(path: Path) -> TruthSeries:
 
 def swing_deg(load_m: np.ndarray, vehicle_m: np.ndarray, rho_ref_m: np.ndarray) -> np.ndarray:
     """Largest angle over cables between the cable (load - vehicle) and its reference, deg."""
-    from offboard.metrics import swing_angle_deg
+    from offboard.analysis.metrics import swing_angle_deg
 
     return swing_angle_deg(load_m[None, :, :] - vehicle_m, rho_ref_m)
 
 
 def settle_after(t_s: np.ndarray, swing: np.ndarray, t_from: float, t_to: float,
                  threshold_deg: float = 1.0) -> Optional[float]:
-    from offboard.metrics import settle_time_s
+    from offboard.analysis.metrics import settle_time_s
 
     return settle_time_s(t_s, swing, t_from, t_to, threshold_deg)
 

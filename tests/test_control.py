@@ -1,4 +1,4 @@
-"""offboard.control: eq. 13, eq. 16 (sign derived), eq. 17, eq. 14, anti-windup, bumpless switch.
+"""offboard.core.control: eq. 13, eq. 16 (sign derived), eq. 17, eq. 14, anti-windup, bumpless switch.
 
 The swing tests use a planar model written here (not sitl_plant): a quadrotor as a double
 integrator whose horizontal acceleration follows the commanded one with a first-order lag
@@ -16,8 +16,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from offboard import frames as F
-from offboard.control import (GRAVITY_M_S2, AttitudeSetpoint, LoadController, PositionPidGains,
+from offboard.core import frames as F
+from offboard.core.control import (GRAVITY_M_S2, AttitudeSetpoint, LoadController, PositionPidGains,
                               SwingPdGains, ThrustModel, VehicleEstimate, VehicleLimits,
                               VehicleReference, acceleration_to_attitude, swing_pd_acceleration)
 

@@ -2,7 +2,7 @@
 
 import math
 
-from offboard.flightlog import FlightLog, read_log
+from offboard.analysis.flightlog import FlightLog, read_log
 
 
 def test_round_trip_and_nan_as_null(tmp_path):

@@ -41,7 +41,7 @@ pytestmark = pytest.mark.e2e
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 SETTLE_LIMIT_S = 2.5          # the issue: the swing settles within 2.5 s once switched on
-SETTLE_THRESHOLD_DEG = 1.0    # settled: under 1 deg for the rest of the hold (offboard.report)
+SETTLE_THRESHOLD_DEG = 1.0    # settled: under 1 deg for the rest of the hold (offboard.analysis.report)
 SHARE_TOLERANCE = 0.10        # tension shares within 10 % of the equal share
 REPORT_VS_TRUTH_DEG = 0.5     # the app's report against the plant's truth, peak swing
 
@@ -170,8 +170,8 @@ def drift_m(rig: FlyRig, t0: float, t1: float) -> float:
 
 
 def truth_trace(rig: FlyRig):
-    """The app's ticks with the plant's true state at each (offboard.logtrace)."""
-    from offboard.logtrace import load_log
+    """The app's ticks with the plant's true state at each (offboard.analysis.logtrace)."""
+    from offboard.analysis.logtrace import load_log
 
     c = load_log(str(rig.log_path), truth_path=str(rig.truth_path))
     assert c.source == "truth"
@@ -179,7 +179,7 @@ def truth_trace(rig: FlyRig):
 
 
 def swing_of(trace) -> np.ndarray:
-    from offboard.metrics import swing_angle_deg
+    from offboard.analysis.metrics import swing_angle_deg
 
     return swing_angle_deg(trace.rho_m, trace.rho_ref_m)
 
@@ -242,7 +242,7 @@ def fly_full_mission(tmp_path, n: int) -> dict:
 
         c = truth_trace(rig)
         assert len(c.disturbances) == 1 and abs(c.disturbances[0].t_s - poke_t) < 0.02, \
-            c.disturbances  # the plant's poke, on the mission clock (offboard.logtrace)
+            c.disturbances  # the plant's poke, on the mission clock (offboard.analysis.logtrace)
         t, tr = c.trace.t_s, c.trace
         swing = swing_of(tr)
         ticks = read_topics(rig.log_path)["/tick"]
@@ -306,8 +306,8 @@ def test_one_vehicle_poke_switch_on_settles_waypoint_circle_land(tmp_path):
 
 @pytest.mark.timeout(150)
 def test_two_vehicles_equal_tension_and_report_agrees_with_truth(tmp_path):
-    from offboard.logtrace import load_log
-    from offboard.report import build_report
+    from offboard.analysis.logtrace import load_log
+    from offboard.analysis.report import build_report
 
     got = fly_full_mission(tmp_path, 2)
     rig = got["rig"]

@@ -1,4 +1,4 @@
-"""offboard.frames: ENU/FLU <-> NED/FRD, checked against rotation matrices built from scratch."""
+"""offboard.core.frames: ENU/FLU <-> NED/FRD, checked against rotation matrices built from scratch."""
 
 import math
 from types import SimpleNamespace
@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from offboard import frames as F
+from offboard.core import frames as F
 
 # T maps world ENU to world NED (N = y, E = x, D = -z); B maps body FLU to body FRD.
 T_ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -252,7 +252,7 @@ def test_mavsdk_edge_rejects_bad_values():
 
 
 def test_with_real_attitude_setpoint():
-    from offboard.control import AttitudeSetpoint
+    from offboard.core.control import AttitudeSetpoint
     out = F.to_mavsdk_attitude(AttitudeSetpoint(0.0, 0.0, math.pi / 2, 0.5))
     assert out == pytest.approx((0.0, 0.0, 0.0, 0.5))
 
@@ -268,7 +268,7 @@ def test_gimbal_lock_both_signs(roll, pitch, yaw):
 
 def test_body_flu_frd_map_matches_the_quaternion_conversion():
     """A body rate about FLU x/y/z seen in FRD: the same physical rotation both ways."""
-    from offboard.frames import body_flu_to_frd, body_frd_to_flu
+    from offboard.core.frames import body_flu_to_frd, body_frd_to_flu
 
     w = (0.3, -0.7, 1.1)
     assert body_flu_to_frd(w) == (0.3, 0.7, -1.1)

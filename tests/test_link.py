@@ -18,10 +18,10 @@ import time
 
 import pytest
 
-from offboard.control import AttitudeSetpoint
-from offboard.frames import (enu_to_ned, euler_zyx_to_quat, quat_enu_flu_to_ned_frd,
+from offboard.core.control import AttitudeSetpoint
+from offboard.core.frames import (enu_to_ned, euler_zyx_to_quat, quat_enu_flu_to_ned_frd,
                              quat_normalize, to_mavsdk_attitude)
-from offboard.link import CommandFailed, LinkError, LinkTimeout, VehicleLink
+from offboard.flight.link import CommandFailed, LinkError, LinkTimeout, VehicleLink
 from test_link_standin import StandInVehicle, free_udp_port, stream, wait_for
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(40)]

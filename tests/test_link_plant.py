@@ -17,9 +17,9 @@ import pytest
 pytest.importorskip("sitl_plant.server")
 from test_plant_e2e_helpers import PlantProcess  # noqa: E402
 
-from offboard.control import AttitudeSetpoint  # noqa: E402
-from offboard.frames import ned_to_enu  # noqa: E402
-from offboard.link import LinkTimeout, VehicleLink  # noqa: E402
+from offboard.core.control import AttitudeSetpoint  # noqa: E402
+from offboard.core.frames import ned_to_enu  # noqa: E402
+from offboard.flight.link import LinkTimeout, VehicleLink  # noqa: E402
 from test_link_standin import stream, wait_for  # noqa: E402
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from offboard.mission import (
+from offboard.mission.loader import (
     CircleTask,
     HoldTask,
     Mission,
@@ -189,7 +189,7 @@ def test_cli_reports_errors(tmp_path, capsys):
 def test_docs_are_generated_from_the_models():
     docs = (ROOT / "docs" / "missions.md").read_text()
     assert docs == describe_markdown(), (
-        "docs/missions.md is stale: python -m offboard.mission --describe > docs/missions.md")
+        "docs/missions.md is stale: python -m offboard.mission.loader --describe > docs/missions.md")
     assert "| `tasks[].radius_m` | number | **required** | 0 < x <= 10 | m |" in docs
     assert "| `vehicles[].limits.tilt_max_deg` | number | 35 | 0 < x <= 60 | deg |" in docs
 
@@ -226,7 +226,7 @@ def test_two_vehicle_defaults_and_geometry():
 
 @pytest.mark.parametrize("n", [2, 3])
 def test_hover_offsets_match_the_formation_module(n):
-    formation = pytest.importorskip("offboard.formation")
+    formation = pytest.importorskip("offboard.core.formation")
     vehicles = "".join(
         f"  - {{name: q{i}, mocap_body: quad{i}, connection: 'udpin://0.0.0.0:{14540 + i}', "
         f"mass_kg: 0.5, hover_thrust: 0.5}}\n" for i in range(n))
@@ -573,8 +573,8 @@ def test_circle_must_start_on_its_circle(tmp_path):
 
 
 def test_peak_speed_factors_match_the_trajectories():
-    trajectories = pytest.importorskip("offboard.trajectories")
-    from offboard.mission_schema import PEAK_SPEED_FACTOR
+    trajectories = pytest.importorskip("offboard.core.trajectories")
+    from offboard.mission.schema import PEAK_SPEED_FACTOR
     assert PEAK_SPEED_FACTOR == pytest.approx(trajectories.PEAK_SPEED_FACTOR)
     assert set(PEAK_SPEED_FACTOR) | {"step"} == set(trajectories.PROFILES)
 

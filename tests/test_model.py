@@ -187,8 +187,8 @@ def _hover_with_position_hold(params, swing_deg_start, seconds):
     the true state at 50 Hz: the paper's free-swing experiment. Yields (t, swing_deg)."""
     import numpy as np
 
-    from offboard import frames
-    from offboard.control import (LoadController, PositionPidGains, SwingPdGains, ThrustModel,
+    from offboard.core import frames
+    from offboard.core.control import (LoadController, PositionPidGains, SwingPdGains, ThrustModel,
                                   VehicleEstimate, VehicleLimits, VehicleReference)
 
     n = len(params.vehicles)
@@ -196,7 +196,7 @@ def _hover_with_position_hold(params, swing_deg_start, seconds):
     rest = Plant.hovering(params, load_position_m=(0, 0, 1.0)).state()
     refs = [np.array(v.position_m) for v in rest.vehicles]
     rho_refs = [np.array(rest.load_position_m) - r for r in refs]
-    from offboard.mission_schema import Gains
+    from offboard.mission.schema import Gains
 
     g = Gains()  # the shipped mission defaults
     pid = PositionPidGains(kp=g.kp, ki=g.ki, kd=g.kd, integral_limit_m_s2=g.integral_limit_m_s2)

@@ -13,12 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from offboard import cli, paper
-from offboard.mission import load_mission
-from offboard.plan import flight_plan
-from offboard.runner import BodyEstimate, MissionRunner, SystemEstimate
-from offboard.shaper import ZVFilter, ZVShaped, pendulum_frequency_rad_s, zv_impulses
-from offboard.trajectories import Waypoint
+from offboard import cli
+
+from offboard.studies import paper
+from offboard.mission.loader import load_mission
+from offboard.mission.plan import flight_plan
+from offboard.core.runner import BodyEstimate, MissionRunner, SystemEstimate
+from offboard.core.shaper import ZVFilter, ZVShaped, pendulum_frequency_rad_s, zv_impulses
+from offboard.core.trajectories import Waypoint
 
 ROOT = Path(__file__).resolve().parents[1]
 FACTS = Path("/work/shared/reference/FACTS.md")

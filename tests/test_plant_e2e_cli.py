@@ -148,7 +148,7 @@ def test_mission_names_ports_start_and_disturbances(tmp_path):
             assert plant.ctl("status")["pending_disturbances"] == 0
     finally:
         mocap.close()
-    from offboard.flightlog import read_log
+    from offboard.analysis.flightlog import read_log
     events = [p for t, _, p in read_log(str(log_path)) if t == "/event"]
     assert any(e.get("kind") == "disturbance" and e.get("mission_t_s") == 0.5 for e in events)
 

@@ -17,7 +17,7 @@ import time
 
 import pytest
 
-from offboard.frames import enu_to_ned, euler_enu_flu_to_ned_frd, quat_to_euler_zyx
+from offboard.core.frames import enu_to_ned, euler_enu_flu_to_ned_frd, quat_to_euler_zyx
 from test_plant_e2e_helpers import REPO, PlantProcess, route_mavsdk_log, wait_until
 
 mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio")

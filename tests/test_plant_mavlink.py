@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.frames import euler_zyx_to_quat, quat_enu_flu_to_ned_frd
+from offboard.core.frames import euler_zyx_to_quat, quat_enu_flu_to_ned_frd
 from sitl_plant.mavlink_protocol import (MODE_HOLD, MODE_LAND, MODE_OFFBOARD, ParamStore,
                                          ProtocolConfig, VehicleProtocol, px4_custom_mode)
 from sitl_plant.model import AttitudeTarget, Plant, PlantParams

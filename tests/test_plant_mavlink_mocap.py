@@ -8,7 +8,7 @@ import statistics
 import pytest
 
 from mocap_input.vicon import decode_frame, euler_xyz_to_quat_wxyz
-from offboard.frames import euler_zyx_to_quat
+from offboard.core.frames import euler_zyx_to_quat
 from sitl_plant.mocap_stream import MocapConfig, MocapStreamer, Occlusion
 from sitl_plant.model import Plant, PlantParams
 

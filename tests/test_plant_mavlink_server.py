@@ -274,7 +274,7 @@ def test_occluded_body_is_sent_as_not_seen():
 
 
 def test_true_state_log_is_written_and_readable(tmp_path):
-    from offboard.flightlog import read_log
+    from offboard.analysis.flightlog import read_log
 
     path = tmp_path / "truth.mcap"
     with running(1, truth_log_path=str(path)) as (server, (c,)):

@@ -1,4 +1,4 @@
-"""Load trajectories and vehicle references (offboard.trajectories, offboard.formation)."""
+"""Load trajectories and vehicle references (offboard.core.trajectories, offboard.core.formation)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from offboard.references import (
+from offboard.core.references import (
     FD_STEP_S,
     GRAVITY_M_S2,
     PEAK_SPEED_FACTOR,

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from offboard.control import PositionPidGains, SwingPdGains
-from offboard.formation import Formation
-from offboard.runner import (BodyEstimate, FlightPlan, MissionRunner, SystemEstimate, TaskSpec,
+from offboard.core.control import PositionPidGains, SwingPdGains
+from offboard.core.formation import Formation
+from offboard.core.runner import (BodyEstimate, FlightPlan, MissionRunner, SystemEstimate, TaskSpec,
                              VehicleSpec)
 
 DT = 0.02

@@ -1,7 +1,7 @@
 """Acceptance figures of the shipped controller in the lockstep simulator.
 
 The issue's criteria, with the paper's parameters (0.5 kg vehicles, 22 g load, 1 m cables,
-50 Hz, 1 mm mocap noise) and the shipped gains (``offboard/mission_schema.py`` class ``Gains``,
+50 Hz, 1 mm mocap noise) and the shipped gains (``offboard/mission/schema.py`` class ``Gains``,
 no ``gains:`` section in the missions below):
 
 - one vehicle, 15 deg poke: free swing settles in 8 s or more; with swing control in 2.0 s or
@@ -14,7 +14,7 @@ no ``gains:`` section in the missions below):
   within 10 % of each other.
 - speed: benchmarks/bench_sim.py prints the real-time factors; here it only has to finish.
 
-"Settle" is the report's (``offboard/report.py``): from the poke, or the waypoint reference's
+"Settle" is the report's (``offboard/analysis/report.py``): from the poke, or the waypoint reference's
 arrival, until the swing (angle between the actual and the desired cable direction) stays
 under 1 deg for the rest of the window; None when it never does (counted as the whole window).
 
@@ -33,10 +33,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from offboard.lockstep import LockstepSim
-from offboard.mission import parse_mission
-from offboard.plan import flight_plan, plant_params, sim_config
-from offboard.report import build_report
+from offboard.sim.lockstep import LockstepSim
+from offboard.mission.loader import parse_mission
+from offboard.mission.plan import flight_plan, plant_params
+from offboard.mission.sim_setup import sim_config
+from offboard.analysis.report import build_report
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .metrics import Trace, swing_angle_deg  # noqa: E402
+from offboard.analysis.metrics import Trace, swing_angle_deg  # noqa: E402
 
 _VEHICLE_COLOURS = ("tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:pink",
                     "tab:olive", "tab:cyan", "tab:gray")

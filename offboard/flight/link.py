@@ -32,7 +32,7 @@ machine; see ``benchmarks/bench_link.py`` and the tests):
 MAVSDK's own log is routed to the ``logging`` logger ``"mavsdk"`` (``mavsdk.log_subscribe`` is
 process-wide, so the messages cannot be told apart per vehicle); nothing goes to stdout.
 
-Frames: MAVSDK speaks NED/FRD. Conversions go through :mod:`offboard.frames` only. The
+Frames: MAVSDK speaks NED/FRD. Conversions go through :mod:`offboard.core.frames` only. The
 snapshot keeps MAVSDK's NED values under ``_ned`` names and offers ENU/FLU views.
 """
 
@@ -58,8 +58,8 @@ from mavsdk.plugins.offboard import Attitude, Offboard, OffboardError, OffboardR
 from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
-from offboard.control import AttitudeSetpoint
-from offboard.frames import (enu_to_ned, ned_to_enu, quat_enu_flu_to_ned_frd,
+from offboard.core.control import AttitudeSetpoint
+from offboard.core.frames import (enu_to_ned, ned_to_enu, quat_enu_flu_to_ned_frd,
                              quat_ned_frd_to_enu_flu, quat_normalize, to_mavsdk_attitude)
 
 __all__ = [

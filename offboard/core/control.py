@@ -1,7 +1,7 @@
 """Outer-loop control for one quadrotor carrying (a share of) a cable-suspended load.
 
 Pure: numbers in, numbers out; no clock (``dt_s`` is passed in), no I/O. World frame ENU-like
-(z up), body FLU, SI units. NED/FRD lives in :mod:`offboard.frames` only.
+(z up), body FLU, SI units. NED/FRD lives in :mod:`offboard.core.frames` only.
 
 The law, per vehicle and per tick (paper section III, eq. 13, 16, 17, 14):
 
@@ -97,7 +97,7 @@ class AttitudeSetpoint:
     roll_rad, pitch_rad, yaw_rad: ZYX Euler angles (rad); positive roll is right wing down,
     positive pitch is nose down, yaw 0 is nose east, yaw pi/2 nose north.
     thrust: normalised collective thrust, 0..1 (PX4 style, ``thrust_N / max_thrust_N``).
-    :func:`offboard.frames.to_mavsdk_attitude` turns it into MAVSDK's NED/FRD degrees.
+    :func:`offboard.core.frames.to_mavsdk_attitude` turns it into MAVSDK's NED/FRD degrees.
     """
 
     roll_rad: float
@@ -146,7 +146,7 @@ class PositionPidGains:
         1.9 s).
 
     The kp/ki/kd defaults here are the library's (tests/test_control.py's planar model uses
-    them). The gains a mission flies come from ``offboard/mission_schema.py`` class ``Gains``
+    them). The gains a mission flies come from ``offboard/mission/schema.py`` class ``Gains``
     (the one place they are tuned, with the reasons); the mission-to-plan mapping does not set
     ``integral_zone_m``, so this default is the shipped value.
     """

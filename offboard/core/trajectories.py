@@ -6,7 +6,7 @@ clock. Before 0 a trajectory answers its start, after ``duration_s`` its end (at
 
 World frame ENU, z up, metres, seconds, radians. Every reference carries exact analytic
 derivatives up to the snap (4th derivative of position): the vehicle references of
-``offboard.formation`` depend on the load *acceleration* through the cable direction, so the
+``offboard.core.formation`` depend on the load *acceleration* through the cable direction, so the
 vehicle velocity needs the load jerk and the vehicle acceleration needs the load snap. A profile
 is "smooth for the vehicles" only if the load snap is continuous:
 
@@ -57,7 +57,7 @@ class LoadReference:
     position_m: (3,) m. velocity_m_s: (3,) m/s. acceleration_m_s2: (3,) m/s^2.
     yaw_rad: desired vehicle heading, ENU yaw (0 = +x east, counter-clockwise), rad.
     jerk_m_s3 / snap_m_s4: (3,) m/s^3, m/s^4, exact for the trajectories of this module; ``None``
-    from a trajectory that does not know them (``offboard.formation.vehicle_references`` then
+    from a trajectory that does not know them (``offboard.core.formation.vehicle_references`` then
     takes them by central finite differences of the acceleration).
     Arrays are fresh per call; treat them as read-only.
     """
@@ -72,7 +72,7 @@ class LoadReference:
 
 @runtime_checkable
 class Trajectory(Protocol):
-    """What the runner and ``offboard.formation`` need from a load trajectory."""
+    """What the runner and ``offboard.core.formation`` need from a load trajectory."""
 
     @property
     def duration_s(self) -> float:

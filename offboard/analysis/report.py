@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .metrics import Trace, load_errors_m, settle_time_s, swing_angle_deg, tension_share
+from offboard.analysis.metrics import Trace, load_errors_m, settle_time_s, swing_angle_deg, tension_share
 
 SETTLE_THRESHOLD_DEG = 1.0
 

@@ -39,9 +39,9 @@ b = cos(beta) e3 - sin(beta) e_r, beta = atan(r omega^2 / g), and
 Derivatives: r_Qi depends on a_L (through b and u), so v_Qi needs the load jerk and a_Qi the load
 snap. They are computed analytically by propagating second-order jets (value, first and second
 time derivative) through the normalisations and cross products, from the load jerk and snap that
-``offboard.trajectories`` provides exactly; a trajectory that gives no jerk/snap gets them by
+``offboard.core.trajectories`` provides exactly; a trajectory that gives no jerk/snap gets them by
 central differences of its acceleration with step ``FD_STEP_S``. The vehicle references are as
-continuous as the load snap (see the table in ``offboard.trajectories``); the step profile
+continuous as the load snap (see the table in ``offboard.core.trajectories``); the step profile
 (zero feedforward) gives the hover geometry at the goal with zero vehicle velocity/acceleration.
 """
 
@@ -53,7 +53,7 @@ from typing import Sequence
 
 import numpy as np
 
-from offboard.trajectories import LoadReference, Trajectory
+from offboard.core.trajectories import LoadReference, Trajectory
 
 __all__ = [
     "GRAVITY_M_S2",

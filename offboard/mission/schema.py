@@ -1,7 +1,7 @@
 """Mission schema: the pydantic v2 models of a YAML mission, every default in ONE place.
 
 Each field's default, range, unit and meaning is its ``Field`` below; ``python -m
-offboard.mission --describe`` renders them into docs/missions.md, so edit them here, not there.
+offboard.mission.loader --describe`` renders them into docs/missions.md, so edit them here, not there.
 The swing and position gains to tune live in :class:`Gains` (search for "TUNING").
 
 Conventions (docs/architecture.md): world frame ENU-like, z up, z = 0 the floor; SI units in the
@@ -12,7 +12,7 @@ references); the runner derives the vehicle references from the formation geomet
 
 Cross-field checks (counts, names, geometry, timing, limits) run in :func:`_analyse` when a
 :class:`Mission` is built and raise :class:`MissionError` listing every problem found, each with
-its data path. :func:`offboard.mission.load_mission` adds the file, line and column.
+its data path. :func:`offboard.mission.loader.load_mission` adds the file, line and column.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from offboard.yaml_lines import Path, format_path, show_value
+from offboard.mission.yaml_lines import Path, format_path, show_value
 
 __all__ = [
     "GRAVITY_M_S2",
@@ -75,7 +75,7 @@ GRAVITY_M_S2 = 9.81
 # mission times of sim.disturbances) does not include: the loader asks for an explicit waypoint.
 POSITION_JUMP_TOLERANCE_M = 1e-3
 # Peak speed = factor * distance / move time, per waypoint profile; the same numbers as
-# offboard.trajectories.PEAK_SPEED_FACTOR (a test keeps them equal).
+# offboard.core.trajectories.PEAK_SPEED_FACTOR (a test keeps them equal).
 PEAK_SPEED_FACTOR = {"minjerk": 15.0 / 8.0, "smooth": 315.0 / 128.0, "trapezoid": 1.5}
 
 
@@ -803,7 +803,7 @@ def _circle_entry(problem, here: Path, pos, previous: str, task: CircleTask, n: 
     return phase
 
 
-VERTICAL_PAUSE_S = 0.5  # the pause inside take-off and land (offboard.trajectories)
+VERTICAL_PAUSE_S = 0.5  # the pause inside take-off and land (offboard.core.trajectories)
 MAX_VERTICAL_ACCEL_M_S2 = 4.0  # the controller's vertical limit (control.VehicleLimits)
 
 
@@ -960,7 +960,7 @@ def _analyse(m: Mission) -> tuple[tuple[TaskTiming, ...], list[tuple[Path, str]]
 
     def vertical_check(loc: Path, duration_s: float, load_height_m: float, what: str) -> None:
         # Take-off and land move the load reference in two quintic segments (vehicles to the
-        # taut cable, then the load) split by a 0.5 s pause (offboard.trajectories._Vertical);
+        # taut cable, then the load) split by a 0.5 s pause (offboard.core.trajectories._Vertical);
         # a quintic over d metres in T seconds peaks at 10/sqrt(3) d / T^2. Above the
         # controller's vertical limit the cable geometry nears free fall and cannot be flown.
         n_veh = len(m.vehicles)

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .flightlog import read_log
-from .lockstep import Disturbance
-from .metrics import TraceRecorder, Trace
+from offboard.analysis.flightlog import read_log
+from offboard.mission.sim_setup import Disturbance
+from offboard.analysis.metrics import TraceRecorder, Trace
 
 
 @dataclass

@@ -1,11 +1,11 @@
 """Load and vehicle references (pure): one import point for the runner and the mission schema.
 
-The code lives in ``offboard.trajectories`` (load trajectories: hold, waypoint, circle, take-off,
-land) and ``offboard.formation`` (vehicle references from the cable geometry, corrected
+The code lives in ``offboard.core.trajectories`` (load trajectories: hold, waypoint, circle, take-off,
+land) and ``offboard.core.formation`` (vehicle references from the cable geometry, corrected
 eq. 19-23, and the circle feasibility check); see their docstrings.
 """
 
-from offboard.formation import (
+from offboard.core.formation import (
     FD_STEP_S,
     GRAVITY_M_S2,
     MAX_VEHICLES,
@@ -18,7 +18,7 @@ from offboard.formation import (
     vehicle_references,
     vehicles_from_load,
 )
-from offboard.trajectories import (
+from offboard.core.trajectories import (
     ON_FLOOR_TOLERANCE_M,
     PEAK_SPEED_FACTOR,
     PROFILES,

@@ -1,6 +1,6 @@
 """YAML text -> plain Python data, plus the line and column of every mapping key and list item.
 
-Pure: takes a string, returns data. Used by :mod:`offboard.mission` so that a schema error found
+Pure: takes a string, returns data. Used by :mod:`offboard.mission.loader` so that a schema error found
 at a data path (``("tasks", 2, "radius_m")``) can be reported at ``file:41:7``.
 
 Why not ``yaml.safe_load``: it forgets where things came from, silently keeps the last of two

@@ -37,7 +37,7 @@ import math
 from typing import TYPE_CHECKING, Sequence
 
 if TYPE_CHECKING:  # only for the annotation; control.py does not import frames at run time
-    from offboard.control import AttitudeSetpoint
+    from offboard.core.control import AttitudeSetpoint
 
 __all__ = [
     "enu_to_ned",
@@ -207,7 +207,7 @@ def euler_ned_frd_to_enu_flu(roll_rad: float, pitch_rad: float, yaw_rad: float
 # --------------------------------------------------------------------------- MAVSDK edge
 
 def to_mavsdk_attitude(sp: "AttitudeSetpoint") -> tuple[float, float, float, float]:
-    """ENU/FLU :class:`offboard.control.AttitudeSetpoint` -> MAVSDK ``Attitude`` arguments.
+    """ENU/FLU :class:`offboard.core.control.AttitudeSetpoint` -> MAVSDK ``Attitude`` arguments.
 
     Returns ``(roll_deg, pitch_deg, yaw_deg, thrust)`` in NED/FRD degrees, yaw in (-180, 180],
     thrust 0..1 unchanged, ready for ``Offboard.set_attitude(Attitude(*result))``.

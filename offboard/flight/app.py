@@ -50,15 +50,14 @@ import numpy as np
 from mocap_input.estimator import MocapEstimator
 from mocap_input.receiver import ViconReceiver
 
-from .control import AttitudeSetpoint
-from .ctl import ControlServer
-from .flightlog import FlightLog
-from .lockstep import tick_payload
-from .plan import flight_plan
-from .runner import BodyEstimate, MissionRunner, SystemEstimate
-from .status_view import StatusView, VehicleRow
+from offboard.core.control import AttitudeSetpoint
+from offboard.flight.ctl import ControlServer
+from offboard.analysis.flightlog import FlightLog
+from offboard.mission.plan import flight_plan
+from offboard.core.runner import BodyEstimate, MissionRunner, SystemEstimate, tick_payload
+from offboard.flight.status_view import StatusView, VehicleRow
 
-log = logging.getLogger("offboard.fly")
+log = logging.getLogger("offboard.flight.app")
 
 PRESTREAM_S = 1.0          # setpoints flowing before OFFBOARD (PX4 wants > 2 Hz beforehand)
 MOCAP_WAIT_S = 10.0        # every body must be seen within this before arming
@@ -170,7 +169,7 @@ class FlightApp:
 
     # ------------------------------------------------------------------ main flow
     async def run(self) -> int:
-        from .link import VehicleLink
+        from offboard.flight.link import VehicleLink
 
         loop = asyncio.get_running_loop()
         self._install_signals(loop)
@@ -193,7 +192,7 @@ class FlightApp:
                        f"mocap on udp {self.mission.mocap.port}, control on udp "
                        f"{ctl.port}")
             self.links = [VehicleLink(v.name, v.connection, logging.getLogger(
-                f"offboard.link.{v.name}")) for v in self.mission.vehicles]
+                f"offboard.flight.link.{v.name}")) for v in self.mission.vehicles]
             await asyncio.gather(*(link.connect(CONNECT_TIMEOUT_S) for link in self.links))
             self.event("connected", "all vehicles connected")
             await self._wait_for_mocap()
@@ -501,8 +500,8 @@ class FlightApp:
             return
         import json
 
-        from .logtrace import load_log
-        from .report import build_report
+        from offboard.analysis.logtrace import load_log
+        from offboard.analysis.report import build_report
 
         contents = load_log(self.options.log_path, truth_path=self.options.truth_log_path)
         failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
@@ -513,7 +512,7 @@ class FlightApp:
         rep["source"] = contents.source
         with open(self.options.report_path, "w") as f:
             json.dump(rep, f, indent=2)
-        from .report import summary_table
+        from offboard.analysis.report import summary_table
 
         print(summary_table(rep), flush=True)
 

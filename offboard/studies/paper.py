@@ -2,7 +2,7 @@
 
 One invocation runs every mission it reports on and writes to the output folder:
 
-- ``runs/<run>.json``: for every run, the `offboard sim --report` JSON (``offboard.report``)
+- ``runs/<run>.json``: for every run, the `offboard sim --report` JSON (``offboard.analysis.report``)
   plus ``spec`` (what was flown: mission, overrides, sweep coordinates) and ``derived`` (the
   figures this module computes from the run's trace, defined below). Every number in
   ``report.md`` is one of these values, formatted; nothing is typed in. The paper's own numbers
@@ -14,7 +14,7 @@ One invocation runs every mission it reports on and writes to the output folder:
 
 Definitions (``derived``):
 
-- swing: ``offboard.metrics.swing_angle_deg`` on the true state, only while the load is off the
+- swing: ``offboard.analysis.metrics.swing_angle_deg`` on the true state, only while the load is off the
   floor; settled = under `SETTLE_THRESHOLD_DEG` (1 deg) for the rest of the window.
 - ``pokes[]``: per disturbance, the window from the poke to the next poke, the next change of the
   applied swing control or the end of its segment (so a free swing is never credited with the
@@ -53,10 +53,10 @@ from typing import Callable, Iterable, Optional, Sequence
 
 import numpy as np
 
-from .metrics import Trace, settle_time_s, swing_angle_deg
-from .report import SETTLE_THRESHOLD_DEG, build_report
+from offboard.analysis.metrics import Trace, settle_time_s, swing_angle_deg
+from offboard.analysis.report import SETTLE_THRESHOLD_DEG, build_report
 
-MISSIONS_DIR = Path(__file__).resolve().parent.parent / "missions"
+MISSIONS_DIR = Path(__file__).resolve().parents[2] / "missions"
 PAPER_MISSIONS = ("fig07", "fig08", "fig09", "fig10", "fig11", "fig12", "fig13", "fig14")
 FIGURE_TITLES = {
     "fig07": "Fig. 7: free and controlled swing after pokes, one vehicle",
@@ -173,10 +173,11 @@ class RunResult:
 
 def execute(spec: RunSpec) -> RunResult:
     """Build, validate and fly one run in lockstep; report and derived metrics (worker side)."""
-    from .lockstep import LockstepSim
-    from .mission import Mission, MissionError, load_mission
-    from .plan import flight_plan, plant_params, sim_config
-    from .shaper import ZVFilter
+    from offboard.sim.lockstep import LockstepSim
+    from offboard.mission.loader import Mission, MissionError, load_mission
+    from offboard.mission.plan import flight_plan, plant_params
+    from offboard.mission.sim_setup import sim_config
+    from offboard.core.shaper import ZVFilter
 
     wall0 = time.perf_counter()
     spec_out = {"run": spec.run_id, "group": spec.group, "labels": dict(spec.labels),
@@ -319,7 +320,7 @@ def derive(report: dict, trace: Trace, mission) -> dict:
 
 
 def _circle_metrics(seg: dict, trace: Trace, task, mission, swing_air) -> dict:
-    from .formation import circle_tilt_rad
+    from offboard.core.formation import circle_tilt_rad
 
     t = trace.t_s
     sel = (t >= seg["error_from_s"]) & (t < seg["t_end_s"])
@@ -387,13 +388,13 @@ def _summarise(d: dict) -> dict:
 
 def mission_data(name: str, missions_dir: Path = MISSIONS_DIR) -> dict:
     """A shipped mission as plain data (the loader's own YAML reading)."""
-    from .yaml_lines import load_located
+    from offboard.mission.yaml_lines import load_located
 
     return load_located((Path(missions_dir) / f"{name}.yaml").read_text()).data
 
 
 def _resolved(data: dict):
-    from .mission import Mission
+    from offboard.mission.loader import Mission
 
     return Mission.model_validate(data)
 
@@ -1298,7 +1299,7 @@ def shaper_summary(winners: Sequence[dict], nominal: float) -> str:
 def shaper_frequency_note(rows: Sequence[dict]) -> str:
     """The free swing's frequency measured after the step on the nominal cable, against the
     sqrt(g / L) the shaper is tuned to."""
-    from .shaper import pendulum_frequency_rad_s
+    from offboard.core.shaper import pendulum_frequency_rad_s
 
     r = next((r for r in rows if r["config"] == "free" and
               abs(r["cable_m"] - r["nominal_cable_m"]) < 1e-9), None)
@@ -1523,7 +1524,7 @@ def render_report(records: dict[str, dict], rob: list, shp: list, moc: list, sw:
         "### A ZV input shaper against swing control",
         "",
         f"The alternative the paper argues against: the step reference convolved with two "
-        f"impulses half a pendulum period apart (`offboard/shaper.py`), tuned to the mission's "
+        f"impulses half a pendulum period apart (`offboard/core/shaper.py`), tuned to the mission's "
         f"{nominal:g} m cable, swing control off. The mission (controller and shaper) believes "
         f"{nominal:g} m while the cable flown varies; one vehicle (fig08's). Each run: the "
         f"step (1, 1) -> (-1, -1) m at 1.5 m height with {sw.shaper_window_s:g} s of hold, then "
@@ -1568,21 +1569,14 @@ def render_report(records: dict[str, dict], rob: list, shp: list, moc: list, sw:
 
 
 def realtime_support() -> tuple[bool, str]:
-    """Whether `offboard fly --sitl` exists with what the real-time path needs (--log)."""
-    from . import cli
-
-    ap = cli.build_parser()
-    sub = next((a for a in ap._actions if a.__class__.__name__ == "_SubParsersAction"), None)
-    fly = None if sub is None else sub.choices.get("fly")
-    if fly is None:
-        return False, ("--realtime needs `offboard fly --sitl`, which this build of offboard "
-                       "does not have yet (no `fly` command); run without --realtime for the "
-                       "lockstep simulation")
-    opts = {o for a in fly._actions for o in a.option_strings}
-    missing = [o for o in ("--sitl", "--log") if o not in opts]
-    if missing:
-        return False, (f"--realtime needs `offboard fly` with {' and '.join(missing)}, which "
-                       "this build does not have")
+    """Whether this build can fly through `offboard fly --sitl` (the flight app and the plant
+    import). Checked without the CLI, which sits above the studies."""
+    try:
+        import offboard.flight.app  # noqa: F401
+        import sitl_plant.server  # noqa: F401
+    except ImportError as exc:
+        return False, (f"--realtime needs `offboard fly --sitl`, which cannot start here "
+                       f"({exc}); run without --realtime for the lockstep simulation")
     return True, ""
 
 
@@ -1592,8 +1586,8 @@ def fly_realtime(out_dir: Path, missions_dir: Path = MISSIONS_DIR,
     """Fly the paper's missions one after the other with `offboard fly MISSION --sitl --plain
     --log LOG` (the plant writes its truth to LOG.truth.mcap), then rebuild each report and its
     trace from the flight log and the plant's truth, as `offboard fly --report` does."""
-    from .logtrace import load_log
-    from .mission import load_mission
+    from offboard.analysis.logtrace import load_log
+    from offboard.mission.loader import load_mission
 
     logs = Path(out_dir) / "logs"
     logs.mkdir(parents=True, exist_ok=True)

@@ -22,10 +22,10 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .control import (AttitudeSetpoint, LoadController, PositionPidGains, SwingPdGains,
+from offboard.core.control import (AttitudeSetpoint, LoadController, PositionPidGains, SwingPdGains,
                       ThrustModel, VehicleEstimate, VehicleLimits, VehicleReference)
-from .formation import Formation, VehicleRef, vehicle_references
-from .trajectories import Circle, Hold, Land, TakeOff, Trajectory, Waypoint
+from offboard.core.formation import Formation, VehicleRef, vehicle_references
+from offboard.core.trajectories import Circle, Hold, Land, TakeOff, Trajectory, Waypoint
 
 ENTRY_SPEED_M_S = 0.4  # peak speed of automatic entry moves (to a circle's start), m/s
 ENTRY_MIN_S = 2.0  # shortest automatic move, s
@@ -44,7 +44,7 @@ class VehicleSpec:
 
 @dataclass(frozen=True)
 class TaskSpec:
-    """One mission task. `params` holds the kind's fields (see offboard.mission)."""
+    """One mission task. `params` holds the kind's fields (see offboard.mission.loader)."""
 
     kind: str  # takeoff | hold | waypoint | circle | land
     name: str
@@ -66,7 +66,7 @@ class FlightPlan:
     # delay between asking an acceleration and the vehicle producing it
     feedforward_lead_s: float = 0.0
     # optional (task spec, trajectory, start (3,) m) -> trajectory, applied to each task's load
-    # trajectory as it begins (not to automatic entries); e.g. offboard.shaper.ZVFilter
+    # trajectory as it begins (not to automatic entries); e.g. offboard.core.shaper.ZVFilter
     trajectory_filter: Optional[Callable] = None
 
 
@@ -383,3 +383,30 @@ def _first_revolution_s(trajectory) -> float:
         else:
             hi = mid
     return hi
+
+
+def expected_duration_s(plan: FlightPlan) -> float:
+    """Rough mission length for progress display, s (entries not counted)."""
+    total = 0.0
+    for t in plan.tasks:
+        p = t.params
+        if t.kind == "circle":
+            total += 2 * math.pi * p.get("revolutions", 1.0) / p["omega_rad_s"] + \
+                p.get("spin_up_s", 0.0)
+        else:
+            total += float(p.get("duration_s") or 5.0) + float(p.get("hold_s") or 0.0)
+    return total
+
+
+def tick_payload(tick: Tick, estimate: SystemEstimate) -> dict:
+    """The /tick log message: what the runner was told and what it commanded (sim and fly)."""
+    return {
+        "task": tick.task_name, "kind": tick.task_kind, "segment": tick.segment,
+        "task_index": tick.task_index, "progress": tick.task_progress,
+        "swing_on": tick.swing_on, "swing_requested": tick.swing_requested,
+        "load_on_floor": tick.load_on_floor, "load_ref_m": tick.load_ref_m,
+        "load_est_m": estimate.load.position_m, "load_stale": estimate.load.stale,
+        "vehicles": [{"setpoint": [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust],
+                      "ref_m": r.position_m, "rho_ref_m": r.rho_m, "est_m": e.position_m,
+                      "est_v_m_s": e.velocity_m_s}
+                     for sp, r, e in zip(tick.setpoints, tick.vehicle_refs, estimate.vehicles)]}

@@ -8,7 +8,7 @@ For the load pendulum omega_n = sqrt(g / L) (L the cable length, g / (L cos alph
 out-of-plane mode of a pair at half-angle alpha) and zeta ~ 0, so two half-steps T/2 apart,
 T = 2 pi / omega_n (about 1 s for 1 m).
 
-`ZVShaped` wraps a `Trajectory` (`offboard.trajectories`): every derivative (velocity to snap)
+`ZVShaped` wraps a `Trajectory` (`offboard.core.trajectories`): every derivative (velocity to snap)
 is shaped the same way, since convolution commutes with differentiation. Before the task (t < 0)
 the reference is at rest at the task's start, so the delayed copy needs that start: a `step`
 waypoint answers its goal at every t. `ZVFilter` is the `FlightPlan.trajectory_filter` that
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .trajectories import ON_FLOOR_TOLERANCE_M, LoadReference
+from offboard.core.trajectories import ON_FLOOR_TOLERANCE_M, LoadReference
 
 __all__ = ["zv_impulses", "pendulum_frequency_rad_s", "ZVShaped", "ZVFilter"]
 

@@ -22,52 +22,12 @@ from mocap_input.estimator import MocapEstimator
 from mocap_input.vicon import decode_frame, encode_frame, quat_wxyz_to_euler_xyz
 from sitl_plant.model import AttitudeTarget, Plant, PlantParams
 
-from . import frames
-from .flightlog import FlightLog
-from .metrics import TraceRecorder, Trace, swing_angle_deg
-from .runner import BodyEstimate, FlightPlan, MissionRunner, SystemEstimate, Tick
-
-
-@dataclass(frozen=True)
-class Disturbance:
-    """An impulse on a body at a mission time. body: "load" or a vehicle index."""
-
-    t_s: float
-    body: object
-    impulse_n_s: tuple[float, float, float]
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Simulation-only settings (the mission's `sim:` section, resolved).
-
-    mocap_noise_m: std of each position coordinate, m. mocap_latency_s: delivery delay, s.
-    mocap_dropout: fraction of frames lost, 0..0.5. stale_after_s: estimator staleness, s.
-    start: "on_ground" or "hovering"; start_load_m: where the load starts (hovering: its
-    hanging position; on the ground: its xy). initial_swing_deg: hovering start swing.
-    operator_switches: (t_s, on) swing-control switches as if typed by the operator.
-    """
-
-    body_names: tuple[str, ...]  # vehicles' mocap names then the load's
-    control_rate_hz: float = 50.0
-    mocap_rate_hz: float = 50.0
-    mocap_noise_m: float = 0.001
-    mocap_latency_s: float = 0.0
-    mocap_dropout: float = 0.0
-    stale_after_s: float = 0.1
-    seed: int = 0
-    start: str = "on_ground"
-    start_load_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    initial_swing_deg: float = 0.0
-    disturbances: tuple[Disturbance, ...] = ()
-    operator_switches: tuple[tuple[float, bool], ...] = ()
-    max_duration_s: float = 3600.0
-    swing_limit_deg: float = 45.0
-    allow_slack_in_flight: bool = False
-    geofence_min_m: tuple[float, float, float] = (-math.inf, -math.inf, -math.inf)
-    geofence_max_m: tuple[float, float, float] = (math.inf, math.inf, math.inf)
-    half_angle_rad: float = math.radians(30.0)
-    axis_rad: float = 0.0
+from offboard.core import frames
+from offboard.analysis.flightlog import FlightLog
+from offboard.analysis.metrics import TraceRecorder, Trace, swing_angle_deg
+from offboard.core.runner import (BodyEstimate, FlightPlan, MissionRunner, SystemEstimate, Tick,
+                                  expected_duration_s, tick_payload)
+from offboard.mission.sim_setup import Disturbance, SimConfig  # noqa: F401  (re-exported)
 
 
 @dataclass
@@ -219,8 +179,6 @@ class LockstepSim:
     def _progress_fraction(self, t_s: float) -> float:
         total = getattr(self, "_expected_duration_s", None)
         if total is None:
-            from .plan import expected_duration_s  # late: plan imports runner
-
             total = self._expected_duration_s = max(expected_duration_s(self.plan), 1.0)
         return min(t_s / total, 0.999)
 
@@ -312,20 +270,6 @@ class LockstepSim:
         self.events.append(event)
         if self.log is not None:
             self.log.write("/event", event["t_s"], event)
-
-
-def tick_payload(tick: Tick, estimate: SystemEstimate) -> dict:
-    """The /tick log message: what the runner was told and what it commanded (sim and fly)."""
-    return {
-        "task": tick.task_name, "kind": tick.task_kind, "segment": tick.segment,
-        "task_index": tick.task_index, "progress": tick.task_progress,
-        "swing_on": tick.swing_on, "swing_requested": tick.swing_requested,
-        "load_on_floor": tick.load_on_floor, "load_ref_m": tick.load_ref_m,
-        "load_est_m": estimate.load.position_m, "load_stale": estimate.load.stale,
-        "vehicles": [{"setpoint": [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust],
-                      "ref_m": r.position_m, "rho_ref_m": r.rho_m, "est_m": e.position_m,
-                      "est_v_m_s": e.velocity_m_s}
-                     for sp, r, e in zip(tick.setpoints, tick.vehicle_refs, estimate.vehicles)]}
 
 
 def print_progress(stream=sys.stderr) -> Callable[[float, str], None]:
