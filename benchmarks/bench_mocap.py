@@ -10,6 +10,7 @@ import time
 
 from mocap_input.estimator import MocapEstimator
 from mocap_input.receiver import ViconReceiver
+from mocap_input.sender_pin import SenderPin
 from mocap_input.vicon import decode_frame, encode_frame
 
 N_BODIES = 9
@@ -39,6 +40,20 @@ def main() -> None:
     receive_us = per_call_us(lambda: rx.datagram_received(next(it), ("127.0.0.1", 51001)),
                              20000)
 
+    # as in a flight: the sender pinned, a second sender's datagrams dropped before decoding
+    clock = iter(0.001 * k for k in range(100000)).__next__
+    pin = SenderPin(names, settle_s=0.01)
+    rx_pin = ViconReceiver(bodies=names, on_frame=lambda t, f: None, clock=clock,
+                           sender_pin=pin)
+    it = iter(frames)
+    for _ in range(20):
+        rx_pin.datagram_received(next(it), ("127.0.0.1", 51001))
+    assert pin.pinned is not None
+    pinned_us = per_call_us(lambda: rx_pin.datagram_received(next(it), ("127.0.0.1", 51001)),
+                            10000)
+    other_us = per_call_us(lambda: rx_pin.datagram_received(frames[0], ("127.0.0.2", 51001)),
+                           10000)
+
     est = MocapEstimator(names)
     frame = decode_frame(data)
     state = {"t": 0.0}
@@ -57,6 +72,8 @@ def main() -> None:
     print(f"encode_frame                 {encode_us:8.1f} us")
     print(f"decode_frame                 {decode_us:8.1f} us")
     print(f"receiver.datagram_received   {receive_us:8.1f} us (decode + checks, no socket)")
+    print(f"  ... pinned sender          {pinned_us:8.1f} us")
+    print(f"  ... another sender, dropped{other_us:8.1f} us")
     print(f"estimator.add_frame          {fuse_us:8.1f} us ({fuse_us / N_BODIES:.1f} us/body)")
     print(f"estimate x {N_BODIES}                 {query_us:8.1f} us")
     print(f"relative x {N_BODIES - 1}                 {rel_us:8.1f} us")

@@ -1,8 +1,11 @@
-"""Mocap input: Vicon UDP Object Stream codec (pure), asyncio receiver (edge), estimator (pure).
+"""Mocap input: Vicon UDP Object Stream codec (pure), asyncio receiver (edge), estimator (pure),
+the sender pin that decides whose frames are used (pure, shared by every mocap receiver).
 
-    from mocap_input import ViconReceiver, MocapEstimator
+    from mocap_input import MocapEstimator, SenderPin, ViconReceiver
     est = MocapEstimator(["quad1", "load"])
-    rx = ViconReceiver(bodies=est.body_names, on_frame=est.add_frame, clock=time.monotonic)
+    pin = SenderPin(est.body_names)      # the first sender of these bodies; others dropped
+    rx = ViconReceiver(bodies=est.body_names, on_frame=est.add_frame, clock=time.monotonic,
+                       sender_pin=pin)
     await rx.start(port=51001)
     ...
     e = est.estimate("quad1", time.monotonic())          # position_m, velocity_m_s, stale ...
@@ -12,7 +15,8 @@ World frame z up (ENU-like), body FLU, quaternions (w, x, y, z) body-to-world, S
 """
 
 from .estimator import BodyEstimate, MocapEstimator, StaleEstimateError
-from .receiver import ReceiverCounters, ViconReceiver
+from .receiver import ReceiverCounters, ViconReceiver, resolve_sources
+from .sender_pin import PinEvent, SenderPin, Verdict, format_sender, normalise_ip
 from .vicon import (
     DEFAULT_PORT,
     MAX_OBJECTS,
@@ -32,12 +36,18 @@ __all__ = [
     "BodyPose",
     "MalformedDatagram",
     "MocapEstimator",
+    "PinEvent",
     "ReceiverCounters",
+    "SenderPin",
     "StaleEstimateError",
     "ViconFrame",
+    "Verdict",
     "ViconReceiver",
     "decode_frame",
     "encode_frame",
+    "format_sender",
+    "normalise_ip",
+    "resolve_sources",
     "euler_xyz_to_quat_wxyz",
     "quat_wxyz_to_euler_xyz",
 ]

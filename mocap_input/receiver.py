@@ -1,14 +1,20 @@
 """asyncio receiver for the Vicon UDP Object Stream (edge).
 
-Each datagram is stamped with the injected clock the moment the protocol sees it, filtered by
-sender address, decoded, checked for frame order and handed on as ``on_frame(t_s, frame)``,
-with only the configured bodies in ``frame.bodies``. Nothing that arrives on the socket can
-raise out of the receiver: bad datagrams are counted and dropped.
+Each datagram is stamped with the injected clock the moment the protocol sees it, screened
+by sender (`sender_pin.SenderPin`), decoded, checked for frame order and handed on as
+``on_frame(t_s, frame)``, with only the configured bodies in ``frame.bodies``. Nothing that
+arrives on the socket can raise out of the receiver: bad datagrams are counted and dropped.
 
-    rx = ViconReceiver(bodies=["quad1", "load"], on_frame=cb, clock=time.monotonic)
+    pin = SenderPin(bodies=["quad1", "load"])      # pin the first sender of these bodies
+    rx = ViconReceiver(bodies=["quad1", "load"], on_frame=cb, clock=time.monotonic,
+                       sender_pin=pin)
     host, port = await rx.start(host="0.0.0.0", port=51001)
     ...
     rx.close()
+
+Senders. With a ``sender_pin`` the pin decides which sender's datagrams are used (see
+`mocap_input.sender_pin`); without one, ``allowed_sources`` (IP literals or names, resolved at
+start()) keeps only those hosts, and with neither every sender is used.
 
 Frame order. Tracker numbers its frames; a datagram whose frame number is older than the last
 one delivered is dropped (``out_of_order``). A frame whose objects do not fit one datagram
@@ -25,16 +31,16 @@ buffer (``rcvbuf_bytes``) bounds how many old datagrams can queue up behind a st
 from __future__ import annotations
 
 import asyncio
-import ipaddress
 import logging
 import socket
 import time
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
+from .sender_pin import PinEvent, SenderPin, Verdict, normalise_ip
 from .vicon import DEFAULT_PORT, MalformedDatagram, ViconFrame, decode_frame
 
-__all__ = ["ReceiverCounters", "ViconReceiver"]
+__all__ = ["ReceiverCounters", "ViconReceiver", "resolve_sources"]
 
 log = logging.getLogger(__name__)
 
@@ -47,9 +53,10 @@ class ReceiverCounters:
     """Datagram counters, monotonically increasing from start().
 
     received: datagrams that reached the protocol.
-    rejected_source: dropped, sender not in ``allowed_sources``.
+    rejected_source: dropped, another sender's (not allowed, or not the pinned one).
+    held: from a sender not yet pinned (the pin is still being decided): not used.
     malformed: dropped, ``decode_frame`` raised MalformedDatagram.
-    decoded: decoded successfully (from an allowed sender).
+    decoded: decoded successfully (from a sender not rejected before decoding).
     out_of_order: dropped, frame number older than the last delivered, or a duplicate.
     restarts: frame number jumped back more than ``restart_gap_frames``: accepted as new.
     unknown_bodies: object entries (per datagram) whose name is not in ``bodies``.
@@ -60,6 +67,7 @@ class ReceiverCounters:
 
     received: int = 0
     rejected_source: int = 0
+    held: int = 0
     malformed: int = 0
     decoded: int = 0
     out_of_order: int = 0
@@ -70,15 +78,20 @@ class ReceiverCounters:
     socket_errors: int = 0
 
 
-def _normalise_ip(text: str) -> str | None:
-    """Canonical text of an IP literal (IPv4-mapped IPv6 -> IPv4), None if not a literal."""
-    try:
-        ip = ipaddress.ip_address(text.split("%", 1)[0])
-    except ValueError:
-        return None
-    if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped is not None:
-        ip = ip.ipv4_mapped
-    return str(ip)
+async def resolve_sources(entries: Iterable[str]) -> list[str]:
+    """IP literals of ``entries`` (IP literals or host names, resolved); for any receiver."""
+    loop = asyncio.get_running_loop()
+    out: list[str] = []
+    for entry in entries:
+        literal = normalise_ip(entry)
+        if literal is not None:
+            out.append(literal)
+            continue
+        for *_, sockaddr in await loop.getaddrinfo(entry, None, type=socket.SOCK_DGRAM):
+            ip = normalise_ip(str(sockaddr[0]))
+            if ip is not None and ip not in out:
+                out.append(ip)
+    return out
 
 
 class ViconReceiver(asyncio.DatagramProtocol):
@@ -89,7 +102,9 @@ class ViconReceiver(asyncio.DatagramProtocol):
     on_frame: called as ``on_frame(t_s, frame)`` in the event loop; keep it short.
     clock: seconds, monotonic; called once per datagram on arrival. Default time.monotonic.
     allowed_sources: sender hosts to accept (IP literals or names, resolved at start());
-        None accepts any sender.
+        None accepts any sender. Ignored when ``sender_pin`` is given.
+    sender_pin: decides which senders' datagrams are used (`SenderPin`); its events are
+        logged here unless it has an ``on_event`` of its own.
     restart_gap_frames: a frame number this many frames (or more) older than the last
         delivered one means Tracker restarted; default 1000 (10 s at 100 Hz). Range 1..2**31.
     rcvbuf_bytes: SO_RCVBUF requested at start() (Linux doubles it); None keeps the OS
@@ -103,6 +118,7 @@ class ViconReceiver(asyncio.DatagramProtocol):
         clock: Callable[[], float] = time.monotonic,
         allowed_sources: Iterable[str] | None = None,
         *,
+        sender_pin: SenderPin | None = None,
         restart_gap_frames: int = 1000,
         rcvbuf_bytes: int | None = 16384,
     ) -> None:
@@ -111,15 +127,22 @@ class ViconReceiver(asyncio.DatagramProtocol):
         self._bodies = None if bodies is None else frozenset(bodies)
         self._on_frame = on_frame
         self._clock = clock
-        self._allowed_spec = None if allowed_sources is None else tuple(allowed_sources)
-        self._allowed: frozenset[str] | None = None
-        if self._allowed_spec is not None:
-            # IP literals are usable before start() (tests drive datagram_received directly).
-            self._allowed = frozenset(
-                ip for ip in map(_normalise_ip, self._allowed_spec) if ip is not None)
+        self._allowed_spec = None
+        if sender_pin is None:
+            literals = None
+            if allowed_sources is not None:
+                spec = tuple(allowed_sources)
+                # IP literals work before start() (tests drive datagram_received directly);
+                # names are resolved by start()
+                literals = [ip for ip in map(normalise_ip, spec) if ip is not None]
+                if len(literals) != len(spec):
+                    self._allowed_spec = spec
+            sender_pin = SenderPin(self._bodies or (), literals, pin_first=False)
+        self.pin = sender_pin
+        if self.pin.on_event is None:
+            self.pin.on_event = self._log_pin_event
         self._restart_gap = restart_gap_frames
         self._rcvbuf = rcvbuf_bytes
-        self._source_ok: dict[str, bool] = {}
         self._last_frame: int | None = None
         self._names_in_last_frame: set[str] = set()
         self._transport: asyncio.DatagramTransport | None = None
@@ -139,18 +162,9 @@ class ViconReceiver(asyncio.DatagramProtocol):
             raise RuntimeError("receiver already started")
         loop = asyncio.get_running_loop()
         if self._allowed_spec is not None:
-            allowed: set[str] = set()
-            for entry in self._allowed_spec:
-                literal = _normalise_ip(entry)
-                if literal is not None:
-                    allowed.add(literal)
-                    continue
-                for *_, sockaddr in await loop.getaddrinfo(entry, None, type=socket.SOCK_DGRAM):
-                    ip = _normalise_ip(str(sockaddr[0]))
-                    if ip is not None:
-                        allowed.add(ip)
-            self._allowed = frozenset(allowed)
-            self._source_ok.clear()
+            on_event = self.pin.on_event
+            self.pin = SenderPin(self._bodies or (), await resolve_sources(self._allowed_spec),
+                                 pin_first=False, on_event=on_event)
         transport, _ = await loop.create_datagram_endpoint(lambda: self, local_addr=(host, port))
         sock = transport.get_extra_info("socket")
         if self._rcvbuf is not None and sock is not None:
@@ -197,9 +211,10 @@ class ViconReceiver(asyncio.DatagramProtocol):
         t_s = float(self._clock())
         c = self.counters
         c.received += 1
-        if self._allowed is not None and not self._source_allowed(addr):
+        host, port = (str(addr[0]), int(addr[1])) if addr else ("", 0)
+        verdict = self.pin.screen(t_s, host, port)
+        if verdict is Verdict.DROP:
             c.rejected_source += 1
-            self._warn_once("source", "dropping Vicon datagram from %s (not allowed)", addr)
             return
         try:
             frame = decode_frame(data)
@@ -209,6 +224,14 @@ class ViconReceiver(asyncio.DatagramProtocol):
                             addr, exc)
             return
         c.decoded += 1
+        if verdict is Verdict.ASK:
+            verdict = self.pin.offer(t_s, host, port, frame.bodies.keys())
+            if verdict is Verdict.DROP:
+                c.rejected_source += 1
+                return
+            if verdict is Verdict.HOLD:
+                c.held += 1
+                return
         if not self._accept_order(frame):
             c.out_of_order += 1
             return
@@ -237,15 +260,9 @@ class ViconReceiver(asyncio.DatagramProtocol):
 
     # ------------------------------------------------------------------ helpers
 
-    def _source_allowed(self, addr: tuple) -> bool:
-        host = str(addr[0]) if addr else ""
-        ok = self._source_ok.get(host)
-        if ok is None:
-            ip = _normalise_ip(host)
-            ok = ip is not None and self._allowed is not None and ip in self._allowed
-            if len(self._source_ok) < 1024:  # cache, bounded
-                self._source_ok[host] = ok
-        return ok
+    @staticmethod
+    def _log_pin_event(ev: PinEvent) -> None:
+        (log.warning if ev.kind in ("conflict", "dropped") else log.info)("%s", ev.text)
 
     def _accept_order(self, frame: ViconFrame) -> bool:
         names = frame.bodies.keys()
