@@ -9,7 +9,8 @@ Public API::
     except MissionError as e: e.issues -> (Issue(loc, message, file, line, column), ...)
 
 The models and every default live in :mod:`offboard.mission.schema`; YAML-with-positions in
-:mod:`offboard.mission.yaml_lines`. Pure apart from reading the one file :func:`load_mission` is given.
+:mod:`offboard.mission.yaml_lines`. Pure apart from reading the one file :func:`load_mission`
+is given.
 
 Command line::
 
