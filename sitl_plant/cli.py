@@ -46,7 +46,10 @@ def _run_parser() -> argparse.ArgumentParser:
         prog="sitl-plant", description="Real-time quadrotor + cable-suspended load plant "
         "speaking MAVLink 2 like PX4 SITL (one endpoint per vehicle) and streaming Vicon "
         "UDP Object Stream frames. Subcommands for a running plant: " + ", ".join(_CLIENT_CMDS)
-        + " (sitl-plant CMD --help).")
+        + " (sitl-plant CMD --help).",
+        epilog="Exit codes: 0 stopped cleanly, 1 the model went non-finite, 2 bad arguments or "
+        "mission, or a port it needs is in use (one line names the port and the flag or "
+        "mission field that sets it; nothing is left running).")
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--mission", metavar="YAML", help="mission file: vehicles, cable lengths, "
                      "mocap names, connections, sim: section")
@@ -116,7 +119,7 @@ def _run(argv: list[str]) -> int:
     from sitl_plant.mavlink_protocol import ProtocolConfig, ParamStore
     from sitl_plant.mocap_stream import MocapConfig, Occlusion
     from sitl_plant.plant_setup import mission_setup, paper_setup
-    from sitl_plant.server import PlantServer, ServerConfig
+    from sitl_plant.server import PlantPortError, PlantServer, ServerConfig
 
     try:
         if args.mission:
@@ -165,9 +168,11 @@ def _run(argv: list[str]) -> int:
             duration_s=args.duration, disturbance_clock=args.disturbance_clock,
             realtime=args.realtime, protocol=ProtocolConfig(params=params))
         server = PlantServer(setup, config)
+    except PlantPortError as exc:  # one line: the port, what sets it, who may hold it
+        log.error("%s", exc)
+        return 2
     except OSError as exc:
-        log.error("cannot open the plant's sockets: %s (another plant running? use other "
-                  "ports: --local-base-port, --control-port)", exc)
+        log.error("cannot start the plant: %s", exc)
         return 2
     except Exception as exc:  # mission errors, bad values: one clear message, no traceback
         log.error("%s", exc)

@@ -33,7 +33,11 @@ class ControlServer:
             raise ValueError(f"control port must bind a loopback address, not {host}")
         self._handler = handler
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.bind((host, int(port)))
+        try:
+            self._sock.bind((host, int(port)))
+        except OSError:
+            self._sock.close()
+            raise
         self._sock.setblocking(False)
         self.requests = 0
         self.refused = 0

@@ -35,8 +35,12 @@ class VehicleEndpoint:
         self.remote = (socket.gethostbyname(remote[0]), int(remote[1]))
         self.peer_timeout_s = peer_timeout_s
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self._sock.bind((bind[0], int(bind[1])))
+        # no SO_REUSEADDR: with it a second plant on this port would share it silently
+        try:
+            self._sock.bind((bind[0], int(bind[1])))
+        except OSError:
+            self._sock.close()
+            raise
         self._sock.setblocking(False)
         self._peers: dict[tuple[str, int], float] = {}  # address -> last heard, plant time
         self.send_errors = 0

@@ -14,6 +14,7 @@ reported in the status line and on the control port, warned about above `slip_wa
 
 from __future__ import annotations
 
+import errno
 import gc
 import logging
 import math
@@ -133,6 +134,23 @@ class SlipStats:
                 "max_ms": 1e3 * self.max_s}
 
 
+class PlantPortError(OSError):
+    """A socket the plant needs cannot be opened; the message names the port, what it is for,
+    the flag or mission field that sets it and, for a port in use, the likely cause."""
+
+    @classmethod
+    def of(cls, exc: OSError, host: str, port: int, what: str, setting: str) -> "PlantPortError":
+        if exc.errno == errno.EADDRINUSE:
+            text = (f"udp {host}:{port} is already in use ({what}, set by {setting}): another "
+                    f"sitl-plant or flight may be running")
+        else:
+            text = f"cannot open udp {host}:{port} ({what}, set by {setting}): {exc.strerror}"
+        return cls(exc.errno, text)
+
+    def __str__(self) -> str:
+        return str(self.strerror)
+
+
 class PlantServer:
     """The running plant. `run()` blocks until `stop()` (any thread or a signal handler) or
     `duration_s`; everything else happens inside that call, in its thread."""
@@ -151,14 +169,26 @@ class PlantServer:
             for i, proto in enumerate(self.protocols):
                 local = _pick(setup.local_ports, i)
                 remote = _pick(setup.remote_ports, i)
+                setting = f"the mission's vehicles[{i}].connection (udpout://)"
                 if local is None:
                     local = 0 if config.local_base_port == 0 else config.local_base_port + i
+                    setting = "sitl-plant --local-base-port"
                 if remote is None:
                     remote = config.remote_base_port + i
-                ep = VehicleEndpoint(proto, (config.bind_host, local),
-                                     (config.remote_host, remote), config.peer_timeout_s)
+                try:
+                    ep = VehicleEndpoint(proto, (config.bind_host, local),
+                                         (config.remote_host, remote), config.peer_timeout_s)
+                except OSError as exc:
+                    raise PlantPortError.of(exc, config.bind_host, local,
+                                            f"vehicle {proto.name}'s MAVLink endpoint",
+                                            setting) from exc
                 self.endpoints.append(ep)
-            self.control = ControlServer(self.handle_control, port=config.control_port)
+            try:
+                self.control = ControlServer(self.handle_control, port=config.control_port)
+            except OSError as exc:
+                raise PlantPortError.of(exc, "127.0.0.1", config.control_port,
+                                        "the plant's control port",
+                                        "sitl-plant --control-port") from exc
         except OSError:
             self.close()
             raise

@@ -1,0 +1,54 @@
+"""A port that is already taken is one clear line and exit 2, no traceback, nothing left
+running: for `sitl-plant`'s own ports here, for `offboard fly`'s further down."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+
+import pytest
+
+from test_plant_e2e_helpers import REPO, free_udp_ports, sitl_plant_command
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
+
+
+def _taken(port: int, host: str = "127.0.0.1") -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind((host, port))
+    return s
+
+
+def _error_lines(stderr: str) -> list[str]:
+    return [ln for ln in stderr.splitlines() if "ERROR" in ln or "rror:" in ln]
+
+
+@pytest.mark.parametrize("which", ["vehicle", "control"])
+def test_sitl_plant_port_in_use_is_one_line_and_exit_2(which):
+    base = free_udp_ports(3)
+    vehicle_port, control_port = base, base + 2
+    holder = _taken(vehicle_port if which == "vehicle" else control_port)
+    try:
+        r = subprocess.run(sitl_plant_command() + [
+            "--vehicles", "2", "--local-base-port", str(vehicle_port), "--control-port",
+            str(control_port), "--no-mocap", "--status-interval", "0"],
+            cwd=REPO, capture_output=True, text=True, timeout=30)
+    finally:
+        holder.close()
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    (line,) = _error_lines(r.stderr)
+    port = vehicle_port if which == "vehicle" else control_port
+    assert f"127.0.0.1:{port} is already in use" in line
+    flag = "--local-base-port" if which == "vehicle" else "--control-port"
+    assert flag in line and "another sitl-plant or flight may be running" in line
+    # nothing of it stays: the other ports it had opened are free again
+    for p in (vehicle_port, vehicle_port + 1, control_port):
+        _taken(p).close()
+
+
+def test_sitl_plant_help_documents_exit_codes():
+    r = subprocess.run(sitl_plant_command() + ["--help"], cwd=REPO, capture_output=True,
+                       text=True, timeout=30)
+    assert r.returncode == 0
+    assert "Exit codes" in r.stdout and "in use" in r.stdout
