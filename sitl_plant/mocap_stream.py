@@ -101,11 +101,24 @@ class MocapStreamer:
         self.dropped = 0
         self.occluded = 0
 
+    MAX_RUNTIME_OCCLUSIONS = 64
+
     def occlude(self, body: str, start_s: float, end_s: float) -> None:
-        """Add an occlusion window at run time (control port)."""
+        """Add an occlusion window at run time (control port), `start_s` being now. Windows
+        over by then are forgotten, so occlusions asked for all day long do not pile up; more
+        than `MAX_RUNTIME_OCCLUSIONS` open at once is refused (ValueError)."""
         if body not in self.vehicle_names and body != self.load_name:
             raise ValueError(f"unknown mocap body {body!r}")
+        self._extra_occlusions = [o for o in self._extra_occlusions if o.end_s > start_s]
+        if len(self._extra_occlusions) >= self.MAX_RUNTIME_OCCLUSIONS:
+            raise ValueError(f"{len(self._extra_occlusions)} occlusion windows already open "
+                             f"(at most {self.MAX_RUNTIME_OCCLUSIONS})")
         self._extra_occlusions.append(Occlusion(body, start_s, end_s))
+
+    @property
+    def runtime_occlusions(self) -> int:
+        """Occlusion windows added at run time and not yet forgotten."""
+        return len(self._extra_occlusions)
 
     def update(self, t_s: float, state) -> list[bytes]:
         """Capture the frames due by `t_s` from `state` (a `PlantState`) and return the

@@ -9,7 +9,9 @@ sockets and the control port, so a setpoint reaches the model's input as soon as
 
 Real-time slip = how late a tick starts after its deadline. It is measured on every tick,
 reported in the status line and on the control port, warned about above `slip_warn_s`; past
-`max_catchup_s` behind, the plant drops the lost time (and says so) instead of racing.
+`max_catchup_s` behind, the plant drops the lost time (and says so) instead of racing. The
+figures are histograms of fixed bins (`SlipStats`): a plant left running for a day holds
+no more than one started a minute ago, with or without status lines.
 """
 
 from __future__ import annotations
@@ -85,53 +87,100 @@ class ServerConfig:
             raise ValueError("disturbance_clock must be 'offboard' or 'plant'")
 
 
-class SlipStats:
-    """Tick lateness: a window (since the last status) and a whole-run histogram (10 us bins)."""
+class LatenessHistogram:
+    """Counts of tick lateness in fixed bins: 10 us wide up to 10 ms, 1 ms wide from there to
+    1 s (later ticks land in the last bin; the max stays exact). 1990 counters, whatever the
+    number of ticks: a day-long run holds what a minute does."""
 
-    BIN_S = 1e-5
-    N_BINS = 100_000  # up to 1 s; later ticks land in the last bin
+    FINE_S = 1e-5
+    FINE_BINS = 1000    # 0..10 ms
+    COARSE_S = 1e-3
+    COARSE_BINS = 990   # 10 ms..1 s
+    N_BINS = FINE_BINS + COARSE_BINS
+
+    __slots__ = ("_counts", "count", "max_s")
 
     def __init__(self):
-        self.reset()
-
-    def reset(self) -> None:
-        self._hist = [0] * self.N_BINS
+        self._counts = [0] * self.N_BINS
         self.count = 0
         self.max_s = 0.0
-        self.window: list[float] = []
 
     def add(self, late_s: float) -> None:
         self.count += 1
         if late_s > self.max_s:
             self.max_s = late_s
-        b = int(late_s / self.BIN_S)
-        self._hist[b if b < self.N_BINS else self.N_BINS - 1] += 1
-        self.window.append(late_s)
+        b = int(late_s / self.FINE_S) if late_s > 0.0 else 0
+        if b >= self.FINE_BINS:
+            b = self.FINE_BINS - 10 + int(late_s / self.COARSE_S)
+            if b >= self.N_BINS:
+                b = self.N_BINS - 1
+        self._counts[b] += 1
+
+    @classmethod
+    def upper_edge_s(cls, b: int) -> float:
+        if b < cls.FINE_BINS:
+            return (b + 1) * cls.FINE_S
+        return (b - cls.FINE_BINS + 11) * cls.COARSE_S
+
+    @property
+    def bins_used(self) -> int:
+        """Bins that counted a tick (for tests and diagnostics)."""
+        return sum(1 for c in self._counts if c)
+
+    def percentile_s(self, pct: float) -> float:
+        """Upper edge of the bin holding the `pct` percentile, s (never above the max)."""
+        if self.count == 0:
+            return 0.0
+        need = max(1, math.ceil(self.count * pct / 100.0))
+        acc = 0
+        for b, c in enumerate(self._counts):
+            acc += c
+            if acc >= need:
+                return min(self.upper_edge_s(b), self.max_s)
+        return self.max_s
+
+
+class SlipStats:
+    """Tick lateness: a window (since the last status line) and the whole run (since start or
+    the last reset), both `LatenessHistogram`s, so nothing grows with the run's length whether
+    or not status lines are taken."""
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        self._run = LatenessHistogram()
+        self._window = LatenessHistogram()
+
+    @property
+    def count(self) -> int:
+        return self._run.count
+
+    @property
+    def max_s(self) -> float:
+        return self._run.max_s
+
+    def add(self, late_s: float) -> None:
+        self._run.add(late_s)
+        self._window.add(late_s)
 
     def percentile_s(self, pct: float) -> float:
         """Whole-run percentile (upper bin edge), s."""
-        if self.count == 0:
-            return 0.0
-        need = math.ceil(self.count * pct / 100.0)
-        acc = 0
-        for i, n in enumerate(self._hist):
-            acc += n
-            if acc >= need:
-                return (i + 1) * self.BIN_S
-        return self.max_s
+        return self._run.percentile_s(pct)
 
     def take_window(self) -> dict:
-        w = sorted(self.window)
-        self.window = []
-        if not w:
+        """The window's figures; starts a new window."""
+        w, self._window = self._window, LatenessHistogram()
+        if w.count == 0:
             return {"ticks": 0, "p50_ms": 0.0, "p99_ms": 0.0, "max_ms": 0.0}
-        return {"ticks": len(w), "p50_ms": 1e3 * w[len(w) // 2],
-                "p99_ms": 1e3 * w[min(len(w) - 1, int(0.99 * len(w)))], "max_ms": 1e3 * w[-1]}
+        return {"ticks": w.count, "p50_ms": 1e3 * w.percentile_s(50),
+                "p99_ms": 1e3 * w.percentile_s(99), "max_ms": 1e3 * w.max_s}
 
     def summary(self) -> dict:
-        return {"ticks": self.count, "p50_ms": 1e3 * self.percentile_s(50),
-                "p99_ms": 1e3 * self.percentile_s(99), "p999_ms": 1e3 * self.percentile_s(99.9),
-                "max_ms": 1e3 * self.max_s}
+        r = self._run
+        return {"ticks": r.count, "p50_ms": 1e3 * r.percentile_s(50),
+                "p99_ms": 1e3 * r.percentile_s(99), "p999_ms": 1e3 * r.percentile_s(99.9),
+                "max_ms": 1e3 * r.max_s}
 
 
 class PlantPortError(OSError):
@@ -637,4 +686,4 @@ def _finite_state(s: PlantState) -> bool:
     return all(math.isfinite(c) for c in vals)
 
 
-__all__ = ["PlantServer", "ServerConfig", "SlipStats"]
+__all__ = ["LatenessHistogram", "PlantServer", "ServerConfig", "SlipStats"]

@@ -1,0 +1,260 @@
+"""Long flights: what a running plant, estimator and flight app keep does not grow with flight
+time. Each structure is driven for a simulated hour (no clock, no sockets) and the bytes it
+holds (all it refers to included) are compared with those after the first minute.
+
+benchmarks/bench_soak.py measures the same on the real processes (RSS over 30 minutes).
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import math
+import random
+import sys
+import types
+from dataclasses import dataclass
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from mocap_input.estimator import MocapEstimator
+from mocap_input.receiver import ViconReceiver
+from mocap_input.vicon import encode_frame
+from sitl_plant.mavlink_protocol import MODE_OFFBOARD, VehicleProtocol
+from sitl_plant.mocap_stream import MocapConfig, MocapStreamer
+from sitl_plant.server import LatenessHistogram, SlipStats
+
+pytestmark = pytest.mark.timeout(300)
+
+HOUR_S = 3600.0
+MINUTE_S = 60.0
+# Bytes a structure may gain between its first minute and the end of the hour: a float that
+# became an int, a counter past 2**30; far below one byte per tick.
+SLACK_BYTES = 4 * 1024
+
+
+def deep_size(*roots) -> int:
+    """Bytes held by `roots` and everything they reach (classes, modules and functions
+    excepted: those are shared code, not state)."""
+    seen = set()
+    todo = list(roots)
+    total = 0
+    while todo:
+        obj = todo.pop()
+        if id(obj) in seen or isinstance(obj, _SHARED):
+            continue
+        seen.add(id(obj))
+        total += sys.getsizeof(obj)
+        todo.extend(gc.get_referents(obj))
+    return total
+
+
+_SHARED = (type, types.ModuleType, types.FunctionType, types.BuiltinFunctionType,
+           types.CodeType, logging.Logger)
+
+
+def drive(step, dt_s: float, *roots, t_end_s: float = HOUR_S, t_mark_s: float = MINUTE_S):
+    """Call step(t) every dt_s up to t_end_s; returns the bytes `roots` hold after the first
+    minute and at the end, and the number of steps."""
+    k_mark = int(round(t_mark_s / dt_s))
+    held_at_mark = None
+    n = 0
+    for k in range(int(round(t_end_s / dt_s))):
+        step(k * dt_s)
+        n += 1
+        if k == k_mark:
+            held_at_mark = deep_size(*roots)
+    return held_at_mark, deep_size(*roots), n
+
+
+def _lateness(rng: random.Random) -> float:
+    """Tick lateness as the plant sees it on a busy machine: tens of microseconds, now and
+    then a millisecond or more."""
+    if rng.random() < 0.001:
+        return rng.uniform(1e-3, 8e-3)
+    return rng.expovariate(1.0 / 40e-6)
+
+
+def test_slip_statistics_stay_fixed_for_an_hour_of_2ms_ticks_without_status_lines():
+    """`offboard fly --sitl` runs the plant with status lines off: nothing ever takes the
+    window, and 1.8 million ticks still fit in what the first minute held."""
+    stats = SlipStats()
+    rng = random.Random(16)
+
+    def tick(t):
+        stats.add(_lateness(rng))
+
+    held_minute, held_end, n = drive(tick, 0.002, stats)
+    assert n == 1_800_000 and stats.count == n
+    assert held_end - held_minute < SLACK_BYTES, (held_minute, held_end)
+    # the figures are still right: exponential with a 40 us mean has its median at 27.7 us
+    s = stats.summary()
+    assert s["ticks"] == n
+    assert 0.02 <= s["p50_ms"] <= 0.04
+    assert 0.15 <= s["p99_ms"] <= 0.3  # 99 % of the exponential: 184 us, and the spikes
+    assert 1.0 < s["max_ms"] <= 8.0
+    # the window, never taken, covers the hour; taking it starts a new one
+    w = stats.take_window()
+    assert w["ticks"] == n
+    assert stats.take_window()["ticks"] == 0
+    assert stats.count == n
+
+
+def test_slip_window_with_status_lines_every_10s_covers_only_its_interval():
+    stats = SlipStats()
+    rng = random.Random(7)
+    ticks, p50 = set(), []
+
+    def tick(t):
+        stats.add(_lateness(rng))
+        if t > 0 and abs(t / 10.0 - round(t / 10.0)) < 1e-9:
+            w = stats.take_window()
+            ticks.add(w["ticks"])
+            p50.append(w["p50_ms"])
+
+    held_minute, held_end, n = drive(tick, 0.002, stats)
+    assert held_end - held_minute < SLACK_BYTES
+    assert len(p50) == 359 and ticks == {5001, 5000}  # the first one has tick 0 too
+    assert 0.01 <= min(p50) and max(p50) <= 0.05
+
+
+def test_lateness_histogram_percentiles_and_the_overflow_bin():
+    h = LatenessHistogram()
+    for late in (0.0, 15e-6, 15e-6, 35e-6, 2.0):  # 2 s: past the last bin
+        h.add(late)
+    assert h.percentile_s(20) == pytest.approx(1e-5)  # the first bin's upper edge
+    assert h.percentile_s(60) == pytest.approx(2e-5)
+    assert h.percentile_s(80) == pytest.approx(4e-5)
+    assert h.percentile_s(100) == pytest.approx(1.0)  # the last bin's edge (1 s), not 2 s
+    assert h.max_s == 2.0 and h.bins_used == 4
+    h.add(0.0505)  # 1 ms bins past 10 ms
+    assert h.percentile_s(80) == pytest.approx(0.051)  # 5th of 6
+    assert LatenessHistogram().percentile_s(99) == 0.0
+
+
+@dataclass
+class _Body:
+    position_m: tuple
+    q_wxyz: tuple = (1.0, 0.0, 0.0, 0.0)
+    velocity_m_s: tuple = (0.0, 0.0, 0.0)
+    omega_rad_s: tuple = (0.0, 0.0, 0.0)
+    on_ground: bool = False
+
+
+@dataclass
+class _State:
+    vehicles: tuple
+    load_position_m: tuple
+
+
+def _hover_state(t: float) -> _State:
+    s = 0.1 * math.sin(0.5 * t)
+    return _State((_Body((-0.5 + s, 0.0, 2.0)), _Body((0.5 + s, 0.0, 2.0))), (s, 0.0, 1.0))
+
+
+def test_mocap_stream_with_occlusions_every_20s_for_an_hour_keeps_its_size():
+    """The control port's `occlude` is asked every 20 s (as a soak's pokes are): windows over
+    are forgotten, the latency queue holds what is in flight only."""
+    cfg = MocapConfig(rate_hz=50.0, latency_s=0.02, drop_probability=0.01, seed=3)
+    m = MocapStreamer(cfg, ["q1", "q2"], "load")
+    sizes = []
+
+    def tick(t):
+        if t > 0 and abs(t / 20.0 - round(t / 20.0)) < 1e-9:
+            m.occlude("load" if round(t / 20.0) % 2 else "q1", t, t + 0.5)
+            sizes.append((m.runtime_occlusions, m.status()["queued"]))
+        m.update(t, _hover_state(t))
+
+    held_minute, held_end, n = drive(tick, 0.02, m)
+    assert held_end - held_minute < SLACK_BYTES, (held_minute, held_end)
+    assert max(occl for occl, _ in sizes) == 1  # the previous one is over when the next comes
+    assert max(q for _, q in sizes) <= 2  # 20 ms of latency at 50 Hz: one frame, two at most
+    st = m.status()
+    assert n - 10 <= st["frames"] <= n  # float phase: a capture may slip to the next tick
+    assert st["sent"] + st["dropped"] + st["queued"] == st["frames"]
+    # 0.5 s at 50 Hz is 25 frames (24 when the float phase puts one just outside), one body,
+    # in each of the 179 windows
+    assert 179 * 24 <= st["occluded_bodies"] <= 179 * 25
+
+
+def test_mocap_stream_refuses_too_many_open_occlusions():
+    m = MocapStreamer(MocapConfig(), ["q1"], "load")
+    for k in range(m.MAX_RUNTIME_OCCLUSIONS):
+        m.occlude("q1", 0.0, 100.0 + k)
+    with pytest.raises(ValueError, match="occlusion windows already open"):
+        m.occlude("q1", 1.0, 2.0)
+    m.occlude("q1", 1000.0, 1001.0)  # all others over by then: forgotten, room again
+    assert m.runtime_occlusions == 1
+
+
+def test_vehicle_protocol_in_offboard_for_an_hour_keeps_its_size():
+    """A vehicle flown in OFFBOARD with setpoints and vision (here at 10 Hz) and a ground
+    station heartbeat, its telemetry timers run as the plant's tick does: counters move,
+    nothing accumulates."""
+    gcs = mavlink.MAVLink(None, 245, 190)
+    seq = [0]
+
+    def frame(msg) -> bytes:
+        buf = msg.pack(gcs)
+        seq[0] = (seq[0] + 1) % 256
+        gcs.seq = seq[0]
+        return buf
+
+    p = VehicleProtocol(0)
+    air = _Body((0.0, 0.0, 2.0))
+    p.start_hovering(0.0, air, 0.5)
+    p.drain_events()
+
+    def tick(t):
+        if round(t / 0.1) % 10 == 0:
+            p.handle_datagram(t, frame(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)), air)
+        p.handle_datagram(t, frame(mavlink.MAVLink_set_attitude_target_message(
+            int(t * 1e3) & 0xFFFFFFFF, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)), air)
+        p.handle_datagram(t, frame(mavlink.MAVLink_odometry_message(
+            int(t * 1e6), mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_FRAME_BODY_FRD, 0.0, 0.0,
+            -2.0, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0, 0, 0, [math.nan] * 21, [math.nan] * 21, 0,
+            mavlink.MAV_ESTIMATOR_TYPE_VISION)), air)
+        if t == 2.0:  # vision fused for a second: OFFBOARD as a ground station asks for it
+            p.handle_datagram(t, frame(mavlink.MAVLink_command_long_message(
+                1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 129, MODE_OFFBOARD[0], MODE_OFFBOARD[1],
+                0, 0, 0, 0)), air)
+        p.update(t, air)
+        p.drain_events()  # as the server does every tick
+
+    held_minute, held_end, n = drive(tick, 0.1, p)
+    assert held_end - held_minute < SLACK_BYTES, (held_minute, held_end)
+    assert p.mode == MODE_OFFBOARD and p.armed and p.failsafe is None
+    c = p.counters
+    assert c["setpoints"] == n and c["vision_ok"] == n and c["garbage"] == 0
+
+
+def test_estimator_and_vicon_receiver_for_an_hour_of_frames_keep_their_size():
+    """The app's mocap side: every datagram decoded, filtered and estimated (here at 20 Hz),
+    with strangers' objects in the stream and another source sending now and then."""
+    est = MocapEstimator(["q1", "q2", "load"])
+    rx = ViconReceiver(["q1", "q2", "load"], est.add_frame, clock=lambda: now[0],
+                       allowed_sources=["127.0.0.1"])
+    now = [0.0]
+    frame_no = [0]
+
+    def tick(t):
+        now[0] = t
+        st = _hover_state(t)
+        bodies = [("q1", st.vehicles[0].position_m, (0.0, 0.0, 0.0)),
+                  ("q2", st.vehicles[1].position_m, (0.0, 0.0, 0.0)),
+                  ("load", st.load_position_m, (0.0, 0.0, 0.0)),
+                  (f"wand{frame_no[0] % 3000}", (1.0, 1.0, 1.0), (0.0, 0.0, 0.0))]
+        frame_no[0] += 1
+        data = encode_frame(frame_no[0], bodies)
+        src = "127.0.0.1" if frame_no[0] % 100 else f"10.0.{frame_no[0] % 250}.7"
+        rx.datagram_received(data, (src, 51001))
+        for body in ("q1", "q2", "load"):
+            est.estimate(body, t + 0.005)
+
+    held_minute, held_end, n = drive(tick, 0.05, est, rx)
+    assert held_end - held_minute < SLACK_BYTES, (held_minute, held_end)
+    c = rx.counters
+    assert c.delivered == n - n // 100 and c.rejected_source == n // 100
+    e = est.estimate("load", HOUR_S)
+    assert not e.stale and e.samples == n - n // 100
