@@ -11,7 +11,9 @@ Units: rad, rad/s, N m. Quaternions (w, x, y, z) body FLU -> world ENU.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,52 @@ class AutopilotGains:
     rate_i_limit_rad_s2: float = 10.0
     max_rate_rad_s: tuple[float, float, float] = (
         math.radians(220.0), math.radians(220.0), math.radians(200.0))
+
+    @property
+    def attitude_time_constant_s(self) -> float:
+        """Roll/pitch closed-loop time constant, s: 1 / attitude_p (see `attitude_p_for`)."""
+        return 1.0 / self.attitude_p[0]
+
+    def with_attitude_time_constant(self, time_constant_s: float) -> "AutopilotGains":
+        """These gains with roll and pitch attitude P set for `time_constant_s` (yaw kept)."""
+        k = attitude_p_for(time_constant_s)
+        return replace(self, attitude_p=(k, k, self.attitude_p[2]))
+
+
+def attitude_p_for(time_constant_s: float) -> float:
+    """Roll/pitch attitude P gain (1/s) whose closed loop has time constant `time_constant_s`.
+
+    The time constant is that of the first-order response with the same area between a small
+    attitude-setpoint step and the response (the mean delay; for a response without overshoot
+    close to the time to 63 %). Linearised per axis (small angles, no saturation), with the
+    loop in `Autopilot.update`, a motor lag tau_m and the rigid body:
+
+        rate_sp = kp_att e,  alpha = lag(rate PID(rate_sp - omega)),  theta'' = alpha
+        theta / theta_sp = kp_att (rp s + ri) /
+                           (tau_m s^4 + (1 + rd) s^3 + rp s^2 + (ri + rp kp_att) s + ri kp_att)
+
+    The mean delay of H(s) = b(s)/a(s) with H(0) = 1 is a1/a0 - b1/b0 = 1/kp_att: exactly,
+    whatever the rate gains and the motor lag (they shape the response, not its area). So
+    kp_att = 1 / time constant. The 1 ms discrete loop keeps this within 0.5 %
+    (tests/test_truth.py measures it on the model).
+    """
+    if not time_constant_s > 0.0:
+        raise ValueError(f"attitude time constant must be > 0 s, got {time_constant_s!r}")
+    return 1.0 / time_constant_s
+
+
+def inner_loop_damping(attitude_p: float, motor_time_constant_s: float,
+                       gains: AutopilotGains = AutopilotGains()) -> float:
+    """Smallest damping ratio among the poles of the linearised roll loop (< 0: unstable).
+
+    The characteristic polynomial of `attitude_p_for`'s transfer function with the rate gains of
+    `gains` (roll axis). A slow motor under a fast attitude loop rings or diverges: the mission
+    check rejects a `sim.truth` whose inner loop is damped less than 0.1.
+    """
+    rp, ri, rd = gains.rate_p[0], gains.rate_i[0], gains.rate_d[0]
+    poles = np.roots([motor_time_constant_s, 1.0 + rd, rp, ri + rp * attitude_p,
+                      ri * attitude_p])
+    return float(min(-p.real / abs(p) for p in poles))
 
 
 class Autopilot:

@@ -14,6 +14,9 @@ from offboard.mission.yaml_lines import Path, show_value
 from offboard.mission.fields import (GRAVITY_M_S2, PEAK_SPEED_FACTOR, POSITION_JUMP_TOLERANCE_M,
                                      _NET_URL_RE)
 from offboard.mission.tasks import CircleTask, HoldTask, LandTask, TakeoffTask, WaypointTask
+from offboard.mission.truth import MIN_INNER_LOOP_DAMPING
+from sitl_plant.autopilot import AutopilotGains, attitude_p_for, inner_loop_damping
+from sitl_plant.model import VehicleParams
 
 
 
@@ -465,4 +468,37 @@ def _analyse(m) -> tuple[tuple[TaskTiming, ...], list[tuple[Path, str]]]:
             problem(here + ("at_s",), f"expected at_s within the mission (< {t_now:.1f} s), "
                                       f"got {d.at_s:g}")
 
+    _check_truth(m, problem)
     return tuple(timeline), problems
+
+
+def _check_truth(m, problem) -> None:
+    """sim.truth: one entry per vehicle and cable; an inner loop that the plant can fly."""
+    n = len(m.vehicles)
+    truth = m.sim.truth
+    if truth.vehicles and len(truth.vehicles) != n:
+        problem(("sim", "truth", "vehicles"),
+                f"expected one entry per vehicle ({n}, in the order of vehicles; {{}} keeps one "
+                f"as declared), got {len(truth.vehicles)}")
+    lengths = truth.load.cable_lengths_m
+    if lengths is not None and len(lengths) != n:
+        problem(("sim", "truth", "load", "cable_lengths_m"),
+                f"expected one cable length per vehicle ({n}), got {len(lengths)}")
+    defaults = VehicleParams()
+    gains = AutopilotGains()
+    for i, t in enumerate(truth.vehicles):
+        if t.attitude_time_constant_s is None and t.motor_time_constant_s is None:
+            continue
+        tau = (t.attitude_time_constant_s if t.attitude_time_constant_s is not None
+               else gains.attitude_time_constant_s)
+        motor = (t.motor_time_constant_s if t.motor_time_constant_s is not None
+                 else defaults.motor_time_constant_s)
+        zeta = inner_loop_damping(attitude_p_for(tau), motor, gains)
+        if zeta < MIN_INNER_LOOP_DAMPING:
+            field = ("attitude_time_constant_s" if t.attitude_time_constant_s is not None
+                     else "motor_time_constant_s")
+            problem(("sim", "truth", "vehicles", i, field),
+                    f"an attitude time constant of {tau:g} s on motors of {motor:g} s gives an "
+                    f"inner loop damped {zeta:.2f} ({'unstable' if zeta < 0 else 'ringing'}; at "
+                    f"least {MIN_INNER_LOOP_DAMPING:g} needed): a slower attitude response or "
+                    f"faster motors")

@@ -58,6 +58,9 @@ from offboard.mission.schema import (  # noqa: F401  (re-exported API)
     WaypointTask,
     Wind,
     TaskBase,
+    Truth,
+    TruthLoad,
+    TruthVehicle,
 )
 from offboard.mission.yaml_lines import LocatedData, Path, YamlSyntaxError, load_located, show_value
 
@@ -156,6 +159,9 @@ def _place(issues: Iterable[Issue], located: LocatedData, filename: str) -> list
 # pydantic errors -> path + message
 # --------------------------------------------------------------------------------------------
 
+# fields that moved: the old spelling gets the new one named
+_MOVED = {("sim", "load_drag_n_s2_m2"): "sim.truth.load.drag_n_s2_m2"}
+
 _CUSTOM_TYPES = {"vector", "gain", "on_off", "name", "vicon_name", "connection", "host",
                  "ip_address"}
 
@@ -251,6 +257,8 @@ def _message(err: dict, path: Path, data: Any) -> tuple[Path, str]:
     if kind == "missing":
         return path, "required field is missing"
     if kind == "extra_forbidden":
+        if path in _MOVED:
+            return path, f"moved: write it as {_MOVED[path]}"
         model = _model_at(path[:-1], data)
         allowed = sorted(model.model_fields) if model else []
         hint = difflib.get_close_matches(str(path[-1]), allowed, n=1, cutoff=0.6)
@@ -453,6 +461,9 @@ _SECTIONS += [
     ("sim.disturbances[]", Disturbance, "sim.disturbances[].", ()),
     ("sim.mocap", SimMocap, "sim.mocap.", ()),
     ("sim.wind", Wind, "sim.wind.", ()),
+    ("sim.truth", Truth, "sim.truth.", ()),
+    ("sim.truth.vehicles[]", TruthVehicle, "sim.truth.vehicles[].", ()),
+    ("sim.truth.load", TruthLoad, "sim.truth.load.", ()),
 ]
 
 

@@ -57,17 +57,43 @@ def flight_plan(mission) -> FlightPlan:
 
 
 def plant_params(mission) -> PlantParams:
-    vehicles = tuple(VehicleParams(mass_kg=v.mass_kg, hover_thrust=v.hover_thrust)
-                     for v in mission.vehicles)
-    load = LoadParams(mass_kg=mission.load.mass_kg)
+    """The model the simulators fly: the mission's vehicles and load, with `sim.truth` applied.
+
+    `sim.truth` is what the rig really is where it differs from what the mission declares (the
+    controller's `flight_plan` keeps the declared values): per vehicle its mass, hover thrust,
+    attitude time constant (the inner loop's attitude P gain is set from it,
+    `sitl_plant.autopilot.attitude_p_for`) and motor lag; the load's mass, cable lengths and
+    quadratic drag.
+    """
+    truth = mission.sim.truth
+    vehicles = []
+    for i, v in enumerate(mission.vehicles):
+        t = truth.vehicles[i] if truth.vehicles else None
+        vp = VehicleParams(mass_kg=_pick(t, "mass_kg", v.mass_kg),
+                           hover_thrust=_pick(t, "hover_thrust", v.hover_thrust))
+        if t is not None and t.motor_time_constant_s is not None:
+            vp = replace(vp, motor_time_constant_s=t.motor_time_constant_s)
+        if t is not None and t.attitude_time_constant_s is not None:
+            vp = replace(vp, autopilot=vp.autopilot.with_attitude_time_constant(
+                t.attitude_time_constant_s))
+        vehicles.append(vp)
+    tl = truth.load
+    load = LoadParams(mass_kg=_pick(tl, "mass_kg", mission.load.mass_kg))
+    if tl.drag_n_s2_m2 is not None:
+        load = replace(load, drag_quadratic_n_s2_m2=tl.drag_n_s2_m2)
+    lengths = _pick(tl, "cable_lengths_m", mission.load.cable_lengths_m)
     sim = mission.sim
-    if sim.load_drag_n_s2_m2 is not None:
-        load = replace(load, drag_quadratic_n_s2_m2=sim.load_drag_n_s2_m2)
     wind = WindParams(steady_m_s=tuple(sim.wind.steady_m_s), gust_m_s=sim.wind.gust_m_s,
                       gust_period_s=sim.wind.gust_period_s)
-    return PlantParams(vehicles=vehicles, load=load,
-                       cable_lengths_m=tuple(mission.load.cable_lengths_m), wind=wind,
+    return PlantParams(vehicles=tuple(vehicles), load=load,
+                       cable_lengths_m=tuple(float(x) for x in lengths), wind=wind,
                        seed=int(sim.seed))
+
+
+def _pick(truth, name: str, declared):
+    """The truth's value of `name` where it gives one, else the declared value."""
+    value = None if truth is None else getattr(truth, name)
+    return declared if value is None else value
 
 
 def _plain(value):

@@ -35,6 +35,7 @@ from offboard.mission.fields import (CableLength, Connection, Flag, GRAVITY_M_S2
                                      Vec3, ViconName, _Model, _doc)
 from offboard.mission.tasks import (CircleTask, HoldTask, LandTask, Switch, TASK_KINDS, TakeoffTask,
                                     Task, TaskBase, WaypointTask)
+from offboard.mission.truth import Truth, TruthLoad, TruthVehicle
 from offboard.mission.checks import TaskTiming, _analyse, _hover_offsets
 
 __all__ = [
@@ -63,6 +64,9 @@ __all__ = [
     "SimMocap",
     "Wind",
     "Sim",
+    "Truth",
+    "TruthVehicle",
+    "TruthLoad",
     "Mission",
     "TaskTiming",
 ]
@@ -297,14 +301,15 @@ class Sim(_Model):
         "[0, 0, 0]."))
     initial_swing_deg: Number = Field(0.0, ge=0, le=60, **_doc(
         "Hovering only: initial swing of the load along +x."))
-    load_drag_n_s2_m2: Number | None = Field(None, ge=0, le=1, **_doc(
-        "Quadratic air-drag coefficient of the load, F = -k |v| v; omitted = the simulator's "
-        "default."))
     disturbances: tuple[Disturbance, ...] = Field((), **_doc(
         "Pokes at mission times.", type_="list of mappings"))
     mocap: SimMocap = Field(default_factory=SimMocap, **_doc(
         "Simulated mocap.", type_="mapping"))
     wind: Wind = Field(default_factory=Wind, **_doc("Simulated wind.", type_="mapping"))
+    truth: Truth = Field(default_factory=Truth, **_doc(
+        "The rig as it really is where it differs from the mission (masses, hover thrust, "
+        "inner loop, motors, cables, load drag): the simulators fly it, the controller sees "
+        "the declared values.", type_="mapping"))
 
 
 # --------------------------------------------------------------------------------------------

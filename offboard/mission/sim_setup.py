@@ -61,7 +61,7 @@ def sim_config(mission, seed: int | None = None) -> SimConfig:
     names = tuple(v.name for v in mission.vehicles)
     bodies = tuple(v.mocap_body for v in mission.vehicles) + (mission.load.mocap_body,)
     params = plant_params(mission)
-    length = min(mission.load.cable_lengths_m)
+    length = min(params.cable_lengths_m)  # a poke's swing_deg is on the rig as it is
     disturbances = []
     for d in sim.disturbances:
         body = "load" if d.body == "load" else names.index(d.body)
