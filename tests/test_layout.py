@@ -155,3 +155,9 @@ def test_check_and_sim_without_plot_do_not_import_matplotlib(argv):
     last = out.stdout.strip().splitlines()[-1]
     assert last.split()[0] == "NOMPL", (out.stdout[-500:], out.stderr[-500:])
     assert last.split()[1] in ("0", "None"), last
+def test_no_module_over_900_lines():
+    long = {m: n for m, p in _modules().items()
+            if (n := len(p.read_text().splitlines())) > MAX_LINES}
+    assert not long, f"modules over {MAX_LINES} lines: {long}"
+
+
