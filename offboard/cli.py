@@ -14,10 +14,14 @@ import sys
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
-def _load_mission_or_exit(path: str):
+def _load_mission_or_exit(path: str, gains: str | None = None):
     from offboard.mission.loader import MissionError, load_mission
 
     try:
+        if gains is not None:
+            from offboard.mission.gains_file import load_mission_with_gains
+
+            return load_mission_with_gains(path, gains)
         return load_mission(path)
     except MissionError as exc:
         print(exc, file=sys.stderr)
@@ -27,6 +31,14 @@ def _load_mission_or_exit(path: str):
         raise SystemExit(EXIT_BAD_INPUT)
 
 
+def _gains_record(path: str | None) -> dict:
+    """What the /mission log message says of a --gains file (nothing without one)."""
+    if path is None:
+        return {}
+    with open(path) as f:
+        return {"gains_file": path, "gains_text": f.read()}
+
+
 def cmd_sim(args) -> int:
     from offboard.analysis.flightlog import FlightLog
     from offboard.sim.lockstep import LockstepSim, print_progress
@@ -34,7 +46,7 @@ def cmd_sim(args) -> int:
     from offboard.mission.sim_setup import sim_config
     from offboard.analysis.report import build_report, summary_table
 
-    mission = _load_mission_or_exit(args.mission)
+    mission = _load_mission_or_exit(args.mission, args.gains)
     plan = flight_plan(mission)
     config = sim_config(mission, seed=args.seed)
     log = FlightLog(args.log) if args.log else None
@@ -42,7 +54,8 @@ def cmd_sim(args) -> int:
         if log is not None:
             log.write("/mission", 0.0, {"name": mission.name, "file": args.mission,
                                         "vehicles": list(mission.vehicle_names),
-                                        "mode": "sim", "text": open(args.mission).read()})
+                                        "mode": "sim", "text": open(args.mission).read(),
+                                        **_gains_record(args.gains)})
         sim = LockstepSim(plan, plant_params(mission), config, log=log,
                           progress=None if args.quiet else print_progress())
         result = sim.run()
@@ -106,8 +119,9 @@ def cmd_fly(args) -> int:
 
     logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    mission = _load_mission_or_exit(args.mission)
+    mission = _load_mission_or_exit(args.mission, args.gains)
     options = FlyOptions(log_path=args.log, report_path=args.report, ctl_port=args.ctl_port,
+                         gains_path=args.gains,
                          interactive=False if args.plain else None,
                          stall_test=os.environ.get("OFFBOARD_TEST_HOOKS") == "1")
     if args.report and not args.log:
@@ -203,6 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--log", metavar="FILE", help="write an MCAP flight log here")
     sim.add_argument("--plot", metavar="DIR", help="write paper-style PNG figures here")
     sim.add_argument("--seed", type=int, help="override the mission's sim.seed")
+    sim.add_argument("--gains", metavar="FILE", help="a gains file (gains: and optionally control:, as offboard tune "
+                     "writes it) that overrides the mission's for this run; validated like "
+                     "the mission")
     sim.add_argument("--quiet", action="store_true", help="no progress display")
     sim.set_defaults(func=cmd_sim)
 
@@ -217,6 +234,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="start the built-in MAVLink plant (sitl-plant) with the same mission, "
                      "fly it, stop it")
     fly.add_argument("--log", metavar="FILE", help="write the MCAP flight log here")
+    fly.add_argument("--gains", metavar="FILE", help="a gains file (gains: and optionally control:, as offboard tune "
+                     "writes it) that overrides the mission's for this run; validated like "
+                     "the mission")
     fly.add_argument("--report", metavar="FILE",
                      help="write the report JSON here (from the plant's true state with --sitl)")
     fly.add_argument("--ctl-port", type=int, default=14650, metavar="PORT",

@@ -82,6 +82,7 @@ class FlyOptions:
     interactive: Optional[bool] = None  # None: when stdout is a terminal
     truth_log_path: Optional[str] = None  # the plant's truth log (--sitl), for the report
     stall_test: bool = False  # accept the `_stall` control command (tests only)
+    gains_path: Optional[str] = None  # --gains FILE: logged beside the mission (already applied)
 
 
 @dataclass
@@ -175,9 +176,12 @@ class FlightApp:
         self._install_signals(loop)
         if self.options.log_path:
             self.flog = FlightLog(self.options.log_path)
-            self.flog.write("/mission", 0.0, {
-                "name": self.mission.name, "file": self.mission_path, "mode": "fly",
-                "vehicles": self.names, "text": open(self.mission_path).read()})
+            record = {"name": self.mission.name, "file": self.mission_path, "mode": "fly",
+                      "vehicles": self.names, "text": open(self.mission_path).read()}
+            if self.options.gains_path:
+                with open(self.options.gains_path) as f:
+                    record.update(gains_file=self.options.gains_path, gains_text=f.read())
+            self.flog.write("/mission", 0.0, record)
         receiver = ViconReceiver(self.bodies + [self.load_body], self._on_frame,
                                  clock=self.clock,
                                  allowed_sources=self.mission.mocap.allowed_sources or None)
