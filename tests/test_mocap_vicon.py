@@ -271,8 +271,10 @@ def test_quat_to_euler_inverts_and_matches_vicon_branches(ax, ay, az):
     assert -math.pi / 2 <= e[1] <= math.pi / 2
     np.testing.assert_allclose(quat_to_matrix(euler_xyz_to_quat_wxyz(e)),
                                rot_x(ax) @ rot_y(ay) @ rot_z(az), atol=1e-9)
-    if abs(ay) < 1.5:  # away from gimbal lock the angles themselves come back
-        np.testing.assert_allclose(e, (ax, ay, az), atol=1e-9)
+    if abs(ay) < 1.5:  # away from gimbal lock the angles themselves come back (modulo 2 pi:
+        # an angle a hair under pi may come back as -pi)
+        wrapped = np.angle(np.exp(1j * (np.asarray(e) - (ax, ay, az))))
+        np.testing.assert_allclose(wrapped, 0.0, atol=1e-9)
 
 
 @pytest.mark.parametrize("ay", [math.pi / 2, -math.pi / 2])
