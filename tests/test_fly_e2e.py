@@ -34,8 +34,9 @@ import pytest
 
 from fly_helpers import (REPO, FlyRig, events, fmt, read_topics, settle_after, truth_series,
                          wait_until)
+from suite_deps import need_module
 
-pytest.importorskip("mavsdk")
+need_module("mavsdk")  # the app's link to the vehicles
 
 pytestmark = pytest.mark.e2e
 
@@ -165,6 +166,7 @@ def drift_m(rig: FlyRig, t0: float, t1: float) -> float:
     t_m = np.array([rig.plant_to_mission(t) for t in ts.t_s])
     k0 = int(np.argmin(np.abs(t_m - t0)))
     sel = (t_m >= t0) & (t_m <= t1)
+    assert sel.any(), f"no truth sample in [{t0:.3f}, {t1:.3f}] s"
     d = np.linalg.norm(ts.vehicle_m[:, sel, :] - ts.vehicle_m[:, k0:k0 + 1, :], axis=2)
     return float(d.max())
 
@@ -289,19 +291,16 @@ def fly_full_mission(tmp_path, n: int) -> dict:
                 "switch_t": switch["t_s"], "poke_t": poke_t}
 
 
-def settle_or_xfail(n: int, settle: float) -> None:
-    """The issue's settle criterion, last: with the gains being tuned elsewhere it may not
-    hold yet; then only this assertion is an expected failure, with the measured figure."""
-    if settle > SETTLE_LIMIT_S:
-        pytest.xfail(f"{n} vehicle(s): swing settles in {settle:.2f} s after the switch "
-                     f"(> {SETTLE_LIMIT_S} s): controller tuning, not the app")
-    assert settle <= SETTLE_LIMIT_S
+def assert_settles(n: int, settle: float) -> None:
+    """The issue's settle criterion, checked last (the figures above are printed first)."""
+    assert settle <= SETTLE_LIMIT_S, (f"{n} vehicle(s): swing settles in {settle:.2f} s after "
+                                      f"the switch, limit {SETTLE_LIMIT_S} s")
 
 
 @pytest.mark.timeout(150)
 def test_one_vehicle_poke_switch_on_settles_waypoint_circle_land(tmp_path):
     got = fly_full_mission(tmp_path, 1)
-    settle_or_xfail(1, got["settle"])
+    assert_settles(1, got["settle"])
 
 
 @pytest.mark.timeout(150)
@@ -349,7 +348,7 @@ def test_two_vehicles_equal_tension_and_report_agrees_with_truth(tmp_path):
     for k, d in diffs.items():
         assert abs(d) <= REPORT_VS_TRUTH_DEG, (k, d)
     assert abs(poke_diff) <= REPORT_VS_TRUTH_DEG
-    settle_or_xfail(2, got["settle"])
+    assert_settles(2, got["settle"])
 
 
 # ------------------------------------------------------------------------------ failsafes
@@ -481,7 +480,7 @@ def test_vehicle_leaving_offboard_noticed_partner_holds_and_lands(tmp_path):
         told = first_event(evs, "failsafe", "PX4 LAND")
         partner_drift = float(np.max(np.linalg.norm(
             _vehicle_truth(rig, 1, fs["t_s"], land["t_s"])
-            - _vehicle_truth(rig, 1, fs["t_s"], fs["t_s"] + 0.02)[:1], axis=1)))
+            - _vehicle_truth_at(rig, 1, fs["t_s"]), axis=1)))
         ts = truth_series(rig.truth_path)
         q2_modes = {m[1] for m, armed in zip(ts.modes, ts.armed[1]) if armed}
         down = touchdowns(rig, land["t_s"])
@@ -497,9 +496,22 @@ def test_vehicle_leaving_offboard_noticed_partner_holds_and_lands(tmp_path):
 
 
 def _vehicle_truth(rig: FlyRig, i: int, t0: float, t1: float) -> np.ndarray:
+    """Vehicle i's true positions over mission time [t0, t1] (the window must hold samples)."""
     ts = truth_series(rig.truth_path)
     t_m = np.array([rig.plant_to_mission(t) for t in ts.t_s])
-    return ts.vehicle_m[i, (t_m >= t0) & (t_m <= t1), :]
+    sel = (t_m >= t0) & (t_m <= t1)
+    assert sel.any(), f"no truth sample of vehicle {i} in [{t0:.3f}, {t1:.3f}] s"
+    return ts.vehicle_m[i, sel, :]
+
+
+def _vehicle_truth_at(rig: FlyRig, i: int, t_s: float) -> np.ndarray:
+    """Vehicle i's true position at the truth sample nearest mission time t_s, shape (1, 3).
+    (Not a short window: the truth log is 50 Hz, so 20 ms after t_s may hold no sample.)"""
+    ts = truth_series(rig.truth_path)
+    t_m = np.array([rig.plant_to_mission(t) for t in ts.t_s])
+    k = int(np.argmin(np.abs(t_m - t_s)))
+    assert abs(t_m[k] - t_s) < 0.1, f"truth log has no sample near t={t_s:.3f} s"
+    return ts.vehicle_m[i, k:k + 1, :]
 
 
 @pytest.mark.timeout(90)

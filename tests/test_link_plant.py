@@ -14,13 +14,11 @@ import time
 
 import pytest
 
-pytest.importorskip("sitl_plant.server")
-from test_plant_e2e_helpers import PlantProcess  # noqa: E402
-
-from offboard.core.control import AttitudeSetpoint  # noqa: E402
-from offboard.core.frames import ned_to_enu  # noqa: E402
-from offboard.flight.link import LinkTimeout, VehicleLink  # noqa: E402
-from test_link_standin import stream, wait_for  # noqa: E402
+from offboard.core.control import AttitudeSetpoint
+from offboard.core.frames import ned_to_enu
+from offboard.flight.link import LinkTimeout, VehicleLink
+from test_link_standin import stream, wait_for
+from test_plant_e2e_helpers import PlantProcess
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
 

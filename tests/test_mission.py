@@ -226,7 +226,7 @@ def test_two_vehicle_defaults_and_geometry():
 
 @pytest.mark.parametrize("n", [2, 3])
 def test_hover_offsets_match_the_formation_module(n):
-    formation = pytest.importorskip("offboard.core.formation")
+    from offboard.core import formation
     vehicles = "".join(
         f"  - {{name: q{i}, mocap_body: quad{i}, connection: 'udpin://0.0.0.0:{14540 + i}', "
         f"mass_kg: 0.5, hover_thrust: 0.5}}\n" for i in range(n))
@@ -573,7 +573,7 @@ def test_circle_must_start_on_its_circle(tmp_path):
 
 
 def test_peak_speed_factors_match_the_trajectories():
-    trajectories = pytest.importorskip("offboard.core.trajectories")
+    from offboard.core import trajectories
     from offboard.mission.schema import PEAK_SPEED_FACTOR
     assert PEAK_SPEED_FACTOR == pytest.approx(trajectories.PEAK_SPEED_FACTOR)
     assert set(PEAK_SPEED_FACTOR) | {"step"} == set(trajectories.PROFILES)

@@ -119,15 +119,43 @@ def test_runner_applies_the_trajectory_filter_to_tasks_not_entries():
 # ------------------------------------------------------------------------------ the paper's numbers
 
 
-@pytest.mark.skipif(not FACTS.exists(), reason="FACTS.md not on this machine")
-def test_claims_are_quoted_from_facts_section_1():
-    text = FACTS.read_text()
-    section = text.split("## 1.")[1].split("## 2.")[0]
+# FACTS.md §1, the paper's numbers, verbatim: FACTS.md is the session's reference beside the
+# repository (FACTS), not in it, so the table is kept here and checked against the file wherever
+# the file is on the machine.
+FACTS_SECTION_1 = """\
+| item | value |
+|---|---|
+| quadrotor mass m_Q | 0.5 kg (FPV250 frame, PixHawk, 3S 1400 mAh) |
+| load mass m_L | 0.022 kg, point mass |
+| cable length L | 1.0 m, inextensible string |
+| mocap | Vicon Tracker, 50 Hz to the ground station |
+| inner loop | attitude PD on the PixHawk, 200 Hz |
+| outer loop | ground station, eq. 13 + eq. 16 summed (eq. 17), eq. 14 to thrust/roll/pitch |
+| free swing, 1 quad | more than 8 s to die out |
+| swing control on, 1 quad | load at rest in 4-5 s after a manual poke |
+| waypoint (1,1) m to (-1,-1) m and back, 1 quad | free: oscillation over 10 s; controlled: 4-5 s |
+| circle, 1 quad | r = 1 m, omega = 1.25 rad/s |
+| free swing, 2 quads | 10-15 s |
+| swing control on, 2 quads | 4-5 s |
+| waypoint, 2 quads | free: over 15 s; controlled: 2-3 s |
+| circle, 2 quads | r = 1 m, omega = 0.75 rad/s, equal load share claimed |
+"""
+
+
+def _table_rows(section: str) -> dict[str, str]:
     rows = {}
     for line in section.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) == 2:
             rows[cells[0]] = cells[1]
+    return rows
+
+
+def test_claims_are_quoted_from_facts_section_1():
+    rows = _table_rows(FACTS_SECTION_1)
+    assert len(rows) == 16, rows  # the heading, the rule and the 14 numbers
+    if FACTS.exists():  # the copy is still the file's table
+        assert rows == _table_rows(FACTS.read_text().split("## 1.")[1].split("## 2.")[0])
     for c in paper.CLAIMS:
         assert c.facts_item in rows, c.facts_item
         assert c.facts_value in rows[c.facts_item], (c.facts_item, c.facts_value)
@@ -393,22 +421,32 @@ def test_mocap_section(quick):
     assert "![mocap](mocap.png)" in md
 
 
-def test_realtime_needs_fly(tmp_path, capsys):
+def test_realtime_is_supported_by_this_build():
+    assert paper.realtime_support() == (True, "")
+
+
+@pytest.mark.parametrize("gone", ["offboard.flight.app", "sitl_plant.server"])
+def test_realtime_refused_without_the_flight_app_or_the_plant(tmp_path, capsys, monkeypatch,
+                                                              gone):
+    """With the real-time path made unavailable (its module cannot be imported, as in a build
+    without `offboard fly --sitl`), `offboard paper --realtime` says why, exits 2 and writes
+    nothing."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, gone, None)  # `import gone` now raises ImportError
     ok, why = paper.realtime_support()
-    if ok:
-        pytest.skip("offboard fly --sitl exists: the real-time path is live")
+    assert not ok and "offboard fly --sitl" in why and gone in why, why
     rc = cli.main(["paper", "--realtime", "--out", str(tmp_path)])
     assert rc == 2
-    assert "offboard fly --sitl" in capsys.readouterr().err
-    assert not (tmp_path / "report.md").exists()
+    assert f"offboard paper: {why}" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
 
 
 @pytest.mark.e2e
 @pytest.mark.slow
 def test_realtime_flies_a_paper_mission_through_the_plant(tmp_path):
     ok, why = paper.realtime_support()
-    if not ok:
-        pytest.skip(why)
+    assert ok, why
     [r] = paper.fly_realtime(tmp_path, names=("fig09",))
     rec = r.record
     assert rec["spec"]["mode"] == "realtime" and rec["spec"]["fly_exit_code"] == 0

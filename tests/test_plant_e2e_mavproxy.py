@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import select
-import shutil
 import subprocess
 import sys
 import time
@@ -13,19 +12,15 @@ from pathlib import Path
 
 import pytest
 
+from suite_deps import need_script
 from test_plant_e2e_helpers import PlantProcess
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
 
 
 def _mavproxy() -> list[str]:
-    script = Path(sys.executable).with_name("mavproxy.py")
-    if script.exists():
-        return [sys.executable, str(script)]
-    found = shutil.which("mavproxy.py")
-    if found is None:
-        pytest.skip("MAVProxy is not installed (pip install '.[test]')")
-    return [sys.executable, found]
+    """MAVProxy (the test extras install it): skipped without it, failed without it in CI."""
+    return [sys.executable, need_script("mavproxy.py")]
 
 
 class Console:

@@ -18,9 +18,10 @@ import time
 import pytest
 
 from offboard.core.frames import enu_to_ned, euler_enu_flu_to_ned_frd, quat_to_euler_zyx
+from suite_deps import need_module
 from test_plant_e2e_helpers import REPO, PlantProcess, route_mavsdk_log, wait_until
 
-mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio")
+need_module("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mocap import (AngleBody, Covariance, MocapAsync,  # noqa: E402
