@@ -482,7 +482,10 @@ def test_vehicle_leaving_offboard_noticed_partner_holds_and_lands(tmp_path):
             _vehicle_truth(rig, 1, fs["t_s"], land["t_s"])
             - _vehicle_truth_at(rig, 1, fs["t_s"]), axis=1)))
         ts = truth_series(rig.truth_path)
-        q2_modes = {m[1] for m, armed in zip(ts.modes, ts.armed[1]) if armed}
+        # q2's modes while flying (armed and off the ground): not "while armed", which takes in
+        # the few ms on the ground between arming and OFFBOARD that a 50 Hz sample may catch
+        flying = ts.armed[1] & ~ts.on_ground[1]
+        q2_modes = {m[1] for m, up in zip(ts.modes, flying) if up}
         down = touchdowns(rig, land["t_s"])
         figure(f"left OFFBOARD: noticed after {noticed * 1e3:.0f} ms; partner held "
                f"{land['t_s'] - fs['t_s']:.2f} s (within {partner_drift * 100:.1f} cm) and "
