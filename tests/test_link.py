@@ -192,8 +192,10 @@ async def test_offboard_stream_survives_gc(vehicles, links):
     gc.collect()
     t0 = time.monotonic()
     await asyncio.sleep(1.0)
-    resent = v.setpoints_since(t0)
-    assert 15 <= len(resent) <= 25
+    # counted by receipt time over exactly 1 s: a sleep that overruns on a busy machine adds
+    # nothing
+    resent = [s for s in v.setpoints_since(t0) if s.t_s < t0 + 1.0]
+    assert 15 <= len(resent) <= 25, len(resent)
 
 
 # --------------------------------------------------------------------------- parameters
@@ -291,7 +293,8 @@ async def test_vision_pose_reaches_the_right_vehicle_only(vehicles, links):
         await l1.send_vision_pose(1_000_000 + k * 20_000, p1, q1)
         await l2.send_vision_pose(2_000_000 + k * 20_000, p2, q2)
         await asyncio.sleep(0.02)
-    await asyncio.sleep(0.1)
+    # every pose arrives (loopback), however late the stand-in's thread gets to it
+    await wait_for(lambda: len(v1.vision_since(t0)) >= 25 and len(v2.vision_since(t0)) >= 25)
     for v, p, q, t_base in ((v1, p1, q1, 1_000_000), (v2, p2, q2, 2_000_000)):
         got = v.vision_since(t0)
         assert len(got) == 25

@@ -92,9 +92,8 @@ async def test_fly_offboard_on_the_plant(plant_factory, links):
     assert truth["mode"] == "OFFBOARD" and truth["armed"]
     assert truth["position_m"][2] > 0.1                  # the setpoints flew it: it climbed
     assert truth["target_thrust"] == pytest.approx(climb.thrust, abs=1e-4)
-    await asyncio.sleep(0.3)
+    await wait_for(lambda: link.snapshot().in_air and link.snapshot().position_enu_m[2] > 0.1)
     s = link.snapshot()
-    assert s.in_air and s.position_enu_m[2] > 0.1
     assert ned_to_enu(s.position_ned_m) == s.position_enu_m
 
     await link.stop_offboard()
@@ -122,7 +121,11 @@ async def test_vision_pose_reaches_the_right_vehicle_only(plant_factory, links):
         if k < n2:
             await l2.send_vision_pose(t_us, p2, q2)
         await asyncio.sleep(0.02)
-    await asyncio.sleep(0.2)
+    # every pose arrives (loopback), however late the plant's thread gets to it
+    def all_in() -> bool:
+        return all(v["vision"]["accepted"] >= n
+                   for v, n in zip(plant.status()["vehicles"], (n1, n2)))
+    await wait_for(all_in, timeout_s=5.0, period_s=0.05)
     status = plant.status()["vehicles"]
     for v, n in zip(status, (n1, n2)):
         vis = v["vision"]
@@ -152,4 +155,6 @@ async def test_setpoints_reach_the_plant_while_a_param_read_hangs(plant_factory,
     assert "NO_SUCH_PARAM" in str(info.value)
     await streaming
     assert unknown >= 1 and len(ages) >= 30            # ~3 s of samples while it hung
-    assert max(ages) < 0.1, ages
+    # the stream (50 Hz) and MAVSDK's resend (20 Hz) keep it near 20 ms; a stream held up by
+    # the read would show ~3 s. 0.3 s leaves room for a busy machine's scheduling.
+    assert max(ages) < 0.3, ages

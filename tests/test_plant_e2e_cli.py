@@ -11,7 +11,8 @@ import time
 import pytest
 
 from mocap_input.vicon import decode_frame
-from test_plant_e2e_helpers import REPO, PlantProcess, free_udp_ports, sitl_plant_command
+from test_plant_e2e_helpers import (REPO, PlantProcess, free_udp_ports, sitl_plant_command,
+                                    wait_until)
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(90)]
 
@@ -54,13 +55,16 @@ def test_subcommands_poke_wind_truth_status_stop(tmp_path):
         assert truth["ok"] and truth["load"]["position_m"] == [0.0, 0.0, 0.0]
         code, out, _ = _cli(plant, "poke", "--body", "load", "--impulse", "-0.022,0,0.044")
         assert code == 0 and json.loads(out)["impulse_n_s"] == [-0.022, 0.0, 0.044]
-        time.sleep(0.1)
-        load = plant.ctl("truth")["load"]
-        assert load["position_m"][0] < -0.01 and load["position_m"][2] > 0.01
+        # 1 m/s back, 2 m/s up: in the air for ~0.4 s, seen as soon as the plant has stepped
+        seen = []
+
+        def poked() -> bool:
+            seen.append(plant.ctl("truth")["load"]["position_m"])
+            return seen[-1][0] < -0.01 and seen[-1][2] > 0.01
+        assert wait_until(poked, 2.0, 0.01), seen
         code, out, _ = _cli(plant, "wind", "--velocity", "2,0,0")
         assert code == 0
-        time.sleep(0.05)
-        assert plant.ctl("truth")["wind_m_s"] == [2.0, 0.0, 0.0]
+        assert wait_until(lambda: plant.ctl("truth")["wind_m_s"] == [2.0, 0.0, 0.0], 2.0, 0.01)
         code, out, _ = _cli(plant, "status")
         st = json.loads(out)
         assert code == 0 and st["vehicles"][0]["mode"] == "AUTO.LOITER"
