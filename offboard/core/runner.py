@@ -72,11 +72,15 @@ class FlightPlan:
 
 @dataclass(frozen=True)
 class BodyEstimate:
-    """Neutral estimate of one body: world ENU position/velocity; stale = not seen lately."""
+    """Neutral estimate of one body: world ENU position/velocity; stale = not seen lately;
+    q_wxyz: the last measured body-to-world attitude (FLU -> ENU), None if the source has none.
+    The controller does not use the attitude; the flight log keeps it (`offboard identify`
+    fits the inner loop's response to it)."""
 
     position_m: Sequence[float]
     velocity_m_s: Sequence[float]
     stale: bool = False
+    q_wxyz: Optional[Sequence[float]] = None
 
 
 @dataclass(frozen=True)
@@ -408,5 +412,6 @@ def tick_payload(tick: Tick, estimate: SystemEstimate) -> dict:
         "load_est_m": estimate.load.position_m, "load_stale": estimate.load.stale,
         "vehicles": [{"setpoint": [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust],
                       "ref_m": r.position_m, "rho_ref_m": r.rho_m, "est_m": e.position_m,
-                      "est_v_m_s": e.velocity_m_s}
+                      "est_v_m_s": e.velocity_m_s,
+                      "est_q_wxyz": None if e.q_wxyz is None else list(e.q_wxyz)}
                      for sp, r, e in zip(tick.setpoints, tick.vehicle_refs, estimate.vehicles)]}
