@@ -1,8 +1,9 @@
 """`offboard`: fly, simulate and analyse cable-suspended load missions.
 
 Exit codes: 0 mission flown and passed, 1 mission failed (crash, swing over the limit, slack
-cable, geofence, did not finish, a failsafe in flight), 2 bad input (mission file, arguments),
-130 stopped by Ctrl-C or SIGTERM.
+cable, geofence, did not finish, a failsafe in flight), 2 bad input (mission file, arguments;
+for fly also a port it listens on already in use), 3 (fly) two mocap senders stream the
+mission's bodies at start, 130 stopped by Ctrl-C or SIGTERM. Nothing is armed on 2 or 3.
 """
 
 from __future__ import annotations
@@ -115,7 +116,8 @@ def cmd_fly(args) -> int:
     import logging
     import os
 
-    from offboard.flight.app import FlyOptions, run_fly, sitl_plant
+    from offboard.flight.app import FlyOptions, PlantStartError, run_fly, sitl_plant
+    from offboard.flight.ports import first_busy, flight_ports
 
     logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -128,10 +130,22 @@ def cmd_fly(args) -> int:
         options.log_path = args.report + ".mcap"
     if not args.sitl:
         return run_fly(mission, args.mission, options)
+    # the flight's own ports first: a plant started beside another flight would stream its
+    # mocap into that flight's port
+    busy = first_busy(flight_ports(mission, args.ctl_port))
+    if busy is not None:
+        print(f"offboard fly: {busy}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     truth = (options.log_path or "flight.mcap") + ".truth.mcap"
     options.truth_log_path = truth
-    with sitl_plant(args.mission, truth):
-        return run_fly(mission, args.mission, options)
+    try:
+        with sitl_plant(args.mission, truth):
+            return run_fly(mission, args.mission, options)
+    except PlantStartError as exc:
+        if exc.returncode == EXIT_BAD_INPUT:  # it has said why (a port of its own in use)
+            return EXIT_BAD_INPUT
+        print(f"offboard fly --sitl: {exc}; nothing armed", file=sys.stderr)
+        return EXIT_FAILED
 
 
 def cmd_ctl(args) -> int:
@@ -204,7 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="offboard",
         description="Fly, simulate and analyse missions of quadrotors carrying a "
                     "cable-suspended load (paper: Cooperative Load Control and Transportation).",
-        epilog="Exit codes: 0 ok, 1 mission failed, 2 bad input, 130 stopped by a signal.")
+        epilog="Exit codes: 0 ok, 1 mission failed, 2 bad input (fly: also a port in use), "
+        "3 (fly) two mocap senders at start, 130 stopped by a signal.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("sim", help="fly a mission in the in-process lockstep simulator",
@@ -226,9 +241,16 @@ def build_parser() -> argparse.ArgumentParser:
     fly = sub.add_parser("fly", help="fly a mission with real (or --sitl plant) vehicles",
                          description="Fly MISSION: Vicon mocap over UDP, one MAVSDK link per "
                          "vehicle, attitude/thrust offboard setpoints at the mission's rate. "
-                         "Ctrl-C or SIGTERM lands (twice: abort to PX4's LAND). Exits 0 when "
-                         "the mission ends landed and disarmed, 1 on a failsafe or failure, 2 "
-                         "on a bad mission file (nothing armed), 130 when stopped by a signal.")
+                         "Ctrl-C or SIGTERM lands (twice: abort to PX4's LAND). Mocap: only "
+                         "the mission's mocap.allowed_sources, or else the first sender whose "
+                         "frames carry the mission's bodies, pinned before arming; other "
+                         "senders' datagrams are dropped and counted. Exits 0 when the mission "
+                         "ends landed and disarmed, 1 on a failsafe or failure, 2 on a bad "
+                         "mission file or when a port it listens on (mocap.port, --ctl-port, a "
+                         "udpin:// vehicle connection; with --sitl also the plant's) is already "
+                         "in use, 3 when two mocap senders stream the mission's bodies at start "
+                         "(pin one with mocap.allowed_sources), 130 when stopped by a signal. "
+                         "Nothing is armed on 2 or 3.")
     fly.add_argument("mission", help="mission YAML file")
     fly.add_argument("--sitl", action="store_true",
                      help="start the built-in MAVLink plant (sitl-plant) with the same mission, "

@@ -49,12 +49,14 @@ import numpy as np
 
 from mocap_input.estimator import MocapEstimator
 from mocap_input.receiver import ViconReceiver
+from mocap_input.sender_pin import PinEvent, SenderPin
 
 from offboard.core.control import AttitudeSetpoint
 from offboard.flight.ctl import ControlServer
 from offboard.analysis.flightlog import FlightLog
 from offboard.mission.plan import flight_plan
 from offboard.core.runner import BodyEstimate, MissionRunner, SystemEstimate, tick_payload
+from offboard.flight.ports import PortBusy, ctl_port, mavlink_ports, mocap_port, probe
 from offboard.flight.status_view import StatusView, VehicleRow
 
 log = logging.getLogger("offboard.flight.app")
@@ -72,6 +74,12 @@ DISARM_TIMEOUT_S = 10.0
 MOCAP_LEAD_S = 0.0015      # ticks are steered to this long after a mocap frame arrives
 MOCAP_GAIN = 0.2           # fraction of the phase error taken out per tick
 MOCAP_STEP_S = 0.001       # at most this much per tick (tick intervals stay period +- 1 ms)
+EXIT_PORT_BUSY = 2         # a port the flight listens on is taken (nothing armed)
+EXIT_MOCAP_CONFLICT = 3    # two mocap senders stream the mission's bodies at start (not armed)
+
+
+class MocapConflict(RuntimeError):
+    """Two senders stream the mission's bodies before arming: which one is the lab's?"""
 
 
 @dataclass
@@ -116,6 +124,11 @@ class FlightApp:
         self.load_body = mission.load.mocap_body
         self.estimator = MocapEstimator(self.bodies + [self.load_body],
                                         stale_after_s=mission.mocap.stale_after_s)
+        # whose mocap may steer: the mission's hosts, or the first sender of its bodies
+        self.pin = SenderPin(self.bodies + [self.load_body],
+                             allowed_sources=mission.mocap.allowed_sources or None,
+                             on_event=self._on_pin_event)
+        self.receiver = None
         self.links = []
         self.flog: Optional[FlightLog] = None
         self.health = _Health()
@@ -182,22 +195,20 @@ class FlightApp:
                 with open(self.options.gains_path) as f:
                     record.update(gains_file=self.options.gains_path, gains_text=f.read())
             self.flog.write("/mission", 0.0, record)
-        receiver = ViconReceiver(self.bodies + [self.load_body], self._on_frame,
-                                 clock=self.clock,
-                                 allowed_sources=self.mission.mocap.allowed_sources or None)
+        receiver = self.receiver = ViconReceiver(self.bodies + [self.load_body], self._on_frame,
+                                                 clock=self.clock, sender_pin=self.pin)
         ctl = ControlServer(self._on_control)
         watchdog = threading.Thread(target=self._watchdog, name="offboard-watchdog",
                                     daemon=True)
         vision_task = None
         try:
-            await receiver.start(self.mission.mocap.host, self.mission.mocap.port)
-            await ctl.start(port=self.options.ctl_port)
+            await self._listen(receiver, ctl)
             self.event("start", f"mission {self.mission.name}: {len(self.names)} vehicle(s), "
-                       f"mocap on udp {self.mission.mocap.port}, control on udp "
-                       f"{ctl.port}")
+                       f"mocap on udp {self.mission.mocap.port} ({self._pin_text()}), "
+                       f"control on udp {ctl.port}")
             self.links = [VehicleLink(v.name, v.connection, logging.getLogger(
                 f"offboard.flight.link.{v.name}")) for v in self.mission.vehicles]
-            await asyncio.gather(*(link.connect(CONNECT_TIMEOUT_S) for link in self.links))
+            await asyncio.gather(*(self._connect(i, link) for i, link in enumerate(self.links)))
             self.event("connected", "all vehicles connected")
             await self._wait_for_mocap()
             vision_task = asyncio.create_task(self._forward_vision(), name="vision")
@@ -208,6 +219,12 @@ class FlightApp:
             self._loop_done = True  # the watchdog watches the loop only while it flies
             await self._finish()
             return code
+        except PortBusy as exc:  # before anything was armed
+            self._refuse(str(exc))
+            return EXIT_PORT_BUSY
+        except MocapConflict as exc:
+            self._refuse(str(exc))
+            return EXIT_MOCAP_CONFLICT
         except (ConnectionError, TimeoutError, RuntimeError) as exc:
             self.event("failure", f"flight aborted before take-off or during set-up: {exc}")
             self.failures.append(str(exc))
@@ -222,6 +239,9 @@ class FlightApp:
             self._keys_off(loop)
             ctl.close()
             receiver.close()
+            if self.pin.dropped:
+                self.event("mocap", f"mocap: {self.pin.dropped} datagram(s) from other senders "
+                           f"dropped ({self._dropped_text()})", **self.pin.summary())
             for link in self.links:
                 with contextlib.suppress(Exception):
                     await link.close()
@@ -234,18 +254,83 @@ class FlightApp:
         self.estimator.add_frame(t_s, frame)
         self._last_frame_t = t_s
 
+    async def _listen(self, receiver, ctl) -> None:
+        """Open the mocap and control ports and check the MAVLink ones (PortBusy if taken)."""
+        m = self.mission.mocap
+        try:
+            await receiver.start(m.host, m.port)
+        except OSError as exc:
+            raise PortBusy(mocap_port(m), exc) from None
+        try:
+            await ctl.start(port=self.options.ctl_port)
+        except OSError as exc:
+            raise PortBusy(ctl_port(self.options.ctl_port), exc) from None
+        for port in mavlink_ports(self.mission.vehicles):  # MAVSDK would share a taken one
+            busy = probe(port)
+            if busy is not None:
+                raise busy
+
+    async def _connect(self, i: int, link) -> None:
+        from offboard.flight.link import LinkError
+
+        try:
+            await link.connect(CONNECT_TIMEOUT_S)
+        except LinkError as exc:  # taken between the probe and MAVSDK's bind
+            ports = [p for p in mavlink_ports(self.mission.vehicles[i:i + 1])]
+            if "BIND_ERROR" in str(exc) and ports:
+                import errno
+
+                raise PortBusy(ports[0], OSError(errno.EADDRINUSE, "in use")) from None
+            raise
+
+    def _on_pin_event(self, ev: PinEvent) -> None:
+        if ev.kind == "conflict":  # said once, on stderr, when the flight refuses to arm
+            if self.flog is not None:
+                self.flog.write("/event", self.mission_time(), {
+                    "t_s": self.mission_time(), "kind": "mocap", "text": ev.text,
+                    "pin": ev.kind, "senders": list(ev.senders)})
+            return
+        self.event("mocap", ev.text, pin=ev.kind, senders=list(ev.senders))
+
+    def _pin_text(self) -> str:
+        p = self.pin.summary()
+        if p["state"] == "allowed":
+            return "senders " + ", ".join(p["allowed_sources"]) + " only"
+        if p["sender"]:
+            return f"sender {p['sender']} pinned"
+        return {"any": "any sender", "conflict": "two senders"}.get(
+            p["state"], "the first sender of the mission's bodies will be pinned")
+
+    def _dropped_text(self) -> str:
+        by = self.pin.dropped_by_sender
+        return ", ".join(f"{k}: {n}" for k, n in sorted(by.items())) or "-"
+
+    def _refuse(self, text: str) -> None:
+        """Set-up refused before arming: one line on stderr, an event in the flight log."""
+        self.failures.append(text)
+        if self.flog is not None:
+            t = self.mission_time()
+            self.flog.write("/event", t, {"t_s": t, "kind": "failure", "text": text})
+        print(f"offboard fly: {text}", file=sys.stderr, flush=True)
+
     async def _wait_for_mocap(self) -> None:
         deadline = self.clock() + MOCAP_WAIT_S
         while True:
             now = self.clock()
+            self.pin.update(now)
+            if self.pin.conflict:
+                raise MocapConflict(self.pin.events[-1].text if self.pin.events else
+                                    "two mocap senders at start: not arming")
             missing = [b for b in self.bodies + [self.load_body]
                        if self.estimator.estimate(b, now).stale]
             if not missing:
                 return
             if now > deadline:
+                dropped = (f"; {self.pin.dropped} datagram(s) from other senders dropped "
+                           f"({self._dropped_text()})" if self.pin.dropped else "")
                 raise RuntimeError(f"mocap does not see {', '.join(missing)} after "
-                                   f"{MOCAP_WAIT_S:.0f} s (port {self.mission.mocap.port}): "
-                                   f"nothing armed")
+                                   f"{MOCAP_WAIT_S:.0f} s (port {self.mission.mocap.port}, "
+                                   f"{self._pin_text()}{dropped}): nothing armed")
             await asyncio.sleep(0.05)
 
     async def _forward_vision(self) -> None:
@@ -313,7 +398,8 @@ class FlightApp:
                 return 1 if self.failsafe else 130 if self._stop_requests else 0
             if now - last_view >= 0.25:
                 last_view = now
-                self.view.render(self._rows(estimate, tick), self._task_line(tick))
+                self.view.render(self._rows(estimate, tick), self._task_line(tick),
+                                 self._mocap_line())
             if self._aborted:
                 return 130
 
@@ -605,7 +691,22 @@ class FlightApp:
         return {"t_s": self.mission_time(), "vehicles": vehicles, "failsafe": self.failsafe,
                 "loop": {"ticks": self.health.ticks, "overruns": self.health.overruns,
                          "jitter_p99_ms": self.health.p99_ms()},
-                **self._tick_snapshot}
+                "mocap": self.mocap_status(), **self._tick_snapshot}
+
+    def mocap_status(self) -> dict:
+        """The pin (state, sender, dropped counts) and the receiver's counters."""
+        out = self.pin.summary()
+        if self.receiver is not None:
+            c = self.receiver.counters
+            out.update(received=c.received, used=c.delivered, malformed=c.malformed,
+                       held_before_pin=c.held)
+        return out
+
+    def _mocap_line(self) -> str:
+        p = self.pin
+        dropped = (f"{p.dropped} datagram(s) from other senders dropped"
+                   f" ({self._dropped_text()})" if p.dropped else "no other sender")
+        return f"mocap: {self._pin_text()}; {dropped}"
 
     def _rows(self, estimate: SystemEstimate, tick) -> list[VehicleRow]:
         self._tick_snapshot = {"task": tick.task_name, "progress": tick.task_progress,
@@ -638,15 +739,37 @@ class FlightApp:
 
 
 # ---------------------------------------------------------------------- --sitl
+class PlantStartError(RuntimeError):
+    """`sitl-plant` did not get ready; ``returncode`` is its exit code (None: still running
+    when given up on). With 2 it has said why on stderr (e.g. a port in use)."""
+
+    def __init__(self, text: str, returncode: Optional[int]):
+        super().__init__(text)
+        self.returncode = returncode
+
+
 @contextlib.contextmanager
 def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=()):
-    """Start `sitl-plant` with the same mission, yield its addresses, stop it afterwards."""
+    """Start `sitl-plant` with the same mission, yield its addresses, stop it afterwards.
+
+    The plant's own sockets take free ports (its control port always; its vehicle ports when
+    every connection is udpin://, where the application learns the port from the datagrams),
+    so nothing collides with another plant: the ports a flight is told apart by are its own.
+    """
     import json
 
+    from offboard.mission.loader import load_mission
+
+    try:
+        mission = load_mission(mission_path)
+        own = ["--local-base-port", "0"] if all(
+            v.connection.startswith("udpin://") for v in mission.vehicles) else []
+    except Exception:  # noqa: BLE001 - the plant reports a bad mission itself
+        own = []
     with tempfile.TemporaryDirectory() as tmp:
         ready = os.path.join(tmp, "ready.json")
         cmd = [sys.executable, "-m", "sitl_plant.cli", "--mission", mission_path,
-               "--ready-file", ready, "--control-port", "0", "--status-interval", "0",
+               "--ready-file", ready, "--control-port", "0", *own, "--status-interval", "0",
                *extra_args]
         if truth_log:
             cmd += ["--truth-log", truth_log]
@@ -655,9 +778,10 @@ def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=()):
             deadline = time.monotonic() + 20.0
             while not os.path.exists(ready):
                 if proc.poll() is not None:
-                    raise RuntimeError(f"sitl-plant exited with {proc.returncode}")
+                    raise PlantStartError(f"sitl-plant exited with {proc.returncode}",
+                                          proc.returncode)
                 if time.monotonic() > deadline:
-                    raise RuntimeError("sitl-plant did not get ready within 20 s")
+                    raise PlantStartError("sitl-plant did not get ready within 20 s", None)
                 time.sleep(0.05)
             time.sleep(0.05)
             with open(ready) as f:

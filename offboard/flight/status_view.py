@@ -1,4 +1,5 @@
-"""The operator's live view: one row per vehicle plus the task line.
+"""The operator's live view: one row per vehicle plus the task line and the mocap line (the
+sender whose frames are used, and how many datagrams from others were dropped).
 
 On a terminal it redraws in place (ANSI) and the key `s` toggles swing control; otherwise it
 degrades to a plain log line every few seconds. Notes (task changes, switches, failsafes) are
@@ -31,9 +32,10 @@ HEADER = (f"{'vehicle':<8}{'link':<6}{'mode':<12}{'armed':<7}{'x':>7}{'y':>7}{'z
           f"{'swing':>8}{'ctrl':>6}{'mocap':>8}{'loop':>7}{'jit99':>8}")
 
 
-def format_rows(rows: list[VehicleRow], task_line: str) -> list[str]:
-    """Pure: the lines of the view (tests read these)."""
-    lines = [task_line, HEADER]
+def format_rows(rows: list[VehicleRow], task_line: str, mocap_line: str = "") -> list[str]:
+    """Pure: the lines of the view (tests read these): the task line, the mocap line (the
+    sender used, what was dropped) if given, the header, one row per vehicle."""
+    lines = [task_line] + ([mocap_line] if mocap_line else []) + [HEADER]
     for r in rows:
         x, y, z = (c if math.isfinite(c) else float("nan") for c in r.position_m)
         age = f"{r.mocap_age_s * 1e3:5.0f}ms" if math.isfinite(r.mocap_age_s) else "  never"
@@ -57,8 +59,8 @@ class StatusView:
         self.stream.write(f"[{time.strftime('%H:%M:%S')}] {text}\n")
         self.stream.flush()
 
-    def render(self, rows: list[VehicleRow], task_line: str) -> None:
-        lines = format_rows(rows, task_line)
+    def render(self, rows: list[VehicleRow], task_line: str, mocap_line: str = "") -> None:
+        lines = format_rows(rows, task_line, mocap_line)
         if self.interactive:
             self._clear()
             self.stream.write("\n".join(lines) + "\n  (s: swing control on/off, Ctrl-C: land)\n")
@@ -68,8 +70,8 @@ class StatusView:
             if now - self._last_plain < self.plain_period_s:
                 return
             self._last_plain = now
-            self.stream.write(" | ".join([lines[0]] + [" ".join(ln.split()) for ln in lines[2:]])
-                              + "\n")
+            self.stream.write(" | ".join([lines[0]] + [" ".join(ln.split()) for ln in lines[1:]
+                                                        if ln != HEADER]) + "\n")
         self.stream.flush()
 
     def _clear(self) -> None:

@@ -241,7 +241,11 @@ class Mocap(_Model):
         "A body not seen for this long is stale and the runner's failsafe acts; must exceed "
         "one frame, 1/rate_hz."))
     allowed_sources: tuple[IpAddress, ...] = Field((), **_doc(
-        "Only datagrams from these IP addresses are used; empty = any.",
+        "Only datagrams from these IP addresses (any port) are used, from the start. Empty: "
+        "the first sender whose frames carry the mission's bodies is pinned (address and "
+        "port) before arming and every other sender's datagrams are dropped, counted and "
+        "reported; two senders streaming the bodies at start: `offboard fly` does not arm "
+        "and exits 3, naming both (list the right one here).",
         type_="list of IP addresses"))
 
 

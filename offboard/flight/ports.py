@@ -1,0 +1,92 @@
+"""The UDP ports a flight listens on, and one clear line when one is already taken (edge).
+
+`offboard fly` listens on the mocap port (mission `mocap.host`/`mocap.port`), the control port
+(`--ctl-port`) and, for every vehicle whose connection is `udpin://HOST:PORT`, that MAVLink
+port. A port in use usually means another flight is running on this machine: its vehicles
+must not be shared. MAVSDK binds its UDP ports with SO_REUSEADDR, so a second MAVSDK would
+bind the same port without an error and take over the first flight's telemetry; a plain
+bind (no SO_REUSEADDR) fails against it, so `probe()` is the check that finds it.
+
+    busy = first_busy(flight_ports(mission, ctl_port))   # before anything is started
+    if busy: print(busy, file=sys.stderr); exit 2
+"""
+
+from __future__ import annotations
+
+import errno
+import re
+import socket
+from dataclasses import dataclass
+from typing import Iterable, Optional
+
+_UDPIN = re.compile(r"^udpin://([^:/]*):([0-9]{1,5})$")
+
+
+@dataclass(frozen=True)
+class Port:
+    host: str
+    port: int
+    what: str      # "the mocap stream", "vehicle quad1's MAVLink link", ...
+    setting: str   # the mission field or flag that sets it
+
+
+class PortBusy(Exception):
+    """A port the flight needs cannot be bound; str() is the one line to show."""
+
+    def __init__(self, port: Port, exc: OSError):
+        self.port = port
+        self.errno = exc.errno
+        where = f"udp {port.host}:{port.port} ({port.what}; set by {port.setting})"
+        if exc.errno == errno.EADDRINUSE:
+            text = f"{where} is already in use: another flight may be running; nothing armed"
+        else:
+            text = f"cannot listen on {where}: {exc.strerror or exc}; nothing armed"
+        super().__init__(text)
+
+
+def mavlink_ports(vehicles) -> list[Port]:
+    """The MAVLink ports the flight binds: one per `udpin://` connection."""
+    out = []
+    for i, v in enumerate(vehicles):
+        m = _UDPIN.match(v.connection)
+        if m:
+            out.append(Port(m.group(1) or "0.0.0.0", int(m.group(2)),
+                            f"vehicle {v.name}'s MAVLink link",
+                            f"the mission field vehicles[{i}].connection"))
+    return out
+
+
+def mocap_port(mocap) -> Port:
+    return Port(mocap.host, int(mocap.port), f"the {mocap.source} mocap stream",
+                "the mission fields mocap.host, mocap.port")
+
+
+def ctl_port(port: int) -> Port:
+    return Port("127.0.0.1", int(port), "the control endpoint", "--ctl-port")
+
+
+def flight_ports(mission, ctl: int) -> list[Port]:
+    """Every port `offboard fly` listens on, in the order it opens them."""
+    return [mocap_port(mission.mocap), ctl_port(ctl), *mavlink_ports(mission.vehicles)]
+
+
+def probe(port: Port) -> Optional[PortBusy]:
+    """Bind and release ``port`` without SO_REUSEADDR; the error if that fails. Port 0 (any
+    free one) is never busy."""
+    if port.port == 0:
+        return None
+    family = socket.AF_INET6 if ":" in port.host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((port.host, port.port))
+        except OSError as exc:
+            return PortBusy(port, exc)
+    return None
+
+
+def first_busy(ports: Iterable[Port]) -> Optional[PortBusy]:
+    for p in ports:
+        busy = probe(p)
+        if busy is not None:
+            return busy
+    return None
