@@ -48,19 +48,36 @@ def cmd_sim(args) -> int:
     from offboard.analysis.report import build_report, summary_table
 
     mission = _load_mission_or_exit(args.mission, args.gains)
+    address = _live_address_or_exit(args.live)
+    pace = args.pace if args.pace is not None else (1.0 if address else None)
+    if pace is not None and not pace > 0:
+        print(f"--pace must be above 0 (got {pace:g})", file=sys.stderr)
+        return EXIT_BAD_INPUT
     plan = flight_plan(mission)
     config = sim_config(mission, seed=args.seed)
-    log = FlightLog(args.log) if args.log else None
+    # the log and the live view share one set of channels (a log-less FlightLog: channels only)
+    log = FlightLog(args.log) if args.log else FlightLog(None) if address else None
+    session = observer = None
     try:
         if log is not None:
+            from offboard.live.scene import SceneSetup
+            from offboard.live.session import LiveSession, SimObserver
+
             log.write("/mission", 0.0, {"name": mission.name, "file": args.mission,
                                         "vehicles": list(mission.vehicle_names),
                                         "mode": "sim", "text": open(args.mission).read(),
                                         **_gains_record(args.gains)})
+            observer = SimObserver(None, pace=pace)
+            session = LiveSession(log, SceneSetup.from_mission(mission), address=address,
+                                  handler=observer.handle, name=f"offboard sim {mission.name}")
+            observer.session = session
         sim = LockstepSim(plan, plant_params(mission), config, log=log,
-                          progress=None if args.quiet else print_progress())
+                          progress=None if args.quiet else print_progress(),
+                          observer=observer)
         result = sim.run()
     finally:
+        if session is not None:
+            session.close()
         if log is not None:
             log.close()
     report = build_report(mission.name, mission.vehicle_names, result.trace, result.events,
@@ -76,6 +93,24 @@ def cmd_sim(args) -> int:
             print(f"wrote {path}", file=sys.stderr)
     print(summary_table(report))
     return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def _live_address_or_exit(text):
+    """--live's HOST:PORT (None: no live view); a bad one exits 2."""
+    if text is None:
+        return None
+    from offboard.live.server import parse_address
+
+    try:
+        return parse_address(text)
+    except ValueError as exc:
+        print(exc, file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+LIVE_HELP = ("serve a live 3D view and plots to Foxglove (WebSocket) on HOST:PORT, "
+             "127.0.0.1:8765 if not given; a non-loopback address lets anyone on the network "
+             "land the vehicles (a warning says so)")
 
 
 def cmd_report(args) -> int:
@@ -236,6 +271,11 @@ def build_parser() -> argparse.ArgumentParser:
                      "writes it) that overrides the mission's for this run; validated like "
                      "the mission")
     sim.add_argument("--quiet", action="store_true", help="no progress display")
+    sim.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                     help=LIVE_HELP + "; swing on/off, land and abort as Foxglove services")
+    sim.add_argument("--pace", type=float, metavar="X",
+                     help="run at X times real time so a person can watch (default 1 with "
+                     "--live, else as fast as it goes)")
     sim.set_defaults(func=cmd_sim)
 
     fly = sub.add_parser("fly", help="fly a mission with real (or --sitl plant) vehicles",

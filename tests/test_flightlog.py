@@ -12,10 +12,10 @@ def test_round_trip_and_nan_as_null(tmp_path):
         for i in range(100):
             log.write("/tick", i * 0.02, {"i": i, "x": (1.0, 2.0, float("nan"))})
     msgs = list(read_log(str(path)))
-    assert msgs[0] == ("/mission", 0.0, {"name": "demo"})
+    assert msgs[0] == ("/mission", 0.0, {"name": "demo", "t_s": 0.0})
     ticks = [m for m in msgs if m[0] == "/tick"]
     assert len(ticks) == 100
-    assert ticks[-1][2] == {"i": 99, "x": [1.0, 2.0, None]}
+    assert ticks[-1][2] == {"i": 99, "x": [1.0, 2.0, None], "t_s": 99 * 0.02}
     assert math.isclose(ticks[-1][1], 99 * 0.02)
 
 

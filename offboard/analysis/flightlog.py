@@ -1,87 +1,134 @@
-"""Flight log as MCAP with JSON messages (Foxglove Studio and PlotJuggler open it).
+"""Flight log as MCAP, written through foxglove-sdk (Foxglove opens it as a scene).
 
-One writer for `offboard sim` and `offboard fly`. Messages are written unchunked and the file
-is flushed at least every `flush_interval_s` of log time, so a crash loses at most about a
-second; `read_log` reads a file that was cut short (no footer) up to its last whole record.
+One writer for `offboard sim`, `offboard fly` and the plant's truth log. A `FlightLog` owns a
+foxglove `Context`: its channels go to the MCAP file (when a path is given) and to any other
+sink attached to the same context, such as the live view's WebSocket server
+(`offboard.live`), so the log and the viewer carry the same channels and schemas.
 
-Topics (all JSON objects, times in seconds of mission time):
+Times: each message's MCAP log time is the wall clock (ns since the epoch) of mission time 0
+plus the mission time (`anchor_wall_s`, re-anchored by the flight app when the mission clock
+starts), and the mission time itself is the message's field `t_s`. Logs written before this
+change stamped the mission time as the log time and had no `t_s` on most topics;
+`read_log` reads both and gives mission time either way.
+
+JSON topics (a JSON schema each; times in seconds of mission time):
   /mission   once: name, file, text of the mission, vehicles
   /tick      per control tick: task, swing_on, load estimate/reference, per-vehicle estimate,
              reference, rho, setpoint
   /truth     lockstep sim and plant truth: load, vehicles, tensions
   /event     task changes, swing switches, disturbances, failsafes, errors
   /status    link and loop health (fly)
+The live room adds the scene (/scene, /tf: foxglove protobuf schemas) and the time series
+(/swing, /tension, /setpoint, /health, /control) on the same context.
+
+Crash safety: the file is chunked (zstd) and a chunk is closed and flushed at least every
+`flush_interval_s` of mission time, so a crash loses at most about that much; `read_log`
+reads a file that was cut short (no footer) up to its last whole chunk.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from typing import Any, Iterator
+import time
+from typing import Any, Iterator, Optional
 
-from mcap.writer import CompressionType, Writer
+RECORD_TOPICS = ("/mission", "/tick", "/truth", "/event", "/status", "/plant")
+LOG_FORMAT = "2"  # 1: mission time as log time, mcap writer; 2: foxglove-sdk, wall clock
 
-_SCHEMA = json.dumps({"type": "object", "additionalProperties": True}).encode()
+
+def record_schema(topic: str) -> dict:
+    """The JSON schema of a record topic: an open object named after the topic."""
+    name = topic.strip("/").replace("/", "_").title() or "Message"
+    return {"title": f"coop_load.{name}", "type": "object", "additionalProperties": True,
+            "properties": {"t_s": {"type": "number", "description": "mission time, s"}}}
 
 
-def _clean(value: Any) -> Any:
+def clean(value: Any) -> Any:
     """JSON cannot carry NaN/inf: log them as null, and numpy/tuples as lists."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
+        return {k: clean(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
+        return [clean(v) for v in value]
     if hasattr(value, "tolist"):
-        return _clean(value.tolist())
+        return clean(value.tolist())
     return value
 
 
 class FlightLog:
-    """Append-only MCAP writer. `write(topic, t_s, payload)`; `close()` writes the footer."""
+    """`write(topic, t_s, payload)`; `close()` finishes the file.
 
-    def __init__(self, path: str, flush_interval_s: float = 0.5):
+    path None: no file, the channels only (for a live view without a log). `context`: the
+    foxglove Context to log on (a new one by default; `self.context` either way)."""
+
+    def __init__(self, path: Optional[str], flush_interval_s: float = 0.5,
+                 context=None, anchor_wall_s: Optional[float] = None):
+        import foxglove
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
         self.path = path
-        self._file = open(path, "wb")
-        self._writer = Writer(self._file, use_chunking=False, compression=CompressionType.NONE)
-        self._writer.start(profile="", library="coop-load")
-        self._schema_id = self._writer.register_schema(
-            name="coop_load.Message", encoding="jsonschema", data=_SCHEMA)
-        self._channels: dict[str, int] = {}
+        self.context = context if context is not None else foxglove.Context()
+        self.anchor_wall_ns = int((time.time() if anchor_wall_s is None else anchor_wall_s)
+                                  * 1e9)
+        self._writer = None
+        if path is not None:
+            self._writer = foxglove.open_mcap(
+                path, allow_overwrite=True, context=self.context,
+                writer_options=MCAPWriteOptions(
+                    compression=MCAPCompression.Zstd, compression_threads=0,
+                    chunk_size=4 << 20, profile=""))
+            self._writer.write_metadata("coop_load", {
+                "format": LOG_FORMAT,
+                "log_time": "wall clock of mission time 0 plus the mission time, ns",
+                "mission_time_field": "t_s"})
+        self._channels: dict[str, Any] = {}
         self._flush_interval_s = flush_interval_s
         self._last_flush_s = -math.inf
-        self._seq = 0
         self.closed = False
+
+    def anchor(self, wall_s_at_mission_zero: float) -> None:
+        """From now on, mission time 0 is this wall-clock time (fly: when its clock starts)."""
+        self.anchor_wall_ns = int(wall_s_at_mission_zero * 1e9)
+
+    def log_time_ns(self, t_s: float) -> int:
+        return max(0, self.anchor_wall_ns + int(round(t_s * 1e9)))
+
+    def channel(self, topic: str, schema: Optional[dict] = None):
+        """The JSON channel of a topic on this log's context (created on first use)."""
+        ch = self._channels.get(topic)
+        if ch is None:
+            from foxglove import Channel
+
+            ch = Channel(topic, schema=schema or record_schema(topic), context=self.context)
+            self._channels[topic] = ch
+        return ch
 
     def write(self, topic: str, t_s: float, payload: dict) -> None:
         if self.closed:
             return
-        ch = self._channels.get(topic)
-        if ch is None:
-            ch = self._writer.register_channel(topic=topic, message_encoding="json",
-                                               schema_id=self._schema_id)
-            self._channels[topic] = ch
-        data = json.dumps(_clean(payload), separators=(",", ":")).encode()
-        t_ns = max(0, int(t_s * 1e9))
-        self._seq += 1
-        self._writer.add_message(ch, log_time=t_ns, data=data, publish_time=t_ns,
-                                 sequence=self._seq)
-        if t_s - self._last_flush_s >= self._flush_interval_s:
-            self._file.flush()
+        msg = clean(payload)
+        msg["t_s"] = clean(float(t_s))
+        data = json.dumps(msg, separators=(",", ":")).encode()
+        self.channel(topic).log(data, log_time=self.log_time_ns(t_s))
+        self.maybe_flush(t_s)
+
+    def maybe_flush(self, t_s: float) -> None:
+        if self._writer is not None and t_s - self._last_flush_s >= self._flush_interval_s:
+            self._writer.flush()
             self._last_flush_s = t_s
 
     def flush(self) -> None:
-        if not self.closed:
-            self._file.flush()
+        if not self.closed and self._writer is not None:
+            self._writer.flush()
 
     def close(self) -> None:
         if self.closed:
             return
         self.closed = True
-        try:
-            self._writer.finish()
-        finally:
-            self._file.close()
+        if self._writer is not None:
+            self._writer.close()
 
     def __enter__(self) -> "FlightLog":
         return self
@@ -91,19 +138,27 @@ class FlightLog:
 
 
 def read_log(path: str) -> Iterator[tuple[str, float, dict]]:
-    """Yield (topic, t_s, payload) in file order; stops quietly at a truncated tail."""
-    from mcap.stream_reader import StreamReader
+    """Yield (topic, mission time s, payload) of the JSON messages in file order, from logs
+    of either format; skips the scene's protobuf messages; stops quietly at a truncated tail.
+    """
     from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
 
-    channels: dict[int, str] = {}
+    channels: dict[int, tuple[str, bool]] = {}
     with open(path, "rb") as f:
         reader = StreamReader(f, skip_magic=False)
         try:
             for record in reader.records:
                 if isinstance(record, Channel):
-                    channels[record.id] = record.topic
+                    channels[record.id] = (record.topic, record.message_encoding == "json")
                 elif isinstance(record, Message):
-                    topic = channels.get(record.channel_id, "?")
-                    yield topic, record.log_time / 1e9, json.loads(record.data)
+                    topic, is_json = channels.get(record.channel_id, ("?", True))
+                    if not is_json:
+                        continue
+                    msg = json.loads(record.data)
+                    t = msg.get("t_s") if isinstance(msg, dict) else None
+                    if not isinstance(t, (int, float)) or isinstance(t, bool):
+                        t = record.log_time / 1e9  # format 1: the log time is mission time
+                    yield topic, float(t), msg
         except Exception:  # noqa: BLE001 - a crash-truncated file ends mid-record
             return

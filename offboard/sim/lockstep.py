@@ -53,11 +53,17 @@ class LockstepSim:
 
     def __init__(self, plan: FlightPlan, plant_params: PlantParams, config: SimConfig,
                  log: Optional[FlightLog] = None,
-                 progress: Optional[Callable[[float, str], None]] = None):
+                 progress: Optional[Callable[[float, str], None]] = None,
+                 observer=None):
+        """observer: an object with `on_tick(sim, t_s, tick_payload, truth_payload)`, called
+        after every control tick (the live view: scene, operator commands, pacing); it may
+        call `request_abort(text)` to end the run there."""
         self.plan = plan
         self.config = config
         self.log = log
         self.progress = progress
+        self.observer = observer
+        self.abort_reason: Optional[str] = None
         n = len(plan.vehicles)
         if len(config.body_names) != n + 1:
             raise ValueError("body_names: one per vehicle, then the load")
@@ -158,6 +164,9 @@ class LockstepSim:
                 self._log_tick(tick, estimate)
                 if tick.finished:
                     break
+                if self.abort_reason is not None:
+                    self.failures.append(f"t={t:.2f}s: {self.abort_reason}")
+                    break
                 # the true state and the reference of the same instant (the trace runs at the
                 # control rate: a reference 10-20 ms old would bias the tracking error)
                 self._record(rec, tick, slack_since, grounded_since, failed)
@@ -199,19 +208,37 @@ class LockstepSim:
             self.plant.set_target(i, AttitudeTarget(q, thrust))
 
     def _log_tick(self, tick: Tick, estimate: SystemEstimate) -> None:
-        if self.log is None:
+        if self.log is None and self.observer is None:
             return
         for ev in tick.events:
-            self.log.write("/event", ev["t_s"], ev)
+            if self.log is not None:
+                self.log.write("/event", ev["t_s"], ev)
         if tick.finished:
             return
         s = self.plant.state()
-        self.log.write("/tick", tick.t_s, tick_payload(tick, estimate))
-        self.log.write("/truth", tick.t_s, {
+        payload = tick_payload(tick, estimate)
+        names = self.config.body_names
+        payload["mocap_age_s"] = [self.estimator.estimate(b, tick.t_s).age_s
+                                  for b in names[:-1]]
+        payload["load_mocap_age_s"] = self.estimator.estimate(names[-1], tick.t_s).age_s
+        truth = {
             "load_m": s.load_position_m, "load_v_m_s": s.load_velocity_m_s,
             "load_on_ground": s.load_on_ground, "tension_n": s.cable_tension_n,
             "vehicles": [{"p_m": v.position_m, "v_m_s": v.velocity_m_s, "q": v.q_wxyz}
-                         for v in s.vehicles]})
+                         for v in s.vehicles]}
+        if self.log is not None:
+            self.log.write("/tick", tick.t_s, payload)
+            self.log.write("/truth", tick.t_s, truth)
+        if self.observer is not None:
+            self.observer.on_tick(self, tick.t_s, payload, truth)
+
+    def request_abort(self, text: str) -> None:
+        """End the run after this tick (the operator's abort in the live view)."""
+        self.abort_reason = text
+        self._note({"t_s": self.runner_time_s(), "kind": "operator", "text": text})
+
+    def runner_time_s(self) -> float:
+        return self.plant.t_s
 
     def _record(self, rec: TraceRecorder, tick: Tick, slack_since, grounded_since,
                 failed: set) -> None:
