@@ -103,9 +103,10 @@ def test_attitude_from_truth_else_vehicle_else_setpoint():
     cube = entities(scene_update(SETUP, view, 0))["vehicle/q1"].cubes[0]
     assert (cube.pose.orientation.w, cube.pose.orientation.x) == pytest.approx(q[:2])
     t = tick()
-    t["vehicles"][1]["q_wxyz"] = q
+    t["vehicles"][1]["est_q_wxyz"] = list(q)  # measured by mocap
+    t["vehicles"][0]["est_q_wxyz"] = None  # this body's source has no attitude
     view = frame_view(SETUP, 0.0, t)
-    assert view.vehicles[1].attitude_source == "vehicle"
+    assert view.vehicles[1].attitude_source == "mocap"
     assert view.vehicles[0].attitude_source == "setpoint"  # pitch 0.1 rad commanded
     w, x, y, z = view.vehicles[0].q_wxyz
     assert 2 * math.asin(y) == pytest.approx(0.1)

@@ -1,7 +1,7 @@
 """The 3D scene and the time series of one tick, as Foxglove messages (pure).
 
 Input is what the flight log carries: the /tick payload (`core.runner.tick_payload`, plus the
-optional fields the flight app adds), the /truth payload of the lockstep sim or the plant (or
+mocap ages and loop figures the sim and the flight app add), the /truth payload of the lockstep sim or the plant (or
 None), the mission time and the log time. The same functions serve `offboard sim --live`,
 `offboard fly --live`, `offboard replay` (which reads them back from a log, old or new) and the
 flight log, so a log opens in Foxglove as the scene the operator saw.
@@ -184,7 +184,7 @@ class VehicleView:
     name: str
     position_m: Optional[tuple[float, float, float]]
     q_wxyz: tuple[float, float, float, float]
-    attitude_source: str  # "truth", "vehicle" (PX4's estimate) or "setpoint"
+    attitude_source: str  # "truth", "mocap" (the measured attitude) or "setpoint"
     ref_m: Optional[tuple[float, float, float]]
     rho_ref_m: Optional[tuple[float, float, float]]
     setpoint: Optional[tuple[float, float, float, float]]  # roll, pitch, yaw rad, thrust
@@ -221,7 +221,7 @@ def frame_view(setup: SceneSetup, t_s: float, tick: dict, truth: Optional[dict] 
         sp = tuple(float(c) if c is not None else math.nan for c in sp) if sp else None
         q, src = _quat(tr.get("q")), "truth"
         if q is None:
-            q, src = _quat(v.get("q_wxyz")), "vehicle"
+            q, src = _quat(v.get("est_q_wxyz")), "mocap"
         if q is None and sp is not None and all(math.isfinite(c) for c in sp[:3]):
             q, src = euler_zyx_to_quat(sp[0], sp[1], sp[2]), "setpoint"
         if q is None:
