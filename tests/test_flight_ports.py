@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import io
 import socket
+import time
 from types import SimpleNamespace
 
-from offboard.flight.ports import first_busy, flight_ports, mavlink_ports, probe
+from offboard.flight.ports import first_busy, flight_ports, live_port, mavlink_ports, probe
 from offboard.flight.status_view import HEADER, StatusView, VehicleRow, format_rows
 from test_plant_e2e_helpers import free_udp_ports
 
@@ -49,6 +50,25 @@ def test_the_mocap_port_names_its_mission_fields():
         busy = probe(flight_ports(_mission(base), ctl=0)[0])
     assert "vicon mocap stream" in str(busy) and "mocap.host, mocap.port" in str(busy)
     assert probe(flight_ports(_mission(base), ctl=0)[0]) is None  # free again
+
+
+def test_a_tcp_listener_is_found_a_closed_connection_is_not():
+    base = free_udp_ports(1)
+    port = live_port("127.0.0.1", base)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as srv:
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as tokio's listeners do
+        srv.bind(("127.0.0.1", base))
+        srv.listen()
+        busy = probe(port)
+        assert busy is not None and str(busy).startswith(f"tcp 127.0.0.1:{base} (the live")
+        assert "--live" in str(busy)
+        c = socket.create_connection(("127.0.0.1", base))
+        a, _ = srv.accept()
+        a.close()  # the server side closes first: its end stays in TIME_WAIT
+        time.sleep(0.05)
+        c.close()
+        time.sleep(0.05)
+    assert probe(port) is None
 
 
 def _row():

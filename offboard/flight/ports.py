@@ -1,8 +1,8 @@
 """The UDP ports a flight listens on, and one clear line when one is already taken (edge).
 
 `offboard fly` listens on the mocap port (mission `mocap.host`/`mocap.port`), the control port
-(`--ctl-port`) and, for every vehicle whose connection is `udpin://HOST:PORT`, that MAVLink
-port. A port in use usually means another flight is running on this machine: its vehicles
+(`--ctl-port`), for every vehicle whose connection is `udpin://HOST:PORT` that MAVLink port,
+and with a live view its TCP port (`live_port`). A port in use usually means another flight is running on this machine: its vehicles
 must not be shared. MAVSDK binds its UDP ports with SO_REUSEADDR, so a second MAVSDK would
 bind the same port without an error and take over the first flight's telemetry; a plain
 bind (no SO_REUSEADDR) fails against it, so `probe()` is the check that finds it.
@@ -28,6 +28,7 @@ class Port:
     port: int
     what: str      # "the mocap stream", "vehicle quad1's MAVLink link", ...
     setting: str   # the mission field or flag that sets it
+    proto: str = "udp"  # or "tcp"
 
 
 class PortBusy(Exception):
@@ -36,7 +37,7 @@ class PortBusy(Exception):
     def __init__(self, port: Port, exc: OSError):
         self.port = port
         self.errno = exc.errno
-        where = f"udp {port.host}:{port.port} ({port.what}; set by {port.setting})"
+        where = f"{port.proto} {port.host}:{port.port} ({port.what}; set by {port.setting})"
         if exc.errno == errno.EADDRINUSE:
             text = f"{where} is already in use: another flight may be running; nothing armed"
         else:
@@ -65,18 +66,26 @@ def ctl_port(port: int) -> Port:
     return Port("127.0.0.1", int(port), "the control endpoint", "--ctl-port")
 
 
+def live_port(host: str, port: int, setting: str = "--live") -> Port:
+    return Port(host, int(port), "the live view (Foxglove WebSocket)", setting, "tcp")
+
+
 def flight_ports(mission, ctl: int) -> list[Port]:
     """Every port `offboard fly` listens on, in the order it opens them."""
     return [mocap_port(mission.mocap), ctl_port(ctl), *mavlink_ports(mission.vehicles)]
 
 
 def probe(port: Port) -> Optional[PortBusy]:
-    """Bind and release ``port`` without SO_REUSEADDR; the error if that fails. Port 0 (any
-    free one) is never busy."""
+    """Bind and release ``port``; the error if that fails. UDP without SO_REUSEADDR (see the
+    module doc); TCP with it, so a connection of an earlier flight in TIME_WAIT is not taken
+    for a listener. Port 0 (any free one) is never busy."""
     if port.port == 0:
         return None
     family = socket.AF_INET6 if ":" in port.host else socket.AF_INET
-    with socket.socket(family, socket.SOCK_DGRAM) as s:
+    kind = socket.SOCK_STREAM if port.proto == "tcp" else socket.SOCK_DGRAM
+    with socket.socket(family, kind) as s:
+        if port.proto == "tcp":
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((port.host, port.port))
         except OSError as exc:
