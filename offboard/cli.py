@@ -95,17 +95,24 @@ def cmd_sim(args) -> int:
     return EXIT_OK if result.ok else EXIT_FAILED
 
 
-def _live_address_or_exit(text):
-    """--live's HOST:PORT (None: no live view); a bad one exits 2."""
+def _live_address_or_exit(text, command: str = "offboard sim"):
+    """--live's HOST:PORT (None: no live view); a bad one, or one in use, exits 2."""
     if text is None:
         return None
+    from offboard.flight.ports import live_port, probe
     from offboard.live.server import parse_address
 
     try:
-        return parse_address(text)
+        address = parse_address(text)
     except ValueError as exc:
         print(exc, file=sys.stderr)
         raise SystemExit(EXIT_BAD_INPUT)
+    busy = probe(live_port(*address), others="another flight or live view",
+                 after="" if command == "offboard sim" else "; nothing armed")
+    if busy is not None:
+        print(f"{command}: {busy}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+    return address
 
 
 LIVE_HELP = ("serve a live 3D view and plots to Foxglove (WebSocket) on HOST:PORT, "
@@ -261,7 +268,8 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Run MISSION in lockstep: the flight controller at the "
                          "mission's control rate against the plant model at 1 ms, simulated "
                          "Vicon mocap with the mission's noise, latency and dropouts, and its "
-                         "disturbances. Prints a summary table; exits 1 if the mission failed.")
+                         "disturbances. Prints a summary table; exits 1 if the mission failed, "
+                         "2 on a bad mission file or when the --live port is in use.")
     sim.add_argument("mission", help="mission YAML file")
     sim.add_argument("--report", metavar="FILE", help="write the JSON report here")
     sim.add_argument("--log", metavar="FILE", help="write an MCAP flight log here")

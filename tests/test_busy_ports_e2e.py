@@ -1,10 +1,12 @@
 """A port that is already taken is one clear line and exit 2, no traceback, nothing left
-running: for `sitl-plant`'s own ports here, for `offboard fly`'s further down."""
+running: for `sitl-plant`'s own ports and `offboard sim --live`'s here, for `offboard fly`'s
+in test_fly_pin_e2e.py."""
 
 from __future__ import annotations
 
 import socket
 import subprocess
+import sys
 
 import pytest
 
@@ -52,3 +54,20 @@ def test_sitl_plant_help_documents_exit_codes():
                        text=True, timeout=30)
     assert r.returncode == 0
     assert "Exit codes" in r.stdout and "in use" in r.stdout
+
+
+def test_offboard_sim_live_port_in_use_is_one_line_and_exit_2():
+    pytest.importorskip("foxglove")
+    base = free_udp_ports(1)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as holder:
+        holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        holder.bind(("127.0.0.1", base))
+        holder.listen()
+        r = subprocess.run([sys.executable, "-m", "offboard.cli", "sim", "missions/demo.yaml",
+                            "--live", f"127.0.0.1:{base}", "--quiet"], cwd=REPO,
+                           capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith(f"offboard sim: tcp 127.0.0.1:{base} (the live view")
+    assert "--live" in line and "already in use" in line

@@ -34,14 +34,15 @@ class Port:
 class PortBusy(Exception):
     """A port the flight needs cannot be bound; str() is the one line to show."""
 
-    def __init__(self, port: Port, exc: OSError):
+    def __init__(self, port: Port, exc: OSError, *, others: str = "another flight",
+                 after: str = "; nothing armed"):
         self.port = port
         self.errno = exc.errno
         where = f"{port.proto} {port.host}:{port.port} ({port.what}; set by {port.setting})"
         if exc.errno == errno.EADDRINUSE:
-            text = f"{where} is already in use: another flight may be running; nothing armed"
+            text = f"{where} is already in use: {others} may be running{after}"
         else:
-            text = f"cannot listen on {where}: {exc.strerror or exc}; nothing armed"
+            text = f"cannot listen on {where}: {exc.strerror or exc}{after}"
         super().__init__(text)
 
 
@@ -75,7 +76,7 @@ def flight_ports(mission, ctl: int) -> list[Port]:
     return [mocap_port(mission.mocap), ctl_port(ctl), *mavlink_ports(mission.vehicles)]
 
 
-def probe(port: Port) -> Optional[PortBusy]:
+def probe(port: Port, **message) -> Optional[PortBusy]:
     """Bind and release ``port``; the error if that fails. UDP without SO_REUSEADDR (see the
     module doc); TCP with it, so a connection of an earlier flight in TIME_WAIT is not taken
     for a listener. Port 0 (any free one) is never busy."""
@@ -89,7 +90,7 @@ def probe(port: Port) -> Optional[PortBusy]:
         try:
             s.bind((port.host, port.port))
         except OSError as exc:
-            return PortBusy(port, exc)
+            return PortBusy(port, exc, **message)
     return None
 
 
