@@ -1,5 +1,6 @@
-"""Mocap input: Vicon UDP Object Stream codec (pure), asyncio receiver (edge), estimator (pure),
-the sender pin that decides whose frames are used (pure, shared by every mocap receiver).
+"""Mocap input: Vicon UDP Object Stream and OptiTrack NatNet codecs (pure, `vicon`, `natnet`),
+their asyncio receivers (edge: `ViconReceiver`, `NatNetReceiver`), the estimator (pure), the
+sender pin that decides whose frames are used (pure, shared by every mocap receiver).
 
     from mocap_input import MocapEstimator, SenderPin, ViconReceiver
     est = MocapEstimator(["quad1", "load"])
@@ -11,10 +12,16 @@ the sender pin that decides whose frames are used (pure, shared by every mocap r
     e = est.estimate("quad1", time.monotonic())          # position_m, velocity_m_s, stale ...
     rho_m, rho_rate_m_s = est.relative("quad1", "load", time.monotonic())
 
+    rx = NatNetReceiver(est.body_names, est.add_frame, server_host="10.0.0.5", up_axis="y",
+                        sender_pin=pin)   # Motive: handshake on 1510, multicast on 1511
+    await rx.start()
+
 World frame z up (ENU-like), body FLU, quaternions (w, x, y, z) body-to-world, SI units.
 """
 
 from .estimator import BodyEstimate, MocapEstimator, StaleEstimateError
+from .natnet import MalformedPacket
+from .natnet_receiver import MocapFrame, MocapPose, NatNetCounters, NatNetReceiver
 from .receiver import ReceiverCounters, ViconReceiver, resolve_sources
 from .sender_pin import PinEvent, SenderPin, Verdict, format_sender, normalise_ip
 from .vicon import (
@@ -30,6 +37,11 @@ from .vicon import (
 )
 
 __all__ = [
+    "MalformedPacket",
+    "MocapFrame",
+    "MocapPose",
+    "NatNetCounters",
+    "NatNetReceiver",
     "DEFAULT_PORT",
     "MAX_OBJECTS",
     "BodyEstimate",

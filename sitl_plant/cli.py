@@ -44,8 +44,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 def _run_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="sitl-plant", description="Real-time quadrotor + cable-suspended load plant "
-        "speaking MAVLink 2 like PX4 SITL (one endpoint per vehicle) and streaming Vicon "
-        "UDP Object Stream frames. Subcommands for a running plant: " + ", ".join(_CLIENT_CMDS)
+        "speaking MAVLink 2 like PX4 SITL (one endpoint per vehicle) and streaming mocap "
+        "frames: Vicon UDP Object Stream, or OptiTrack NatNet as Motive does (--mocap "
+        "natnet). Subcommands for a running plant: " + ", ".join(_CLIENT_CMDS)
         + " (sitl-plant CMD --help).",
         epilog="Exit codes: 0 stopped cleanly, 1 the model went non-finite, 2 bad arguments or "
         "mission, or a port it needs is in use (one line names the port and the flag or "
@@ -65,10 +66,17 @@ def _run_parser() -> argparse.ArgumentParser:
                      "udpin:// ports)")
     net.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                      help="PX4 parameter for every vehicle, e.g. EKF2_EV_CTRL=1 (repeatable)")
-    mc = ap.add_argument_group("mocap stream (Vicon Tracker UDP Object Stream)")
+    mc = ap.add_argument_group("mocap stream (Vicon Tracker UDP Object Stream, or NatNet)")
     mc.add_argument("--no-mocap", action="store_true", help="do not stream mocap")
-    mc.add_argument("--mocap-host", default=None, help="destination host (127.0.0.1)")
-    mc.add_argument("--mocap-port", type=int, default=None, help="destination port (51001)")
+    mc.add_argument("--mocap", choices=("vicon", "natnet"), default=None,
+                    help="vicon: UDP Object Stream datagrams to --mocap-host:--mocap-port; "
+                    "natnet: a Motive-like NatNet server (the mission's mocap.source; default "
+                    "vicon)")
+    mc.add_argument("--mocap-host", default=None,
+                    help="Vicon: destination host (127.0.0.1); NatNet: the multicast group "
+                    "(239.255.42.99)")
+    mc.add_argument("--mocap-port", type=int, default=None,
+                    help="Vicon: destination port (51001); NatNet: the data port (1511)")
     mc.add_argument("--mocap-rate", type=float, default=None, metavar="HZ",
                     help="frames per second (50; up to 500)")
     mc.add_argument("--mocap-noise-m", type=float, default=None,
@@ -81,6 +89,17 @@ def _run_parser() -> argparse.ArgumentParser:
     mc.add_argument("--occlude", action="append", default=[], metavar="BODY[:START[:END]]",
                     help="hide BODY (mocap name) from START to END s of plant time (repeatable)")
     mc.add_argument("--mocap-seed", type=int, default=None, help="noise/drop seed")
+    nat = ap.add_argument_group("NatNet server (--mocap natnet)")
+    nat.add_argument("--natnet-command-port", type=int, default=None,
+                     help="command port the server binds on 127.0.0.1 (1510; 0 = any free port)")
+    nat.add_argument("--natnet-unicast", action="store_true", default=None,
+                     help="unicast: frames go to each client that connected (default: "
+                     "multicast, or the mission's mocap.natnet.multicast)")
+    nat.add_argument("--up-axis", choices=("y", "z"), default=None,
+                     help="Motive's up axis setting (y, Motive's default, or the mission's "
+                     "mocap.up_axis)")
+    nat.add_argument("--natnet-version", default="4.1", metavar="X.Y",
+                     help="NatNet protocol announced and spoken (4.1 as Motive 3.1; 3.0..4.2)")
     run = ap.add_argument_group("run")
     run.add_argument("--control-port", type=int, default=14600,
                      help="localhost control port (14600; 0 = any free port)")
@@ -118,6 +137,7 @@ def _run(argv: list[str]) -> int:
     from sitl_plant.control_port import parse_vector
     from sitl_plant.mavlink_protocol import ProtocolConfig, ParamStore
     from sitl_plant.mocap_stream import MocapConfig, Occlusion
+    from sitl_plant.natnet_stream import NatNetConfig
     from sitl_plant.plant_setup import mission_setup, paper_setup
     from sitl_plant.server import PlantPortError, PlantServer, ServerConfig
 
@@ -145,18 +165,32 @@ def _run(argv: list[str]) -> int:
             params[name.strip().upper()] = float(value)
         ParamStore(params)  # validate names and ranges now, with a clear message
         mocap = None
+        source = _first(args.mocap, setup.mocap_source, "vicon")
         if not args.no_mocap:
             occl = tuple(_occlusion(o, Occlusion) for o in args.occlude)
-            mocap = MocapConfig(
+            common = dict(
                 rate_hz=_first(args.mocap_rate, setup.mocap_rate_hz, 50.0),
-                host=_first(args.mocap_host, setup.mocap_host, "127.0.0.1"),
-                port=_first(args.mocap_port, setup.mocap_port, 51001),
                 noise_position_m=_first(args.mocap_noise_m, setup.mocap_noise_m, 0.0),
                 noise_angle_rad=args.mocap_noise_rad,
                 latency_s=_first(args.mocap_latency_s, setup.mocap_latency_s, 0.0),
                 drop_probability=_first(args.mocap_drop, setup.mocap_dropout, 0.0),
                 occlusions=occl,
                 seed=_first(args.mocap_seed, setup.params.seed, 0))
+            if source == "natnet":
+                mocap = NatNetConfig(
+                    host=_first(args.mocap_host, setup.natnet_multicast_group, "239.255.42.99"),
+                    port=_first(args.mocap_port, setup.natnet_data_port, 1511),
+                    command_port=_first(args.natnet_command_port, setup.natnet_command_port,
+                                        1510),
+                    multicast=False if args.natnet_unicast else
+                    _first(setup.natnet_multicast, True),
+                    up_axis=_first(args.up_axis, setup.mocap_up_axis
+                                   if setup.mocap_source == "natnet" else None, "y"),
+                    protocol_version=_version(args.natnet_version), **common)
+            else:
+                mocap = MocapConfig(
+                    host=_first(args.mocap_host, setup.mocap_host, "127.0.0.1"),
+                    port=_first(args.mocap_port, setup.mocap_port, 51001), **common)
         config = ServerConfig(
             tick_s=args.tick, bind_host=args.bind_host,
             local_base_port=_first(args.local_base_port, None, 14580),
@@ -188,7 +222,14 @@ def _run(argv: list[str]) -> int:
     for v in addr["vehicles"]:
         log.info("vehicle %d (%s): udp %s:%d -> %s:%d (connect with udpin://0.0.0.0:%d)",
                  v["sysid"], v["name"], *v["local"], *v["remote"], v["remote"][1])
-    if addr["mocap"]:
+    if addr.get("natnet"):
+        nat = addr["natnet"]
+        log.info("mocap: NatNet server, commands on %s:%d, frames %s at %g Hz, %s up (%s)",
+                 *nat["command"], f"to multicast {nat['data'][0]}:{nat['data'][1]}"
+                 if nat["multicast"] else "unicast to each client", config.mocap.rate_hz,
+                 nat["up_axis"].upper(), ", ".join(setup.vehicle_mocap_names +
+                                                   (setup.load_mocap_name,)))
+    elif addr["mocap"]:
         log.info("mocap: Vicon UDP Object Stream -> %s:%d at %g Hz (%s)", *addr["mocap"],
                  config.mocap.rate_hz, ", ".join(setup.vehicle_mocap_names +
                                                  (setup.load_mocap_name,)))
@@ -210,6 +251,14 @@ def _load_mission(path: str):
     except ImportError as exc:  # the loader is another module's; say what is missing
         raise RuntimeError(f"--mission needs offboard.mission.loader.load_mission ({exc})") from exc
     return load_mission(path)
+
+
+def _version(text: str) -> tuple[int, int, int, int]:
+    try:
+        parts = tuple(int(p) for p in text.split("."))
+    except ValueError:
+        raise ValueError(f"--natnet-version wants X.Y, got {text!r}") from None
+    return (parts + (0, 0, 0, 0))[:4]  # type: ignore[return-value]
 
 
 def _occlusion(text: str, cls):

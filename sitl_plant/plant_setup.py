@@ -43,7 +43,9 @@ class PlantSetup:
     remote_ports / local_ports: per vehicle; None = PX4 SITL's 14540 + i / 14580 + i.
     disturbances: sorted by time; times count from the mission clock (see the server).
     mocap_rate_hz, mocap_noise_m, mocap_latency_s, mocap_dropout, mocap_port: `sim.mocap` and
-    `mocap` of the mission (None = the server's defaults).
+    `mocap` of the mission (None = the server's defaults). mocap_source: "vicon" or "natnet";
+    mocap_up_axis and natnet_*: the NatNet stream's settings (mission's mocap.up_axis and
+    mocap.natnet; None = the server's defaults).
     """
 
     params: PlantParams
@@ -65,6 +67,12 @@ class PlantSetup:
     mocap_dropout: Optional[float] = None
     mocap_port: Optional[int] = None
     mocap_host: Optional[str] = None
+    mocap_source: str = "vicon"
+    mocap_up_axis: Optional[str] = None
+    natnet_command_port: Optional[int] = None
+    natnet_data_port: Optional[int] = None
+    natnet_multicast: Optional[bool] = None
+    natnet_multicast_group: Optional[str] = None
     truth_log_path: Optional[str] = None
     source: str = "defaults"
     extra: dict = field(default_factory=dict)
@@ -157,6 +165,12 @@ def mission_setup(mission: Any, path: str = "") -> PlantSetup:
         mocap_dropout=sim.mocap_dropout,
         mocap_port=mission.mocap.port,
         mocap_host=_mocap_destination(mission.mocap.host),
+        mocap_source=mission.mocap.source,
+        mocap_up_axis=mission.mocap.stream_up_axis,
+        natnet_command_port=mission.mocap.natnet.command_port,
+        natnet_data_port=mission.mocap.natnet.data_port,
+        natnet_multicast=mission.mocap.natnet.multicast,
+        natnet_multicast_group=mission.mocap.natnet.multicast_group,
         truth_log_path=getattr(mission.sim, "truth_log", None),
         source=f"mission {mission.name!r}" + (f" ({path})" if path else ""),
     )

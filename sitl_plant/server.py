@@ -30,6 +30,7 @@ from sitl_plant.control_port import DEFAULT_CONTROL_PORT, ControlServer
 from sitl_plant.mavlink_protocol import ProtocolConfig, VehicleProtocol
 from sitl_plant.mavlink_vehicle import VehicleEndpoint
 from sitl_plant.mocap_stream import MocapConfig, MocapStreamer
+from sitl_plant.natnet_stream import NatNetConfig, NatNetStreamer
 from sitl_plant.model import AttitudeTarget, PlantState
 from sitl_plant.plant_setup import (PX4_SITL_LOCAL_BASE_PORT, PX4_SITL_REMOTE_BASE_PORT,
                                     PlantSetup)
@@ -46,7 +47,9 @@ class ServerConfig:
     local_base_port: vehicle i binds this + i unless the setup names a port; 0: any free port.
     remote_host, remote_base_port: vehicle i sends to remote_host:remote_base_port + i.
     control_port: the localhost control port (0: any free port).
-    mocap: the mocap stream (None: no stream).
+    mocap: the mocap stream (None: no stream): a `MocapConfig` streams Vicon UDP Object
+        Stream datagrams, a `NatNetConfig` is a Motive-like NatNet server (command port and
+        frames, multicast or unicast).
     truth_log_path: MCAP file of the true state (topic /truth), None: no log.
     truth_log_rate_hz: samples per second in that log.
     status_interval_s: period of the status line on stderr (0: never).
@@ -244,7 +247,17 @@ class PlantServer:
         self.mocap: Optional[MocapStreamer] = None
         self._mocap_sock = None
         self._mocap_dest = None
-        if config.mocap is not None:
+        self.natnet: Optional[NatNetStreamer] = None
+        self._natnet_cmd = None
+        if isinstance(config.mocap, NatNetConfig):
+            self.mocap = self.natnet = NatNetStreamer(config.mocap, setup.vehicle_mocap_names,
+                                                      setup.load_mocap_name)
+            try:
+                self._open_natnet(config.mocap)
+            except OSError:
+                self.close()
+                raise
+        elif config.mocap is not None:
             self.mocap = MocapStreamer(config.mocap, setup.vehicle_mocap_names,
                                        setup.load_mocap_name)
             self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -292,7 +305,44 @@ class PlantServer:
                           "remote": list(e.remote)} for p, e in zip(self.protocols, self.endpoints)],
             "control_port": self.control.port,
             "mocap": None if self._mocap_dest is None else list(self._mocap_dest),
+            "natnet": None if self.natnet is None else {
+                "command": list(self._natnet_cmd.getsockname()),
+                "data": list(self._mocap_dest) if self.natnet.config.multicast else None,
+                "multicast": self.natnet.config.multicast,
+                "up_axis": self.natnet.config.up_axis},
         }
+
+    def _open_natnet(self, cfg: NatNetConfig) -> None:
+        cmd = self._natnet_cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        cmd.setblocking(False)
+        cmd.bind((cfg.command_host, int(cfg.command_port)))
+        if cfg.multicast:
+            data = self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            data.setblocking(False)
+            data.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF,
+                            socket.inet_aton(cfg.multicast_interface))
+            data.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+            data.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+            self._mocap_dest = (cfg.host, int(cfg.port))
+        else:
+            self._mocap_sock = cmd  # unicast frames go out of the command socket
+
+    def _natnet_poll(self) -> None:
+        sock = self._natnet_cmd
+        t = self.clock()
+        for _ in range(64):  # bounded: a flood cannot starve the tick
+            try:
+                data, addr = sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.mocap_send_errors += 1  # e.g. ICMP port unreachable from a gone client
+                continue
+            for reply, dest in self.natnet.handle_command(t, data, addr):
+                try:
+                    sock.sendto(reply, dest)
+                except OSError:
+                    self.mocap_send_errors += 1
 
     def run(self) -> dict:
         """Serve until stopped. Returns the final status summary."""
@@ -301,6 +351,9 @@ class PlantServer:
         fds = {ep.fileno(): ep for ep in self.endpoints}
         control_fd = self.control.fileno()
         rlist = list(fds) + [control_fd]
+        natnet_fd = self._natnet_cmd.fileno() if self._natnet_cmd is not None else None
+        if natnet_fd is not None:
+            rlist.append(natnet_fd)
         _tighten_timer_slack()
         if cfg.realtime:
             log.info("scheduling: %s", _raise_priority())
@@ -350,6 +403,9 @@ class PlantServer:
                     if fd == control_fd:
                         self.control.poll()
                         continue
+                    if fd == natnet_fd:
+                        self._natnet_poll()
+                        continue
                     ep = fds[fd]
                     i = ep.protocol.index
                     n_sp = ep.protocol.counters["setpoints"]
@@ -374,6 +430,8 @@ class PlantServer:
             self.control.close()
         if getattr(self, "_mocap_sock", None) is not None:
             self._mocap_sock.close()
+        if getattr(self, "_natnet_cmd", None) is not None:
+            self._natnet_cmd.close()
         if getattr(self, "_truth_log", None) is not None:
             try:
                 self._truth_log.close()
@@ -417,7 +475,17 @@ class PlantServer:
                 self._event(t_s, f"disturbance at mission t={d.at_s:g} s: {d.label}",
                             kind="disturbance", body=d.body, impulse_n_s=list(d.impulse_n_s),
                             mission_t_s=d.at_s)
-        if self.mocap is not None:
+        if self.natnet is not None:
+            frames = self.natnet.update(t_s, state)
+            if frames:
+                dests = self.natnet.destinations(t_s)
+                for data in frames:
+                    for dest in dests:
+                        try:
+                            self._mocap_sock.sendto(data, dest)
+                        except OSError:
+                            self.mocap_send_errors += 1
+        elif self.mocap is not None:
             for data in self.mocap.update(t_s, state):
                 try:
                     self._mocap_sock.sendto(data, self._mocap_dest)
@@ -578,6 +646,13 @@ class PlantServer:
             self.mocap.occlude(body, t, t + dur)
             self._event(t, f"occlude {body} for {dur:g} s (control port)")
             return {"ok": True, "t_s": t, "body": body, "until_s": t + dur}
+        if cmd == "natnet_assets":
+            # renumber the NatNet rigid bodies, as editing Motive's assets would
+            if self.natnet is None:
+                raise ValueError("no NatNet stream")
+            ids = self.natnet.reassign_ids(int(req.get("first_id", 100)))
+            self._event(t, f"NatNet rigid bodies renumbered {ids} (control port)")
+            return {"ok": True, "t_s": t, "rigid_body_ids": ids}
         if cmd == "mode":
             # the vehicle changes mode by itself (as PX4 on a failsafe or an RC mode switch)
             from sitl_plant.mavlink_protocol import MODE_HOLD, MODE_LAND

@@ -6,6 +6,7 @@ task starts and where it leaves the load) and every problem found, each with its
 
 from __future__ import annotations
 
+import ipaddress
 import math
 from dataclasses import dataclass
 
@@ -196,6 +197,14 @@ def _analyse(m) -> tuple[tuple[TaskTiming, ...], list[tuple[Path, str]]]:
         problem(("mocap", "stale_after_s"),
                 f"expected more than one frame (1/rate_hz = {1.0 / m.mocap.rate_hz:.3g} s), "
                 f"got {m.mocap.stale_after_s:g}")
+    if m.mocap.source == "vicon" and m.mocap.up_axis == "y":
+        problem(("mocap", "up_axis"), "expected z (or nothing) for source vicon: Vicon's world "
+                "is z up; y is for OptiTrack's natnet, got y")
+    if m.mocap.source == "natnet":
+        group = ipaddress.ip_address(m.mocap.natnet.multicast_group)
+        if m.mocap.natnet.multicast and (group.version != 4 or not group.is_multicast):
+            problem(("mocap", "natnet", "multicast_group"),
+                    f"expected an IPv4 multicast address (224.0.0.0/4), got {group}")
     sim_rate = m.sim.mocap.rate_hz if m.sim.mocap.rate_hz is not None else m.mocap.rate_hz
     if m.mocap.stale_after_s <= 1.0 / sim_rate and m.sim.mocap.rate_hz is not None:
         problem(("sim", "mocap", "rate_hz"),

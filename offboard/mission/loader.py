@@ -48,6 +48,7 @@ from offboard.mission.schema import (  # noqa: F401  (re-exported API)
     Mission,
     MissionError,
     Mocap,
+    NatNet,
     Sim,
     SimMocap,
     Switch,
@@ -79,6 +80,7 @@ __all__ = [
     "Control",
     "Geofence",
     "Mocap",
+    "NatNet",
     "Task",
     "TaskBase",
     "TASK_KINDS",
@@ -451,6 +453,7 @@ _SECTIONS: list[tuple[str, type[BaseModel], str, tuple[str, ...]]] = [
     ("control", Control, "control.", ()),
     ("control.geofence", Geofence, "control.geofence.", ()),
     ("mocap", Mocap, "mocap.", ()),
+    ("mocap.natnet", NatNet, "mocap.natnet.", ()),
     ("tasks[]: fields of every task", TaskBase, "tasks[].", ()),
     ("tasks[].switches[]", Switch, "tasks[].switches[].", ()),
 ]

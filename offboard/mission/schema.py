@@ -51,6 +51,7 @@ __all__ = [
     "Geofence",
     "Control",
     "Mocap",
+    "NatNet",
     "Switch",
     "TaskBase",
     "TakeoffTask",
@@ -98,8 +99,9 @@ class Vehicle(_Model):
         "Vehicle name for logs, plots and sim.disturbances[].body; letters, digits, _ or -; "
         "unique; not 'load'."))
     mocap_body: ViconName = Field(..., **_doc(
-        "Vicon Tracker object name of this vehicle (1..24 bytes, as in the UDP Object Stream); "
-        "unique among vehicles and the load."))
+        "Vicon Tracker object name of this vehicle (1..24 bytes, as in the UDP Object Stream), "
+        "or its Motive rigid body's streaming name (mocap.source natnet); unique among "
+        "vehicles and the load."))
     connection: Connection = Field(..., **_doc(
         "MAVSDK connection URL, one per vehicle: udpin://0.0.0.0:14540 (PX4 SITL instance i "
         "talks to 14540+i), udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT, "
@@ -117,7 +119,8 @@ class Vehicle(_Model):
 class Load(_Model):
     """The cable-suspended point-mass load."""
 
-    mocap_body: ViconName = Field(..., **_doc("Vicon Tracker object name of the load."))
+    mocap_body: ViconName = Field(..., **_doc(
+        "Vicon Tracker object name (or Motive rigid body name) of the load."))
     mass_kg: Number = Field(..., gt=0, le=20, **_doc(
         "Load mass (m_L; the paper's: 0.022). Checked against every vehicle's thrust_max."))
     cable_lengths_m: tuple[CableLength, ...] = Field(..., min_length=1, max_length=8, **_doc(
@@ -225,18 +228,48 @@ class Control(_Model):
         "cables); true: tolerate it (aggressive steps)."))
 
 
+class NatNet(_Model):
+    """OptiTrack Motive's NatNet streaming settings (mocap.source: natnet)."""
+
+    server: Host = Field("127.0.0.1", **_doc(
+        "Address of the machine running Motive (its command port answers the handshake and "
+        "the model-definition requests)."))
+    command_port: Integer = Field(1510, ge=1, le=65535, **_doc(
+        "Motive's command port (Motive's default 1510)."))
+    data_port: Integer = Field(1511, ge=1, le=65535, **_doc(
+        "Motive's data port, where multicast frames arrive (Motive's default 1511)."))
+    multicast: Flag = Field(True, **_doc(
+        "true: frames come to multicast_group (Motive's default); false: unicast, frames come "
+        "to the receiver's command socket (Motive's streaming type must match).",
+        type_="true | false"))
+    multicast_group: IpAddress = Field("239.255.42.99", **_doc(
+        "Multicast group of the frames (Motive's default 239.255.42.99); joined on mocap.host "
+        "(0.0.0.0: on the interface that routes to the server).",
+        type_="IPv4 multicast address"))
+
+
 class Mocap(_Model):
     """Motion-capture input."""
 
-    source: Literal["vicon"] = Field("vicon", **_doc(
-        "Vicon Tracker UDP Object Stream (the only source so far)."))
+    source: Literal["vicon", "natnet"] = Field("vicon", **_doc(
+        "vicon: Vicon Tracker UDP Object Stream on mocap.port; natnet: OptiTrack Motive's "
+        "NatNet stream (mocap.natnet), rigid bodies named by the mocap_body names.",
+        type_="vicon | natnet"))
     host: Host = Field("0.0.0.0", **_doc(
         "Local address the receiver binds (Tracker pushes the stream to this machine); "
-        "0.0.0.0 = every interface."))
+        "0.0.0.0 = every interface. NatNet: also the interface the multicast group is joined "
+        "on."))
     port: Integer = Field(51001, ge=1, le=65535, **_doc(
-        "UDP port of the stream (Tracker's default 51001)."))
+        "UDP port of the Vicon stream (Tracker's default 51001); NatNet uses mocap.natnet's "
+        "ports."))
+    up_axis: Literal["y", "z"] | None = Field(None, **_doc(
+        "Which world axis the stream has up: Motive streams y up unless its streaming setting "
+        "says z; either is mapped into the project's world (z up). Omitted = y for natnet, z "
+        "for vicon (Vicon's world is z up; y is refused).", type_="y | z"))
+    natnet: NatNet = Field(default_factory=NatNet, **_doc(
+        "NatNet server and ports (source natnet only).", type_="mapping"))
     rate_hz: Number = Field(50.0, ge=1, le=1000, **_doc(
-        "Frame rate Tracker streams at (the paper: 50 Hz)."))
+        "Frame rate Tracker or Motive streams at (the paper: 50 Hz)."))
     stale_after_s: Number = Field(0.1, gt=0, le=2, **_doc(
         "A body not seen for this long is stale and the runner's failsafe acts; must exceed "
         "one frame, 1/rate_hz."))
@@ -245,8 +278,15 @@ class Mocap(_Model):
         "the first sender whose frames carry the mission's bodies is pinned (address and "
         "port) before arming and every other sender's datagrams are dropped, counted and "
         "reported; two senders streaming the bodies at start: `offboard fly` does not arm "
-        "and exits 3, naming both (list the right one here).",
+        "and exits 3, naming both (list the right one here). Vicon and NatNet frames alike.",
         type_="list of IP addresses"))
+
+    @property
+    def stream_up_axis(self) -> str:
+        """up_axis with its default filled in ("y" for natnet, "z" for vicon)."""
+        if self.up_axis is not None:
+            return self.up_axis
+        return "y" if self.source == "natnet" else "z"
 
 
 # --------------------------------------------------------------------------------------------

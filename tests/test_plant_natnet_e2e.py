@@ -1,0 +1,127 @@
+"""`sitl-plant --mocap natnet` read by an outside parser (the `natnet` package's own client,
+threads and all) and by our receiver: bodies, positions and frame numbers against the plant's
+truth, multicast and unicast, over loopback on free ports."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import struct
+import threading
+import time
+
+import pytest
+
+import natnet as nnpkg
+from mocap_input import natnet as nn
+from mocap_input.estimator import MocapEstimator
+from mocap_input.natnet_receiver import NatNetReceiver
+from test_plant_e2e_helpers import PlantProcess, free_udp_ports
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(90)]
+
+
+def yup(p):
+    """ENU (the plant's truth) -> Motive's default Y-up world."""
+    return (p[0], p[2], -p[1])
+
+
+def natnet_plant(tmp_path, *extra, n=2):
+    cmd_port = free_udp_ports(1)
+    plant = PlantProcess(n, tmp_dir=tmp_path, args=(
+        "--mocap", "natnet", "--natnet-command-port", str(cmd_port), "--start", "hovering",
+        *extra))
+    return plant, cmd_port
+
+
+@pytest.mark.parametrize("multicast", [True, False])
+def test_natnet_package_client_agrees_with_the_truth(tmp_path, multicast):
+    plant, cmd_port = natnet_plant(tmp_path, *(() if multicast else ("--natnet-unicast",)))
+    with plant:
+        assert plant.addresses["natnet"]["command"][1] == cmd_port
+        client = nnpkg.NatNetClient(server_ip_address="127.0.0.1", local_ip_address="127.0.0.1",
+                                    command_port=cmd_port, data_port=plant.mocap_port,
+                                    use_multicast=multicast)
+        frames, descriptions = [], []
+        lock = threading.Lock()
+
+        def on_frame(f):
+            with lock:
+                frames.append(f)
+        client.on_data_frame_received_event.handlers.append(on_frame)
+        client.on_data_description_received_event.handlers.append(descriptions.append)
+        client.connect(5.0)
+        try:
+            info = client.server_info
+            assert info.application_name == "Motive"
+            assert info.nat_net_protocol_version.components == (4, 1, 0, 0)
+            client.run_async()
+            client.request_modeldef()
+            time.sleep(1.5)
+            client.stop_async()
+            truth = plant.ctl("truth")
+            status = plant.ctl("status")["mocap"]
+        finally:
+            client.shutdown()
+    assert descriptions, "no model definitions"
+    ids = {d.name: d.id_num for d in descriptions[-1].rigid_bodies}
+    assert ids == {"quad1": 1, "quad2": 2, "load": 3}
+    assert len(frames) >= 40  # 50 Hz for ~1.5 s, margin for a busy machine
+    numbers = [f.prefix.frame_number for f in frames]
+    assert numbers == sorted(numbers) and len(set(numbers)) == len(numbers)
+    assert numbers[-1] - numbers[0] == len(numbers) - 1  # none lost on loopback
+    assert numbers[-1] < status["frames"]  # the plant's own frame count
+    last = frames[-1]
+    by_id = {rb.id_num: rb for rb in last.rigid_bodies}
+    assert set(by_id) == {1, 2, 3} and all(rb.tracking_valid for rb in by_id.values())
+    # hovering at rest: the last frame and the truth read just after it agree (Y-up, metres)
+    for i, v in enumerate(truth["vehicles"]):
+        assert by_id[i + 1].pos == pytest.approx(yup(v["position_m"]), abs=2e-4)
+    assert by_id[3].pos == pytest.approx(yup(truth["load"]["position_m"]), abs=2e-4)
+    assert by_id[1].pos[1] > 1.5  # Y up: the vehicles' height is the second coordinate
+    assert last.suffix.timestamp > 1.0
+
+
+def test_our_receiver_on_the_plant_untracked_and_malformed(tmp_path):
+    plant, cmd_port = natnet_plant(tmp_path, "--occlude", "load:1.0:1.6", n=1)
+    with plant:
+        result = asyncio.run(_receive(cmd_port, plant.mocap_port, plant))
+    est, rx, samples, truth = result
+    c = rx.counters
+    assert rx.ids_by_name == {"quad1": 1, "load": 2}
+    assert c.malformed == 3  # the three bad packets sent to its multicast group
+    assert c.untracked >= 20  # the load while occluded (0.6 s at 50 Hz)
+    assert c.delivered >= 80
+    # the load went stale while occluded and came back; the vehicle never did
+    assert any(s["load_stale"] for s in samples) and not samples[-1]["load_stale"]
+    assert not any(s["quad1_stale"] for s in samples[10:])
+    e = est.estimate("quad1", samples[-1]["t"])
+    assert e.position_m == pytest.approx(truth["vehicles"][0]["position_m"], abs=2e-3)
+
+
+async def _receive(cmd_port, data_port, plant):
+    loop = asyncio.get_running_loop()
+    est = MocapEstimator(["quad1", "load"])
+    rx = NatNetReceiver(["quad1", "load"], est.add_frame, clock=loop.time,
+                        command_port=cmd_port, data_port=data_port,
+                        local_interface="127.0.0.1", retry_s=0.2)
+    await rx.start()
+    bad = [b"\x07\x00\x05", struct.pack("<HH", 42, 0),
+           struct.pack("<HH", 7, 12) + struct.pack("<iii", 1, 10**8, 0)]
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sender.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton("127.0.0.1"))
+    samples = []
+    try:
+        t0 = loop.time()
+        while loop.time() - t0 < 2.5:
+            await asyncio.sleep(0.02)
+            if bad and loop.time() - t0 > 0.5:
+                sender.sendto(bad.pop(), (nn.DEFAULT_MULTICAST_GROUP, data_port))
+            t = loop.time()
+            samples.append({"t": t, "load_stale": est.estimate("load", t).stale,
+                            "quad1_stale": est.estimate("quad1", t).stale})
+        truth = plant.ctl("truth")
+    finally:
+        sender.close()
+        rx.close()
+    return est, rx, samples, truth
