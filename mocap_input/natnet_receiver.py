@@ -132,7 +132,8 @@ class NatNetReceiver:
     command_port, data_port: 1510, 1511 (Motive's defaults).
     multicast_group: the data group (239.255.42.99); None = unicast.
     local_interface: address of the interface to join the group on, and the command socket's
-        bind address ("0.0.0.0": any; give the lab network's interface with several).
+        bind address; "0.0.0.0": bind any, join on the interface that routes to the server
+        (loopback for a server on this machine, where an any-interface join would miss it).
     up_axis: "y" (Motive's default) or "z": how Motive's streaming setting is.
     retry_s: connect / model-definition request period while unanswered, s (0.05..10).
     keepalive_s: unicast keep-alive period, s (0.1..10).
@@ -481,8 +482,9 @@ class NatNetReceiver:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
             # bound to the group: only its datagrams (Linux), not other traffic to the port
             sock.bind((group, self.data_port))
-            iface = self.local_interface if self.local_interface not in ("", "0.0.0.0") \
-                else "0.0.0.0"
+            iface = self.local_interface
+            if iface in ("", "0.0.0.0"):
+                iface = _route_interface(self._server_ip or "127.0.0.1", self.command_port)
             sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
                             struct.pack("4s4s", socket.inet_aton(group), socket.inet_aton(iface)))
             sock.setblocking(False)
@@ -509,3 +511,15 @@ class NatNetReceiver:
         else:
             self._warned.add(kind)
             log.warning(msg + " (further ones at debug level)", *args)
+
+
+def _route_interface(server_ip: str, port: int) -> str:
+    """Address of the local interface the OS routes ``server_ip`` through ("0.0.0.0" if none)."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.connect((server_ip, port or 1))  # UDP connect: a route lookup, nothing is sent
+        return str(probe.getsockname()[0])
+    except OSError:
+        return "0.0.0.0"
+    finally:
+        probe.close()

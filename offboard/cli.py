@@ -267,7 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("sim", help="fly a mission in the in-process lockstep simulator",
                          description="Run MISSION in lockstep: the flight controller at the "
                          "mission's control rate against the plant model at 1 ms, simulated "
-                         "Vicon mocap with the mission's noise, latency and dropouts, and its "
+                         "mocap (Vicon or NatNet frames, the mission's mocap.source) with the "
+                         "mission's noise, latency and dropouts, and its "
                          "disturbances. Prints a summary table; exits 1 if the mission failed, "
                          "2 on a bad mission file or when the --live port is in use.")
     sim.add_argument("mission", help="mission YAML file")
@@ -287,8 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_sim)
 
     fly = sub.add_parser("fly", help="fly a mission with real (or --sitl plant) vehicles",
-                         description="Fly MISSION: Vicon mocap over UDP, one MAVSDK link per "
-                         "vehicle, attitude/thrust offboard setpoints at the mission's rate. "
+                         description="Fly MISSION: Vicon or OptiTrack NatNet mocap over UDP "
+                         "(the mission's mocap.source), one MAVSDK link per vehicle, attitude/thrust offboard setpoints at the mission's rate. "
                          "Ctrl-C or SIGTERM lands (twice: abort to PX4's LAND). Mocap: only "
                          "the mission's mocap.allowed_sources, or else the first sender whose "
                          "frames carry the mission's bodies, pinned before arming; other "

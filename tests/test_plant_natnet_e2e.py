@@ -104,7 +104,7 @@ async def _receive(cmd_port, data_port, plant):
     est = MocapEstimator(["quad1", "load"])
     rx = NatNetReceiver(["quad1", "load"], est.add_frame, clock=loop.time,
                         command_port=cmd_port, data_port=data_port,
-                        local_interface="127.0.0.1", retry_s=0.2)
+                        retry_s=0.2)  # join on the interface routing to the server
     await rx.start()
     bad = [b"\x07\x00\x05", struct.pack("<HH", 42, 0),
            struct.pack("<HH", 7, 12) + struct.pack("<iii", 1, 10**8, 0)]

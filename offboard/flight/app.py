@@ -48,8 +48,8 @@ from typing import Optional
 import numpy as np
 
 from mocap_input.estimator import MocapEstimator
-from mocap_input.receiver import ViconReceiver
 from mocap_input.sender_pin import PinEvent, SenderPin
+from offboard.flight.mocap import mocap_missing_hint, mocap_receiver, start_mocap
 
 from offboard.core.control import AttitudeSetpoint
 from offboard.flight.ctl import ControlServer
@@ -155,6 +155,7 @@ class FlightApp:
         self._loop_done = False
         self._tick_snapshot: dict = {}
         self.view = StatusView(interactive=options.interactive)
+        self._mocap_where = ""  # where the mocap receiver listens (Vicon or NatNet), for events
 
     # ------------------------------------------------------------------ helpers
     def mission_time(self) -> float:
@@ -195,8 +196,9 @@ class FlightApp:
                 with open(self.options.gains_path) as f:
                     record.update(gains_file=self.options.gains_path, gains_text=f.read())
             self.flog.write("/mission", 0.0, record)
-        receiver = self.receiver = ViconReceiver(self.bodies + [self.load_body], self._on_frame,
-                                                 clock=self.clock, sender_pin=self.pin)
+        receiver = self.receiver = mocap_receiver(self.mission, self.bodies + [self.load_body],
+                                                  self._on_frame, self.clock,
+                                                  sender_pin=self.pin)
         ctl = ControlServer(self._on_control)
         watchdog = threading.Thread(target=self._watchdog, name="offboard-watchdog",
                                     daemon=True)
@@ -204,7 +206,7 @@ class FlightApp:
         try:
             await self._listen(receiver, ctl)
             self.event("start", f"mission {self.mission.name}: {len(self.names)} vehicle(s), "
-                       f"mocap on udp {self.mission.mocap.port} ({self._pin_text()}), "
+                       f"mocap {self._mocap_where} ({self._pin_text()}), "
                        f"control on udp {ctl.port}")
             self.links = [VehicleLink(v.name, v.connection, logging.getLogger(
                 f"offboard.flight.link.{v.name}")) for v in self.mission.vehicles]
@@ -258,7 +260,7 @@ class FlightApp:
         """Open the mocap and control ports and check the MAVLink ones (PortBusy if taken)."""
         m = self.mission.mocap
         try:
-            await receiver.start(m.host, m.port)
+            self._mocap_where = await start_mocap(receiver, self.mission)
         except OSError as exc:
             raise PortBusy(mocap_port(m), exc) from None
         try:
@@ -328,8 +330,9 @@ class FlightApp:
             if now > deadline:
                 dropped = (f"; {self.pin.dropped} datagram(s) from other senders dropped "
                            f"({self._dropped_text()})" if self.pin.dropped else "")
+                hint = mocap_missing_hint(self.receiver, self.mission)
                 raise RuntimeError(f"mocap does not see {', '.join(missing)} after "
-                                   f"{MOCAP_WAIT_S:.0f} s (port {self.mission.mocap.port}, "
+                                   f"{MOCAP_WAIT_S:.0f} s ({hint}, "
                                    f"{self._pin_text()}{dropped}): nothing armed")
             await asyncio.sleep(0.05)
 

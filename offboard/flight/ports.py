@@ -59,6 +59,9 @@ def mavlink_ports(vehicles) -> list[Port]:
 
 
 def mocap_port(mocap) -> Port:
+    if mocap.source == "natnet":  # the data port (multicast) it joins the group on
+        return Port(mocap.host, int(mocap.natnet.data_port), "the natnet mocap stream",
+                    "the mission fields mocap.host, mocap.natnet.data_port")
     return Port(mocap.host, int(mocap.port), f"the {mocap.source} mocap stream",
                 "the mission fields mocap.host, mocap.port")
 
@@ -72,8 +75,11 @@ def live_port(host: str, port: int, setting: str = "--live") -> Port:
 
 
 def flight_ports(mission, ctl: int) -> list[Port]:
-    """Every port `offboard fly` listens on, in the order it opens them."""
-    return [mocap_port(mission.mocap), ctl_port(ctl), *mavlink_ports(mission.vehicles)]
+    """Every port `offboard fly` listens on, in the order it opens them. NatNet's are not
+    probed: its command socket takes a free port, and the multicast data port is shared by
+    every NatNet client on the machine (SO_REUSEADDR), so another one there is no conflict."""
+    mocap = [] if mission.mocap.source == "natnet" else [mocap_port(mission.mocap)]
+    return [*mocap, ctl_port(ctl), *mavlink_ports(mission.vehicles)]
 
 
 def probe(port: Port, **message) -> Optional[PortBusy]:

@@ -31,6 +31,8 @@ class SimConfig:
     start: "on_ground" or "hovering"; start_load_m: where the load starts (hovering: its
     hanging position; on the ground: its xy). initial_swing_deg: hovering start swing.
     operator_switches: (t_s, on) swing-control switches as if typed by the operator.
+    mocap_source: "vicon" or "natnet": which wire format the simulated frames go through
+    (encoded, then decoded as the flight's receiver would); mocap_up_axis: NatNet's up axis.
     """
 
     body_names: tuple[str, ...]  # vehicles' mocap names then the load's
@@ -39,6 +41,8 @@ class SimConfig:
     mocap_noise_m: float = 0.001
     mocap_latency_s: float = 0.0
     mocap_dropout: float = 0.0
+    mocap_source: str = "vicon"
+    mocap_up_axis: str = "z"
     stale_after_s: float = 0.1
     seed: int = 0
     start: str = "on_ground"
@@ -85,6 +89,8 @@ def sim_config(mission, seed: int | None = None) -> SimConfig:
         mocap_noise_m=sim.mocap.noise_m,
         mocap_latency_s=sim.mocap.latency_s,
         mocap_dropout=sim.mocap.dropout,
+        mocap_source=mission.mocap.source,
+        mocap_up_axis=mission.mocap.stream_up_axis,
         stale_after_s=mission.mocap.stale_after_s,
         seed=int(sim.seed if seed is None else seed),
         start=sim.start,

@@ -18,7 +18,9 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from mocap_input import natnet as nn
 from mocap_input.estimator import MocapEstimator
+from mocap_input.natnet_receiver import MocapFrame, MocapPose
 from mocap_input.vicon import decode_frame, encode_frame, quat_wxyz_to_euler_xyz
 from sitl_plant.model import AttitudeTarget, Plant, PlantParams
 
@@ -107,13 +109,37 @@ class LockstepSim:
         # the origin with noise off) is moved by 1 um so it is not taken for that
         bodies = [(name, p, e) if any(p) or any(e) else (name, (1e-6, 0.0, 0.0), e)
                   for name, p, e in bodies]
-        self._pending.append((t_s + self.config.mocap_latency_s,
-                              encode_frame(self._frame_no, bodies)))
+        if self.config.mocap_source == "natnet":
+            data = self._natnet_frame(s, bodies)
+        else:
+            data = encode_frame(self._frame_no, bodies)
+        self._pending.append((t_s + self.config.mocap_latency_s, data))
+
+    def _natnet_frame(self, s, bodies) -> bytes:
+        """The same poses as Motive would stream them: rigid body i + 1, its up axis."""
+        qs = [v.q_wxyz for v in s.vehicles] + [(1.0, 0.0, 0.0, 0.0)]
+        rbs = []
+        for i, ((_, p, _), q) in enumerate(zip(bodies, qs)):
+            ps, qq = nn.enu_to_stream(self.config.mocap_up_axis, p, q)
+            rbs.append(nn.RigidBody(i + 1, ps, qq))
+        return nn.encode_frame(nn.NatNetFrame(self._frame_no, tuple(rbs)))
+
+    def _decode(self, data: bytes):
+        """Decode a frame as the flight's receiver does (NatNet: ids -> names, into ENU)."""
+        if self.config.mocap_source != "natnet":
+            return decode_frame(data)
+        f = nn.decode_packet(data)
+        names = self.config.body_names
+        out = {}
+        for rb in f.rigid_bodies:
+            p, q = nn.stream_to_enu(self.config.mocap_up_axis, rb.position_m, rb.q_wxyz)
+            out[names[rb.id - 1]] = MocapPose(p, q, rb.tracking_valid)
+        return MocapFrame(f.frame_number, out, f.timestamp_s)
 
     def _deliver_mocap(self, t_s: float) -> None:
         while self._pending and self._pending[0][0] <= t_s + 1e-9:
             t_arr, data = self._pending.pop(0)
-            self.estimator.add_frame(t_arr, decode_frame(data))
+            self.estimator.add_frame(t_arr, self._decode(data))
 
     def _estimate(self, t_s: float) -> SystemEstimate:
         names = self.config.body_names
