@@ -16,6 +16,7 @@ import natnet as nnpkg
 from mocap_input import natnet as nn
 from mocap_input.estimator import MocapEstimator
 from mocap_input.natnet_receiver import NatNetReceiver
+from fly_helpers import read_topics
 from test_plant_e2e_helpers import PlantProcess, free_udp_ports
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(90)]
@@ -36,7 +37,9 @@ def natnet_plant(tmp_path, *extra, n=2):
 
 @pytest.mark.parametrize("multicast", [True, False])
 def test_natnet_package_client_agrees_with_the_truth(tmp_path, multicast):
-    plant, cmd_port = natnet_plant(tmp_path, *(() if multicast else ("--natnet-unicast",)))
+    truth_log = tmp_path / "truth.mcap"
+    plant, cmd_port = natnet_plant(tmp_path, "--truth-log", str(truth_log), "--truth-rate", "1000",
+                                   *(() if multicast else ("--natnet-unicast",)))
     with plant:
         assert plant.addresses["natnet"]["command"][1] == cmd_port
         client = nnpkg.NatNetClient(server_ip_address="127.0.0.1", local_ip_address="127.0.0.1",
@@ -59,7 +62,6 @@ def test_natnet_package_client_agrees_with_the_truth(tmp_path, multicast):
             client.request_modeldef()
             time.sleep(1.5)
             client.stop_async()
-            truth = plant.ctl("truth")
             status = plant.ctl("status")["mocap"]
         finally:
             client.shutdown()
@@ -71,15 +73,24 @@ def test_natnet_package_client_agrees_with_the_truth(tmp_path, multicast):
     assert numbers == sorted(numbers) and len(set(numbers)) == len(numbers)
     assert numbers[-1] - numbers[0] == len(numbers) - 1  # none lost on loopback
     assert numbers[-1] < status["frames"]  # the plant's own frame count
-    last = frames[-1]
-    by_id = {rb.id_num: rb for rb in last.rigid_bodies}
-    assert set(by_id) == {1, 2, 3} and all(rb.tracking_valid for rb in by_id.values())
-    # hovering at rest: the last frame and the truth read just after it agree (Y-up, metres)
-    for i, v in enumerate(truth["vehicles"]):
-        assert by_id[i + 1].pos == pytest.approx(yup(v["position_m"]), abs=2e-4)
-    assert by_id[3].pos == pytest.approx(yup(truth["load"]["position_m"]), abs=2e-4)
-    assert by_id[1].pos[1] > 1.5  # Y up: the vehicles' height is the second coordinate
-    assert last.suffix.timestamp > 1.0
+    # every frame against the plant's true state at the frame's own time (Motive's frame
+    # timestamp is the capture's plant time; the truth log has every 2 ms tick)
+    records = read_topics(truth_log)["/truth"]
+    t0 = records[0][0]  # the log's clock: its start plus plant time (the first tick is t = 0)
+    truth = {round(t - t0, 4): m for t, m in records}
+    checked = 0
+    for f in frames:
+        rec = truth.get(round(f.suffix.timestamp, 4))
+        if rec is None:  # a tick the log skipped (the plant catching up): not compared
+            continue
+        by_id = {rb.id_num: rb for rb in f.rigid_bodies}
+        assert set(by_id) == {1, 2, 3} and all(rb.tracking_valid for rb in by_id.values())
+        for i, v in enumerate(rec["vehicles"]):
+            assert by_id[i + 1].pos == pytest.approx(yup(v["p_m"]), abs=1e-5)  # float32
+        assert by_id[3].pos == pytest.approx(yup(rec["load_m"]), abs=1e-5)
+        checked += 1
+    assert checked >= 0.8 * len(frames)
+    assert frames[-1].rigid_bodies[0].pos[1] > 1.5  # Y up: the height is the 2nd coordinate
 
 
 def test_our_receiver_on_the_plant_untracked_and_malformed(tmp_path):
