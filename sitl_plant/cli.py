@@ -26,7 +26,7 @@ from typing import Optional, Sequence
 
 log = logging.getLogger("sitl_plant")
 
-_CLIENT_CMDS = ("poke", "wind", "truth", "status", "occlude", "stop")
+_CLIENT_CMDS = ("poke", "wind", "truth", "status", "occlude", "silence", "stop")
 _VECTOR_OPTS = ("--impulse", "--velocity")
 
 
@@ -290,6 +290,10 @@ def _client(argv: list[str]) -> int:
     elif cmd == "occlude":
         ap.add_argument("--body", required=True, help="mocap body or vehicle name, or load")
         ap.add_argument("--duration", type=float, default=None, help="seconds (forever)")
+    elif cmd == "silence":
+        ap.add_argument("--vehicle", required=True, help="vehicle name or index")
+        ap.add_argument("--duration", type=float, required=True,
+                        help="seconds without any MAVLink output from it (a dead radio)")
     elif cmd == "status":
         ap.add_argument("--reset-slip", action="store_true",
                         help="restart the slip and CPU statistics after answering")
@@ -306,6 +310,8 @@ def _client(argv: list[str]) -> int:
             req = {"cmd": "occlude", "body": args.body}
             if args.duration is not None:
                 req["duration_s"] = args.duration
+        elif cmd == "silence":
+            req = {"cmd": "silence", "vehicle": _body(args.vehicle), "duration_s": args.duration}
         elif cmd == "status":
             req = {"cmd": "status", "reset_slip": bool(args.reset_slip)}
         else:
@@ -320,7 +326,8 @@ def _client(argv: list[str]) -> int:
     except TimeoutError as exc:
         print(f"sitl-plant {cmd}: {exc}", file=sys.stderr)
         return 1
-    print(json.dumps(reply, indent=None if cmd in ("poke", "wind", "stop", "occlude") else 2))
+    print(json.dumps(reply, indent=None if cmd in ("poke", "wind", "stop", "occlude", "silence")
+                     else 2))
     return 0 if reply.get("ok") else 1
 
 

@@ -1,6 +1,6 @@
 """Localhost control port of the plant: one JSON request per UDP datagram, one JSON reply.
 
-For tests and people (`sitl-plant poke|wind|truth|status|occlude|stop`). Requests are objects
+For tests and people (`sitl-plant poke|wind|truth|status|occlude|silence|stop`). Requests are objects
 with a "cmd" key, e.g. ``{"cmd": "poke", "body": "load", "impulse_n_s": [0.02, 0, 0]}``;
 replies carry ``"ok": true`` or ``"ok": false, "error": "..."``. Bound to 127.0.0.1 only and
 deaf to anything that is not loopback: it can push the vehicles around.

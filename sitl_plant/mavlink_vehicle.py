@@ -10,6 +10,7 @@ client that sends first (MAVProxy `udpout:`) both work, even at once. The MAVLin
 from __future__ import annotations
 
 import logging
+import math
 import socket
 from typing import Optional
 
@@ -43,6 +44,8 @@ class VehicleEndpoint:
             raise
         self._sock.setblocking(False)
         self._peers: dict[tuple[str, int], float] = {}  # address -> last heard, plant time
+        self.silenced_until_s = -math.inf  # plant time: nothing goes out before it
+        self.silenced_dropped = 0          # messages not sent while silenced
         self.send_errors = 0
         self.bytes_rx = 0
         self.bytes_tx = 0
@@ -83,9 +86,21 @@ class VehicleEndpoint:
                 self.send(t_s, out)
         return n
 
+    def silence(self, until_s: float) -> None:
+        """Send nothing until plant time `until_s` (a dead radio towards the ground station;
+        what arrives is still handled: setpoints, commands)."""
+        self.silenced_until_s = float(until_s)
+
+    def silenced(self, t_s: float) -> bool:
+        return t_s < self.silenced_until_s
+
     def send(self, t_s: float, msgs: list) -> None:
-        """Pack `msgs` and send each to the remote and to every live peer."""
+        """Pack `msgs` and send each to the remote and to every live peer (none while
+        silenced: they are counted and dropped)."""
         if not msgs:
+            return
+        if t_s < self.silenced_until_s:
+            self.silenced_dropped += len(msgs)
             return
         dests = [self.remote]
         stale = []

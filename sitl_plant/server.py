@@ -274,6 +274,7 @@ class PlantServer:
         self.mocap_send_errors = 0
         self._last_slip_warn = -math.inf
         self._disturbances = list(setup.disturbances)
+        self._silenced: dict[int, int] = {}  # vehicle -> dropped count when silenced
         self._mission_t0: Optional[float] = 0.0 if config.disturbance_clock == "plant" else None
         self._truth_log = None
         self._next_truth_t = 0.0
@@ -463,6 +464,11 @@ class PlantServer:
                 for te, text in proto.drain_events():
                     self._log_event(te, {"kind": "vehicle", "vehicle": proto.name,
                                          "sysid": proto.sysid, "text": text})
+        for i in [i for i in self._silenced if not self.endpoints[i].silenced(t_s)]:
+            ep = self.endpoints[i]
+            self._event(t_s, f"{self.protocols[i].name} MAVLink output back "
+                        f"({ep.silenced_dropped - self._silenced.pop(i)} messages dropped)",
+                        kind="silence", vehicle=self.protocols[i].name)
         if self._mission_t0 is None and any(p.armed and p.mode[0] == 6 for p in self.protocols):
             self._mission_t0 = t_s
             log.info("mission clock starts at plant t=%.3f s (first vehicle armed in OFFBOARD)",
@@ -575,6 +581,8 @@ class PlantServer:
             "vehicles": [dict(p.status(), local=list(e.local_address), remote=list(e.remote),
                               peers=[f"{a}:{b}" for a, b in e.peers],
                               send_errors=e.send_errors,
+                              silenced=e.silenced(self.clock()),
+                              silenced_dropped=e.silenced_dropped,
                               last_setpoint_rx_monotonic_s=self._sp_rx_monotonic[i])
                          for i, (p, e) in enumerate(zip(self.protocols, self.endpoints))],
             "mocap": None if self.mocap is None else dict(self.mocap.status(),
@@ -675,12 +683,26 @@ class PlantServer:
             self.plant.apply_angular_impulse(i, dw)
             self._event(t, f"spin {self.protocols[i].name} {dw} rad/s (control port)")
             return {"ok": True, "t_s": t, "body": i, "omega_rad_s": list(dw)}
+        if cmd == "silence":
+            # the vehicle's radio goes dead towards the ground station: it sends nothing
+            # (telemetry, heartbeats, answers) for duration_s, still hears and obeys
+            i = self.setup.body_index(req.get("vehicle", 0))
+            dur = float(req.get("duration_s", math.nan))
+            if i == "load" or not (0.0 < dur <= 3600.0):
+                raise ValueError("silence wants a vehicle and duration_s in (0, 3600] s")
+            ep = self.endpoints[i]
+            ep.silence(t + dur)
+            self._silenced[i] = ep.silenced_dropped
+            self._event(t, f"silence {self.protocols[i].name} MAVLink output for {dur:g} s "
+                        f"(control port)", kind="silence", vehicle=self.protocols[i].name,
+                        duration_s=dur)
+            return {"ok": True, "t_s": t, "vehicle": i, "until_s": t + dur}
         if cmd == "stop":
             self.exit_reason = "stop requested on the control port"
             self.stop()
             return {"ok": True, "t_s": t}
         raise ValueError(f"unknown cmd {cmd!r}: ping, truth, status, poke, wind, occlude, "
-                         f"mode, spin, stop")
+                         f"mode, spin, silence, stop")
 
     # ----------------------------------------------------------------- truth log
     def _open_truth_log(self) -> None:

@@ -306,3 +306,28 @@ def test_stop_releases_the_ports():
         s = _udp(port)  # binds again: the plant closed its sockets
         s.close()
     c.close()
+
+
+def test_silence_stops_one_vehicles_output_for_a_while_it_still_obeys():
+    """`silence`: vehicle 1's radio dead towards the ground station for 1 s (nothing at all
+    from it, heartbeats included), vehicle 2 unaffected; what vehicle 1 hears it still obeys;
+    then its output is back and the plant says how much it dropped."""
+    with running(2) as (server, (c1, c2)):
+        assert c1.recv(1.5, want="HEARTBEAT") and c2.recv(1.5, want="HEARTBEAT")
+        assert not ctl(server, "silence", vehicle="q1")["ok"]            # needs a duration
+        assert not ctl(server, "silence", vehicle="load", duration_s=1.0)["ok"]
+        r = ctl(server, "silence", vehicle=0, duration_s=1.0)
+        assert r["ok"] and r["vehicle"] == 0 and r["until_s"] == pytest.approx(r["t_s"] + 1.0)
+        c1.recv(0.05)  # what was already in flight
+        c1.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)  # heard and obeyed, unanswered
+        quiet = c1.recv(0.7)
+        other = c2.recv(0.7, want="ATTITUDE")
+        assert quiet == [], [m.get_type() for m in quiet]
+        assert other and other[-1].get_type() == "ATTITUDE"
+        st = ctl(server, "status")["vehicles"]
+        assert st[0]["silenced"] is True and st[0]["silenced_dropped"] > 0 and st[0]["armed"]
+        assert st[1]["silenced"] is False and st[1]["silenced_dropped"] == 0
+        back = c1.recv(1.5, want="HEARTBEAT")
+        assert back and back[-1].get_type() == "HEARTBEAT"
+        assert back[-1].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert ctl(server, "status")["vehicles"][0]["silenced"] is False
