@@ -16,7 +16,7 @@ import pytest
 
 from offboard.core.control import AttitudeSetpoint
 from offboard.core.frames import ned_to_enu
-from offboard.flight.link import LinkTimeout, VehicleLink
+from offboard.flight.link import LinkError, LinkTimeout, VehicleLink
 from test_link_standin import stream, wait_for
 from test_plant_e2e_helpers import PlantProcess
 
@@ -158,3 +158,66 @@ async def test_setpoints_reach_the_plant_while_a_param_read_hangs(plant_factory,
     # the stream (50 Hz) and MAVSDK's resend (20 Hz) keep it near 20 ms; a stream held up by
     # the read would show ~3 s. 0.3 s leaves room for a busy machine's scheduling.
     assert max(ages) < 0.3, ages
+
+
+async def test_mavsdk_log_told_apart_per_vehicle_and_summarised_when_the_plant_dies(
+        plant_factory):
+    """Two links connected at once; the plant killed. MAVSDK's own lines reach the sink with
+    the vehicle they concern (its connect line, its heartbeat time-out); a link whose setpoint
+    stream was dropped stays quiet while the other, still streaming, makes MAVSDK log
+    "Sending message failed" for each setpoint once MAVSDK gives up on the vehicle's address;
+    the summary of those is a handful of reports, not one per line. Also: the offboard-loss
+    parameters are read from the plant as PX4 answers them."""
+    from offboard.flight.link import set_mavsdk_log_sink
+    from offboard.flight.log_summary import LogSummary
+
+    lines: list[tuple[float, int, str, str]] = []
+    set_mavsdk_log_sink(lambda level, msg, src: lines.append((time.monotonic(), level,
+                                                              src or "mavsdk", msg)))
+    plant = plant_factory(2)
+    made = [VehicleLink(f"q{i + 1}", plant.urls[i], logging.getLogger(f"test.log.q{i + 1}"))
+            for i in range(2)]
+    try:
+        await asyncio.gather(*(link.connect(timeout_s=10.0) for link in made))
+        params = await asyncio.gather(*(link.offboard_loss_params() for link in made))
+        for values, version in params:
+            assert values == {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 4.0}   # PX4 >= 1.14
+            assert version is not None and version[:2] >= (1, 14)
+        sysids = {link.name: link.system_id for link in made}
+        sp = AttitudeSetpoint(0.0, 0.0, 0.0, 0.0)
+        await asyncio.gather(*(stream(link, sp, 0.5) for link in made))
+        plant.proc.kill()
+        plant.proc.wait(10)
+        t_kill = time.monotonic()
+        assert made[0].drop_offboard_stream() and not made[0].drop_offboard_stream()
+        with pytest.raises(LinkError):
+            await made[0].send_attitude(sp)
+
+        def failed(name):
+            return [x for x in lines if x[2] == name and x[3] == "Sending message failed"]
+        while time.monotonic() - t_kill < 25.0 and len(failed("q2")) < 50:
+            await made[1].send_attitude(sp)
+            await asyncio.sleep(0.02)
+    finally:
+        set_mavsdk_log_sink(None)
+        for link in made:
+            await link.close()
+    by = {}
+    for _t, _lvl, src, msg in lines:
+        by.setdefault(src, []).append(msg)
+    for name, sysid in sysids.items():
+        assert any(f"(system ID: {sysid})" in m and "New system" in m for m in by[name]), by
+        assert f"Heartbeats from system {sysid} timed out" in by[name], by[name]
+        assert not any(f"system {sysids[o]} " in m or f"(system ID: {sysids[o]})" in m
+                       for o in sysids if o != name for m in by[name]), by[name]
+    assert len(failed("q2")) >= 50 and failed("q1") == []
+    summary = LogSummary(report_every_s=5.0, quiet_after_s=3.0)
+    reports = []
+    for t, lvl, src, msg in lines:
+        reports += summary.add(t, src, lvl, msg)
+    reports += summary.flush(lines[-1][0])
+    sent = [r for r in reports if r.kind == "Sending message failed"]
+    assert [r.what for r in sent][0] == "first" and sent[-1].what == "ongoing"
+    assert sent[-1].count == len(failed("q2")) and len(sent) <= 4
+    print(f"FIGURE MAVSDK lines {len(lines)} ({len(failed('q2'))} 'Sending message failed' "
+          f"on q2, 0 on q1 with its stream dropped) -> {len(reports)} reports")

@@ -29,8 +29,10 @@ machine; see ``benchmarks/bench_link.py`` and the tests):
 * **telemetry**: ``TelemetryAsync`` subscriptions (callback -> queue, no executor) consumed by
   one background task per topic under ``contextlib.aclosing``.
 
-MAVSDK's own log is routed to the ``logging`` logger ``"mavsdk"`` (``mavsdk.log_subscribe`` is
-process-wide, so the messages cannot be told apart per vehicle); nothing goes to stdout.
+MAVSDK's own log is routed to the ``logging`` logger ``"mavsdk"``, or to the application's sink
+(:func:`set_mavsdk_log_sink`), each line with the vehicle it concerns: ``mavsdk.log_subscribe``
+is process-wide, so the lines are told apart by the thread that logs them (one per Mavsdk
+instance, bound at connect) or the system id they name; nothing goes to stdout.
 
 Frames: MAVSDK speaks NED/FRD. Conversions go through :mod:`offboard.core.frames` only. The
 snapshot keeps MAVSDK's NED values under ``_ned`` names and offers ENU/FLU views.
@@ -43,8 +45,10 @@ import concurrent.futures
 import contextlib
 import logging
 import math
+import re
 import threading
 import time
+import weakref
 from dataclasses import dataclass
 from typing import Any, Callable, Optional, Sequence
 
@@ -55,6 +59,7 @@ from mavsdk.plugins.action import Action, ActionResult
 from mavsdk.plugins.mocap import (AngularVelocityBody, Covariance, Mocap, MocapError, Odometry,
                                   PositionBody, Quaternion, SpeedBody)
 from mavsdk.plugins.offboard import Attitude, Offboard, OffboardError, OffboardResult
+from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
@@ -69,6 +74,7 @@ __all__ = [
     "LinkTimeout",
     "CommandFailed",
     "route_mavsdk_log",
+    "set_mavsdk_log_sink",
 ]
 
 MAVSDK_LOGGER_NAME = "mavsdk"
@@ -100,32 +106,136 @@ class CommandFailed(LinkError):
 # --------------------------------------------------------------------------- MAVSDK log
 
 _LOG_LEVELS = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
+_SYSID_IN_LINE = re.compile(r"\bsystem (?:ID: )?(\d+)", re.IGNORECASE)
+
+MavsdkLogSink = Callable[[int, str, Optional[str]], None]   # (level, message, vehicle or None)
+
+
+class _MavsdkLogRouter:
+    """MAVSDK's log, each line with the vehicle it concerns (process-wide: ``log_subscribe``
+    holds one callback for every Mavsdk instance).
+
+    MAVSDK 4.1 logs almost everything of one Mavsdk instance (hence one vehicle here) from one
+    thread of its own, whose first line is "New system on: ADDR (system ID: N)" when the
+    vehicle is first heard (measured). :meth:`VehicleLink.connect` announces itself
+    (:meth:`expect`) and connects alone until that line has bound the instance's thread to it.
+    Lines from an unbound thread that name a system id owned by exactly one link go to that
+    link (and bind the thread); the rest are the process's ("mavsdk", source None).
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._thread_owner: dict[int, str] = {}
+        self._sysid_owner: dict[int, set[str]] = {}
+        self._expect: Optional[tuple[str, int, threading.Event]] = None
+        self.logger = logging.getLogger(MAVSDK_LOGGER_NAME)
+        self.sink: Optional[MavsdkLogSink] = None
+        self.lines = 0
+
+    def expect(self, name: Optional[str]) -> threading.Event:
+        """The next line from an unbound MAVSDK thread is `name`'s (None: stop expecting).
+        Lines from the calling thread itself (MAVSDK's constructor logs there) go to `name`
+        but do not bind it."""
+        bound = threading.Event()
+        with self._lock:
+            self._expect = None if name is None else (name, threading.get_native_id(), bound)
+        return bound
+
+    def own_sysid(self, name: str, sysid: int) -> None:
+        with self._lock:
+            self._sysid_owner.setdefault(int(sysid), set()).add(name)
+
+    def forget(self, name: str) -> None:
+        with self._lock:
+            for tid in [t for t, n in self._thread_owner.items() if n == name]:
+                del self._thread_owner[tid]
+            for owners in self._sysid_owner.values():
+                owners.discard(name)
+
+    def source_of(self, message: str) -> Optional[str]:
+        """The vehicle a line logged now, on this thread, concerns (binds as a side effect)."""
+        tid = threading.get_native_id()
+        with self._lock:
+            source = self._thread_owner.get(tid)
+            if source is not None:
+                return source
+            if self._expect is not None:
+                name, caller, bound = self._expect
+                if tid != caller and _foreign_thread():
+                    self._thread_owner[tid] = name
+                    bound.set()
+                return name
+            m = _SYSID_IN_LINE.search(message)
+            if m is not None:
+                owners = self._sysid_owner.get(int(m.group(1)), set())
+                if len(owners) == 1:
+                    source = next(iter(owners))
+                    self._thread_owner[tid] = source
+            return source
+
+    def on_log(self, level, message: str, file: Optional[str], line: int) -> bool:
+        # Runs on MAVSDK's threads. True = no default (stdout) output.
+        try:
+            self.lines += 1
+            py_level = _LOG_LEVELS.get(int(level), logging.INFO)
+            source = self.source_of(message)
+            sink = self.sink
+            if sink is not None:
+                sink(py_level, message, source)
+            elif self.logger.isEnabledFor(py_level):
+                self.logger.log(py_level, "%s%s", f"{source}: " if source else "", message)
+        except Exception:  # noqa: BLE001 - never raise into MAVSDK
+            pass
+        return True
+
+
+def _foreign_thread() -> bool:
+    """True on a thread Python did not start (MAVSDK's own), not on an executor's."""
+    return type(threading.current_thread()).__name__ == "_DummyThread"
+
+
+_router = _MavsdkLogRouter()
 _log_route_lock = threading.Lock()
 _log_routed = False
 
 
 def route_mavsdk_log(logger: Optional[logging.Logger] = None) -> None:
-    """Send MAVSDK's log to ``logger`` (default ``logging.getLogger("mavsdk")``), not stdout.
+    """Send MAVSDK's log to ``logger`` (default ``logging.getLogger("mavsdk")``), not stdout,
+    each line prefixed with the vehicle it concerns when known.
 
     Process-wide (``mavsdk.log_subscribe`` holds a single callback). Called by
     :meth:`VehicleLink.connect`; calling it again only replaces the target logger.
     """
     global _log_routed
-    target = logger or logging.getLogger(MAVSDK_LOGGER_NAME)
-
-    def on_log(level, message: str, file: Optional[str], line: int) -> bool:
-        # Runs on MAVSDK's threads; logging is thread-safe. True = no default (stdout) output.
-        target.log(_LOG_LEVELS.get(int(level), logging.INFO), "%s", message)
-        return True
-
     with _log_route_lock:
-        mavsdk.log_subscribe(on_log)
+        _router.logger = logger or logging.getLogger(MAVSDK_LOGGER_NAME)
+        mavsdk.log_subscribe(_router.on_log)
         _log_routed = True
+
+
+def set_mavsdk_log_sink(sink: Optional[MavsdkLogSink]) -> None:
+    """Hand every MAVSDK line to ``sink(level, message, vehicle_name_or_None)`` instead of the
+    logger (called on MAVSDK's threads: keep it short and thread-safe). None: the logger again.
+    """
+    _router.sink = sink
+    _ensure_log_routed()
 
 
 def _ensure_log_routed() -> None:
     if not _log_routed:
         route_mavsdk_log()
+
+
+_connect_locks: "weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, asyncio.Lock]" = \
+    weakref.WeakKeyDictionary()
+
+
+def _connect_lock() -> asyncio.Lock:
+    loop = asyncio.get_running_loop()
+    lock = _connect_locks.get(loop)
+    if lock is None:
+        lock = _connect_locks[loop] = asyncio.Lock()
+    return lock
 
 
 # --------------------------------------------------------------------------- snapshot
@@ -209,6 +319,7 @@ class VehicleLink:
         self._in_mavsdk: set[concurrent.futures.Future] = set()   # blocking calls under way
         self._tasks: list[asyncio.Task] = []
         self._closed = False
+        self._offboard_dropped = False
         self.system_id: Optional[int] = None     # MAVLink system id, once connected
 
         self._connected = False
@@ -251,24 +362,36 @@ class VehicleLink:
         if self._mavsdk is not None:
             raise LinkError(f"{self._who}: connect() called twice")
         _ensure_log_routed()
-        self._mavsdk = Mavsdk(Configuration.create_with_component_type(
-            ComponentType.GROUND_STATION))
         try:
-            try:
-                await asyncio.wait_for(self._mavsdk.add_any_connection(self.connection_url),
-                                       timeout_s)
-            except MavsdkConnectionError as e:
-                raise LinkError(f"{self._who}: cannot open connection: {e}") from e
-            except TimeoutError as e:
-                raise LinkTimeout(f"{self._who}: opening the connection took more than "
-                                  f"{timeout_s} s") from e
-            system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
+            # One link at a time until MAVSDK's thread of this instance has logged its first
+            # line, so that the line binds that thread to this vehicle (see _MavsdkLogRouter)
+            async with _connect_lock():
+                bound = _router.expect(self.name)
+                try:
+                    self._mavsdk = Mavsdk(Configuration.create_with_component_type(
+                        ComponentType.GROUND_STATION))
+                    try:
+                        await asyncio.wait_for(
+                            self._mavsdk.add_any_connection(self.connection_url), timeout_s)
+                    except MavsdkConnectionError as e:
+                        raise LinkError(f"{self._who}: cannot open connection: {e}") from e
+                    except TimeoutError as e:
+                        raise LinkTimeout(f"{self._who}: opening the connection took more "
+                                          f"than {timeout_s} s") from e
+                    first = asyncio.ensure_future(self._mavsdk.first_autopilot(
+                        timeout_s=timeout_s))
+                    while not bound.is_set() and not first.done():
+                        await asyncio.sleep(0.005)
+                finally:
+                    _router.expect(None)
+            system = await first
             if system is None:
                 raise LinkTimeout(f"{self._who}: no autopilot heartbeat within {timeout_s} s")
             self._attach(system)
             self._connected = bool(await system.is_connected())
             await self._seed_from_heartbeat()
             self.system_id = int(await system.get_system_id())
+            _router.own_sysid(self.name, self.system_id)
         except BaseException:
             await self.close()
             raise
@@ -283,7 +406,7 @@ class VehicleLink:
         self._mocap = Mocap(raw)
         self._param = Param(raw)
         self._param_executor = concurrent.futures.ThreadPoolExecutor(
-            max_workers=2, thread_name_prefix=f"link-{self.name}-param")
+            max_workers=3, thread_name_prefix=f"link-{self.name}-param")
         tel = self._telemetry
         watches = {
             "connection": (system.is_connected_state, self._on_connected),
@@ -396,7 +519,8 @@ class VehicleLink:
         if self._closed:
             raise LinkError(f"{self._who}: link is closed")
         if plugin is None:
-            raise LinkError(f"{self._who}: not connected")
+            raise LinkError(f"{self._who}: " + ("offboard stream dropped" if
+                                                 self._offboard_dropped else "not connected"))
         return plugin
 
     async def _command(self, what: str, start: Callable[[Callable], None], success,
@@ -478,6 +602,20 @@ class VehicleLink:
         await self._command("start offboard", offboard.start_async, OffboardResult.SUCCESS,
                             timeout_s)
 
+    def drop_offboard_stream(self) -> bool:
+        """Stop every setpoint to this vehicle without sending anything: MAVSDK's 20 Hz resend
+        of the last setpoint ends with its Offboard plugin, and :meth:`send_attitude` raises
+        LinkError from now on. For a vehicle the application can no longer command (its link
+        lost): PX4's own offboard-loss failsafe then acts after COM_OF_LOSS_T, whether the
+        link is dead both ways or only from the vehicle. Returns False if already dropped."""
+        offboard, self._offboard = self._offboard, None
+        if offboard is None:
+            return False
+        offboard.destroy()
+        self._offboard_dropped = True
+        self._log.warning("%s: offboard setpoint stream dropped (no more setpoints)", self._who)
+        return True
+
     async def stop_offboard(self, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
         """Leave OFFBOARD (MAVSDK switches to Hold) and stop MAVSDK's 20 Hz setpoint resend."""
         offboard = self._require(self._offboard)
@@ -511,6 +649,53 @@ class VehicleLink:
         param = self._require(self._param)
         return float(await self._blocking(f"get_param_float({name!r})",
                                           lambda: param.get_param_float(name), timeout_s))
+
+    async def get_param_int(self, name: str, timeout_s: float = DEFAULT_PARAM_TIMEOUT_S) -> int:
+        param = self._require(self._param)
+        return int(await self._blocking(f"get_param_int({name!r})",
+                                        lambda: param.get_param_int(name), timeout_s))
+
+    async def px4_version(self, timeout_s: float = 2.0) -> Optional[tuple[int, int, int]]:
+        """The flight software version from AUTOPILOT_VERSION, or None if not known."""
+        system = self._require(self._system)
+
+        def read():
+            info = Info(system._system)
+            try:
+                v = info.get_version()
+                return (int(v.flight_sw_major), int(v.flight_sw_minor), int(v.flight_sw_patch))
+            finally:
+                info.destroy()
+        try:
+            v = await self._blocking("get_version", read, timeout_s)
+        except (LinkError, InfoError):
+            return None
+        return None if v == (0, 0, 0) else v
+
+    async def offboard_loss_params(self, timeout_s: float = DEFAULT_PARAM_TIMEOUT_S
+                                   ) -> tuple[dict[str, Optional[float]],
+                                              Optional[tuple[int, int, int]]]:
+        """COM_OF_LOSS_T, COM_OBL_RC_ACT and, on a PX4 older than 1.14 or of unknown version,
+        COM_OBL_ACT, read concurrently; a name the vehicle does not know (or no answer) is
+        None. Returns (values, PX4 version or None). See :mod:`offboard.flight.px4_failsafe`.
+        """
+        from offboard.flight.px4_failsafe import NEW_ACTION_PARAM_SINCE
+
+        version = await self.px4_version()
+
+        async def one(name: str, reader):
+            try:
+                return float(await reader(name, timeout_s=timeout_s))
+            except (LinkError, ValueError):
+                return None
+        names = {"COM_OF_LOSS_T": self.get_param_float, "COM_OBL_RC_ACT": self.get_param_int}
+        if version is None or version[:2] < NEW_ACTION_PARAM_SINCE:
+            names["COM_OBL_ACT"] = self.get_param_int
+        got = await asyncio.gather(*(one(n, r) for n, r in names.items()))
+        values = dict(zip(names, got))
+        self._log.info("%s: PX4 %s, offboard loss: %s", self._who,
+                       ".".join(map(str, version)) if version else "version unknown", values)
+        return values, version
 
     async def set_param_float(self, name: str, value: float,
                               timeout_s: float = DEFAULT_PARAM_TIMEOUT_S) -> None:
@@ -625,6 +810,7 @@ class VehicleLink:
             self._mavsdk.destroy()
             self._mavsdk = None
         self._connected = False
+        _router.forget(self.name)
         self._log.info("%s: closed", self._who)
 
     async def __aenter__(self) -> "VehicleLink":
