@@ -3,8 +3,21 @@
 Pure numpy over arrays; the lockstep simulator records a `Trace` from the true state, a log reader
 rebuilds one from a flight log. Definitions (the report's contract):
 
-- swing angle: the largest angle over cables between the actual cable direction (rho_i/|rho_i|)
-  and the desired one (rho_des_i/|rho_des_i|), deg.
+- raw swing angle (`swing_angle_deg`): the largest angle over cables between the actual cable
+  direction (rho_i/|rho_i|) and the desired one (rho_des_i/|rho_des_i|), deg.
+- steady trail (`steady_trail`): where the cable hangs when nothing swings. The desired
+  direction already carries the reference's acceleration; air drag on the load and a steady
+  wind tilt the cable further, by a steady angle that no controller removes (a 1 m circle at
+  1.25 rad/s: about 3 deg). Fitted over the airborne trace, per cable, as the part of
+  (u_i - u_des_i) (unit vectors) that is a constant (bias; a steady wind on a load at rest)
+  plus linear terms in the load reference's horizontal velocity through the air, v - w, and in
+  |v - w| (v - w) (linear and quadratic drag), w a steady wind found with them: least
+  squares, then again only on the samples that stay within 1 deg of the fit for 1 s around
+  them (3 rounds), so that a swing (a poke, a step's residual) does not move the trail. Gusts are not steady: they swing.
+- swing angle (`swing_about_trail_deg`, what the report's swing, peak and settle mean): the
+  largest angle over cables between the actual cable direction and the trail's,
+  normalise(u_des_i + trail_i), deg. A circle that tracks within 2 cm has almost none; a
+  poke's swing is the same as the raw one where there is no drag or wind.
 - settle time: from an instant (a poke, or the waypoint reference's arrival) until the swing stays
   under `threshold_deg` (1 deg) for the rest of the segment; None if it never does.
 - load error: true load position minus its reference, m.
@@ -79,6 +92,127 @@ def swing_angle_deg(rho_m: np.ndarray, rho_ref_m: np.ndarray) -> np.ndarray:
     b = rho_ref_m / np.maximum(np.linalg.norm(rho_ref_m, axis=-1, keepdims=True), 1e-9)
     cos = np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)
     return np.degrees(np.arccos(cos)).max(axis=0)
+
+
+TRAIL_ROUNDS = 3
+TRAIL_KEEP_DEG = 1.0  # refit on the samples this close to the trail (the settle threshold) ...
+TRAIL_CALM_S = 1.0  # ... for this long around them (not a swing's passing through zero)
+
+
+def _sliding_max(x: np.ndarray, width: int) -> np.ndarray:
+    """Centred running maximum over `width` (odd) samples, edges padded with the edge value."""
+    if width <= 1 or len(x) == 0:
+        return x
+    half = width // 2
+    padded = np.pad(x, half, mode="edge")
+    return np.lib.stride_tricks.sliding_window_view(padded, width).max(axis=1)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arccos(np.clip(np.sum(_unit(a) * _unit(b), axis=-1), -1.0, 1.0)))
+
+
+TRAIL_MOVING_M_S = 0.1  # the drag terms are fitted only with this much reference motion ...
+TRAIL_MOVING_SAMPLES = 50  # ... in at least this many samples (1 s at 50 Hz)
+REFERENCE_JUMP_M_S = 10.0  # faster than this is a jump (a step waypoint), not a velocity
+
+
+def _reference_velocity(t_s: np.ndarray, load_ref_m: np.ndarray) -> np.ndarray:
+    """(T, 2): the load reference's horizontal velocity, m/s (finite differences; 0 across a
+    jump of the reference, such as a step waypoint's, where it has no velocity to speak of)."""
+    if len(t_s) < 2:
+        return np.zeros((len(t_s), 2))
+    v = np.gradient(load_ref_m[:, :2], t_s, axis=0)
+    v[np.linalg.norm(v, axis=1) > REFERENCE_JUMP_M_S] = 0.0
+    return v
+
+
+def trail_regressors(v_air_m_s: np.ndarray) -> np.ndarray:
+    """(T, 5): 1, v_x, v_y, |v| v_x, |v| v_y of a horizontal air-relative velocity (T, 2)."""
+    speed = np.linalg.norm(v_air_m_s, axis=1, keepdims=True)
+    return np.hstack([np.ones((len(v_air_m_s), 1)), v_air_m_s, speed * v_air_m_s])
+
+
+def _solve(v_air: np.ndarray | None, d: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least squares of d (K, 3) on the trail regressors of v_air (K, 2), or on a constant
+    (v_air None): (coefficients, residual sum of squares)."""
+    x = trail_regressors(v_air) if v_air is not None else np.ones((len(d), 1))
+    beta, *_ = np.linalg.lstsq(x.T @ x, x.T @ d, rcond=None)  # normal equations: 5 x 5
+    r = d - x @ beta
+    return beta, float(np.einsum("ij,ij->", r, r))
+
+
+def _fit_with_wind(v: np.ndarray, d: np.ndarray, keep: np.ndarray, wind: np.ndarray):
+    """The trail fit (T, 3) on the `keep` samples and the steady wind (m/s, horizontal) that
+    fits best: a pattern search from `wind`, steps 1 m/s down to 2 cm/s (the drag terms are in
+    the air-relative velocity; with the reference at rest any wind fits, and the constant term
+    takes it). With less than TRAIL_MOVING_SAMPLES of reference motion the trail is a
+    constant."""
+    vk, dk = v[keep], d[keep]
+    if (np.linalg.norm(vk, axis=1) >= TRAIL_MOVING_M_S).sum() < TRAIL_MOVING_SAMPLES:
+        beta, _ = _solve(None, dk)
+        return np.broadcast_to(beta, d.shape).copy(), wind
+    beta, cost = _solve(vk - wind, dk)
+    step = 1.0
+    while step >= 0.02:
+        moved = False
+        for axis in (0, 1):
+            for sign in (1.0, -1.0):
+                trial = wind.copy()
+                trial[axis] += sign * step
+                b, c = _solve(vk - trial, dk)
+                if c < cost:
+                    beta, cost, wind, moved = b, c, trial, True
+                    break
+        if not moved:
+            step /= 2.0
+    return trail_regressors(v - wind) @ beta, wind
+
+
+def steady_trail(trace: Trace, use: np.ndarray | None = None) -> np.ndarray:
+    """(N, T, 3): per cable, the steady trail as an offset of the unit cable direction from the
+    desired one (see the module docstring). `use`: samples to fit on (default: airborne)."""
+    n, t_len = trace.rho_m.shape[0], len(trace.t_s)
+    out = np.zeros((n, t_len, 3))
+    if t_len == 0:
+        return out
+    if use is None:
+        use = ~trace.load_on_floor if trace.load_on_floor is not None else np.ones(t_len, bool)
+    v = _reference_velocity(trace.t_s, trace.load_ref_m)
+    min_samples = 20
+    dt = float(np.median(np.diff(trace.t_s))) if t_len > 1 else 1.0
+    width = max(1, int(round(TRAIL_CALM_S / dt)) | 1)  # odd, centred
+    for k in range(n):
+        u, u_ref = _unit(trace.rho_m[k]), _unit(trace.rho_ref_m[k])
+        d = u - u_ref
+        keep = use.copy()
+        fit = np.zeros((t_len, 3))
+        wind = np.zeros(2)
+        for _ in range(TRAIL_ROUNDS):
+            if keep.sum() < min_samples:
+                break
+            fit, wind = _fit_with_wind(v, d, keep, wind)
+            keep = use & (_sliding_max(_angle_deg(u, u_ref + fit), width) < TRAIL_KEEP_DEG)
+        out[k] = fit
+    return out
+
+
+def swing_about_trail_deg(trace: Trace, trail: np.ndarray | None = None
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """(swing, trail angle), deg, (T,) each: the largest angle over cables between the actual
+    cable direction and its steady trail, and the trail's own angle from the desired direction."""
+    if len(trace.t_s) == 0:
+        return np.zeros(0), np.zeros(0)
+    if trail is None:
+        trail = steady_trail(trace)
+    u_ref = _unit(trace.rho_ref_m)
+    towards = u_ref + trail
+    swing = _angle_deg(trace.rho_m, towards).max(axis=0)
+    return swing, _angle_deg(towards, u_ref).max(axis=0)
 
 
 def settle_time_s(t_s: np.ndarray, swing_deg: np.ndarray, t_from_s: float, t_end_s: float,

@@ -3,10 +3,16 @@
 The JSON contract of `offboard sim --report` (and `offboard report LOG`):
 mission, vehicles, sim_time_s, wall_time_s, realtime_factor, ok, failures,
 segments[]: name, kind, task_index, t_start_s, t_end_s, swing_control, switches, max_swing_deg,
-    swing_settle_s, settle_from_s, load_rms_error_m, load_max_error_m, error_from_s,
-    tension_share
+    swing_settle_s, settle_from_s, trail_deg, max_raw_swing_deg, load_rms_error_m,
+    load_max_error_m, error_from_s, tension_share, slack_s
 disturbances[]: t_s, body, impulse_n_s, peak_swing_deg, settle_s
-Swing is measured only while the load is off the floor (take-off and landing excluded).
+slack[]: vehicle, t_s, duration_s, failed (each interval a cable went slack in flight; from
+    the runner's "slack" events, at the control rate)
+Swing is measured only while the load is off the floor (take-off and landing excluded), against
+the load's own steady trail (offboard.analysis.metrics: the cable direction drag and a steady
+wind give it when nothing swings); `trail_deg` is the largest angle of that trail from the
+desired direction in the segment and `max_raw_swing_deg` the largest angle from the desired
+direction itself (the failure check's swing_limit_deg is on that one).
 Settle: from the waypoint reference's arrival (waypoint segments), a poke, or the segment start,
 until the swing stays under 1 deg for the rest of the window; None if it never does.
 Circle errors are taken after the first revolution (spin-up included), as the paper's figures
@@ -19,7 +25,8 @@ from typing import Sequence
 
 import numpy as np
 
-from offboard.analysis.metrics import Trace, load_errors_m, settle_time_s, swing_angle_deg, tension_share
+from offboard.analysis.metrics import (Trace, load_errors_m, settle_time_s, swing_about_trail_deg,
+                                       swing_angle_deg, tension_share)
 
 SETTLE_THRESHOLD_DEG = 1.0
 
@@ -49,8 +56,13 @@ def build_report(mission_name: str, vehicle_names: Sequence[str], trace: Trace,
     t = trace.t_s
     t_end = float(t[-1]) if len(t) else 0.0
     airborne = ~trace.load_on_floor if trace.load_on_floor is not None else np.ones(len(t), bool)
-    swing = swing_angle_deg(trace.rho_m, trace.rho_ref_m) if len(t) else np.zeros(0)
+    raw = swing_angle_deg(trace.rho_m, trace.rho_ref_m) if len(t) else np.zeros(0)
+    swing, trail = swing_about_trail_deg(trace)
     swing_air = np.where(airborne, swing, 0.0)
+    slack = [{"vehicle": ev["vehicle"] if isinstance(ev["vehicle"], str)
+              else vehicle_names[ev["vehicle"]], "t_s": round(float(ev["t_s"]), 3),
+              "duration_s": round(float(ev["duration_s"]), 3), "failed": bool(ev.get("failed"))}
+             for ev in events if ev.get("kind") == "slack"]
     segments = []
     for seg in _segments_from_events(events, t_end):
         t0, t1 = seg["t_start_s"], seg["t_end_s"]
@@ -68,8 +80,11 @@ def build_report(mission_name: str, vehicle_names: Sequence[str], trace: Trace,
             "swing_settle_s": settle_time_s(t, swing_air, settle_from, t1, SETTLE_THRESHOLD_DEG)
             if air.any() else None,
             "settle_from_s": round(settle_from, 3),
+            "trail_deg": float(trail[air].max()) if air.any() else 0.0,
+            "max_raw_swing_deg": float(raw[air].max()) if air.any() else 0.0,
             "load_rms_error_m": rms, "load_max_error_m": mx, "error_from_s": round(err_from, 3),
             "tension_share": tension_share(trace.tension_n[:, air]),
+            "slack_s": round(sum(e["duration_s"] for e in slack if t0 <= e["t_s"] < t1), 3),
         })
     dist_out = []
     times = sorted(float(d.t_s) for d in disturbances)
@@ -91,7 +106,7 @@ def build_report(mission_name: str, vehicle_names: Sequence[str], trace: Trace,
         "sim_time_s": round(sim_time_s, 3), "wall_time_s": round(wall_time_s, 3),
         "realtime_factor": round(sim_time_s / wall_time_s, 2) if wall_time_s > 0 else None,
         "ok": not failures, "failures": list(failures),
-        "segments": segments, "disturbances": dist_out,
+        "segments": segments, "disturbances": dist_out, "slack": slack,
     }
 
 
@@ -117,6 +132,11 @@ def summary_table(report: dict) -> str:
         for d in report["disturbances"]:
             rows.append(f"{d['t_s']:8.1f}{d['body']:>7}{d['peak_swing_deg']:7.1f}°"
                         f"{f(d['settle_s'], '7.2f'):>8}")
+    if report.get("slack"):
+        rows += ["", f"{'slack at':>8}{'cable':>7}{'for':>8}"]
+        for e in report["slack"]:
+            rows.append(f"{e['t_s']:8.2f}{e['vehicle']:>7}{e['duration_s']:7.2f}s"
+                        + ("  (failed)" if e["failed"] else ""))
     if report["failures"]:
         rows += ["", "failures:"] + [f"  {x}" for x in report["failures"]]
     rows.append("(* = swing control switched during the segment; settle in s, errors in m)")

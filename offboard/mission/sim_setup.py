@@ -53,6 +53,7 @@ class SimConfig:
     max_duration_s: float = 3600.0
     swing_limit_deg: float = 45.0
     allow_slack_in_flight: bool = False
+    slack_fail_after_s: float = 0.2
     geofence_min_m: tuple[float, float, float] = (-math.inf, -math.inf, -math.inf)
     geofence_max_m: tuple[float, float, float] = (math.inf, math.inf, math.inf)
     half_angle_rad: float = math.radians(30.0)
@@ -99,6 +100,7 @@ def sim_config(mission, seed: int | None = None) -> SimConfig:
         disturbances=tuple(disturbances),
         swing_limit_deg=mission.control.swing_limit_deg,
         allow_slack_in_flight=bool(mission.control.allow_slack_in_flight),
+        slack_fail_after_s=float(mission.control.slack_fail_after_s),
         geofence_min_m=tuple(fence.min_m),
         geofence_max_m=tuple(fence.max_m),
         half_angle_rad=math.radians(mission.load.formation_half_angle_deg),

@@ -90,6 +90,7 @@ class LockstepSim:
         self.events: list[dict] = []
         self.failures: list[str] = []
         self._switches = sorted(config.operator_switches)
+        self._slack_failed = [False] * n
 
     # ------------------------------------------------------------------ mocap
     def _sample_mocap(self, t_s: float) -> None:
@@ -203,6 +204,9 @@ class LockstepSim:
                         self.progress(frac, f"{tick.task_name} t={t:5.1f}s")
             plant.step()
             step += 1
+        for i, since in enumerate(slack_since):
+            if since is not None:
+                self._end_slack(i, since, plant.t_s)
         if self.progress is not None:
             self.progress(1.0, "done")
         wall = time.perf_counter() - wall0
@@ -288,13 +292,20 @@ class LockstepSim:
                 self._fail(failed, "swing", t, f"swing {swing:.1f} deg over the mission's "
                            f"limit {cfg.swing_limit_deg:.1f} deg")
         for i, v in enumerate(s.vehicles):
-            if airborne and not cfg.allow_slack_in_flight:
-                if s.cable_tension_n[i] <= 0.0:
-                    slack_since[i] = t if slack_since[i] is None else slack_since[i]
-                    if t - slack_since[i] > 0.1:
-                        self._fail(failed, f"slack{i}", t, f"cable {i} slack in flight")
-                else:
-                    slack_since[i] = None
+            slack = airborne and s.cable_tension_n[i] <= 0.0
+            if slack:
+                if slack_since[i] is None:
+                    slack_since[i] = t
+                    self._slack_failed[i] = False
+                if (not cfg.allow_slack_in_flight and not self._slack_failed[i]
+                        and t - slack_since[i] >= cfg.slack_fail_after_s - 1e-9):
+                    self._slack_failed[i] = True
+                    self._fail(failed, f"slack{i}", t, f"cable {i} slack in flight for "
+                               f"{t - slack_since[i]:.2f} s (control.slack_fail_after_s "
+                               f"{cfg.slack_fail_after_s:g} s)")
+            elif slack_since[i] is not None:
+                self._end_slack(i, slack_since[i], t)
+                slack_since[i] = None
             # on the floor while its reference is well above it: a crash
             if v.on_ground and vref[i][2] > 0.3:
                 grounded_since[i] = t if grounded_since[i] is None else grounded_since[i]
@@ -311,6 +322,13 @@ class LockstepSim:
                    for k in range(3)):
                 self._fail(failed, f"fence{i}", t, f"vehicle {i} left the geofence at "
                            f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m")
+
+    def _end_slack(self, i: int, since_s: float, t_s: float) -> None:
+        """A slack interval of cable i is over (taut again, landed or the flight ended)."""
+        d = t_s - since_s
+        self._note({"t_s": since_s, "kind": "slack", "vehicle": i, "duration_s": d,
+                    "failed": bool(self._slack_failed[i]),
+                    "text": f"cable {i} slack for {d:.2f} s"})
 
     def _fail(self, failed: set, key: str, t_s: float, text: str) -> None:
         if key in failed:
