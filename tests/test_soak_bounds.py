@@ -1,5 +1,5 @@
 """Long flights: what a running plant, estimator and flight app keep does not grow with flight
-time. Each structure is driven for a simulated hour (no clock, no sockets) and the bytes it
+time, and what is kept for the end-of-flight report costs a few bytes a tick. Each structure is driven for a simulated hour (no clock, no sockets) and the bytes it
 holds (all it refers to included) are compared with those after the first minute.
 
 benchmarks/bench_soak.py measures the same on the real processes (RSS over 30 minutes).
@@ -12,15 +12,18 @@ import logging
 import math
 import random
 import sys
+import tracemalloc
 import types
 from dataclasses import dataclass
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from mocap_input.estimator import MocapEstimator
 from mocap_input.receiver import ViconReceiver
 from mocap_input.vicon import encode_frame
+from offboard.analysis.metrics import TraceRecorder
 from sitl_plant.mavlink_protocol import MODE_OFFBOARD, VehicleProtocol
 from sitl_plant.mocap_stream import MocapConfig, MocapStreamer
 from sitl_plant.server import LatenessHistogram, SlipStats
@@ -258,3 +261,87 @@ def test_estimator_and_vicon_receiver_for_an_hour_of_frames_keep_their_size():
     assert c.delivered == n - n // 100 and c.rejected_source == n // 100
     e = est.estimate("load", HOUR_S)
     assert not e.stale and e.samples == n - n // 100
+
+
+# ------------------------------------------------------------------------ reports of long flights
+def test_trace_recorder_keeps_an_hour_of_two_vehicles_in_8_bytes_a_number():
+    """The Trace behind the end-of-flight report is kept for the whole flight (the report
+    needs it); what an hour of it costs is bounded: 36 numbers a 50 Hz sample for two
+    vehicles, about 52 MB an hour (a list of per-sample tuples of arrays took ~1 kB a sample)."""
+    rec = TraceRecorder(2)
+    veh = np.array([[-0.5, 0.0, 2.0], [0.5, 0.0, 2.0]])
+
+    def tick(t):
+        load = np.array([0.1 * math.sin(t), 0.0, 1.0])
+        rec.add(t, load, (0.0, 0.0, 1.0), load - veh, veh * 0 + (0.0, 0.0, -1.0), (0.11, 0.1),
+                veh, veh, int(t // 600), True, False)
+
+    held_minute, held_end, n = drive(tick, 0.02, rec)
+    assert len(rec) == n == 180_000
+    numbers = n * (10 + 13 * 2)
+    assert rec.nbytes == 8 * numbers
+    assert held_end <= 1.15 * 8 * numbers  # the buffer's own over-allocation, nothing a sample
+    tr = rec.trace()
+    assert tr.rho_m.shape == (2, n, 3) and tr.tension_n.shape == (2, n)
+    assert tr.segment[-1] == 5 and tr.swing_on.all() and not tr.load_on_floor.any()
+    assert tr.load_m[-1, 0] == pytest.approx(0.1 * math.sin((n - 1) * 0.02))
+
+
+def _write_flight(path, truth_path, n_ticks: int) -> None:
+    """A two-vehicle `offboard fly --sitl` pair of logs: /tick at 50 Hz, the plant's /truth
+    at 50 Hz stamped with plant time and mission time (mission time 0 at plant t = 2 s)."""
+    from offboard.analysis.flightlog import FlightLog
+
+    with FlightLog(str(path)) as log, FlightLog(str(truth_path)) as truth:
+        log.write("/mission", 0.0, {"name": "soak", "vehicles": ["q1", "q2"], "text": "..."})
+        for k in range(n_ticks):
+            t = 0.02 * k
+            x = 0.1 * math.sin(t)
+            vs = [{"setpoint": [0.0, 0.0, 0.0, 0.5], "ref_m": [s * 0.5, 0.0, 2.0],
+                   "rho_ref_m": [-s * 0.5, 0.0, -0.87], "est_m": [s * 0.5 + 0.001, 0.0, 2.0],
+                   "est_v_m_s": [0.0, 0.0, 0.0]} for s in (-1, 1)]
+            log.write("/tick", t, {"task": "soak", "kind": "hold", "segment": 1,
+                                   "task_index": 1, "progress": 0.5, "swing_on": True,
+                                   "swing_requested": True, "load_on_floor": False,
+                                   "load_ref_m": [0.0, 0.0, 1.13], "load_est_m": [x, 0.0, 1.13],
+                                   "load_stale": False, "vehicles": vs,
+                                   "loop": {"late_ms": 0.1, "overruns": 0}})
+            truth.write("/truth", t + 2.0, {
+                "load_m": [x, 0.0, 1.13], "load_v_m_s": [0.0, 0.0, 0.0], "load_on_ground": False,
+                "tension_n": [0.125, 0.125], "cable_taut": [True, True], "mission_t_s": t,
+                "vehicles": [{"p_m": [s * 0.5, 0.0, 2.0], "v_m_s": [0.0, 0.0, 0.0],
+                              "q": [1.0, 0.0, 0.0, 0.0], "on_ground": False, "armed": True,
+                              "mode": "OFFBOARD"} for s in (-1, 1)]})
+            if k % 1000 == 500:
+                truth.write("/event", t + 2.0, {"t_s": t + 2.0, "kind": "disturbance",
+                                                "body": "load", "impulse_n_s": [0.01, 0, 0],
+                                                "mission_t_s": t})
+
+
+def test_report_of_a_flight_reads_its_logs_in_under_2_kb_a_tick(tmp_path):
+    """The end-of-flight report (`offboard fly --report`, `offboard report`) streams the flight
+    log and the plant's truth log: at its peak it holds the numbers of the trace and their
+    temporaries, about 1 kB a tick, where holding every parsed message took about 10 kB (an
+    hour's flight: 2.4 GB)."""
+    import mcap.stream_reader  # noqa: F401 - imported by the reader: not the reader's cost
+
+    from offboard.analysis.logtrace import load_log
+
+    log, truth = tmp_path / "f.mcap", tmp_path / "f.mcap.truth.mcap"
+    n = 6000  # two minutes
+    _write_flight(log, truth, n)
+    tracemalloc.start()
+    try:
+        c = load_log(str(log), truth_path=str(truth))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert c.source == "truth" and len(c.trace.t_s) == n
+    assert peak / n < 2000, f"{peak / n:.0f} bytes a tick"
+    # the numbers are the plant's (truth), the references the app's
+    k = 4321
+    assert c.trace.load_m[k, 0] == pytest.approx(0.1 * math.sin(0.02 * k))
+    assert c.trace.vehicle_m[:, k, 0] == pytest.approx([-0.5, 0.5])
+    assert c.trace.tension_n[:, k] == pytest.approx([0.125, 0.125])
+    assert c.trace.rho_ref_m[0, k] == pytest.approx([0.5, 0.0, -0.87])
+    assert [d.t_s for d in c.disturbances] == pytest.approx([0.02 * k for k in range(500, n, 1000)])

@@ -2,10 +2,14 @@
 
 Works on logs of `offboard sim` (true state on /truth) and `offboard fly` (estimates on /tick,
 or the plant's truth when it was logged alongside). Tolerates a log cut short by a crash.
+Both files are streamed once and only the numbers of the trace are kept, so an hour's flight
+is reported in tens of MB.
 """
 
 from __future__ import annotations
 
+import math
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,84 +29,198 @@ class LogContents:
     t_end_s: float
 
 
-def _truth_by_mission_time(truth_path: str, tick_times: list[float]) -> dict[float, dict]:
-    """The plant's /truth samples (stamped with its `mission_t_s`) matched to our ticks."""
-    times, samples = [], []
-    for topic, _t, msg in read_log(truth_path):
-        if topic == "/truth" and msg.get("mission_t_s") is not None:
-            times.append(msg["mission_t_s"])
-            samples.append(msg)
-    out: dict[float, dict] = {}
-    if not times:
-        return out
-    arr = np.asarray(times)
-    for t in tick_times:
-        k = int(np.clip(np.searchsorted(arr, t), 1, len(arr) - 1))
-        k = k if abs(arr[k] - t) < abs(arr[k - 1] - t) else k - 1
-        if abs(arr[k] - t) <= 0.03:
-            out[t] = samples[k]
-    return out
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+def _xyz(value) -> tuple:
+    """A logged 3-vector, or NaNs for a missing one (null, absent, the wrong length)."""
+    if value is None or len(value) != 3:
+        return _NAN3
+    return tuple(math.nan if c is None else c for c in value)
+
+
+class _Rows:
+    """Fixed-width float rows appended to one flat buffer (8 bytes a number, nothing per
+    row), keyed by a time: a log of any length is read in one pass without holding its
+    messages."""
+
+    def __init__(self):
+        self.keys = array("d")
+        self.data = array("d")
+        self.width: int | None = None
+
+    def add(self, key: float, row: list) -> None:
+        if self.width is None:
+            self.width = len(row)
+        elif len(row) != self.width:
+            return  # a message of another shape (another vehicle count): not ours
+        self.keys.append(key)
+        self.data.extend(row)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Views of the buffers (no copy; add nothing afterwards)."""
+        w = self.width or 1
+        return (np.frombuffer(self.keys, float),
+                np.frombuffer(self.data, float).reshape(-1, w) if len(self.data)
+                else np.zeros((0, w)))
+
+
+def _tick_row(msg: dict) -> list:
+    """[load est 3, load ref 3, segment, swing_on, on_floor, per vehicle: est 3, rho_ref 3,
+    ref 3] of one /tick message."""
+    row = [*_xyz(msg.get("load_est_m")), *_xyz(msg.get("load_ref_m")),
+           float(msg.get("segment", 0)), float(bool(msg.get("swing_on"))),
+           float(bool(msg.get("load_on_floor", False)))]
+    for v in msg["vehicles"]:
+        row.extend(_xyz(v.get("est_m")))
+        row.extend(_xyz(v.get("rho_ref_m")))
+        row.extend(_xyz(v.get("ref_m")))
+    return row
+
+
+def _truth_row(msg: dict) -> list:
+    """[load 3, load on ground, per vehicle: position 3, tension] of one /truth message."""
+    vs = msg.get("vehicles") or []
+    tension = list(msg.get("tension_n") or [])
+    tension += [math.nan] * (len(vs) - len(tension))
+    row = [*_xyz(msg.get("load_m")), float(bool(msg.get("load_on_ground", False)))]
+    for v, f in zip(vs, tension):
+        row.extend(_xyz(v.get("p_m")))
+        row.append(math.nan if f is None else f)
+    return row
+
+
+def _last_of_each(keys: np.ndarray):
+    """Indices that sort `keys` with one entry per distinct key, the last one logged; a slice
+    of everything when they are already increasing (a log as written: no copy)."""
+    if len(keys) < 2 or bool(np.all(keys[1:] > keys[:-1])):
+        return slice(None)
+    order = np.argsort(keys, kind="stable")
+    k = keys[order]
+    keep = np.ones(len(k), bool)
+    keep[:-1] = k[:-1] != k[1:]
+    return order[keep]
 
 
 def load_log(path: str, truth_path: str | None = None) -> LogContents:
-    """Read a flight log; `truth_path`: the plant's truth log of the same flight (--sitl)."""
+    """Read a flight log; `truth_path`: the plant's truth log of the same flight (--sitl).
+
+    Streams both files once and keeps only the numbers the trace needs (about 0.3 kB a tick
+    for two vehicles), so the report of an hour-long flight costs tens of MB, not the
+    gigabytes its parsed messages would."""
     mission: dict = {}
-    ticks: dict[float, dict] = {}
-    truth: dict[float, dict] = {}
     events: list[dict] = []
+    ticks, truth = _Rows(), _Rows()
     for topic, t_s, msg in read_log(path):
-        if topic == "/mission":
-            mission = msg
-        elif topic == "/tick":
-            ticks[round(t_s, 4)] = msg
+        if topic == "/tick":
+            if msg.get("vehicles"):
+                ticks.add(round(t_s, 4), _tick_row(msg))
         elif topic == "/truth":
-            truth[round(t_s, 4)] = msg
+            truth.add(round(t_s, 4), _truth_row(msg))
+        elif topic == "/mission":
+            mission = msg
         elif topic == "/event":
             events.append(msg)
+    tick_t, tick = ticks.arrays()
+    keep = _last_of_each(tick_t)
+    tick_t, tick = tick_t[keep], tick[keep]
+    n = (tick.shape[1] - 9) // 9 if len(tick) else (len(mission.get("vehicles", [])) or 1)
     if truth_path:
-        truth = _truth_by_mission_time(truth_path, sorted(ticks))
-        offsets, pokes = [], []
-        for topic, t, msg in read_log(truth_path):  # pokes made through the plant
-            if topic == "/truth" and msg.get("mission_t_s") is not None and len(offsets) < 50:
-                offsets.append(t - msg["mission_t_s"])  # plant time of mission time 0
-            elif topic == "/event" and msg.get("kind") == "disturbance":
-                pokes.append(msg)
-        t0 = float(np.median(offsets)) if offsets else None
-        for msg in pokes:
+        truth, pokes, t0 = _read_truth_log(truth_path)
+        truth_t, truth_a = truth.arrays()
+        src = _nearest(truth_t, truth_a, tick_t, 0.03)
+        for msg in pokes:  # pokes made through the plant
             if msg.get("mission_t_s") is not None:
                 events.append(dict(msg, t_s=msg["mission_t_s"]))
             elif t0 is not None and msg.get("t_s") is not None and msg["t_s"] >= t0:
                 # a poke on the plant's control port: stamped with plant time only
                 events.append(dict(msg, t_s=msg["t_s"] - t0, mission_t_s=msg["t_s"] - t0))
-    n = len(mission.get("vehicles", [])) or (len(next(iter(ticks.values()))["vehicles"])
-                                              if ticks else 1)
-    rec = TraceRecorder(n)
-    use_truth = bool(truth)
-    t_end = 0.0
-    for t in sorted(ticks):
-        tick = ticks[t]
-        if "vehicles" not in tick or not tick["vehicles"]:
-            continue
-        src = truth.get(t) if use_truth else None
-        if use_truth and src is None:
-            continue
-        if src is not None:
-            load = np.asarray(src["load_m"], float)
-            veh = np.array([v["p_m"] for v in src["vehicles"]], float)
-            tension = np.asarray(src["tension_n"], float)
-        else:
-            load = np.asarray(tick.get("load_est_m") or [np.nan] * 3, float)
-            veh = np.array([v.get("est_m") or [np.nan] * 3 for v in tick["vehicles"]], float)
-            tension = np.full(n, np.nan)
-        rho_ref = np.array([v["rho_ref_m"] for v in tick["vehicles"]], float)
-        vref = np.array([v["ref_m"] for v in tick["vehicles"]], float)
-        on_floor = bool(tick.get("load_on_floor", False)) or bool(
-            src.get("load_on_ground", False) if src else False)
-        rec.add(t, load, np.asarray(tick["load_ref_m"], float), load - veh, rho_ref, tension,
-                veh, vref, int(tick.get("segment", 0)), bool(tick.get("swing_on")), on_floor)
-        t_end = t
+    else:
+        truth_t, truth_a = truth.arrays()
+        keep = _last_of_each(truth_t)
+        src = _exact(truth_t[keep], truth_a[keep], tick_t)
+    use_truth = bool((src[:, -1] == 1.0).any())
+    trace, t_end = _trace(n, tick_t, tick, src if use_truth else None)
     disturbances = [Disturbance(e["t_s"], e.get("body", "load"), tuple(e.get("impulse_n_s",
                                                                             (0, 0, 0))))
                     for e in events if e.get("kind") == "disturbance"]
-    return LogContents(mission, rec.trace(), events, disturbances,
+    return LogContents(mission, trace, events, disturbances,
                        "truth" if use_truth else "estimate", t_end)
+
+
+def _read_truth_log(path: str):
+    """The plant's truth log: /truth rows keyed by mission time, its pokes (/event
+    disturbances), and the plant time of mission time 0 (None if never started)."""
+    rows = _Rows()
+    offsets, pokes = [], []
+    for topic, t, msg in read_log(path):
+        if topic == "/truth" and msg.get("mission_t_s") is not None:
+            rows.add(msg["mission_t_s"], _truth_row(msg))
+            if len(offsets) < 50:
+                offsets.append(t - msg["mission_t_s"])  # plant time of mission time 0
+        elif topic == "/event" and msg.get("kind") == "disturbance":
+            pokes.append(msg)
+    return rows, pokes, (float(np.median(offsets)) if offsets else None)
+
+
+def _nearest(keys: np.ndarray, rows: np.ndarray, t: np.ndarray, tol_s: float):
+    """Per time in t: the row whose key (ascending) is nearest, if within tol_s; matched
+    rows get a last column 1.0, the others NaN and 0.0."""
+    out = np.full((len(t), rows.shape[1] + 1), np.nan)
+    out[:, -1] = 0.0
+    if len(keys) == 0 or len(t) == 0:
+        return out
+    if len(keys) == 1:
+        k = np.zeros(len(t), int)
+    else:
+        k = np.clip(np.searchsorted(keys, t), 1, len(keys) - 1)
+        k = np.where(np.abs(keys[k] - t) < np.abs(keys[k - 1] - t), k, k - 1)
+    hit = np.abs(keys[k] - t) <= tol_s
+    out[hit, :-1] = rows[k[hit]]
+    out[hit, -1] = 1.0
+    return out
+
+
+def _exact(keys: np.ndarray, rows: np.ndarray, t: np.ndarray):
+    """Per time in t: the row of the same key (keys sorted, distinct), as `_nearest`."""
+    out = np.full((len(t), rows.shape[1] + 1), np.nan)
+    out[:, -1] = 0.0
+    if len(keys) == 0 or len(t) == 0:
+        return out
+    k = np.clip(np.searchsorted(keys, t), 0, len(keys) - 1)
+    hit = keys[k] == t
+    out[hit, :-1] = rows[k[hit]]
+    out[hit, -1] = 1.0
+    return out
+
+
+def _trace(n: int, t: np.ndarray, tick: np.ndarray, src) -> tuple[Trace, float]:
+    """The Trace of the ticks (those with a truth sample when `src` is given)."""
+    if src is not None:
+        sel = src[:, -1] == 1.0
+        t, tick, src = t[sel], tick[sel], src[sel]
+    T = len(t)
+    if T == 0:
+        return TraceRecorder(n).trace(), 0.0
+    per_v = tick[:, 9:].reshape(T, n, 9)
+    rho_ref = per_v[:, :, 3:6]
+    vref = per_v[:, :, 6:9]
+    on_floor = tick[:, 8] != 0.0
+    if src is not None:
+        load = src[:, 0:3]
+        tv = src[:, 4:4 + 4 * n].reshape(T, n, 4)
+        veh = tv[:, :, 0:3]
+        tension = tv[:, :, 3]
+        on_floor = on_floor | (src[:, 3] != 0.0)
+    else:
+        load = tick[:, 0:3]
+        veh = per_v[:, :, 0:3]
+        tension = np.full((T, n), np.nan)
+    tr = np.transpose
+    trace = Trace(
+        t_s=t.copy(), load_m=load.copy(), load_ref_m=tick[:, 3:6].copy(),
+        rho_m=tr(load[:, None, :] - veh, (1, 0, 2)).copy(), rho_ref_m=tr(rho_ref, (1, 0, 2)).copy(),
+        tension_n=tension.T.copy(), vehicle_m=tr(veh, (1, 0, 2)).copy(),
+        vehicle_ref_m=tr(vref, (1, 0, 2)).copy(), segment=tick[:, 6].astype(int),
+        swing_on=tick[:, 7] != 0.0, load_on_floor=on_floor)
+    return trace, float(t[-1])

@@ -26,6 +26,7 @@ rebuilds one from a flight log. Definitions (the report's contract):
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,37 +54,58 @@ class Trace:
 
 
 class TraceRecorder:
-    """Appends samples; `trace()` freezes them into arrays."""
+    """Appends samples into one flat float buffer (8 bytes a number, 10 + 13 N numbers a
+    sample: about 0.3 kB for two vehicles, 50 MB for an hour at 50 Hz, where a list of
+    per-sample tuples of arrays took several times that); `trace()` turns it into arrays."""
 
     def __init__(self, n_vehicles: int):
         self.n = n_vehicles
-        self._rows: list[tuple] = []
+        self._width = 10 + 13 * n_vehicles
+        self._buf = array("d")
 
     def add(self, t_s, load_m, load_ref_m, rho_m, rho_ref_m, tension_n, vehicle_m, vehicle_ref_m,
             segment: int, swing_on: bool, load_on_floor: bool) -> None:
-        self._rows.append((t_s, load_m, load_ref_m, rho_m, rho_ref_m, tension_n, vehicle_m,
-                           vehicle_ref_m, segment, swing_on, load_on_floor))
+        row = np.concatenate((
+            (t_s,), np.ravel(load_m), np.ravel(load_ref_m), np.ravel(rho_m), np.ravel(rho_ref_m),
+            np.ravel(tension_n), np.ravel(vehicle_m), np.ravel(vehicle_ref_m),
+            (segment, bool(swing_on), bool(load_on_floor))), dtype=float)
+        if row.size != self._width:
+            raise ValueError(f"a sample for {self.n} vehicle(s) has {self._width} numbers, "
+                             f"got {row.size}")
+        self._buf.frombytes(row.tobytes())
 
     def __len__(self) -> int:
-        return len(self._rows)
+        return len(self._buf) // self._width
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of samples held."""
+        return self._buf.itemsize * len(self._buf)
 
     def trace(self) -> Trace:
         n = self.n
-        if not self._rows:
-            z = np.zeros((0, 3))
-            zn = np.zeros((n, 0, 3))
-            return Trace(np.zeros(0), z, z, zn, zn, np.zeros((n, 0)), zn, zn,
-                         np.zeros(0, int), np.zeros(0, bool), np.zeros(0, bool))
-        cols = list(zip(*self._rows))
-        as3 = lambda c: np.asarray(c, float).reshape(-1, 3)  # noqa: E731
-        asn3 = lambda c: np.asarray(c, float).reshape(-1, n, 3).transpose(1, 0, 2)  # noqa: E731
+        a = np.frombuffer(self._buf, float).reshape(-1, self._width).copy()
+        T = len(a)
+        cols = iter(np.split(a, np.cumsum([1, 3, 3, 3 * n, 3 * n, n, 3 * n, 3 * n, 1, 1]),
+                             axis=1))
+
+        def vec3():
+            return next(cols).reshape(T, 3)
+
+        def per_vehicle3():
+            return next(cols).reshape(T, n, 3).transpose(1, 0, 2).copy()
+
+        t = next(cols).reshape(T)
+        load, load_ref = vec3(), vec3()
+        rho, rho_ref = per_vehicle3(), per_vehicle3()
+        tension = next(cols).T.copy()
+        veh, vref = per_vehicle3(), per_vehicle3()
         return Trace(
-            t_s=np.asarray(cols[0], float), load_m=as3(cols[1]), load_ref_m=as3(cols[2]),
-            rho_m=asn3(cols[3]), rho_ref_m=asn3(cols[4]),
-            tension_n=np.asarray(cols[5], float).reshape(-1, n).T,
-            vehicle_m=asn3(cols[6]), vehicle_ref_m=asn3(cols[7]),
-            segment=np.asarray(cols[8], int), swing_on=np.asarray(cols[9], bool),
-            load_on_floor=np.asarray(cols[10], bool))
+            t_s=t, load_m=load, load_ref_m=load_ref, rho_m=rho, rho_ref_m=rho_ref,
+            tension_n=tension, vehicle_m=veh, vehicle_ref_m=vref,
+            segment=next(cols).reshape(T).astype(int),
+            swing_on=next(cols).reshape(T) != 0.0,
+            load_on_floor=next(cols).reshape(T) != 0.0)
 
 
 def swing_angle_deg(rho_m: np.ndarray, rho_ref_m: np.ndarray) -> np.ndarray:
