@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import math
 import os
@@ -217,6 +218,10 @@ class FlightApp:
             await self._take_control()
             self._keys_on(loop)
             watchdog.start()
+            # What set-up built lives for the whole flight: out of the collector's scans, so
+            # a full collection in flight costs microseconds, not 20-30 ms (an overrun)
+            gc.collect()
+            gc.freeze()
             code = await self._control_loop()
             self._loop_done = True  # the watchdog watches the loop only while it flies
             await self._finish()
@@ -337,15 +342,33 @@ class FlightApp:
             await asyncio.sleep(0.05)
 
     async def _forward_vision(self) -> None:
-        """Each vehicle gets its own mocap pose (never another's) at the mocap rate."""
+        """Each vehicle gets its own mocap pose (never another's) at the mocap rate. A link
+        that refuses it (MAVSDK lost the vehicle for a moment: NO_SYSTEM) is said once and
+        tried again at the next frame: forwarding must outlive a stall, or PX4 would lose
+        its vision fusion for the rest of the flight."""
+        from offboard.flight.link import LinkError
+
         period = 1.0 / self.mission.mocap.rate_hz
+        failing: set[int] = set()
         while True:
             now = self.clock()
-            for link, body in zip(self.links, self.bodies):
+            for i, (link, body) in enumerate(zip(self.links, self.bodies)):
                 e = self.estimator.estimate(body, now)
-                if not e.stale and e.q_wxyz is not None:
-                    with contextlib.suppress(ValueError):
-                        await link.send_vision_pose(int(now * 1e6), e.position_m, e.q_wxyz)
+                if e.stale or e.q_wxyz is None:
+                    continue
+                try:
+                    await link.send_vision_pose(int(now * 1e6), e.position_m, e.q_wxyz)
+                except ValueError:
+                    continue
+                except LinkError as exc:
+                    if i not in failing:
+                        failing.add(i)
+                        self.event("error", f"mocap pose not forwarded to {link.name}: {exc} "
+                                   f"(tried again every frame)")
+                    continue
+                if i in failing:
+                    failing.discard(i)
+                    self.event("link", f"mocap pose forwarded to {link.name} again")
             await asyncio.sleep(period)
 
     async def _take_control(self) -> None:
