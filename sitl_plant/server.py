@@ -711,7 +711,7 @@ class PlantServer:
             return
         from offboard.analysis.flightlog import FlightLog  # mcap import only when asked for
 
-        self._truth_log = FlightLog(path, flush_interval_s=0.5)
+        self._truth_log = FlightLog(path)  # a chunk a second (see flightlog)
         self._truth_log.write("/plant", 0.0, {
             "source": self.setup.source,
             "vehicles": list(self.setup.vehicle_names),

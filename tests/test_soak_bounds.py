@@ -10,6 +10,7 @@ from __future__ import annotations
 import gc
 import logging
 import math
+import os
 import random
 import sys
 import tracemalloc
@@ -23,6 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from mocap_input.estimator import MocapEstimator
 from mocap_input.receiver import ViconReceiver
 from mocap_input.vicon import encode_frame
+from offboard.analysis.flightlog import read_log
 from offboard.analysis.metrics import TraceRecorder
 from sitl_plant.mavlink_protocol import MODE_OFFBOARD, VehicleProtocol
 from sitl_plant.mocap_stream import MocapConfig, MocapStreamer
@@ -345,3 +347,36 @@ def test_report_of_a_flight_reads_its_logs_in_under_2_kb_a_tick(tmp_path):
     assert c.trace.tension_n[:, k] == pytest.approx([0.125, 0.125])
     assert c.trace.rho_ref_m[0, k] == pytest.approx([0.5, 0.0, -0.87])
     assert [d.t_s for d in c.disturbances] == pytest.approx([0.02 * k for k in range(500, n, 1000)])
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def test_flight_log_writer_memory_for_an_hour_of_ticks(tmp_path):
+    """The MCAP writer (foxglove-sdk, native memory: measured as this process's resident
+    memory) keeps an index entry per chunk for the summary, and a chunk is closed every
+    flush_interval_s: an hour of 50 Hz ticks and 1 Hz status costs about 0.5 MB (it was
+    2.1 MB with a chunk every 0.5 s and message indexes)."""
+    from offboard.analysis.flightlog import FlightLog
+
+    payload = {"task": "soak", "kind": "hold", "segment": 1, "swing_on": True,
+               "load_ref_m": [0.0, 0.0, 1.13], "load_est_m": [0.01, 0.0, 1.13],
+               "vehicles": [{"setpoint": [0.01, 0.02, 0.0, 0.5], "ref_m": [0.5, 0.0, 2.0],
+                             "rho_ref_m": [-0.5, 0.0, -0.87], "est_m": [0.5, 0.0, 2.0]}] * 2,
+               "loop": {"late_ms": 0.1, "overruns": 0}}
+    rss = {}
+    with FlightLog(str(tmp_path / "hour.mcap")) as log:
+        for k in range(180_000):
+            t = 0.02 * k
+            payload["load_est_m"][0] = 1e-3 * (k % 997)
+            log.write("/tick", t, payload)
+            if k % 50 == 0:
+                log.write("/status", t, {"ticks": k})
+            if k == 3000:
+                rss["minute"] = _rss_mb()
+        rss["hour"] = _rss_mb()
+    assert rss["hour"] - rss["minute"] < 1.5, rss
+    n = sum(1 for topic, _t, _m in read_log(str(tmp_path / "hour.mcap")) if topic == "/tick")
+    assert n == 180_000

@@ -22,8 +22,14 @@ The live room adds the scene (/scene, /tf: foxglove protobuf schemas) and the ti
 (/swing, /tension, /setpoint, /health, /control) on the same context.
 
 Crash safety: the file is chunked (zstd) and a chunk is closed and flushed at least every
-`flush_interval_s` of mission time, so a crash loses at most about that much; `read_log`
+`flush_interval_s` (1 s) of mission time, so a crash loses at most about that much; `read_log`
 reads a file that was cut short (no footer) up to its last whole chunk.
+
+Long flights: the writer keeps each chunk's index for the summary (what lets Foxglove seek in
+an hour's log), about 0.15 kB a chunk; closing a chunk every 0.5 s with message indexes cost
+2.1 MB an hour of memory (measured, one writer), every 1 s without them 0.5 MB an hour.
+Message indexes are left out: chunks of a second are read whole anyway, and they doubled the
+file.
 """
 
 from __future__ import annotations
@@ -63,7 +69,7 @@ class FlightLog:
     path None: no file, the channels only (for a live view without a log). `context`: the
     foxglove Context to log on (a new one by default; `self.context` either way)."""
 
-    def __init__(self, path: Optional[str], flush_interval_s: float = 0.5,
+    def __init__(self, path: Optional[str], flush_interval_s: float = 1.0,
                  context=None, anchor_wall_s: Optional[float] = None):
         import foxglove
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
@@ -78,7 +84,7 @@ class FlightLog:
                 path, allow_overwrite=True, context=self.context,
                 writer_options=MCAPWriteOptions(
                     compression=MCAPCompression.Zstd, compression_threads=0,
-                    chunk_size=4 << 20, profile=""))
+                    chunk_size=4 << 20, profile="", emit_message_indexes=False))
             self._writer.write_metadata("coop_load", {
                 "format": LOG_FORMAT,
                 "log_time": "wall clock of mission time 0 plus the mission time, ns",
