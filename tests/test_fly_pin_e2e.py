@@ -308,6 +308,7 @@ def test_port_in_use_exit_2_one_line_no_traceback_nothing_left(tmp_path, which, 
     assert len(lines) == 1, r.stderr
     assert f"127.0.0.1:{port}" in lines[0] and field in lines[0]
     assert "already in use" in lines[0] and "another flight may be running" in lines[0]
+    assert r.stdout.strip() == "", r.stdout  # no summary of a flight that never started
     assert not _armed_ever(Path(str(fl.log) + ".truth.mcap"))
     assert _processes_naming(fl.mission) == []
     _hold(port).close()  # and the port is free again once the holder is gone

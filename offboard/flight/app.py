@@ -630,7 +630,8 @@ class FlightApp:
             json.dump(rep, f, indent=2)
         from offboard.analysis.report import summary_table
 
-        print(summary_table(rep), flush=True)
+        if self.t0 is not None:  # a flight refused at set-up has said why in one line
+            print(summary_table(rep), flush=True)
 
     # ------------------------------------------------------------------ operator
     def _install_signals(self, loop) -> None:
