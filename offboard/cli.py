@@ -165,7 +165,7 @@ def cmd_fly(args) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     mission = _load_mission_or_exit(args.mission, args.gains)
     options = FlyOptions(log_path=args.log, report_path=args.report, ctl_port=args.ctl_port,
-                         gains_path=args.gains,
+                         gains_path=args.gains, live=_live_address_or_exit(args.live),
                          interactive=False if args.plain else None,
                          stall_test=os.environ.get("OFFBOARD_TEST_HOOKS") == "1")
     if args.report and not args.log:
@@ -312,6 +312,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="write the report JSON here (from the plant's true state with --sitl)")
     fly.add_argument("--ctl-port", type=int, default=14650, metavar="PORT",
                      help="localhost UDP port of the control endpoint (default 14650)")
+    fly.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                     help=LIVE_HELP + "; swing on/off, land and abort as Foxglove services that "
+                     "do what offboard ctl does")
     fly.add_argument("--plain", action="store_true",
                      help="plain log lines instead of the live view")
     fly.add_argument("--log-level", default="WARNING",

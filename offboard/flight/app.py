@@ -72,6 +72,7 @@ TILT_MARGIN_DEG = 15.0     # measured tilt above limits.tilt_max_deg + this: lan
 MOCAP_LOST_TICKS = 2       # a body stale on this many ticks in a row is lost (one late tick
                            # can find the newest frames still unread in the socket)
 DISARM_TIMEOUT_S = 10.0
+LIVE_BUDGET = 0.5          # a tick already this share of a period in: no scene this tick
 MOCAP_LEAD_S = 0.0015      # ticks are steered to this long after a mocap frame arrives
 MOCAP_GAIN = 0.2           # fraction of the phase error taken out per tick
 MOCAP_STEP_S = 0.001       # at most this much per tick (tick intervals stay period +- 1 ms)
@@ -92,6 +93,7 @@ class FlyOptions:
     truth_log_path: Optional[str] = None  # the plant's truth log (--sitl), for the report
     stall_test: bool = False  # accept the `_stall` control command (tests only)
     gains_path: Optional[str] = None  # --gains FILE: logged beside the mission (already applied)
+    live: Optional[tuple[str, int]] = None  # --live: the Foxglove server's (host, port)
 
 
 @dataclass
@@ -132,6 +134,7 @@ class FlightApp:
         self.receiver = None
         self.links = []
         self.flog: Optional[FlightLog] = None
+        self.live = None  # offboard.live.session.LiveSession: the scene (log) and --live
         self.health = _Health()
         self.period_s = 1.0 / mission.control.rate_hz
         self.t0: Optional[float] = None  # mission time zero (monotonic)
@@ -189,7 +192,7 @@ class FlightApp:
 
         loop = asyncio.get_running_loop()
         self._install_signals(loop)
-        if self.options.log_path:
+        if self.options.log_path or self.options.live:  # the live view: the log's channels
             self.flog = FlightLog(self.options.log_path)
             record = {"name": self.mission.name, "file": self.mission_path, "mode": "fly",
                       "vehicles": self.names, "text": open(self.mission_path).read()}
@@ -206,6 +209,7 @@ class FlightApp:
         vision_task = None
         try:
             await self._listen(receiver, ctl)
+            self._start_live(loop)
             self.event("start", f"mission {self.mission.name}: {len(self.names)} vehicle(s), "
                        f"mocap {self._mocap_where} ({self._pin_text()}), "
                        f"control on udp {ctl.port}")
@@ -253,9 +257,28 @@ class FlightApp:
                 with contextlib.suppress(Exception):
                     await link.close()
             self.view.close()
+            if self.live is not None:
+                self.live.close()
             if self.flog is not None:
                 self.flog.close()
             self._write_report()
+
+    def _start_live(self, loop) -> None:
+        """The scene in the log and, with --live, the Foxglove server: its services go
+        through `_on_control`, in this loop, as `offboard ctl`'s requests do."""
+        if self.flog is None:
+            return
+        from offboard.live.scene import SceneSetup
+        from offboard.live.session import LiveSession
+
+        try:
+            self.live = LiveSession(self.flog, SceneSetup.from_mission(self.mission),
+                                    address=self.options.live, handler=self._on_control,
+                                    loop=loop, name=f"offboard fly {self.mission.name}")
+        except RuntimeError as exc:  # the SDK's bind error
+            host, port = self.options.live
+            raise RuntimeError(f"live view: cannot serve on {host}:{port} ({exc}); "
+                               f"nothing armed") from exc
 
     def _on_frame(self, t_s: float, frame) -> None:
         self.estimator.add_frame(t_s, frame)
@@ -387,6 +410,8 @@ class FlightApp:
 
     async def _control_loop(self) -> int:
         self.t0 = self.clock()
+        if self.flog is not None:
+            self.flog.anchor(time.time())  # log times: the wall clock of mission time 0 + t
         next_t = self.t0
         last_view = -1.0
         while True:
@@ -459,7 +484,13 @@ class FlightApp:
             payload = tick_payload(tick, estimate)
             payload["loop"] = {"late_ms": self.health.jitter_ms[-1] if self.health.jitter_ms
                                else 0.0, "overruns": self.health.overruns}
+            now = self.clock()
+            payload["mocap_age_s"] = [self.estimator.estimate(b, now).age_s for b in self.bodies]
+            payload["load_mocap_age_s"] = self.estimator.estimate(self.load_body, now).age_s
             self.flog.write("/tick", t, payload)
+            if self.live is not None:  # the scene waits a tick if this one ran long
+                self.live.on_tick(t, payload, skip_scene=now - self.last_tick_mono >
+                                  LIVE_BUDGET * self.period_s)
         if self._abandoned and (tick.task_kind == "land" or tick.finished):
             self._land_abandoned(t)
         self._check_failsafes(t, tick, estimate)
@@ -718,7 +749,9 @@ class FlightApp:
         return {"t_s": self.mission_time(), "vehicles": vehicles, "failsafe": self.failsafe,
                 "loop": {"ticks": self.health.ticks, "overruns": self.health.overruns,
                          "jitter_p99_ms": self.health.p99_ms()},
-                "mocap": self.mocap_status(), **self._tick_snapshot}
+                "mocap": self.mocap_status(),
+                "live": self.live.server.stats() if self.live and self.live.server else None,
+                **self._tick_snapshot}
 
     def mocap_status(self) -> dict:
         """The pin (state, sender, dropped counts) and the receiver's counters."""
