@@ -170,6 +170,15 @@ def cmd_fly(args) -> int:
                          stall_test=os.environ.get("OFFBOARD_TEST_HOOKS") == "1")
     if args.report and not args.log:
         options.log_path = args.report + ".mcap"
+
+    def live_session(flog, handler, loop):  # the scene in the log; with --live, the server
+        from offboard.live.scene import SceneSetup
+        from offboard.live.session import LiveSession
+
+        return LiveSession(flog, SceneSetup.from_mission(mission), address=options.live,
+                           handler=handler, loop=loop, name=f"offboard fly {mission.name}")
+
+    options.live_session = live_session
     if not args.sitl:
         return run_fly(mission, args.mission, options)
     # the flight's own ports first: a plant started beside another flight would stream its

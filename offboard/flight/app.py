@@ -44,7 +44,7 @@ import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -94,6 +94,10 @@ class FlyOptions:
     stall_test: bool = False  # accept the `_stall` control command (tests only)
     gains_path: Optional[str] = None  # --gains FILE: logged beside the mission (already applied)
     live: Optional[tuple[str, int]] = None  # --live: the Foxglove server's (host, port)
+    # (flight log, control handler, asyncio loop) -> the scene feed and live server, with
+    # on_tick(t, payload, skip_scene=) and close(): offboard.live's LiveSession, wired by
+    # the CLI (the flight room does not import the live room)
+    live_session: Optional[Callable] = None
 
 
 @dataclass
@@ -266,15 +270,10 @@ class FlightApp:
     def _start_live(self, loop) -> None:
         """The scene in the log and, with --live, the Foxglove server: its services go
         through `_on_control`, in this loop, as `offboard ctl`'s requests do."""
-        if self.flog is None:
+        if self.flog is None or self.options.live_session is None:
             return
-        from offboard.live.scene import SceneSetup
-        from offboard.live.session import LiveSession
-
         try:
-            self.live = LiveSession(self.flog, SceneSetup.from_mission(self.mission),
-                                    address=self.options.live, handler=self._on_control,
-                                    loop=loop, name=f"offboard fly {self.mission.name}")
+            self.live = self.options.live_session(self.flog, self._on_control, loop)
         except RuntimeError as exc:  # the SDK's bind error
             host, port = self.options.live
             raise RuntimeError(f"live view: cannot serve on {host}:{port} ({exc}); "
