@@ -120,6 +120,19 @@ LIVE_HELP = ("serve a live 3D view and plots to Foxglove (WebSocket) on HOST:POR
              "land the vehicles (a warning says so)")
 
 
+def cmd_replay(args) -> int:
+    from offboard.live.replay import ReplayError, replay
+
+    address = _live_address_or_exit(args.live or "127.0.0.1:8765")
+    try:
+        played = replay(args.log, address, pace=args.pace, repeat=args.loop)
+    except (ReplayError, OSError) as exc:
+        print(f"offboard replay: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"replayed {played} ticks", file=sys.stderr)
+    return EXIT_OK
+
+
 def cmd_report(args) -> int:
     from offboard.analysis.logtrace import load_log
     from offboard.analysis.report import build_report, summary_table
@@ -338,6 +351,20 @@ def build_parser() -> argparse.ArgumentParser:
     ctl.add_argument("state", nargs="?", help="on or off (for swing)")
     ctl.add_argument("--port", type=int, default=14650, help="control port (default 14650)")
     ctl.set_defaults(func=cmd_ctl)
+
+    rpl = sub.add_parser("replay", help="play a flight log to Foxglove as the live view",
+                         description="Serve LOG (a flight log of offboard sim or fly, either "
+                         "log format) to Foxglove over WebSocket as the live view showed it: "
+                         "the 3D scene rebuilt from every tick, the time series and the "
+                         "log's records, at --pace times the speed it was flown. Ctrl-C stops.")
+    rpl.add_argument("log", help="MCAP flight log")
+    rpl.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                     help="where to serve (default 127.0.0.1:8765; a non-loopback address "
+                     "prints a warning)")
+    rpl.add_argument("--pace", type=float, default=1.0, metavar="X",
+                     help="X times the speed it was flown (default 1)")
+    rpl.add_argument("--loop", action="store_true", help="start again at the end")
+    rpl.set_defaults(func=cmd_replay)
 
     rep = sub.add_parser("report", help="the report JSON of a flight log",
                          description="Rebuild the mission report (same JSON as `offboard sim "
