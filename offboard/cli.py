@@ -178,7 +178,8 @@ def cmd_fly(args) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     mission = _load_mission_or_exit(args.mission, args.gains)
     options = FlyOptions(log_path=args.log, report_path=args.report, ctl_port=args.ctl_port,
-                         gains_path=args.gains, live=_live_address_or_exit(args.live),
+                         gains_path=args.gains,
+                         live=_live_address_or_exit(args.live, "offboard fly"),
                          interactive=False if args.plain else None,
                          stall_test=os.environ.get("OFFBOARD_TEST_HOOKS") == "1")
     if args.report and not args.log:
@@ -318,7 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "senders' datagrams are dropped and counted. Exits 0 when the mission "
                          "ends landed and disarmed, 1 on a failsafe or failure, 2 on a bad "
                          "mission file or when a port it listens on (mocap.port, --ctl-port, a "
-                         "udpin:// vehicle connection; with --sitl also the plant's) is already "
+                         "udpin:// vehicle connection, --live; with --sitl also the plant's) is "
+                         "already "
                          "in use, 3 when two mocap senders stream the mission's bodies at start "
                          "(pin one with mocap.allowed_sources), 130 when stopped by a signal. "
                          "Nothing is armed on 2 or 3.")

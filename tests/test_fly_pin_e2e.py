@@ -8,8 +8,9 @@
   count is the number of datagrams the intruder sent.
 - Two senders streaming before arming: exit 3, one line naming both and
   mocap.allowed_sources, nothing armed, the plant stopped.
-- Each port `offboard fly` listens on, taken in turn: exit 2, one line naming the port and
-  the field or flag that sets it, no traceback, no plant started, no process left behind.
+- Each port `offboard fly` listens on (mocap, control, MAVLink, live view), taken in turn,
+  with and without --sitl: exit 2, one line naming the port and the field or flag that sets
+  it, no traceback, no plant started, no process left behind.
 """
 
 from __future__ import annotations
@@ -71,11 +72,11 @@ class Flight:
         self.err = folder / f"{name}.err"
         self.proc = None
 
-    def command(self, sitl: bool = True, log_level: str = "WARNING") -> list[str]:
+    def command(self, sitl: bool = True, log_level: str = "WARNING", extra=()) -> list[str]:
         return [sys.executable, "-m", "offboard.cli", "fly", str(self.mission),
                 *(["--sitl"] if sitl else []), "--log", str(self.log),
                 "--report", str(self.report), "--ctl-port", str(self.ctl_port), "--plain",
-                "--log-level", log_level]
+                "--log-level", log_level, *extra]
 
     def start(self, **kw) -> "Flight":
         self._files = [open(self.out, "w"), open(self.err, "w")]
@@ -234,7 +235,11 @@ def test_second_sender_during_flight_is_dropped_counted_and_changes_nothing(tmp_
     assert len(dropped) == 1 and dropped[0]["senders"] == [intruder.address], dropped
     total = [e for e in evs if e["kind"] == "mocap" and e.get("pin") is None]
     assert len(total) == 1 and total[0]["dropped_by_sender"] == {intruder.address: counted}
-    # the live view's mocap line
+    # the live view: /health (in the log, as a Foxglove viewer gets it) names the sender and
+    # counts; the terminal view's mocap line
+    health = [m for _t, m in read_topics(fl.log).get("/health", [])]
+    assert health and {h["mocap_sender"] for h in health} == {shown["sender"]}
+    assert max(h["mocap_dropped"] for h in health) == counted
     out = fl.out.read_text()
     assert f"{intruder.address}: " in out and "pinned" in out, out[-2000:]
 
@@ -277,26 +282,35 @@ def test_two_senders_before_arming_exit_3_nothing_armed(tmp_path):
 
 
 # ------------------------------------------------------------------------------ busy ports
-def _hold(port: int, host: str = "127.0.0.1", reuse: bool = False) -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+def _hold(port: int, host: str = "127.0.0.1", reuse: bool = False,
+          tcp: bool = False) -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM if tcp else socket.SOCK_DGRAM)
     if reuse:  # as MAVSDK binds: a second MAVSDK would share the port without an error
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     s.bind((host, port))
+    if tcp:
+        s.listen()
     return s
 
 
 @pytest.mark.timeout(200)
 @pytest.mark.parametrize("which,sitl", [("mocap", True), ("ctl", True), ("mavlink", True),
-                                        ("mocap", False), ("ctl", False), ("mavlink", False)])
+                                        ("live", True), ("mocap", False), ("ctl", False),
+                                        ("mavlink", False), ("live", False)])
 def test_port_in_use_exit_2_one_line_no_traceback_nothing_left(tmp_path, which, sitl):
+    if which == "live":
+        pytest.importorskip("foxglove")
     fl = Flight(tmp_path, f"busy-{which}")
+    live = free_udp_ports(1)
     port, field = {"mocap": (fl.mocap_port, "mocap.port"),
                    "ctl": (fl.ctl_port, "--ctl-port"),
-                   "mavlink": (fl.vehicle_port, "vehicles[0].connection")}[which]
-    holder = _hold(port, reuse=which == "mavlink")
+                   "mavlink": (fl.vehicle_port, "vehicles[0].connection"),
+                   "live": (live, "--live")}[which]
+    holder = _hold(port, reuse=which in ("mavlink", "live"), tcp=which == "live")
     try:
         t0 = time.monotonic()
-        r = fl.run(timeout_s=60, sitl=sitl)
+        r = fl.run(timeout_s=60, sitl=sitl,
+                   extra=("--live", f"127.0.0.1:{live}") if which == "live" else ())
         took = time.monotonic() - t0
     finally:
         holder.close()
@@ -307,8 +321,9 @@ def test_port_in_use_exit_2_one_line_no_traceback_nothing_left(tmp_path, which, 
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, r.stderr
     assert f"127.0.0.1:{port}" in lines[0] and field in lines[0]
-    assert "already in use" in lines[0] and "another flight may be running" in lines[0]
+    assert "already in use" in lines[0] and ": another flight" in lines[0]
     assert r.stdout.strip() == "", r.stdout  # no summary of a flight that never started
     assert not _armed_ever(Path(str(fl.log) + ".truth.mcap"))
     assert _processes_naming(fl.mission) == []
-    _hold(port).close()  # and the port is free again once the holder is gone
+    if which != "live":
+        _hold(port).close()  # and the port is free again once the holder is gone

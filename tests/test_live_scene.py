@@ -139,6 +139,10 @@ def test_series_swing_tension_setpoint_health_control():
     assert s["/tension"]["source"] == "sim" and s["/tension"]["cables"][0]["tension_n"] == 0.125
     assert s["/setpoint"]["vehicles"][0]["pitch_deg"] == pytest.approx(math.degrees(0.1))
     assert s["/health"]["loop_late_ms"] == 0.3
+    assert s["/health"]["mocap_sender"] is None  # a simulation has no sender to pin
+    flown = dict(tick(), mocap_sender="127.0.0.1:40000", mocap_dropped=12)
+    h = series(SETUP, view, flown)["/health"]
+    assert (h["mocap_sender"], h["mocap_dropped"]) == ("127.0.0.1:40000", 12)
     assert s["/control"] == {"t_s": 5.0, "swing_on": True, "swing_requested": True,
                              "task": "hold1", "kind": "hold", "task_index": 1, "segment": 1,
                              "progress": 0.5, "load_on_floor": False}

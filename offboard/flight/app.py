@@ -57,7 +57,8 @@ from offboard.flight.ctl import ControlServer
 from offboard.analysis.flightlog import FlightLog
 from offboard.mission.plan import flight_plan
 from offboard.core.runner import BodyEstimate, MissionRunner, SystemEstimate, tick_payload
-from offboard.flight.ports import PortBusy, ctl_port, mavlink_ports, mocap_port, probe
+from offboard.flight.ports import (PortBusy, ctl_port, live_port, mavlink_ports, mocap_port,
+                                   probe)
 from offboard.flight.status_view import StatusView, VehicleRow
 
 log = logging.getLogger("offboard.flight.app")
@@ -276,6 +277,11 @@ class FlightApp:
             self.live = self.options.live_session(self.flog, self._on_control, loop)
         except RuntimeError as exc:  # the SDK's bind error
             host, port = self.options.live
+            if "in use" in str(exc):  # taken since --live was checked
+                import errno
+
+                raise PortBusy(live_port(host, port), OSError(errno.EADDRINUSE, "in use"),
+                               others="another flight or live view") from None
             raise RuntimeError(f"live view: cannot serve on {host}:{port} ({exc}); "
                                f"nothing armed") from exc
 
@@ -488,6 +494,10 @@ class FlightApp:
             payload["load_mocap_age_s"] = self.estimator.estimate(self.load_body, now).age_s
             self.flog.write("/tick", t, payload)
             if self.live is not None:  # the scene waits a tick if this one ran long
+                pin = self.pin  # whose mocap steers, for the live view's /health
+                payload["mocap_sender"] = (f"{pin.pinned[0]}:{pin.pinned[1]}" if pin.pinned
+                                           else pin.state)
+                payload["mocap_dropped"] = pin.dropped
                 self.live.on_tick(t, payload, skip_scene=now - self.last_tick_mono >
                                   LIVE_BUDGET * self.period_s)
         if self._abandoned and (tick.task_kind == "land" or tick.finished):

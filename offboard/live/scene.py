@@ -400,10 +400,13 @@ SERIES_SCHEMAS: dict[str, dict] = {
         "t_s": {"type": "number"}, **_nums("loop_late_ms"),
         "overruns": {"type": ["integer", "null"]},
         "live_skipped": {"type": ["integer", "null"]},
-        "mocap_age_ms": _list_of({"body": {"type": "string"}, **_nums("age_ms")})},
+        "mocap_age_ms": _list_of({"body": {"type": "string"}, **_nums("age_ms")}),
+        "mocap_sender": {"type": ["string", "null"]},
+        "mocap_dropped": {"type": ["integer", "null"]}},
         "Loop lateness against its deadline, overruns (ticks later than a period), the age "
         "of each vehicle's newest mocap frame at the tick, scene frames skipped by the live "
-        "view to keep the loop on time."),
+        "view to keep the loop on time; in a flight the mocap sender used (host:port, or the "
+        "pin's state: allowed, settling, ...) and the datagrams dropped from other senders."),
     "/control": _obj("coop_load.ControlState", {
         "t_s": {"type": "number"}, "swing_on": {"type": "boolean"},
         "swing_requested": {"type": "boolean"}, "task": {"type": "string"},
@@ -451,7 +454,8 @@ def series(setup: SceneSetup, view: FrameView, tick: dict) -> dict[str, dict]:
     ages.append({"body": "load", "age_ms": None if load_age is None else 1e3 * load_age})
     out["/health"] = {"t_s": t, "loop_late_ms": _num(loop.get("late_ms")),
                       "overruns": loop.get("overruns"), "live_skipped": tick.get("live_skipped"),
-                      "mocap_age_ms": ages}
+                      "mocap_age_ms": ages, "mocap_sender": tick.get("mocap_sender"),
+                      "mocap_dropped": tick.get("mocap_dropped")}
     out["/control"] = {"t_s": t, "swing_on": bool(tick.get("swing_on")),
                        "swing_requested": bool(tick.get("swing_requested")),
                        "task": str(tick.get("task", "")), "kind": str(tick.get("kind", "")),
