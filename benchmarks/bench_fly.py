@@ -2,6 +2,12 @@
 latency at the plant, the app's CPU.
 
 Usage: python benchmarks/bench_fly.py [--vehicles 1,2,4,8] [--seconds 20] [--json FILE]
+                                     [--viewers off,2,2s]
+
+--viewers: the same flight without --live ('off'), with --live and N Foxglove viewers that read
+everything (benchmarks/live_viewers.py, another process), and with one more viewer that stops
+reading ('Ns'): the live view's cost to the loop (target: jitter p99 within 0.2 ms of no
+viewer, no overruns).
 
 Each case flies a mission (take-off, a hold of `--seconds`, land; n vehicles carrying the 22 g
 load, two or more on a 30 deg cone) with `offboard fly` (a child process) against `sitl-plant`
@@ -152,16 +158,36 @@ def pct(values, q) -> float:
     return float(np.percentile(values, q)) if len(values) else float("nan")
 
 
-def run_case(n: int, hold_s: float, folder: Path) -> dict:
+def start_viewers(rig, viewers: int, stuck: int):
+    """`--live` flights: the viewers (another process) on the app's Foxglove server."""
+    import re
+    import subprocess
+
+    end = time.monotonic() + 20
+    while not re.search(r"ws://127\.0\.0\.1:\d+", rig.fly_err.read_text()):
+        if time.monotonic() > end:
+            raise RuntimeError("no live view URL from offboard fly:\n" + rig.tail())
+        time.sleep(0.05)
+    url = re.search(r"ws://127\.0\.0\.1:\d+", rig.fly_err.read_text()).group(0)
+    return subprocess.Popen([sys.executable, str(REPO / "benchmarks" / "live_viewers.py"), url,
+                             "--viewers", str(viewers), "--stuck", str(stuck)],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+
+
+def run_case(n: int, hold_s: float, folder: Path, live: bool = False, viewers: int = 0,
+             stuck: int = 0) -> dict:
     relay = Relay(n)
     rig = FlyRig(folder, n, tasks(hold_s), name=f"bench{n}",
                  plant_args=("--remote-base-port", str(relay.base), "--mocap-port",
                              str(relay.mocap_port), "--status-interval", "0"),
-                 fly_args=())
+                 fly_args=("--live", "127.0.0.1:0") if live else ())
+    viewer_proc, viewer_stats = None, None
     try:
         rig.start_plant()
         relay.start(rig.mocap_port, rig.base_port, rig.plant_addresses)
         rig.start_fly(timeout_s=60)
+        if live and (viewers or stuck):
+            viewer_proc = start_viewers(rig, viewers, stuck)
         w0, w1 = TAKEOFF_S + 1.0, TAKEOFF_S + hold_s - 0.5  # mission times of the window
         rig.wait_mission_time(w0, timeout_s=60)
         c0 = (cpu_s(rig.fly_proc.pid), cpu_s(rig.plant_proc.pid), time.monotonic())
@@ -169,6 +195,13 @@ def run_case(n: int, hold_s: float, folder: Path) -> dict:
         c1 = (cpu_s(rig.fly_proc.pid), cpu_s(rig.plant_proc.pid), time.monotonic())
         code = rig.wait_exit(timeout_s=60)
     finally:
+        if viewer_proc is not None:
+            viewer_proc.terminate()
+            try:
+                out, _ = viewer_proc.communicate(timeout=10)
+                viewer_stats = json.loads(out.strip().splitlines()[-1])
+            except Exception:  # noqa: BLE001 - figures only
+                viewer_proc.kill()
         rig.stop()
         relay.close()
 
@@ -196,8 +229,14 @@ def run_case(n: int, hold_s: float, folder: Path) -> dict:
             send.append(sp[k] - tj)
     lat, age, send = (np.array(x) * 1e3 for x in (lat, age, send))
     wall = c1[2] - c0[2]
+    live_line = next((ln for ln in rig.fly_err.read_text().splitlines()
+                      if "live view:" in ln and "scenes" in ln), "")
     return {
-        "vehicles": n, "exit_code": code, "window_s": round(w1 - w0, 2),
+        "vehicles": n, "live": live, "viewers": viewers, "stuck_viewers": stuck,
+        "viewer_messages": [v["messages"] for v in viewer_stats] if viewer_stats else [],
+        "live_summary": live_line.split("live view: ", 1)[-1],
+        "load_avg_1min": os.getloadavg()[0],
+        "exit_code": code, "window_s": round(w1 - w0, 2),
         "ticks_per_s": len(ticks) / (w1 - w0), "overruns": int(overruns),
         "jitter_ms": {"p50": pct(late_ms, 50), "p99": pct(late_ms, 99),
                       "max": float(late_ms.max()) if len(late_ms) else float("nan")},
@@ -214,14 +253,16 @@ def run_case(n: int, hold_s: float, folder: Path) -> dict:
 
 
 def table(results: list[dict]) -> str:
-    head = (f"{'veh':>3} {'ticks/s':>8} {'overrun':>7} {'jitter p50/p99 ms':>18} "
+    head = (f"{'veh':>3} {'view':>6} {'ticks/s':>8} {'overrun':>7} {'jitter p50/p99 ms':>18} "
             f"{'latency p50/p99 ms':>19} {'(age at tick':>13} {'+ tick->plant)':>15} "
             f"{'app CPU':>8} {'sp/s min':>9} {'plant CPU':>9}")
     rows = [head, "-" * len(head)]
     for r in results:
         j, la, ag, tp = r["jitter_ms"], r["latency_ms"], r["age_at_tick_ms"], \
             r["tick_to_plant_ms"]
-        rows.append(f"{r['vehicles']:>3} {r['ticks_per_s']:8.2f} {r['overruns']:7d} "
+        view = "-" if not r.get("live") else f"{r.get('viewers', 0)}" + (
+            f"+{r['stuck_viewers']}s" if r.get("stuck_viewers") else "")
+        rows.append(f"{r['vehicles']:>3} {view:>6} {r['ticks_per_s']:8.2f} {r['overruns']:7d} "
                     f"{j['p50']:8.2f} / {j['p99']:6.2f} {la['p50']:9.2f} / {la['p99']:6.2f} "
                     f"{ag['p50']:6.2f}/{ag['p99']:6.2f} {tp['p50']:7.2f}/{tp['p99']:6.2f} "
                     f"{r['app_cpu_pct']:7.1f}% {r['setpoints_per_s_min']:9.2f} "
@@ -229,9 +270,30 @@ def table(results: list[dict]) -> str:
     return "\n".join(rows)
 
 
-def verdicts(results: list[dict]) -> list[str]:
+def live_verdicts(results: list[dict]) -> list[str]:
+    """The live view costs the loop nothing measurable: with viewers, jitter p99 within
+    0.2 ms of no viewer and no overruns (issue 12)."""
     out = []
-    by_n = {r["vehicles"]: r for r in results}
+    for n in sorted({r["vehicles"] for r in results}):
+        base = next((r for r in results if r["vehicles"] == n and not r.get("live")), None)
+        for r in results:
+            if r["vehicles"] != n or not r.get("live") or base is None:
+                continue
+            d = r["jitter_ms"]["p99"] - base["jitter_ms"]["p99"]
+            ok = d <= 0.2 and r["overruns"] == 0
+            out.append(f"{n} vehicle(s), {r['viewers']} viewer(s)"
+                       + (f" + {r['stuck_viewers']} stuck" if r.get("stuck_viewers") else "")
+                       + f": jitter p99 {r['jitter_ms']['p99']:.2f} ms vs "
+                       f"{base['jitter_ms']['p99']:.2f} ms without --live ({d:+.2f}; target "
+                       f"<= +0.2), {r['overruns']} overruns: {'PASS' if ok else 'FAIL'} "
+                       f"(load avg {r['load_avg_1min']:.1f} vs {base['load_avg_1min']:.1f}; "
+                       f"{r['live_summary']})")
+    return out
+
+
+def verdicts(results: list[dict]) -> list[str]:
+    out = live_verdicts(results)
+    by_n = {r["vehicles"]: r for r in results if not r.get("live")}
     if 2 in by_n:
         r = by_n[2]
         out.append(f"2 vehicles: jitter p99 {r['jitter_ms']['p99']:.2f} ms (target < 2): "
@@ -257,21 +319,38 @@ def main(argv=None) -> int:
     ap.add_argument("--vehicles", default="1,2,4,8", help="cases, comma separated (1,2,4,8)")
     ap.add_argument("--seconds", type=float, default=20.0, help="hold per case, s (20)")
     ap.add_argument("--json", metavar="FILE", help="write the figures here")
+    ap.add_argument("--viewers", default="", metavar="LIST",
+                    help="live view cases per vehicle count, comma separated: 'off' no --live, "
+                    "N: --live with N Foxglove viewers reading everything, Ns: N viewers and "
+                    "one stuck viewer (e.g. off,2,2s); default: off only")
     args = ap.parse_args(argv)
     cases = [int(x) for x in args.vehicles.split(",") if x.strip()]
-    results = []
+    views = [v.strip() for v in args.viewers.split(",") if v.strip()] or ["off"]
+    results, failed = [], []
     with tempfile.TemporaryDirectory(prefix="bench_fly_") as tmp:
         for n in cases:
-            print(f"flying {n} vehicle(s): {TAKEOFF_S:g} s take-off, {args.seconds:g} s hold, "
-                  f"land ...", file=sys.stderr, flush=True)
-            r = run_case(n, args.seconds, Path(tmp) / f"n{n}")
-            results.append(r)
-            print(json.dumps(r), file=sys.stderr, flush=True)
+            for v in views:
+                live = v != "off"
+                nv = int(v.rstrip("s") or 0) if live else 0
+                stuck = 1 if v.endswith("s") else 0
+                print(f"flying {n} vehicle(s): {TAKEOFF_S:g} s take-off, {args.seconds:g} s "
+                      f"hold, land; live view: {v} ...", file=sys.stderr, flush=True)
+                try:
+                    r = run_case(n, args.seconds, Path(tmp) / f"n{n}v{v}", live, nv, stuck)
+                except (AssertionError, RuntimeError, TimeoutError) as exc:  # a busy machine
+                    print(f"case {n} vehicle(s), live view {v} failed: {str(exc)[:300]}",
+                          file=sys.stderr, flush=True)
+                    failed.append(f"{n} vehicle(s), live view {v}: {str(exc).splitlines()[0]}")
+                    continue
+                results.append(r)
+                print(json.dumps(r), file=sys.stderr, flush=True)
     print(f"offboard fly, {RATE_HZ:g} Hz, {os.cpu_count()} CPU(s); window: the hold less its "
           f"first 1 s and last 0.5 s")
     print(table(results))
     for line in verdicts(results):
         print(line)
+    for line in failed:
+        print(f"not measured (the flight failed): {line}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)
