@@ -108,7 +108,7 @@ def _live_address_or_exit(text, command: str = "offboard sim"):
         print(exc, file=sys.stderr)
         raise SystemExit(EXIT_BAD_INPUT)
     busy = probe(live_port(*address), others="another flight or live view",
-                 after="" if command == "offboard sim" else "; nothing armed")
+                 after="; nothing armed" if command == "offboard fly" else "")
     if busy is not None:
         print(f"{command}: {busy}", file=sys.stderr)
         raise SystemExit(EXIT_BAD_INPUT)
@@ -123,7 +123,7 @@ LIVE_HELP = ("serve a live 3D view and plots to Foxglove (WebSocket) on HOST:POR
 def cmd_replay(args) -> int:
     from offboard.live.replay import ReplayError, replay
 
-    address = _live_address_or_exit(args.live or "127.0.0.1:8765")
+    address = _live_address_or_exit(args.live or "127.0.0.1:8765", "offboard replay")
     try:
         played = replay(args.log, address, pace=args.pace, repeat=args.loop)
     except (ReplayError, OSError) as exc:

@@ -1,5 +1,5 @@
 """A port that is already taken is one clear line and exit 2, no traceback, nothing left
-running: for `sitl-plant`'s own ports and `offboard sim --live`'s here, for `offboard fly`'s
+running: for `sitl-plant`'s own ports and `offboard sim|replay --live`'s here, for `offboard fly`'s
 in test_fly_pin_e2e.py."""
 
 from __future__ import annotations
@@ -56,18 +56,26 @@ def test_sitl_plant_help_documents_exit_codes():
     assert "Exit codes" in r.stdout and "in use" in r.stdout
 
 
-def test_offboard_sim_live_port_in_use_is_one_line_and_exit_2():
+@pytest.mark.parametrize("command", ["sim", "replay"])
+def test_offboard_sim_and_replay_live_port_in_use_is_one_line_and_exit_2(tmp_path, command):
     pytest.importorskip("foxglove")
+    args = ["missions/demo.yaml", "--quiet"]
+    if command == "replay":  # a flight log to play
+        log = tmp_path / "demo.mcap"
+        subprocess.run([sys.executable, "-m", "offboard.cli", "sim", "missions/demo.yaml",
+                        "--quiet", "--log", str(log)], cwd=REPO, check=True,
+                       capture_output=True, timeout=120)
+        args = [str(log)]
     base = free_udp_ports(1)
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as holder:
         holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         holder.bind(("127.0.0.1", base))
         holder.listen()
-        r = subprocess.run([sys.executable, "-m", "offboard.cli", "sim", "missions/demo.yaml",
-                            "--live", f"127.0.0.1:{base}", "--quiet"], cwd=REPO,
+        r = subprocess.run([sys.executable, "-m", "offboard.cli", command, *args,
+                            "--live", f"127.0.0.1:{base}"], cwd=REPO,
                            capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr
     (line,) = r.stderr.strip().splitlines()
-    assert line.startswith(f"offboard sim: tcp 127.0.0.1:{base} (the live view")
-    assert "--live" in line and "already in use" in line
+    assert line.startswith(f"offboard {command}: tcp 127.0.0.1:{base} (the live view")
+    assert "--live" in line and "already in use" in line and "armed" not in line
