@@ -654,6 +654,24 @@ class PlantServer:
             self.mocap.occlude(body, t, t + dur)
             self._event(t, f"occlude {body} for {dur:g} s (control port)")
             return {"ok": True, "t_s": t, "body": body, "until_s": t + dur}
+        if cmd == "inject_mocap":
+            # raw datagrams out of the mocap socket to where the frames go (tests of the
+            # ground station's handling of bad packets from the real sender)
+            if self.mocap is None:
+                raise ValueError("no mocap stream")
+            packets = [bytes.fromhex(str(h)) for h in req.get("hex", [])]
+            dests = (self.natnet.destinations(t) if self.natnet is not None
+                     else [self._mocap_dest])
+            sent = 0
+            for data in packets:
+                for dest in dests:
+                    try:
+                        self._mocap_sock.sendto(data, dest)
+                        sent += 1
+                    except OSError:
+                        self.mocap_send_errors += 1
+            self._event(t, f"{len(packets)} raw mocap packet(s) injected (control port)")
+            return {"ok": True, "t_s": t, "sent": sent}
         if cmd == "natnet_assets":
             # renumber the NatNet rigid bodies, as editing Motive's assets would
             if self.natnet is None:

@@ -769,6 +769,10 @@ class FlightApp:
             c = self.receiver.counters
             out.update(received=c.received, used=c.delivered, malformed=c.malformed,
                        held_before_pin=c.held)
+            if self.mission.mocap.source == "natnet":
+                out.update(source="natnet", untracked=c.untracked, not_ready=c.not_ready,
+                           model_requests=c.model_requests,
+                           rigid_body_ids=dict(self.receiver.ids_by_name))
         return out
 
     def _mocap_line(self) -> str:
