@@ -243,7 +243,10 @@ def fly_full_mission(tmp_path, n: int) -> dict:
         assert POKE_AT_S - 0.05 < poke_t < POKE_AT_S + (1.5 if n == 1 else 0.05), poke_t
 
         c = truth_trace(rig)
-        assert len(c.disturbances) == 1 and abs(c.disturbances[0].t_s - poke_t) < 0.02, \
+        assert len(c.disturbances) == 1, c.disturbances
+        figure(f"{n} vehicle(s): the poke on the plant's mission clock (logtrace) "
+               f"{(c.disturbances[0].t_s - poke_t) * 1e3:+.1f} ms from the app's")
+        assert abs(c.disturbances[0].t_s - poke_t) < 0.02, \
             c.disturbances  # the plant's poke, on the mission clock (offboard.analysis.logtrace)
         t, tr = c.trace.t_s, c.trace
         swing = swing_of(tr)
@@ -448,7 +451,10 @@ def test_geofence_lands(tmp_path):
                f"(true state), failsafe {reaction * 1e3:.0f} ms later (mocap latency 10 ms + "
                f"up to a tick; {from_poke * 1e3:.0f} ms after the poke), landed")
         assert fs["action"] == "land"
-        assert 0.0 < reaction < 0.06, reaction
+        # nominal: mocap latency 10 ms + up to a 50 Hz frame (20 ms), the tick 1.5 ms after the
+        # frame: ~32 ms at most; 0.1 s leaves room for a late tick on a busy machine and is
+        # still within the first ticks after the crossing
+        assert 0.0 < reaction < 0.1, reaction
         assert first_event(evs, "land", "geofence")["t_s"] == pytest.approx(fs["t_s"], abs=0.05)
 
 

@@ -316,10 +316,14 @@ def test_main_table_numbers_come_from_the_run_json(quick):
     # the derived settle of a poke experiment agrees with the report's own settle per poke
     # wherever the report's window is the same (no later switch inside it)
     rec = runs["fig11"]
+    assert len(rec["disturbances"]) == len(rec["derived"]["pokes"]) > 0
+    compared = 0
     for d, p in zip(rec["disturbances"], rec["derived"]["pokes"]):
         assert p["t_s"] == pytest.approx(d["t_s"])
         if d["settle_s"] is not None and p["settle_s"] is not None:
             assert p["settle_s"] == pytest.approx(d["settle_s"], abs=0.011)
+            compared += 1
+    assert compared > 0, "no poke settled in both: the settle comparison checked nothing"
 
 
 def _check_row_parts(row, col, rec_part, spec):
