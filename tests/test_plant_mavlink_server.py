@@ -22,6 +22,7 @@ from sitl_plant.control_port import request
 from sitl_plant.mocap_stream import MocapConfig
 from sitl_plant.plant_setup import paper_setup
 from sitl_plant.server import PlantServer, ServerConfig
+from test_plant_e2e_helpers import wait_until
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -136,13 +137,15 @@ def test_each_vehicle_gets_only_its_own_commands():
         c1.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=2)
         c1.send(mavlink.MAVLink_set_attitude_target_message(0, 2, 1, 7, [1, 0, 0, 0], 0, 0, 0,
                                                             0.9))
-        time.sleep(0.3)
+        # both handled (in order, on vehicle 1's socket) once the counter shows them
+        assert wait_until(lambda: ctl(server, "status")["vehicles"][0]["counters"][
+            "other_target"] >= 2, 3.0)
         st = ctl(server, "status")["vehicles"]
         assert st[0]["counters"]["other_target"] == 2 and not st[0]["armed"]
         assert not st[1]["armed"] and st[1]["counters"]["messages"] == 0
         assert st[0]["counters"]["setpoints"] == 0
         c2.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=2)
-        time.sleep(0.3)
+        assert wait_until(lambda: ctl(server, "status")["vehicles"][1]["armed"], 3.0)
         st = ctl(server, "status")["vehicles"]
         assert st[1]["armed"] and not st[0]["armed"]
 
@@ -173,7 +176,9 @@ def test_bad_input_is_counted_never_crashes_never_nan():
             c.send(mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 7, [nan, nan, nan, nan],
                                                                0, 0, 0, nan))
             time.sleep(0.02)
-        time.sleep(0.3)
+        # the last datagram sent is the 7th NaN setpoint: every one before it is counted then
+        assert wait_until(lambda: ctl(server, "status")["vehicles"][0]["counters"][
+            "setpoint_nan"] >= 7, 3.0)
         st = ctl(server, "status")
         cnt = st["vehicles"][0]["counters"]
         assert cnt["garbage"] >= 1 and cnt["bad_crc"] == 1 and cnt["unknown_msg"] == 1
@@ -200,12 +205,12 @@ def test_control_port_poke_wind_truth_and_errors():
         assert set(t) >= {"t_s", "vehicles", "load", "cable_tension_n", "wind_m_s"}
         r = ctl(server, "poke", body="load", impulse_n_s=[0.0, 0.0, 0.044])  # 2 m/s up
         assert r["ok"]
-        time.sleep(0.05)
-        t = ctl(server, "truth")
-        assert t["load"]["position_m"][2] > 0.02
+        # in the air for ~0.4 s: seen once the plant has stepped
+        assert wait_until(lambda: ctl(server, "truth")["load"]["position_m"][2] > 0.02, 2.0,
+                          0.01)
         assert ctl(server, "wind", velocity_m_s=[1.0, 0.5, 0.0])["ok"]
-        time.sleep(0.05)
-        assert ctl(server, "truth")["wind_m_s"] == [1.0, 0.5, 0.0]
+        assert wait_until(lambda: ctl(server, "truth")["wind_m_s"] == [1.0, 0.5, 0.0], 2.0,
+                          0.01)
         assert not ctl(server, "poke", body="nobody", impulse_n_s=[0, 0, 1])["ok"]
         assert not ctl(server, "poke", body="load", impulse_n_s=[0, "x", 1])["ok"]
         assert not ctl(server, "wind", velocity_m_s=[float("nan")] * 3)["ok"]
@@ -281,7 +286,8 @@ def test_true_state_log_is_written_and_readable(tmp_path):
         time.sleep(0.5)
         ctl(server, "poke", body="load", impulse_n_s=[0.01, 0.0, 0.0])
         c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        time.sleep(0.3)
+        assert wait_until(lambda: ctl(server, "status")["vehicles"][0]["armed"], 3.0)
+        time.sleep(0.3)  # more 50 Hz rows of the truth log, armed (>= 0.8 s of rows in all)
     recs = list(read_log(str(path)))
     topics = [r[0] for r in recs]
     assert topics[0] == "/plant" and topics.count("/truth") >= 30
