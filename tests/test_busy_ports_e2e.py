@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+from suite_deps import need_module
 from test_plant_e2e_helpers import REPO, free_udp_ports, sitl_plant_command
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
@@ -58,7 +59,7 @@ def test_sitl_plant_help_documents_exit_codes():
 
 @pytest.mark.parametrize("command", ["sim", "replay"])
 def test_offboard_sim_and_replay_live_port_in_use_is_one_line_and_exit_2(tmp_path, command):
-    pytest.importorskip("foxglove")
+    need_module("foxglove")
     args = ["missions/demo.yaml", "--quiet"]
     if command == "replay":  # a flight log to play
         log = tmp_path / "demo.mcap"

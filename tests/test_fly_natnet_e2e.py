@@ -18,8 +18,9 @@ import struct
 import pytest
 
 from fly_helpers import FlyRig, free_udp_ports
+from suite_deps import need_module
 
-pytest.importorskip("mavsdk")
+need_module("mavsdk")
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 

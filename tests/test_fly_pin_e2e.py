@@ -28,8 +28,9 @@ import pytest
 
 from fly_helpers import REPO, events, free_udp_ports, mission_yaml, read_topics, udp_request
 from mocap_input.vicon import encode_frame
+from suite_deps import need_module
 
-pytest.importorskip("mavsdk")
+need_module("mavsdk")
 
 pytestmark = pytest.mark.e2e
 
@@ -299,7 +300,7 @@ def _hold(port: int, host: str = "127.0.0.1", reuse: bool = False,
                                         ("mavlink", False), ("live", False)])
 def test_port_in_use_exit_2_one_line_no_traceback_nothing_left(tmp_path, which, sitl):
     if which == "live":
-        pytest.importorskip("foxglove")
+        need_module("foxglove")
     fl = Flight(tmp_path, f"busy-{which}")
     live = free_udp_ports(1)
     port, field = {"mocap": (fl.mocap_port, "mocap.port"),
