@@ -278,6 +278,20 @@ def cmd_paper(args) -> int:
     return EXIT_OK
 
 
+def cmd_identify(args) -> int:
+    from offboard.analysis.identify_run import LogError, run_identify
+
+    try:
+        _results, written = run_identify(args.log, args.out, args.plot, args.mocap_latency_s,
+                                         say=print)
+    except LogError as exc:
+        print(f"offboard identify: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for path in written:
+        print(f"wrote {path}", file=sys.stderr)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="offboard",
@@ -381,6 +395,26 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("log", help="MCAP flight log")
     plot.add_argument("--out", metavar="DIR", default=".", help="output folder (default .)")
     plot.set_defaults(func=cmd_plot)
+
+    ident = sub.add_parser(
+        "identify", help="the rig's own model from a flight log: hover thrust, attitude "
+        "time constant, cable lengths, load drag", description=(
+            "Estimates from a flight log of `offboard fly` or `offboard sim` (best: the "
+            "missions/identify.yaml flight): per vehicle hover_thrust (without the load), "
+            "attitude_time_constant_s (roll/pitch response to the setpoints, with its pure "
+            "delay), cable_lengths_m; for the load drag_n_s2_m2 from a free swing. Each with a "
+            "standard error, a 95 %% interval and the time windows used; what the log cannot "
+            "support is named, not guessed. RIG.yaml uses the mission's and sim.truth's field "
+            "names. Exit 2 (nothing written) for a log that is not a flight log, has no "
+            "mission record or is too short."))
+    ident.add_argument("log", help="flight log (.mcap)")
+    ident.add_argument("--out", metavar="RIG.yaml", help="write the estimates here")
+    ident.add_argument("--plot", metavar="DIR", help="figures: the fitted model over the log")
+    ident.add_argument("--mocap-latency-s", type=float, default=None, metavar="S",
+                       help="the mocap system's own delay before a sample is stamped "
+                       "(default: the mission's sim.mocap.latency_s for simulated flights, "
+                       "else 0); subtracted from the attitude response's delay")
+    ident.set_defaults(func=cmd_identify)
 
     check = sub.add_parser("check", help="validate mission files",
                            description="Validate mission files; errors name file:line:column, "

@@ -25,7 +25,7 @@ from offboard.mission.loader import (
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSIONS = ROOT / "missions"
-SHIPPED = ["demo", "fig07", "fig08", "fig09", "fig10", "fig11", "fig12", "fig13", "fig14"]
+SHIPPED = ["demo", "fig07", "fig08", "fig09", "fig10", "fig11", "fig12", "fig13", "fig14", "identify"]
 
 # One vehicle, the smallest valid mission. Line numbers below refer to this text.
 BASE = """\

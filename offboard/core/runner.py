@@ -24,6 +24,7 @@ import numpy as np
 
 from offboard.core.control import (AttitudeSetpoint, LoadController, PositionPidGains, SwingPdGains,
                       ThrustModel, VehicleEstimate, VehicleLimits, VehicleReference)
+from offboard.core.excitation import doublet_offsets_rad
 from offboard.core.formation import Formation, VehicleRef, vehicle_references
 from offboard.core.trajectories import Circle, Hold, Land, TakeOff, Trajectory, Waypoint
 
@@ -81,6 +82,7 @@ class BodyEstimate:
     velocity_m_s: Sequence[float]
     stale: bool = False
     q_wxyz: Optional[Sequence[float]] = None
+    age_s: float = 0.0  # since the measurement's stamp (mocap sample age), s
 
 
 @dataclass(frozen=True)
@@ -225,6 +227,8 @@ class MissionRunner:
             vref = VehicleReference(ref.position_m, ref.velocity_m_s, ref.acceleration_m_s2,
                                     ref.yaw_rad, ref.rho_m, ref.rho_rate_m_s)
             setpoints.append(ctrl.update(dt, est, vref, applied))
+        if task.spec.kind == "hold" and task.spec.params.get("doublet_deg"):
+            setpoints = self._with_doublets(setpoints, task, local)
         duration = task.duration_s
         progress = 1.0 if not math.isfinite(duration) or duration <= 0 else min(local / duration, 1.0)
         return Tick(t_s, tuple(setpoints), tuple(refs), load_ref, task.index, self.segment,
@@ -233,6 +237,22 @@ class MissionRunner:
                     self._drain())
 
     # ------------------------------------------------------------------ internals
+    def _with_doublets(self, setpoints: list, task: "_ActiveTask", local_s: float) -> list:
+        p = task.spec.params
+        # the doublets start once the move into the hold (if any) has arrived
+        droll, dpitch = doublet_offsets_rad(local_s - task.arrival_s,
+                                            task.duration_s - task.arrival_s,
+                                            math.radians(p["doublet_deg"]),
+                                            float(p.get("doublet_s") or 0.3))
+        if droll == 0.0 and dpitch == 0.0:
+            return setpoints
+        out = []
+        for sp, spec in zip(setpoints, self.plan.vehicles):
+            tilt = math.radians(spec.limits.tilt_max_deg)
+            out.append(replace(sp, roll_rad=max(-tilt, min(tilt, sp.roll_rad + droll)),
+                               pitch_rad=max(-tilt, min(tilt, sp.pitch_rad + dpitch))))
+        return out
+
     def _requested_swing(self, task: _ActiveTask, local_s: float, t_s: float) -> bool:
         on = task.spec.swing_control
         idx = -1
@@ -413,5 +433,6 @@ def tick_payload(tick: Tick, estimate: SystemEstimate) -> dict:
         "vehicles": [{"setpoint": [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust],
                       "ref_m": r.position_m, "rho_ref_m": r.rho_m, "est_m": e.position_m,
                       "est_v_m_s": e.velocity_m_s,
-                      "est_q_wxyz": None if e.q_wxyz is None else list(e.q_wxyz)}
+                      "est_q_wxyz": None if e.q_wxyz is None else list(e.q_wxyz),
+                      "est_age_s": round(float(e.age_s), 4) if math.isfinite(e.age_s) else None}
                      for sp, r, e in zip(tick.setpoints, tick.vehicle_refs, estimate.vehicles)]}

@@ -187,7 +187,7 @@ class FlightApp:
                 if snap.position_enu_m is not None:
                     vs.append(BodyEstimate(snap.position_enu_m, snap.velocity_enu_m_s, True))
                     continue
-            vs.append(BodyEstimate(e.position_m, e.velocity_m_s, e.stale, e.q_wxyz))
+            vs.append(BodyEstimate(e.position_m, e.velocity_m_s, e.stale, e.q_wxyz, e.age_s))
         e = self.estimator.estimate(self.load_body, now)
         return SystemEstimate(tuple(vs), BodyEstimate(e.position_m, e.velocity_m_s, e.stale))
 

@@ -17,7 +17,7 @@ from offboard.core.runner import FlightPlan, TaskSpec, VehicleSpec
 
 _TASK_FIELDS = {
     "takeoff": ("height_m", "duration_s"),
-    "hold": ("position_m", "duration_s"),
+    "hold": ("position_m", "duration_s", "doublet_deg", "doublet_s"),
     "waypoint": ("to_m", "duration_s", "speed_m_s", "profile", "hold_s"),
     "circle": ("centre_m", "height_m", "radius_m", "omega_rad_s", "revolutions", "spin_up_s"),
     "land": ("duration_s",),

@@ -67,6 +67,13 @@ class HoldTask(TaskBase):
         "that is known, position_m must equal it: move with a waypoint (the runner would "
         "otherwise insert a move that the mission's timeline does not include)."))
     duration_s: Number = Field(..., gt=0, le=3600, **_doc("How long to hold."))
+    doublet_deg: Number = Field(0.0, ge=0, le=10, **_doc(
+        "Roll and pitch doublets added to the attitude setpoints during the hold, amplitude "
+        "(0 = none): +A then -A on roll, a 1.5 s rest, the same on pitch, repeated from 1 s "
+        "into the hold until 1 s before its end. They give `offboard identify` the inner "
+        "loop's response to fit; a few degrees suffice.", unit="deg"))
+    doublet_s: Number = Field(0.3, ge=0.05, le=2, **_doc(
+        "Length of each half of a doublet (doublet_deg).", unit="s"))
 
 
 class WaypointTask(TaskBase):

@@ -147,7 +147,7 @@ class LockstepSim:
         vs = []
         for name in names[:-1]:
             e = self.estimator.estimate(name, t_s)
-            vs.append(BodyEstimate(e.position_m, e.velocity_m_s, e.stale, e.q_wxyz))
+            vs.append(BodyEstimate(e.position_m, e.velocity_m_s, e.stale, e.q_wxyz, e.age_s))
         e = self.estimator.estimate(names[-1], t_s)
         return SystemEstimate(tuple(vs), BodyEstimate(e.position_m, e.velocity_m_s, e.stale))
 
