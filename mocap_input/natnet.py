@@ -571,10 +571,14 @@ def _end_section(r: _Reader, end: int | None, what: str) -> None:
 
 
 def _rigid_body(r: _Reader, what: str) -> RigidBody:
-    rid, px, py, pz, qx, qy, qz, qw, err, flags = r.take(_RIGID_BODY, what)
-    vals = (px, py, pz, qx, qy, qz, qw, err)
-    if not all(math.isfinite(c) for c in vals):
-        raise MalformedPacket(f"rigid body {rid} has a non-finite value: {vals}")
+    return _rigid_body_of(r.take(_RIGID_BODY, what))
+
+
+def _rigid_body_of(values: tuple) -> RigidBody:
+    rid, px, py, pz, qx, qy, qz, qw, err, flags = values
+    # float32 values summed in double cannot overflow: the sum is finite iff every one is
+    if not math.isfinite(px + py + pz + qx + qy + qz + qw + err):
+        raise MalformedPacket(f"rigid body {rid} has a non-finite value: {values[1:9]}")
     return RigidBody(rid, (px, py, pz), (qw, qx, qy, qz), bool(flags & 1), err)
 
 
@@ -591,7 +595,9 @@ def _decode_frame(r: _Reader, v: Version) -> NatNetFrame:
     unlabeled = tuple(r.take(_VEC3, "marker") for _ in range(n))
     _end_section(r, end, "unlabeled markers")
     n, end = _section(r, v, "rigid body", _RIGID_BODY.size)
-    bodies = tuple(_rigid_body(r, "rigid body") for _ in range(n))
+    stop = r.off + n * _RIGID_BODY.size  # fits: _section checked n against the bytes left
+    bodies = tuple(map(_rigid_body_of, _RIGID_BODY.iter_unpack(r.buf[r.off:stop])))
+    r.off = stop
     _end_section(r, end, "rigid bodies")
     ids = [b.id for b in bodies]
     if len(set(ids)) != len(ids):
@@ -737,13 +743,12 @@ def stream_to_enu(up_axis: str, position_m: Sequence[float], q_wxyz: Sequence[fl
     compare the two settings). The body frame is FLU when the rigid body was created with the
     vehicle's nose along Motive's +x.
     """
+    x, y, z = position_m
+    w, qx, qy, qz = q_wxyz
     if up_axis == "z":
-        return ((float(position_m[0]), float(position_m[1]), float(position_m[2])),
-                (float(q_wxyz[0]), float(q_wxyz[1]), float(q_wxyz[2]), float(q_wxyz[3])))
+        return (x, y, z), (w, qx, qy, qz)
     if up_axis != "y":
         raise ValueError(f"up_axis must be 'y' or 'z', got {up_axis!r}")
-    x, y, z = (float(c) for c in position_m)
-    w, qx, qy, qz = (float(c) for c in q_wxyz)
     # Conjugating by a rotation about x rotates the vector part: (qx, qy, qz) -> R (qx, qy, qz).
     return (x, -z, y), (w, qx, -qz, qy)
 
