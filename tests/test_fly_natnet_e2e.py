@@ -8,7 +8,8 @@ Motive-like NatNet server in real time over loopback, free ports):
   (truncated, an unknown message id, absurd counts) into the group: the app counts each as
   malformed, drops it, and the flight goes on to land normally;
 - the NatNet flight's mocap status names the rigid bodies' ids from Motive's model
-  definitions.
+  definitions;
+- the same mission with Motive's other settings (unicast, Z up) flies alike.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from suite_deps import need_module
 
 need_module("mavsdk")
 
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(360)]
 
 TASKS = """  - kind: takeoff
     height_m: 1.0
@@ -47,13 +48,14 @@ def figure(text: str) -> None:
     print(f"FIGURE {text}")
 
 
-def _natnet(rig: FlyRig) -> None:
+def _natnet(rig: FlyRig, multicast: bool = True, up_axis: str = "y") -> None:
     """Turn the rig's mission into a NatNet one (Motive's defaults: Y up, multicast)."""
     text = rig.mission_path.read_text()
     assert "  source: vicon\n" in text
     rig.mission_path.write_text(text.replace("  source: vicon\n", (
-        "  source: natnet\n  natnet:\n"
-        f"    command_port: {free_udp_ports(1)}\n    data_port: {free_udp_ports(1)}\n")))
+        f"  source: natnet\n  up_axis: {up_axis}\n  natnet:\n"
+        f"    command_port: {free_udp_ports(1)}\n    data_port: {free_udp_ports(1)}\n"
+        f"    multicast: {'true' if multicast else 'false'}\n")))
 
 
 def _hold(rig: FlyRig) -> dict:
@@ -108,3 +110,22 @@ def test_natnet_flight_flies_like_vicon_and_drops_malformed_packets(tmp_path):
     assert abs(n["rms_m"] - v["rms_m"]) < 0.02, (v, n)
     assert abs(n["max_m"] - v["max_m"]) < 0.05, (v, n)
     assert abs(n["swing_deg"] - v["swing_deg"]) < 2.0, (v, n)
+
+    # unicast, Z up: Motive's other settings
+    with FlyRig(tmp_path / "unicast", 1, TASKS, disturbances=POKE, name="unicast") as rig:
+        _natnet(rig, multicast=False, up_axis="z")
+        rig.start_plant()
+        assert not rig.plant_addresses["natnet"]["multicast"]
+        rig.start_fly()
+        rig.wait_mission_time(12.0)
+        st = rig.app({"cmd": "status"})["mocap"]
+        code = rig.wait_exit(90)
+        assert code == 0, rig.tail()
+        u = _hold(rig)
+    assert st["rigid_body_ids"] == {"quad1": 1, "load": 2} and st["malformed"] == 0, st
+    figure(f"hold, NatNet unicast Z-up: settle {u['settle_s']} s, load RMS error "
+           f"{u['rms_m'] * 100:.2f} cm, max {u['max_m'] * 100:.2f} cm, peak swing "
+           f"{u['swing_deg']:.2f} deg, {st['used']} frames used by t = 12 s")
+    assert u["settle_s"] is not None and abs(u["settle_s"] - v["settle_s"]) < 1.0, (v, u)
+    assert abs(u["rms_m"] - v["rms_m"]) < 0.02, (v, u)
+    assert abs(u["swing_deg"] - v["swing_deg"]) < 2.0, (v, u)
