@@ -99,7 +99,7 @@ def test_our_receiver_on_the_plant_untracked_and_malformed(tmp_path):
         result = asyncio.run(_receive(cmd_port, plant.mocap_port, plant))
     est, rx, samples, truth = result
     c = rx.counters
-    assert rx.ids_by_name == {"quad1": 1, "load": 2}
+    assert rx.counters.model_requests >= 2  # the first time, and after the renumbering
     assert c.malformed == 3  # the three bad packets sent to its multicast group
     assert c.untracked >= 15  # the load while occluded (0.6 s at 50 Hz; margin for stalls)
     assert c.delivered >= 60
@@ -135,6 +135,16 @@ async def _receive(cmd_port, data_port, plant):
             samples.append({"t": t, "load_stale": est.estimate("load", t).stale,
                             "quad1_stale": est.estimate("quad1", t).stale})
         truth = plant.ctl("truth")
+        # Motive's assets renumbered (the plant's control port): the receiver asks again
+        reply = plant.ctl("natnet_assets", first_id=40)
+        assert reply["rigid_body_ids"] == {"quad1": 40, "load": 41}
+        t1 = loop.time()
+        while rx.ids_by_name != {"quad1": 40, "load": 41} and loop.time() - t1 < 3.0:
+            await asyncio.sleep(0.02)
+        delivered = rx.counters.delivered
+        await asyncio.sleep(0.3)
+        assert rx.ids_by_name == {"quad1": 40, "load": 41}
+        assert rx.counters.delivered > delivered + 5  # frames flow again under the new ids
     finally:
         sender.close()
         rx.close()
