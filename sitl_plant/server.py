@@ -316,7 +316,13 @@ class PlantServer:
     def _open_natnet(self, cfg: NatNetConfig) -> None:
         cmd = self._natnet_cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         cmd.setblocking(False)
-        cmd.bind((cfg.command_host, int(cfg.command_port)))
+        try:
+            cmd.bind((cfg.command_host, int(cfg.command_port)))
+        except OSError as exc:
+            raise PlantPortError.of(exc, cfg.command_host, int(cfg.command_port),
+                                    "the NatNet server's command port",
+                                    "sitl-plant --natnet-command-port or the mission's "
+                                    "mocap.natnet.command_port") from exc
         if cfg.multicast:
             data = self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             data.setblocking(False)

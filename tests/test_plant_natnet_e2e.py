@@ -149,3 +149,20 @@ async def _receive(cmd_port, data_port, plant):
         sender.close()
         rx.close()
     return est, rx, samples, truth
+
+
+def test_natnet_command_port_in_use_is_one_line_exit_2(tmp_path):
+    import subprocess
+
+    from test_plant_e2e_helpers import REPO, sitl_plant_command
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        r = subprocess.run(sitl_plant_command() + [
+            "--mocap", "natnet", "--natnet-command-port", str(port), "--control-port", "0",
+            "--local-base-port", "0", "--duration", "2"], cwd=REPO, capture_output=True,
+            text=True, timeout=30)
+    assert r.returncode == 2, r.stderr
+    assert f"udp 127.0.0.1:{port} is already in use (the NatNet server's command port" in r.stderr
+    assert "mocap.natnet.command_port" in r.stderr and "Traceback" not in r.stderr
