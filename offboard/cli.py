@@ -203,6 +203,7 @@ def cmd_fly(args) -> int:
         return EXIT_BAD_INPUT
     truth = (options.log_path or "flight.mcap") + ".truth.mcap"
     options.truth_log_path = truth
+    options.sitl = True
     try:
         with sitl_plant(args.mission, truth):
             return run_fly(mission, args.mission, options)

@@ -133,7 +133,7 @@ def test_no_steady_hover_is_named():
 
 # ----------------------------------------------------------------------------- drag
 def _pendulum(k, c, m=0.05, length=1.0, swing_deg=15.0, duration_s=20.0, dt=0.02,
-              noise_m=0.001, seed=0):
+              noise_m=0.001, seed=0, poke_at_s=None, poke_m_s=(0.0, 0.4, 0.0)):
     """A load on a cable under a fixed point with k|v|v + c v air drag, RK4 at 1 ms."""
     g = 9.81
     th = np.array([math.radians(swing_deg), 0.0])  # (theta_x, theta_y) small: spherical
@@ -150,7 +150,9 @@ def _pendulum(k, c, m=0.05, length=1.0, swing_deg=15.0, duration_s=20.0, dt=0.02
         tension = -(m * v @ v / r) - (grav + drag) @ u
         return v, (grav + drag + tension * u) / m
 
-    for _ in range(int(duration_s / dt)):
+    for step in range(int(duration_s / dt)):
+        if poke_at_s is not None and step == int(round(poke_at_s / dt)):
+            vel = vel + np.asarray(poke_m_s)  # an impulse the log does not announce
         out.append(pos.copy())
         for _ in range(steps):
             k1 = f(pos, vel)
@@ -164,9 +166,11 @@ def _pendulum(k, c, m=0.05, length=1.0, swing_deg=15.0, duration_s=20.0, dt=0.02
     return np.array(out) + rng.normal(0, noise_m, (len(out), 3))
 
 
-@pytest.mark.parametrize("k", [0.006, 0.012])
-def test_drag_from_a_free_swing_under_a_fixed_point(k):
-    load = _pendulum(k, 0.003) + (0.0, 0.0, 2.0)
+@pytest.mark.parametrize("k, poke_at_s", [(0.006, None), (0.012, None), (0.012, 6.0)])
+def test_drag_from_a_free_swing_under_a_fixed_point(k, poke_at_s):
+    """The last case pokes the swing mid-way without saying so (a hand in the lab): the
+    impulse's spike is left out, not read as air drag."""
+    load = _pendulum(k, 0.003, poke_at_s=poke_at_s) + (0.0, 0.0, 2.0)
     n = len(load)
     s = _series(n)
     s.vehicle_m[:, 0] = (0.0, 0.0, 2.0)
@@ -314,3 +318,47 @@ def test_a_log_cut_short_by_a_crash_is_read_to_its_last_whole_record(declared_lo
     assert "drag_n_s2_m2" not in rig["load"]
     assert "free swing" in rig["identified"]["load"]["drag_n_s2_m2"]["missing"]
     assert "free swing" in out.out
+
+
+# ----------------------------------------------------------------------------- real time
+def _identify_tasks_yaml() -> tuple[str, str, str]:
+    """missions/identify.yaml's tasks, pokes and truth as FlyRig's YAML pieces."""
+    data = yaml.safe_load(ID_MISSION.read_text())
+    tasks = yaml.safe_dump(data["tasks"], sort_keys=False)
+    tasks = "".join("  " + line + "\n" for line in tasks.splitlines())
+    pokes = "".join(f"    - {yaml.safe_dump(d, default_flow_style=True).strip()}\n"
+                    for d in data["sim"]["disturbances"])
+    truth = ("  truth:\n    vehicles:\n"
+             f"      - {{hover_thrust: {TRUTH['hover_thrust']}, attitude_time_constant_s: "
+             f"{TRUTH['attitude_time_constant_s']}}}\n"
+             f"    load: {{cable_lengths_m: [{TRUTH['cable_m']}], drag_n_s2_m2: "
+             f"{TRUTH['drag']}}}\n")
+    return tasks, pokes, truth
+
+
+@pytest.mark.e2e
+@pytest.mark.slow
+@pytest.mark.timeout(200)
+def test_fly_sitl_identification_flight_recovers_the_plants_truth(tmp_path):
+    """The identification mission through `offboard fly` (MAVSDK) against `sitl-plant` whose
+    sim.truth differs from the declared rig; identify the app's own flight log."""
+    from fly_helpers import FlyRig
+
+    tasks, pokes, truth = _identify_tasks_yaml()
+    with FlyRig(tmp_path, 1, tasks, disturbances=pokes, name="ident", seed=11) as rig:
+        text = rig.mission_path.read_text()
+        rig.mission_path.write_text(text + truth)
+        rig.start_plant().start_fly(timeout_s=60)
+        assert rig.wait_exit(120) == 0, rig.tail()
+    rig_path = tmp_path / "rig.yaml"
+    # the plant delays its mocap by the mission's sim.mocap.latency_s (0.01 s): a lab states
+    # its own system's latency the same way
+    assert cli.main(["identify", str(rig.log_path), "--out", str(rig_path),
+                     "--mocap-latency-s", "0.01"]) == 0
+    rig_doc = yaml.safe_load(rig_path.read_text())
+    print("identified from the real-time flight:",
+          {k: v["value"] for k, v in rig_doc["identified"]["vehicles"][0].items()
+           if isinstance(v, dict) and "value" in v},
+          "cable", rig_doc["identified"]["load"]["cable_lengths_m"][0]["value"],
+          "drag", rig_doc["identified"]["load"]["drag_n_s2_m2"].get("value"))
+    check_recovered(rig_doc, TRUTH)

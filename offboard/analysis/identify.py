@@ -452,6 +452,16 @@ def load_drag(s: FlightSeries, d: Declared, span_s: float = 0.2) -> Estimate | M
         mask[a:b] = True
         windows.append((float(t[a]), float(t[b - 1])))
     mask &= np.isfinite(y).all(axis=1) & np.isfinite(pv).all(axis=1)
+    # a poke (a stick, a hand, the simulator's impulse) is a force the air did not make: the
+    # samples a derivative spreads it over are left out wherever its spike shows
+    if mask.sum() >= 20:
+        mag = np.linalg.norm(y, axis=1)
+        med = float(np.median(mag[mask]))
+        mad = float(np.median(np.abs(mag[mask] - med))) + 1e-9
+        spikes = np.flatnonzero(mask & (mag > max(med + 20.0 * mad, 1.0)))  # m/s^2
+        reach = int(round(2.0 * span_s / float(np.median(np.diff(t))))) + 1
+        for k in spikes:
+            mask[max(0, k - reach):k + reach + 1] = False
     if mask.sum() < 100 or np.max(speed[mask]) < 0.2:
         return Missing("the free swing was too small or too short (needs a swing of several "
                        "degrees for a few seconds)")

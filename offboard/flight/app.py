@@ -99,6 +99,7 @@ class FlyOptions:
     # on_tick(t, payload, skip_scene=) and close(): offboard.live's LiveSession, wired by
     # the CLI (the flight room does not import the live room)
     live_session: Optional[Callable] = None
+    sitl: bool = False  # flying the built-in plant (--sitl): said in the log's /mission
 
 
 @dataclass
@@ -200,7 +201,8 @@ class FlightApp:
         if self.options.log_path or self.options.live:  # the live view: the log's channels
             self.flog = FlightLog(self.options.log_path)
             record = {"name": self.mission.name, "file": self.mission_path, "mode": "fly",
-                      "vehicles": self.names, "text": open(self.mission_path).read()}
+                      "sitl": self.options.sitl, "vehicles": self.names,
+                      "text": open(self.mission_path).read()}
             if self.options.gains_path:
                 with open(self.options.gains_path) as f:
                     record.update(gains_file=self.options.gains_path, gains_text=f.read())
