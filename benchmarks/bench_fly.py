@@ -272,22 +272,26 @@ def table(results: list[dict]) -> str:
 
 def live_verdicts(results: list[dict]) -> list[str]:
     """The live view costs the loop nothing measurable: with viewers, jitter p99 within
-    0.2 ms of no viewer and no overruns (issue 12)."""
+    0.2 ms of no viewer and no overruns (issue 12). Against the median of the cases without
+    --live (run more than one: on a shared machine they differ by more than that)."""
     out = []
     for n in sorted({r["vehicles"] for r in results}):
-        base = next((r for r in results if r["vehicles"] == n and not r.get("live")), None)
+        base = [r for r in results if r["vehicles"] == n and not r.get("live")]
+        if not base:
+            continue
+        b99 = float(np.median([r["jitter_ms"]["p99"] for r in base]))
+        spread = ", ".join(f"{r['jitter_ms']['p99']:.2f}" for r in base)
         for r in results:
-            if r["vehicles"] != n or not r.get("live") or base is None:
+            if r["vehicles"] != n or not r.get("live"):
                 continue
-            d = r["jitter_ms"]["p99"] - base["jitter_ms"]["p99"]
+            d = r["jitter_ms"]["p99"] - b99
             ok = d <= 0.2 and r["overruns"] == 0
             out.append(f"{n} vehicle(s), {r['viewers']} viewer(s)"
                        + (f" + {r['stuck_viewers']} stuck" if r.get("stuck_viewers") else "")
-                       + f": jitter p99 {r['jitter_ms']['p99']:.2f} ms vs "
-                       f"{base['jitter_ms']['p99']:.2f} ms without --live ({d:+.2f}; target "
-                       f"<= +0.2), {r['overruns']} overruns: {'PASS' if ok else 'FAIL'} "
-                       f"(load avg {r['load_avg_1min']:.1f} vs {base['load_avg_1min']:.1f}; "
-                       f"{r['live_summary']})")
+                       + f": jitter p99 {r['jitter_ms']['p99']:.2f} ms vs {b99:.2f} ms without "
+                       f"--live (median of {spread}; {d:+.2f}, target <= +0.2), "
+                       f"{r['overruns']} overruns: {'PASS' if ok else 'FAIL'} (load avg "
+                       f"{r['load_avg_1min']:.1f}; {r['live_summary']})")
     return out
 
 

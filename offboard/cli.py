@@ -125,7 +125,8 @@ def cmd_replay(args) -> int:
 
     address = _live_address_or_exit(args.live or "127.0.0.1:8765", "offboard replay")
     try:
-        played = replay(args.log, address, pace=args.pace, repeat=args.loop)
+        played = replay(args.log, address, pace=args.pace, repeat=args.loop,
+                        truth_path=args.truth)
     except (ReplayError, OSError) as exc:
         print(f"offboard replay: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -381,6 +382,9 @@ def build_parser() -> argparse.ArgumentParser:
     rpl.add_argument("--pace", type=float, default=1.0, metavar="X",
                      help="X times the speed it was flown (default 1)")
     rpl.add_argument("--loop", action="store_true", help="start again at the end")
+    rpl.add_argument("--truth", metavar="FILE",
+                     help="the plant's truth log of an offboard fly --sitl flight (default: "
+                     "LOG.truth.mcap when it exists): true positions and cable tensions")
     rpl.set_defaults(func=cmd_replay)
 
     rep = sub.add_parser("report", help="the report JSON of a flight log",

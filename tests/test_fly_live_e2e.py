@@ -82,3 +82,33 @@ def test_live_view_of_a_flight_and_its_services_do_what_ctl_does(tmp_path):
     assert land and "offboard ctl land" in land[0]["text"], land  # ctl's own words
     t_land = land[0]["t_s"]
     assert t_land < 4 + 30 - 5  # well before the hold's end
+
+    # the flight replayed with the plant's truth log: true tensions on /tension
+    proc = subprocess.Popen([sys.executable, "-m", "offboard.cli", "replay",
+                             str(rig.log_path), "--truth", str(rig.truth_path), "--live",
+                             "127.0.0.1:0", "--pace", "10"], cwd=REPO,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = ""
+        while "ws://" not in line:
+            line = proc.stderr.readline()
+            assert line, "replay ended before serving"
+        replay_url = re.search(r"ws://127\.0\.0\.1:\d+", line).group(0)
+
+        async def replay_viewer():
+            c = await FoxgloveClient.connect(replay_url)
+            assert await c.pump_until(lambda: "/tension" in c.topics(), 10), c.topics()
+            await c.subscribe(["/tension"])
+            await c.pump_until(lambda: any(all((x["tension_n"] or 0) > 0 for x in m["cables"])
+                                           for _ns, m in c.json_of("/tension")[-5:]), 20)
+            await c.close()
+            return [m for _ns, m in c.json_of("/tension")]
+
+        tensions = asyncio.run(replay_viewer())
+        assert proc.wait(60) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert tensions and all(m["source"] == "plant" for m in tensions)
+    hanging = [m for m in tensions if all((c["tension_n"] or 0) > 0 for c in m["cables"])]
+    assert hanging, tensions[:3]  # the load hung from both cables at some point replayed

@@ -5,6 +5,11 @@ the scene and the series from each /tick (and the /truth of the same instant, wh
 has one) with the same functions the live view uses, and serves them, with the log's /tick,
 /truth, /event, /mission and /status records, at `pace` times the speed they were flown. A log
 written before the scene existed replays as a scene too. Nothing to control: no services.
+
+A flight flown on the plant (`offboard fly --sitl`) has the plant's true state in a log of its
+own (LOG.truth.mcap, found by itself, or `truth_path`): its samples, matched to the ticks by
+mission time, give the scene the true positions and attitudes and the cables' tensions
+(/tension source "plant").
 """
 
 from __future__ import annotations
@@ -13,11 +18,14 @@ import sys
 import time
 from typing import Optional
 
+import os
+
 from ..analysis.flightlog import FlightLog, read_log
 from .scene import SceneSetup
 from .session import LiveSession
 
 REPLAYED = ("/mission", "/tick", "/truth", "/event", "/status", "/plant")
+MATCH_S = 0.03  # a plant truth sample this close to a tick's mission time is that tick's
 
 
 class ReplayError(ValueError):
@@ -37,23 +45,54 @@ def load_records(path: str) -> tuple[list[tuple[str, float, dict]], SceneSetup]:
     return records, setup
 
 
+def plant_truth(path: str, records, truth_path: Optional[str] = None) -> dict[float, dict]:
+    """The plant's truth samples of a `fly --sitl` log, keyed by the ticks' mission times."""
+    if truth_path is None:
+        mode = next((m.get("mode") for topic, _t, m in records if topic == "/mission"), None)
+        guess = path + ".truth.mcap"
+        if mode != "fly" or not os.path.exists(guess):
+            return {}
+        truth_path = guess
+    times, samples = [], []
+    for topic, _t, msg in read_log(truth_path):
+        if topic == "/truth" and isinstance(msg.get("mission_t_s"), (int, float)):
+            times.append(float(msg["mission_t_s"]))
+            samples.append(msg)
+    out: dict[float, dict] = {}
+    if not times:
+        return out
+    k = 0
+    for t in sorted(t for topic, t, _m in records if topic == "/tick"):  # both in order
+        while k + 1 < len(times) and abs(times[k + 1] - t) <= abs(times[k] - t):
+            k += 1
+        if abs(times[k] - t) <= MATCH_S:
+            out[t] = samples[k]
+    return out
+
+
 def replay(path: str, address: tuple[str, int], pace: float = 1.0, repeat: bool = False,
-           stream=sys.stderr, clock=time.monotonic, sleep=time.sleep) -> int:
+           truth_path: Optional[str] = None, stream=sys.stderr, clock=time.monotonic,
+           sleep=time.sleep) -> int:
     """Play the log; returns the number of ticks played (last pass)."""
     if not pace > 0:
         raise ReplayError(f"--pace must be above 0 (got {pace:g})")
     records, setup = load_records(path)
+    plant = plant_truth(path, records, truth_path)
     name = next((m.get("name") for topic, _t, m in records if topic == "/mission"), None)
     flog = FlightLog(None)
     session = LiveSession(flog, setup, address=address, handler=None, stream=stream,
+                          tension_source="plant" if plant else "sim",
                           name=f"offboard replay {name or path}")
+    if plant:
+        print(f"replay: the plant's true state from its truth log ({len(plant)} ticks matched)",
+              file=stream, flush=True)
     t_first, t_last = records[0][1], records[-1][1]
     print(f"replaying {path}: {t_last - t_first:.1f} s of mission at {pace:g}x", file=stream,
           flush=True)
     played = 0
     try:
         while True:
-            played = _play(records, session, flog, pace, clock, sleep)
+            played = _play(records, session, flog, pace, clock, sleep, plant)
             if not repeat:
                 return played
             print("replay: from the start", file=stream, flush=True)
@@ -62,7 +101,8 @@ def replay(path: str, address: tuple[str, int], pace: float = 1.0, repeat: bool 
         flog.close()
 
 
-def _play(records, session: LiveSession, flog: FlightLog, pace: float, clock, sleep) -> int:
+def _play(records, session: LiveSession, flog: FlightLog, pace: float, clock, sleep,
+          plant: dict) -> int:
     t0 = records[0][1]
     flog.anchor(time.time() - t0)  # log times: now, as if flown now
     wall0 = clock()
@@ -89,7 +129,11 @@ def _play(records, session: LiveSession, flog: FlightLog, pace: float, clock, sl
             pending_tick = None
         flog.write(topic, t, msg)
         if topic == "/tick" and msg.get("vehicles"):
-            pending_tick = (t, msg)
+            if t in plant:  # a flight on the plant: its truth, from its own log
+                session.on_tick(t, msg, plant[t])
+                played += 1
+            else:
+                pending_tick = (t, msg)
     if pending_tick is not None:
         session.on_tick(pending_tick[0], pending_tick[1])
         played += 1
