@@ -97,7 +97,8 @@ class MocapEstimator:
     latency_s: fixed delay from the measured instant to the sample's stamp (Tracker +
         network), s; the estimate is predicted over it. Default 0; range 0..0.05.
     reset_after_s: a gap between samples longer than this restarts the track instead of
-        predicting across it. Default 0.5 s; range stale_after_s..10.
+        predicting across it. Default 0.5 s, or stale_after_s when that is longer; range
+        stale_after_s..10.
     reset_jump_m: a sample this far (m, 3-D) from the prediction restarts the track (object
         swap, re-acquisition elsewhere). Default 0.5; range 0.05..10.
     initial_velocity_std_m_s, initial_acceleration_std_m_s2: prior spread of a new track,
@@ -114,7 +115,7 @@ class MocapEstimator:
         measurement_noise_m: float = 1e-3,
         jerk_psd_m2_s5: float = 5.0,
         latency_s: float = 0.0,
-        reset_after_s: float = 0.5,
+        reset_after_s: float | None = None,
         reset_jump_m: float = 0.5,
         initial_velocity_std_m_s: float = 3.0,
         initial_acceleration_std_m_s2: float = 5.0,
@@ -123,6 +124,8 @@ class MocapEstimator:
         _check_range("measurement_noise_m", measurement_noise_m, 1e-5, 0.05)
         _check_range("jerk_psd_m2_s5", jerk_psd_m2_s5, 0.01, 1e4)
         _check_range("latency_s", latency_s, 0.0, 0.05)
+        if reset_after_s is None:  # a mission's stale_after_s above 0.5 s must not raise
+            reset_after_s = max(0.5, float(stale_after_s))
         _check_range("reset_after_s", reset_after_s, stale_after_s, 10.0)
         _check_range("reset_jump_m", reset_jump_m, 0.05, 10.0)
         _check_range("initial_velocity_std_m_s", initial_velocity_std_m_s, 1e-3, 100.0)

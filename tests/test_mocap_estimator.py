@@ -420,3 +420,16 @@ def test_filter_matches_a_textbook_numpy_kalman_filter():
     np.testing.assert_allclose([tr.P00, tr.P01, tr.P02, tr.P11, tr.P12, tr.P22],
                                [P[0, 0], P[0, 1], P[0, 2], P[1, 1], P[1, 2], P[2, 2]],
                                rtol=1e-6, atol=1e-15)
+
+
+def test_a_stale_limit_above_half_a_second_is_accepted_and_gaps_below_it_keep_the_track():
+    """A mission may ask mocap.stale_after_s up to 1 s (a tolerant soak does): the track's
+    reset gap follows it instead of the 0.5 s default refusing the estimator at start."""
+    est = MocapEstimator(["q"], stale_after_s=1.0)
+    assert est.reset_after_s == 1.0
+    for k in range(10):
+        est.add_sample("q", 0.02 * k, (0.01 * k, 0.0, 1.0))
+    est.add_sample("q", 0.18 + 0.8, (0.098, 0.0, 1.0))  # after a 0.8 s gap: same track
+    e = est.estimate("q", 1.0)
+    assert not e.stale and e.samples == 11
+    assert MocapEstimator(["q"]).reset_after_s == 0.5
