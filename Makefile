@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed
 
-.PHONY: demo sim-demo test bench clean
+.PHONY: demo sim-demo test bench soak clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,8 +26,13 @@ sim-demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
+# every benchmark but the soak (30 minutes: make soak)
 bench: $(STAMP)
-	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	for b in $(filter-out benchmarks/bench_soak.py,$(wildcard benchmarks/bench_*.py)); do \
+		echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+soak: $(STAMP)
+	$(BIN)/python benchmarks/bench_soak.py --minutes 30 --vehicles 2
 
 clean:
 	rm -rf $(VENV) build *.egg-info

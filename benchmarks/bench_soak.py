@@ -23,8 +23,9 @@ jitter p99 of the last block within 0.3 ms of the first, no overruns.
 
 The machine may be shared: the load average is printed per block; a busy block shows in the
 jitter and not in the memory. The mission tolerates stalls of the machine (mocap stale after
-0.5 s, watchdog margin 0.9 s, instead of 0.1 and 0.2): a soak is about growth, and on a busy
-machine the defaults end it by a failsafe after a few minutes.
+1 s, watchdog margin 0.95 s, instead of 0.1 and 0.2): a soak is about growth, and on a busy
+machine the defaults end it by a failsafe within minutes; `--nice -5` (root) gives the app and
+the plant more of a contended CPU (the plant's own --realtime is not reachable through --sitl).
 """
 
 from __future__ import annotations
@@ -54,12 +55,13 @@ _PAGE = os.sysconf("SC_PAGE_SIZE")
 TAKEOFF_S, LAND_S = 4.0, 5.0
 SAMPLE_S = 5.0
 FIRST_POKE_S = 10.0
-# A shared machine stalls a process for 0.1-3 s now and then (measured here: the plant 2.9 s,
-# with the I/O pressure "full"); with the defaults (a body stale after 0.1 s, the watchdog at
-# 0.2 s) such a stall lands the soak through the mocap-lost failsafe after a few minutes. The
-# soak measures growth, not the failsafes: its mission tolerates such a stall.
-STALE_AFTER_S = 0.5
-WATCHDOG_MARGIN_S = 0.9
+# A shared machine stalls processes for 0.1-3 s now and then (measured here, 2 CPUs at load 9:
+# the plant 1.4 and 2.9 s, the app 0.45 s at the same moment); with the defaults (a body stale
+# after 0.1 s, the watchdog at 0.2 s) such a stall lands the soak through the mocap-lost
+# failsafe within minutes. The soak measures growth, not the failsafes: its mission tolerates
+# stalls up to a second (the estimator's limit), and --nice raises both processes' priority.
+STALE_AFTER_S = 1.0
+WATCHDOG_MARGIN_S = 0.95
 
 
 # ------------------------------------------------------------------------------ /proc
@@ -114,8 +116,10 @@ def soak_mission(name: str, n: int, minutes: float, poke_every_s: float, base_po
 
 # ------------------------------------------------------------------------------ the run
 class Soak:
-    def __init__(self, folder: Path, n: int, minutes: float, poke_every_s: float):
+    def __init__(self, folder: Path, n: int, minutes: float, poke_every_s: float,
+                 nice: int = 0):
         self.folder = folder
+        self.nice = nice
         self.n = n
         self.minutes = minutes
         base, mocap, self.ctl_port = free_udp_ports(n), free_udp_ports(1), free_udp_ports(1)
@@ -169,6 +173,10 @@ class Soak:
                 self.plant_port = int(m.group(1)) if m else None
             st = self.app({"cmd": "status"})
             if st and st.get("loop", {}).get("ticks", 0) > 0 and self.plant_pid:
+                if self.nice:  # every thread of both (all started by now)
+                    for pid in (self.proc.pid, self.plant_pid):
+                        for tid in os.listdir(f"/proc/{pid}/task"):
+                            os.setpriority(os.PRIO_PROCESS, int(tid), self.nice)
                 a = time.monotonic()
                 st = self.app({"cmd": "status"})
                 b = time.monotonic()
@@ -272,6 +280,7 @@ def blocks(samples: list[dict], tick_t: np.ndarray, late_ms: np.ndarray, n: int,
             p0, p1 = with_sp[0], with_sp[-1]
             sp = min((y - x) / (p1["t_s"] - p0["t_s"])
                      for x, y in zip(p0["setpoints"], p1["setpoints"]))
+        b = min(b, s1["t_s"])  # a flight ended early: its last block ends with it
         out.append({
             "t0_s": a, "t1_s": b,
             "app_rss_mb": s1["app_rss_mb"], "plant_rss_mb": s1["plant_rss_mb"],
@@ -331,6 +340,8 @@ def main(argv=None) -> int:
     ap.add_argument("--vehicles", type=int, default=2, help="vehicles (2)")
     ap.add_argument("--block-minutes", type=float, default=5.0, help="report block (5)")
     ap.add_argument("--poke-every", type=float, default=20.0, help="s between pokes (20)")
+    ap.add_argument("--nice", type=int, default=0,
+                    help="niceness of the app and the plant, e.g. -5 on a busy machine (root)")
     ap.add_argument("--json", metavar="FILE", help="write samples, blocks and summary here")
     ap.add_argument("--keep", metavar="DIR", help="keep mission and logs in DIR")
     args = ap.parse_args(argv)
@@ -339,10 +350,11 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_soak_") as tmp:
         folder = Path(args.keep or tmp)
         folder.mkdir(parents=True, exist_ok=True)
-        soak = Soak(folder, args.vehicles, args.minutes, args.poke_every)
+        soak = Soak(folder, args.vehicles, args.minutes, args.poke_every, args.nice)
         print(f"soak: {args.vehicles} vehicle(s), {args.minutes:g} min hold, a poke every "
               f"{args.poke_every:g} s ({soak.pokes}), offboard fly --sitl; machine: "
-              f"{os.cpu_count()} CPU(s), load {os.getloadavg()[0]:.2f}", file=sys.stderr,
+              f"{os.cpu_count()} CPU(s), load {os.getloadavg()[0]:.2f}, nice {args.nice}",
+              file=sys.stderr,
               flush=True)
         code = soak.run()
         tick_t, late = tick_lateness(soak.log)
@@ -353,7 +365,7 @@ def main(argv=None) -> int:
         slips = [s["plant_slip"] for s in soak.samples if "plant_slip" in s]
         summary = {
             "vehicles": args.vehicles, "minutes": args.minutes, "exit_code": code,
-            "pokes": soak.pokes, "cpus": os.cpu_count(),
+            "pokes": soak.pokes, "cpus": os.cpu_count(), "nice": args.nice,
             "app_rss_slope_mb_h": slope_mb_h(soak.samples, "app_rss_mb"),
             "plant_rss_slope_mb_h": slope_mb_h(soak.samples, "plant_rss_mb"),
             "app_rss_mb_first_last": [soak.samples[0]["app_rss_mb"],
@@ -368,7 +380,7 @@ def main(argv=None) -> int:
             "plant_slip": slips[-1] if slips else None,
         }
         print(f"offboard fly --sitl soak: {args.vehicles} vehicle(s), {args.minutes:g} min, "
-              f"{os.cpu_count()} CPU(s); blocks of {args.block_minutes:g} min of mission time "
+              f"{os.cpu_count()} CPU(s), nice {args.nice}; blocks of {args.block_minutes:g} min of mission time "
               f"(RSS at the block's end, CPU % of one core, load = 1-min load average)")
         print(table(rows))
         print(f"RSS slope after the first minute: app {summary['app_rss_slope_mb_h']:+.2f} MB/h"
