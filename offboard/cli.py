@@ -3,7 +3,8 @@
 Exit codes: 0 mission flown and passed, 1 mission failed (crash, swing over the limit, slack
 cable, geofence, did not finish, a failsafe in flight), 2 bad input (mission file, arguments;
 for fly also a port it listens on already in use), 3 (fly) two mocap senders stream the
-mission's bodies at start, 130 stopped by Ctrl-C or SIGTERM. Nothing is armed on 2 or 3.
+mission's bodies at start, 4 (fly) a vehicle's link lost in flight (whatever else happened),
+130 stopped by Ctrl-C or SIGTERM. Nothing is armed on 2 or 3.
 """
 
 from __future__ import annotations
@@ -300,7 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fly, simulate and analyse missions of quadrotors carrying a "
                     "cable-suspended load (paper: Cooperative Load Control and Transportation).",
         epilog="Exit codes: 0 ok, 1 mission failed, 2 bad input (fly: also a port in use), "
-        "3 (fly) two mocap senders at start, 130 stopped by a signal.")
+        "3 (fly) two mocap senders at start, 4 (fly) a vehicle's link lost in flight, 130 "
+        "stopped by a signal.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("sim", help="fly a mission in the in-process lockstep simulator",
@@ -338,8 +340,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "udpin:// vehicle connection, --live; with --sitl also the plant's) is "
                          "already "
                          "in use, 3 when two mocap senders stream the mission's bodies at start "
-                         "(pin one with mocap.allowed_sources), 130 when stopped by a signal. "
-                         "Nothing is armed on 2 or 3.")
+                         "(pin one with mocap.allowed_sources), 4 when a vehicle's link was lost "
+                         "in flight (nothing heard from it for control.link_lost_after_s: it "
+                         "gets no more setpoints, PX4's offboard-loss failsafe takes it, the "
+                         "others hold then land; the outcome line says \"aborted: q1 link lost "
+                         "at t=...\"), 130 when stopped by a signal. Nothing is armed on 2 or 3.")
     fly.add_argument("mission", help="mission YAML file")
     fly.add_argument("--sitl", action="store_true",
                      help="start the built-in MAVLink plant (sitl-plant) with the same mission, "

@@ -149,6 +149,7 @@ class MissionRunner:
         self._swing_applied: Optional[bool] = None
         self._load_was_stale = False
         self.finished = False
+        self._cut_short: Optional[str] = None  # why a failsafe or the operator ended it early
         self._yaw = plan.vehicles[0].yaw_rad
 
     # ------------------------------------------------------------------ operator / failsafe
@@ -162,6 +163,7 @@ class MissionRunner:
         """Failsafe: hold the load reference where it is now, swing control off, for
         `duration_s`, then land (the load set down first)."""
         here = self._current_ref_position(t_s)
+        self._cut_short = reason
         spec = TaskSpec("hold", "failsafe hold", False, (), {"duration_s": duration_s})
         self._queue = [(TaskSpec("land", "failsafe land", False, (), {"duration_s": 6.0}), -1)]
         self._begin(spec, t_s, here, index=-1)
@@ -170,6 +172,7 @@ class MissionRunner:
     def request_land(self, t_s: float, reason: str, duration_s: float = 6.0) -> None:
         """Land now from the current reference (the load is set down first), then finish."""
         here = self._current_ref_position(t_s)
+        self._cut_short = reason
         self._queue = []
         spec = TaskSpec("land", "land", False, (), {"duration_s": duration_s})
         self._begin(spec, t_s, here, index=-1)
@@ -271,7 +274,8 @@ class MissionRunner:
     def _advance(self, t_s: float) -> None:
         if not self._queue:
             if self._task is not None:
-                self._event(t_s, "mission", "mission complete")
+                self._event(t_s, "mission", "mission complete" if self._cut_short is None
+                            else f"mission cut short ({self._cut_short}): landed")
             self._task = None
             self.finished = True
             return

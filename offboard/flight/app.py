@@ -25,8 +25,18 @@ Safety (each leads to a defined action, logged as a /event "failsafe"):
 - a vehicle leaves OFFBOARD by itself (noticed within a second): it is left to PX4, the others
   hold and land (if PX4 only holds it, in HOLD, it is told to LAND as they land);
 - a vehicle outside the geofence or tilted past its limit by more than `TILT_MARGIN_DEG`: land;
+- a vehicle's link lost (nothing heard for `control.link_lost_after_s`): reported at once with
+  what happens now (`offboard.flight.link_supervisor`): the app sends it no more setpoints,
+  PX4's own offboard-loss failsafe takes it after COM_OF_LOSS_T with the action read from the
+  vehicle at connect; the others hold, then land together; a link back is reported, the
+  course stands.
+  The outcome is "aborted: q1 link lost at t=...", exit code 4 (EXIT_LINK_LOST);
 - Ctrl-C / SIGTERM: land, disarm, close the log; a second one aborts at once: PX4's own LAND on
   every vehicle, no more setpoints. Either way the exit code is 130 (the mission did not finish).
+
+MAVSDK's own log lines are summarised per vehicle (`offboard.flight.log_summary`: the first
+occurrence, a count every few seconds, "recovered after N s") at the app's log level, in the
+live view and in the flight log as /event "mavsdk".
 """
 
 from __future__ import annotations
@@ -38,9 +48,7 @@ import logging
 import math
 import os
 import signal
-import subprocess
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -54,6 +62,8 @@ from offboard.flight.mocap import mocap_missing_hint, mocap_receiver, start_moca
 
 from offboard.core.control import AttitudeSetpoint
 from offboard.flight.ctl import ControlServer
+from offboard.flight.link_supervisor import LinkSupervisor
+from offboard.flight.sitl import PlantStartError, sitl_plant  # noqa: F401 - the CLI's
 from offboard.analysis.flightlog import FlightLog
 from offboard.mission.plan import flight_plan
 from offboard.core.runner import BodyEstimate, MissionRunner, SystemEstimate, tick_payload
@@ -79,6 +89,7 @@ MOCAP_GAIN = 0.2           # fraction of the phase error taken out per tick
 MOCAP_STEP_S = 0.001       # at most this much per tick (tick intervals stay period +- 1 ms)
 EXIT_PORT_BUSY = 2         # a port the flight listens on is taken (nothing armed)
 EXIT_MOCAP_CONFLICT = 3    # two mocap senders stream the mission's bodies at start (not armed)
+EXIT_LINK_LOST = 4         # a vehicle's link was lost in flight (whatever else happened)
 
 
 class MocapConflict(RuntimeError):
@@ -166,6 +177,8 @@ class FlightApp:
         self._tick_snapshot: dict = {}
         self.view = StatusView(interactive=options.interactive)
         self._mocap_where = ""  # where the mocap receiver listens (Vicon or NatNet), for events
+        self.supervisor = LinkSupervisor(self, mission.control.link_lost_after_s)
+        self._outcome: Optional[str] = None
 
     # ------------------------------------------------------------------ helpers
     def mission_time(self) -> float:
@@ -214,6 +227,7 @@ class FlightApp:
         watchdog = threading.Thread(target=self._watchdog, name="offboard-watchdog",
                                     daemon=True)
         vision_task = None
+        self.supervisor.start()
         try:
             await self._listen(receiver, ctl)
             self._start_live(loop)
@@ -224,6 +238,7 @@ class FlightApp:
                 f"offboard.flight.link.{v.name}")) for v in self.mission.vehicles]
             await asyncio.gather(*(self._connect(i, link) for i, link in enumerate(self.links)))
             self.event("connected", "all vehicles connected")
+            await self.supervisor.read_offboard_loss()
             await self._wait_for_mocap()
             vision_task = asyncio.create_task(self._forward_vision(), name="vision")
             await self._take_control()
@@ -236,6 +251,7 @@ class FlightApp:
             code = await self._control_loop()
             self._loop_done = True  # the watchdog watches the loop only while it flies
             await self._finish()
+            code = self._final_code(code)
             return code
         except PortBusy as exc:  # before anything was armed
             self._refuse(str(exc))
@@ -247,6 +263,7 @@ class FlightApp:
             self.event("failure", f"flight aborted before take-off or during set-up: {exc}")
             self.failures.append(str(exc))
             await self._emergency_land()
+            self._outcome = f"aborted before take-off or during set-up: {exc}"
             return 1
         finally:
             self._stop_watchdog = True
@@ -263,6 +280,9 @@ class FlightApp:
             for link in self.links:
                 with contextlib.suppress(Exception):
                     await link.close()
+            await self.supervisor.stop()
+            if self._outcome:
+                self.event("outcome", self._outcome)
             self.view.close()
             if self.live is not None:
                 self.live.close()
@@ -452,6 +472,8 @@ class FlightApp:
                 return 1
             await self._send(tick)
             self._after_tick(t, tick, estimate)
+            if self.supervisor.all_lost:  # nobody left to command: PX4 has them all
+                return EXIT_LINK_LOST
             if tick.finished:  # stopped by a signal: landed, but not the mission (130)
                 return 1 if self.failsafe else 130 if self._stop_requests else 0
             if now - last_view >= 0.25:
@@ -504,12 +526,15 @@ class FlightApp:
                                   LIVE_BUDGET * self.period_s)
         if self._abandoned and (tick.task_kind == "land" or tick.finished):
             self._land_abandoned(t)
+        self.supervisor.check(t, tick)
         self._check_failsafes(t, tick, estimate)
 
     # ------------------------------------------------------------------ failsafes
-    def _trigger(self, t: float, reason: str, action: str) -> None:
+    def _trigger(self, t: float, reason: str, action: str, escalate: bool = False) -> None:
         if self.failsafe is not None and action != "land":
-            return
+            # a lost link cuts a long hold (load lost) short: the pair lands together
+            if not (escalate and self.failsafe.startswith("hold:")):
+                return
         if self.failsafe == f"{action}: {reason}":
             return
         self.failsafe = f"{action}: {reason}"
@@ -520,6 +545,11 @@ class FlightApp:
             self.runner.request_hold(t, reason, duration_s=LOAD_LOST_LAND_S)
         else:
             self.runner.request_land(t, reason)
+
+    def lost_link_failsafe(self, t: float, reason: str) -> None:
+        """A link lost in flight: the vehicles still commanded hold, then land together (a
+        long hold for a lost load is cut short)."""
+        self._trigger(t, reason, "hold_then_land", escalate=True)
 
     def _check_failsafes(self, t: float, tick, estimate: SystemEstimate) -> None:
         if tick.finished or tick.task_kind == "land":
@@ -627,10 +657,11 @@ class FlightApp:
         deadline = self.clock() + DISARM_TIMEOUT_S
         pending = set(range(len(self.links)))
         while pending and self.clock() < deadline:
+            self.supervisor.check(self.mission_time())
             for i in list(pending):
                 link = self.links[i]
                 snap = link.snapshot()
-                if snap.armed is False:
+                if snap.armed is False and not self.supervisor.is_lost(i):
                     pending.discard(i)
                     continue
                 if stream and i not in self._abandoned:
@@ -639,19 +670,40 @@ class FlightApp:
                     except Exception as exc:  # noqa: BLE001 - keep trying until the deadline
                         log.info("disarm %s: %s", link.name, exc)
             await asyncio.sleep(0.2)
+        pending = self.supervisor.settle_disarm(pending)
         if pending:
-            self.event("failure", "not disarmed: " + ", ".join(self.links[i].name
-                                                               for i in pending))
-        else:
-            self.event("disarmed", "all vehicles disarmed")
+            text = "not disarmed: " + ", ".join(self.links[i].name for i in sorted(pending))
+            self.failures.append(text)
+            self.event("failure", text)
 
     async def _emergency_land(self) -> None:
         """PX4's own LAND on every vehicle we were flying; then wait for disarm."""
-        for link in self.links:
+        for i, link in enumerate(self.links):
+            if self.supervisor.is_lost(i):
+                continue
             with contextlib.suppress(Exception):
                 await link.land(timeout_s=2.0)
         if any(link.snapshot().armed for link in self.links):
             await self._wait_landed_and_disarm(stream=False)
+
+    def _final_code(self, code: int) -> int:
+        """The exit code and the outcome line: a lost link says so whatever else happened."""
+        lost = self.supervisor.outcome()
+        if lost:
+            self._outcome = lost
+            return EXIT_LINK_LOST
+        if code == 0 and not self.failures:
+            self._outcome = "mission complete"
+            return 0
+        if code == 0:
+            self._outcome = "failed: " + "; ".join(self.failures)
+            return 1
+        if code == 130:
+            self._outcome = "stopped by the operator: " + (
+                "aborted to PX4's LAND" if self._aborted else "landed")
+        else:
+            self._outcome = "aborted: " + (self.failsafe or "failure")
+        return code
 
     def _write_report(self) -> None:
         if not (self.options.report_path and self.options.log_path):
@@ -755,6 +807,7 @@ class FlightApp:
             snap = link.snapshot()
             e = self.estimator.estimate(self.bodies[i], now)
             vehicles.append({"name": link.name, "connected": snap.connected,
+                             "link_lost": self.supervisor.is_lost(i),
                              "mode": snap.flight_mode, "armed": snap.armed,
                              "position_m": e.position_m, "mocap_age_s": e.age_s})
         return {"t_s": self.mission_time(), "vehicles": vehicles, "failsafe": self.failsafe,
@@ -799,7 +852,8 @@ class FlightApp:
                 c = rho @ rr / max(np.linalg.norm(rho) * np.linalg.norm(rr), 1e-9)
                 swing = math.degrees(math.acos(max(-1.0, min(1.0, c))))
             rows.append(VehicleRow(
-                name=link.name, link="ok" if snap.connected else "LOST",
+                name=link.name, link="LOST" if self.supervisor.is_lost(i) or not snap.connected
+                else "ok",
                 mode=snap.flight_mode, armed=bool(snap.armed), position_m=tuple(p),
                 swing_deg=swing, swing_on=tick.swing_on,
                 mocap_age_s=self.estimator.estimate(self.bodies[i], now).age_s,
@@ -811,64 +865,6 @@ class FlightApp:
                 f"{100 * tick.task_progress:3.0f}%  swing control "
                 f"{'ON' if tick.swing_on else 'off'}"
                 + (f"  FAILSAFE {self.failsafe}" if self.failsafe else ""))
-
-
-# ---------------------------------------------------------------------- --sitl
-class PlantStartError(RuntimeError):
-    """`sitl-plant` did not get ready; ``returncode`` is its exit code (None: still running
-    when given up on). With 2 it has said why on stderr (e.g. a port in use)."""
-
-    def __init__(self, text: str, returncode: Optional[int]):
-        super().__init__(text)
-        self.returncode = returncode
-
-
-@contextlib.contextmanager
-def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=()):
-    """Start `sitl-plant` with the same mission, yield its addresses, stop it afterwards.
-
-    The plant's own sockets take free ports (its control port always; its vehicle ports when
-    every connection is udpin://, where the application learns the port from the datagrams),
-    so nothing collides with another plant: the ports a flight is told apart by are its own.
-    """
-    import json
-
-    from offboard.mission.loader import load_mission
-
-    try:
-        mission = load_mission(mission_path)
-        own = ["--local-base-port", "0"] if all(
-            v.connection.startswith("udpin://") for v in mission.vehicles) else []
-    except Exception:  # noqa: BLE001 - the plant reports a bad mission itself
-        own = []
-    with tempfile.TemporaryDirectory() as tmp:
-        ready = os.path.join(tmp, "ready.json")
-        cmd = [sys.executable, "-m", "sitl_plant.cli", "--mission", mission_path,
-               "--ready-file", ready, "--control-port", "0", *own, "--status-interval", "0",
-               *extra_args]
-        if truth_log:
-            cmd += ["--truth-log", truth_log]
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
-        try:
-            deadline = time.monotonic() + 20.0
-            while not os.path.exists(ready):
-                if proc.poll() is not None:
-                    raise PlantStartError(f"sitl-plant exited with {proc.returncode}",
-                                          proc.returncode)
-                if time.monotonic() > deadline:
-                    raise PlantStartError("sitl-plant did not get ready within 20 s", None)
-                time.sleep(0.05)
-            time.sleep(0.05)
-            with open(ready) as f:
-                yield json.load(f)
-        finally:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
 
 
 def run_fly(mission, mission_path: str, options: FlyOptions) -> int:

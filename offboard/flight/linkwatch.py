@@ -111,7 +111,7 @@ class LinkWatch:
         else:
             then = f"{name} was already out of OFFBOARD, flown by PX4"
         silent = "nothing heard ever" if math.isinf(s.age_s) else \
-            f"nothing heard for {s.age_s:.1f} s"
+            f"nothing heard for {s.age_s:.1f} s (link_lost_after_s {self.lost_after_s:g} s)"
         text = (f"vehicle {name} link lost at t={t_s:.2f} s: {silent} (last seen "
                 f"{_state(s)}): {then}")
         return LinkChange("lost", i, name, t_s, text, {

@@ -211,6 +211,15 @@ class Control(_Model):
         "The runner's watchdog fires when no setpoint went out for 1/rate_hz + this: MAVSDK "
         "resends the last setpoint from its own thread, so PX4's offboard-loss failsafe "
         "(COM_OF_LOSS_T, 1 s) never fires by itself. Keep it below COM_OF_LOSS_T."))
+    link_lost_after_s: Number = Field(2.0, ge=0.3, le=30, **_doc(
+        "A vehicle from which nothing arrives (no heartbeat, no telemetry of any kind) for "
+        "this long has lost its link: the flight says so at once, sends it no more setpoints "
+        "(PX4's own offboard-loss failsafe takes it COM_OF_LOSS_T after the last one, with the "
+        "COM_OBL_RC_ACT action read at connect), the other vehicles hold, then land together, "
+        "and the flight ends aborted (exit 4). PX4 sends a heartbeat a second and telemetry "
+        "at tens of Hz; MAVSDK itself gives up after 3 s. Too short takes a busy machine's "
+        "stall or one lost heartbeat on a slow radio for a dead link.",
+        unit="s", range_="0.3..30"))
     feedforward_lead_s: Number = Field(0.1, ge=0, le=0.3, **_doc(
         "How far ahead along the reference the acceleration feed-forward is taken. The "
         "attitude loop, motor lag, mocap and the control period make the vehicle produce an "
