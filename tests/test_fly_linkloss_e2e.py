@@ -114,7 +114,7 @@ def kill_plant_in_flight(tmp_path, n: int, name: str, lost_after_s: float = LOST
         rate = lines / outage_s
         reaction = max(ev["t_s"] for ev in lost.values()) - t_kill
         figure(f"plant killed, {n} vehicle(s): link lost reported {reaction:.2f} s after the "
-               f"kill (link_lost_after_s {LOST_AFTER_S}), '{outcome}', exit {code} "
+               f"kill (link_lost_after_s {lost_after_s:g}), '{outcome}', exit {code} "
                f"{outage_s:.1f} s after the kill; {lines} console lines in the outage, "
                f"{rate:.1f} per s")
         assert rate < MAX_LINES_PER_S, (lines, outage_s)
