@@ -156,6 +156,13 @@ class FoxgloveClient:
         await self.pump_until(lambda: len(self.parameters) > n, timeout_s)
         return self.parameters[n]["parameters"] if len(self.parameters) > n else []
 
+    async def set_parameters(self, values: dict, timeout_s: float = 5.0) -> list[dict]:
+        n = len(self.parameters)
+        await self.ws.send(json.dumps({"op": "setParameters", "id": "set", "parameters": [
+            {"name": k, "value": v} for k, v in values.items()]}))
+        await self.pump_until(lambda: len(self.parameters) > n, timeout_s)
+        return self.parameters[n]["parameters"] if len(self.parameters) > n else []
+
     def json_of(self, topic: str) -> list[tuple[int, dict]]:
         return [(ns, json.loads(d)) for t, ns, d, _rx in self.messages if t == topic]
 

@@ -140,6 +140,10 @@ def test_viewer_sees_the_scene_and_switches_swing_control_and_lands(live_sim):
         assert (await c.get_parameters(["swing_control"]))[0]["value"] is True
         bad = await c.call("swing", {"on": "yes"})
         assert bad["ok"] is False and "on" in bad["error"]
+        # the parameter sets it too (the same request as `offboard ctl swing off`)
+        assert (await c.set_parameters({"swing_control": False}))[0]["value"] is False
+        assert await c.pump_until(lambda: not c.json_of("/control")[-1][1]["swing_on"], 2.0)
+        assert (await c.call("swing", {"on": True}))["ok"] is True
 
         assert (await c.call("land", {}))["ok"] is True
         assert await c.pump_until(lambda: c.json_of("/control")[-1][1]["kind"] == "land", 2.0)
@@ -186,3 +190,22 @@ def test_stuck_viewer_does_not_slow_the_flight(live_sim):
     assert summary, "".join(sim.stderr)
     behind = int(re.search(r"fell behind (\d+) time", summary[0]).group(1))
     assert behind >= 1, summary[0]
+
+
+
+def test_serving_beyond_loopback_warns_that_anyone_can_land(tmp_path):
+    (tmp_path / "m.yaml").write_text(MISSION % {"hold": 1})
+    out = subprocess.run([sys.executable, "-m", "offboard.cli", "sim", str(tmp_path / "m.yaml"),
+                          "--live", "0.0.0.0:0", "--pace", "20", "--quiet"], cwd=REPO,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    warning = [ln for ln in out.stderr.splitlines() if ln.startswith("WARNING")]
+    assert warning and "0.0.0.0" in warning[0] and "land" in warning[0], out.stderr
+    quiet = subprocess.run([sys.executable, "-m", "offboard.cli", "sim",
+                            str(tmp_path / "m.yaml"), "--live", "127.0.0.1:0", "--pace", "20",
+                            "--quiet"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert quiet.returncode == 0 and "WARNING" not in quiet.stderr, quiet.stderr
+    bad = subprocess.run([sys.executable, "-m", "offboard.cli", "sim", str(tmp_path / "m.yaml"),
+                          "--live", "127.0.0.1:x"], cwd=REPO, capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode == 2 and "HOST:PORT" in bad.stderr

@@ -248,11 +248,15 @@ class LiveServer(ServerListener):
         return [Parameter(SWING_PARAMETER, value=bool(self.swing_state()))]
 
     def on_set_parameters(self, client, parameters, request_id=None):
+        value = bool(self.swing_state())
         for p in parameters:
             if p.name == SWING_PARAMETER and isinstance(p.get_value(), bool) and \
                     self.commands is not None:
-                self.commands.submit({"cmd": "swing", "on": p.get_value()})
-        return [Parameter(SWING_PARAMETER, value=bool(self.swing_state()))]
+                answer = self.commands.submit({"cmd": "swing", "on": p.get_value()})
+                if answer.get("ok"):  # taken: in force from the next tick
+                    value = bool(answer.get("swing_control", p.get_value()))
+                    self._published_swing = value
+        return [Parameter(SWING_PARAMETER, value=value)]
 
     def on_parameters_subscribe(self, param_names) -> None:
         self._published_swing = None  # publish at the next tick
