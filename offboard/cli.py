@@ -142,8 +142,9 @@ def cmd_report(args) -> int:
     contents = load_log(args.log)
     names = contents.mission.get("vehicles") or [f"q{i + 1}" for i in
                                                   range(contents.trace.vehicle_m.shape[0])]
+    # as `offboard fly --report` judges it: a failsafe in flight (a lost link...) fails it
     failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
-                if e.get("kind") == "failure"]
+                if e.get("kind") in ("failure", "failsafe")]
     report = build_report(contents.mission.get("name", "?"), names, contents.trace,
                           contents.events, contents.disturbances, failures,
                           contents.t_end_s, 0.0)

@@ -23,7 +23,7 @@ import time
 
 import pytest
 
-from fly_helpers import REPO, FlyRig, events, truth_series
+from fly_helpers import REPO, FlyRig, events, read_topics, truth_series
 from test_fly_e2e import HOLD_TASKS, MCAP_MAGIC, TRIGGER_AT_S, figure, first_event, touchdowns
 
 pytest.importorskip("mavsdk")
@@ -64,6 +64,15 @@ def check_log_and_report(rig: FlyRig, evs: list[dict], lost_names: list[str]) ->
     report = json.loads(rig.report_path.read_text())
     assert report["ok"] is False
     assert any("link lost" in f for f in report["failures"]), report["failures"]
+    # `offboard report` on the log says the same
+    again = rig.folder / "again.json"
+    p = subprocess.run([sys.executable, "-m", "offboard.cli", "report", str(rig.log_path),
+                        "--out", str(again)], cwd=REPO, capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(again.read_text())
+    assert rep["ok"] is False and any("link lost" in f for f in rep["failures"])
+    assert [s["name"] for s in rep["segments"]] == [s["name"] for s in report["segments"]]
     return text
 
 
@@ -109,6 +118,11 @@ def kill_plant_in_flight(tmp_path, n: int, name: str, lost_after_s: float = LOST
             assert f"(link_lost_after_s {lost_after_s:g} s)" in ev["text"], ev["text"]
         still = {e["vehicle"] for e in evs if e["kind"] == "link_still_lost"}
         assert still == set(names)
+        # MAVSDK's own heartbeat time-out, one per vehicle, each the vehicle's (system i+1)
+        hb = sorted((e["vehicle"], e["text"]) for e in evs if e["kind"] == "mavsdk"
+                    and "Heartbeats from system" in e["text"])
+        assert [v for v, _ in hb] == names, hb
+        assert all(f"system {v[1:]} timed out" in text for v, text in hb), hb
         assert not [e for e in evs if e["kind"] == "failure"], [e["text"] for e in evs]
         outcome = check_log_and_report(rig, evs, names)
         rate = lines / outage_s
@@ -201,3 +215,41 @@ def test_one_radio_silenced_partner_lands_link_back_course_stands_px4_lands_it(t
                f"the app's last setpoint, q1 down at {down[0]:.1f} s; '{outcome}', exit {code};"
                f" {lines} console lines in {outage_s:.1f} s, {rate:.1f} per s")
         assert rate < MAX_LINES_PER_S, (lines, outage_s)
+
+
+@pytest.mark.timeout(150)
+def test_radio_silenced_longer_px4_lands_it_meanwhile_link_back_says_so(tmp_path):
+    """One vehicle, its radio dead 5 s (PX4's default COM_OF_LOSS_T, 1 s): nobody left to
+    command, so the flight stops flying at once; PX4 leaves OFFBOARD 1 s after the app's last
+    setpoint and lands while still silent; the link back says LAND; the app sees it disarm."""
+    silence_s = 5.0
+    with FlyRig(tmp_path, 1, HOLD_TASKS, name="silence5") as rig:
+        rig.start_plant().start_fly()
+        rig.wait_mission_time(TRIGGER_AT_S)
+        ans = silence_cli(rig, "q1", silence_s)
+        code = rig.wait_exit(90)
+        assert code == EXIT_LINK_LOST, f"exit {code}\n{rig.tail()}"
+        evs = events(rig.log_path)
+        t_sil = rig.plant_to_mission(ans["t_s"])
+        lost = lost_event(evs, "q1")
+        back = first_event(evs, "link_back", "vehicle q1")
+        assert "still in OFFBOARD" not in back["text"] and back["mode"] != "OFFBOARD", back
+        assert back["t_s"] - t_sil > silence_s - 0.5
+        ts = truth_series(rig.truth_path)
+        px4 = [e for e in ts.events if e.get("vehicle") == "q1"
+               and "OFFBOARD -> AUTO.LAND" in e.get("text", "")]
+        assert len(px4) == 1, [e.get("text") for e in ts.events]
+        px4_t = rig.plant_to_mission(px4[0]["t_s"])
+        assert 0.5 < px4_t - lost["t_s"] < 3.0           # COM_OF_LOSS_T after the last setpoint
+        assert px4_t < back["t_s"]                        # while the radio was still dead
+        ticks = [t for t, _m in read_topics(rig.log_path)["/tick"]]
+        assert max(ticks) - lost["t_s"] < 0.1             # nobody left to command: loop over
+        v = rig.truth()["vehicles"][0]
+        assert v["armed"] is False and v["on_ground"], v
+        assert first_event(evs, "disarmed", "all vehicles disarmed")
+        assert not [e for e in evs if e["kind"] in ("failure", "link_still_lost")]
+        outcome = check_log_and_report(rig, evs, ["q1"])
+        figure(f"q1 alone silenced {silence_s:g} s: lost said {lost['t_s'] - t_sil:.2f} s in, "
+               f"PX4 in AUTO.LAND {px4_t - lost['t_s']:.2f} s after the app's last setpoint "
+               f"(silent still), back said at +{back['t_s'] - t_sil:.2f} s: "
+               f"'{back['text']}'; '{outcome}'")
