@@ -9,7 +9,8 @@ rebuilds one from a flight log. Definitions (the report's contract):
   direction already carries the reference's acceleration; air drag on the load and a steady
   wind tilt the cable further, by a steady angle that no controller removes (a 1 m circle at
   1.25 rad/s: about 3 deg). Fitted over the airborne trace, per cable, as the part of
-  (u_i - u_des_i) (unit vectors) that is a constant (bias; a steady wind on a load at rest)
+  (u_i - u_des_i) (unit vectors; with two or more cables in the formation's frame, which
+  turns with it in a circle) that is a constant (bias; a steady wind on a load at rest)
   plus linear terms in the load reference's horizontal velocity through the air, v - w, and in
   |v - w| (v - w) (linear and quadratic drag), w a steady wind found with them: least
   squares, then again only on the samples that stay within 1 deg of the fit for 1 s around
@@ -168,17 +169,20 @@ def _solve(v_air: np.ndarray | None, d: np.ndarray) -> tuple[np.ndarray, float]:
     return beta, float(np.einsum("ij,ij->", r, r))
 
 
-def _fit_with_wind(v: np.ndarray, d: np.ndarray, keep: np.ndarray, wind: np.ndarray):
-    """The trail fit (T, 3) on the `keep` samples and the steady wind (m/s, horizontal) that
-    fits best: a pattern search from `wind`, steps 1 m/s down to 2 cm/s (the drag terms are in
-    the air-relative velocity; with the reference at rest any wind fits, and the constant term
-    takes it). With less than TRAIL_MOVING_SAMPLES of reference motion the trail is a
-    constant."""
+def _fit_with_wind(v: np.ndarray, d: np.ndarray, keep: np.ndarray, wind: np.ndarray,
+                   rot: np.ndarray | None = None):
+    """The trail fit (T, 3) on the `keep` samples and the steady wind (m/s, horizontal, world)
+    that fits best: a pattern search from `wind`, steps 1 m/s down to 2 cm/s, within 10 m/s
+    (the drag terms are in the air-relative velocity; with the reference at rest any wind
+    fits, and the constant term takes it). v: the reference velocity, world; d and the fit in
+    the frame `rot` turns the world into (`_rotate`). With less than TRAIL_MOVING_SAMPLES of
+    reference motion the trail is a constant."""
     vk, dk = v[keep], d[keep]
+    rk = None if rot is None else rot[keep]
     if (np.linalg.norm(vk, axis=1) >= TRAIL_MOVING_M_S).sum() < TRAIL_MOVING_SAMPLES:
         beta, _ = _solve(None, dk)
         return np.broadcast_to(beta, d.shape).copy(), wind
-    beta, cost = _solve(vk - wind, dk)
+    beta, cost = _solve(_rotate(vk - wind, rk, inverse=True), dk)
     step = 1.0
     while step >= 0.02:
         moved = False
@@ -186,13 +190,38 @@ def _fit_with_wind(v: np.ndarray, d: np.ndarray, keep: np.ndarray, wind: np.ndar
             for sign in (1.0, -1.0):
                 trial = wind.copy()
                 trial[axis] += sign * step
-                b, c = _solve(vk - trial, dk)
+                if abs(trial[axis]) > 10.0:
+                    continue
+                b, c = _solve(_rotate(vk - trial, rk, inverse=True), dk)
                 if c < cost:
                     beta, cost, wind, moved = b, c, trial, True
                     break
         if not moved:
             step /= 2.0
-    return trail_regressors(v - wind) @ beta, wind
+    return trail_regressors(_rotate(v - wind, rot, inverse=True)) @ beta, wind
+
+
+def _formation_frame(rho_ref_m: np.ndarray) -> np.ndarray | None:
+    """(T, 2) cos, sin of the formation's azimuth (vehicles[0] seen from the load, from the
+    desired cable directions) for two or more cables; None for one (its trail is the same in
+    every direction: the world frame serves)."""
+    if rho_ref_m.shape[0] < 2:
+        return None
+    h = -rho_ref_m[0, :, :2]
+    n = np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-9)
+    return h / n
+
+
+def _rotate(x: np.ndarray, rot: np.ndarray | None, inverse: bool = False) -> np.ndarray:
+    """Horizontal components of x (T, 2 or 3) turned by the formation azimuth (world ->
+    formation frame with inverse=True); z unchanged."""
+    if rot is None:
+        return x
+    c, s = rot[:, 0], (-rot[:, 1] if inverse else rot[:, 1])
+    out = x.copy()
+    out[:, 0] = c * x[:, 0] - s * x[:, 1]
+    out[:, 1] = s * x[:, 0] + c * x[:, 1]
+    return out
 
 
 def steady_trail(trace: Trace, use: np.ndarray | None = None) -> np.ndarray:
@@ -205,19 +234,21 @@ def steady_trail(trace: Trace, use: np.ndarray | None = None) -> np.ndarray:
     if use is None:
         use = ~trace.load_on_floor if trace.load_on_floor is not None else np.ones(t_len, bool)
     v = _reference_velocity(trace.t_s, trace.load_ref_m)
+    rot = _formation_frame(trace.rho_ref_m)
     min_samples = 20
     dt = float(np.median(np.diff(trace.t_s))) if t_len > 1 else 1.0
     width = max(1, int(round(TRAIL_CALM_S / dt)) | 1)  # odd, centred
     for k in range(n):
         u, u_ref = _unit(trace.rho_m[k]), _unit(trace.rho_ref_m[k])
-        d = u - u_ref
+        d = _rotate(u - u_ref, rot, inverse=True)  # in the formation's frame
         keep = use.copy()
         fit = np.zeros((t_len, 3))
         wind = np.zeros(2)
         for _ in range(TRAIL_ROUNDS):
             if keep.sum() < min_samples:
                 break
-            fit, wind = _fit_with_wind(v, d, keep, wind)
+            fit_f, wind = _fit_with_wind(v, d, keep, wind, rot)
+            fit = _rotate(fit_f, rot)
             keep = use & (_sliding_max(_angle_deg(u, u_ref + fit), width) < TRAIL_KEEP_DEG)
         out[k] = fit
     return out
