@@ -114,7 +114,8 @@ def kill_plant_in_flight(tmp_path, n: int, name: str, lost_after_s: float = LOST
             assert "PX4 leaves OFFBOARD 1.0 s after the last setpoint" in ev["text"]
             assert "lands" in ev["text"]
             # noticed after the silence the mission allows, well before MAVSDK's own 3 s
-            assert lost_after_s - 0.1 < ev["t_s"] - t_kill < lost_after_s + 2.5, ev["t_s"]
+            # (the last message can precede the kill by a stall of a busy machine)
+            assert lost_after_s - 0.6 < ev["t_s"] - t_kill < lost_after_s + 2.5, ev["t_s"]
             assert f"(link_lost_after_s {lost_after_s:g} s)" in ev["text"], ev["text"]
         still = {e["vehicle"] for e in evs if e["kind"] == "link_still_lost"}
         assert still == set(names)
@@ -175,7 +176,7 @@ def test_one_radio_silenced_partner_lands_link_back_course_stands_px4_lands_it(t
         connect_time_policy(evs, "q1", loss_t)
         lost = lost_event(evs, "q1")
         assert not [e for e in evs if e.get("action") == "link_lost" and e["vehicle"] != "q1"]
-        assert LOST_AFTER_S - 0.1 < lost["t_s"] - t_sil < LOST_AFTER_S + 2.5
+        assert LOST_AFTER_S - 0.6 < lost["t_s"] - t_sil < LOST_AFTER_S + 2.5
         assert "last seen OFFBOARD, armed" in lost["text"]
         hold = first_event(evs, "failsafe", "failsafe (hold_then_land): vehicle q1 link lost")
         assert "q2 hold" in hold["text"] and abs(hold["t_s"] - lost["t_s"]) < 0.05

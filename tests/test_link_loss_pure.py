@@ -113,6 +113,7 @@ class Snap:
     armed: Optional[bool] = True
     landed_state: str = "IN_AIR"
     position_enu_m: Optional[tuple] = (0.0, 0.0, 1.0)
+    position_age_s: float = 0.02
 
 
 def test_lost_after_the_silence_back_and_mode_changes_reported():
@@ -138,8 +139,9 @@ def test_lost_after_the_silence_back_and_mode_changes_reported():
 
 def test_every_link_lost_and_still_lost_at_the_end():
     w = LinkWatch(["q1", "q2"], lost_after_s=1.0)
-    ch = w.update(5.0, [Snap(1.2), Snap(1.1)], {0, 1})
+    ch = w.update(5.0, [Snap(1.2, position_age_s=1.2), Snap(1.1)], {0, 1})
     assert [c.kind for c in ch] == ["lost", "lost"] and w.all_lost
+    assert "at z=1.00 m 1.2 s ago" in ch[0].text and "at z=1.00 m)" in ch[1].text
     end = w.still_lost(20.0, [Snap(16.0), Snap(16.0)])
     assert [c.kind for c in end] == ["still_lost"] * 2
     assert "not seen disarmed" in end[0].text

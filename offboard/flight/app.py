@@ -657,7 +657,8 @@ class FlightApp:
         deadline = self.clock() + DISARM_TIMEOUT_S
         pending = set(range(len(self.links)))
         while pending and self.clock() < deadline:
-            self.supervisor.check(self.mission_time())
+            if any(ch.kind == "back" for ch in self.supervisor.check(self.mission_time())):
+                deadline = self.clock() + DISARM_TIMEOUT_S  # a link back: time to see it land
             for i in list(pending):
                 link = self.links[i]
                 snap = link.snapshot()

@@ -105,8 +105,9 @@ class LinkSupervisor:
     def all_lost(self) -> bool:
         return self.watch.all_lost
 
-    def check(self, t: float, tick=None) -> None:
-        """Links lost and back. `tick`: the runner's tick while flying (None at the end)."""
+    def check(self, t: float, tick=None) -> list:
+        """Links lost and back (returns the changes). `tick`: the runner's tick while flying
+        (None at the end)."""
         app = self.app
         commanded = {i for i in range(len(app.links)) if i not in app._abandoned}
         changes = self.watch.update(t, [link.snapshot() for link in app.links], commanded)
@@ -124,6 +125,7 @@ class LinkSupervisor:
         if lost and others and flying:
             app.lost_link_failsafe(t, f"vehicle {', '.join(lost)} link lost: "
                                    f"{', '.join(others)} hold, then land together")
+        return changes
 
     def settle_disarm(self, pending: set[int]) -> set[int]:
         """At the end: say which links are still lost (their state unknown) and return the

@@ -35,6 +35,7 @@ class SnapshotLike(Protocol):
     armed: Optional[bool]
     landed_state: str
     position_enu_m: Optional[tuple]
+    position_age_s: float
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,8 @@ def _state(s: SnapshotLike) -> str:
     where = ""
     p = s.position_enu_m
     if p is not None and all(math.isfinite(c) for c in p):
-        where = f", at z={p[2]:.2f} m"
+        age = s.position_age_s
+        where = f", at z={p[2]:.2f} m" + (f" {age:.1f} s ago" if age > 0.5 else "")
     ground = ", on the ground" if s.landed_state == "ON_GROUND" else ""
     return f"{s.flight_mode}, {armed}{where}{ground}"
 
