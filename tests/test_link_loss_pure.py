@@ -114,6 +114,11 @@ class Snap:
     landed_state: str = "IN_AIR"
     position_enu_m: Optional[tuple] = (0.0, 0.0, 1.0)
     position_age_s: float = 0.02
+    mode_age_s: Optional[float] = None   # heartbeats: at 1 Hz, never fresher than the rest
+
+    def __post_init__(self):
+        if self.mode_age_s is None:
+            self.mode_age_s = max(self.age_s, 0.5)
 
 
 def test_lost_after_the_silence_back_and_mode_changes_reported():
@@ -127,6 +132,8 @@ def test_lost_after_the_silence_back_and_mode_changes_reported():
     assert ch[0].text.startswith("vehicle q1 link lost at t=10.00 s: nothing heard for 2.0 s")
     assert "the app can no longer command q1" in ch[0].text and "lands" in ch[0].text
     assert w.update(11.0, [Snap(3.0), Snap()], {1}) == []          # still lost: said once
+    # telemetry again but no heartbeat yet: its mode is the cache from before: not back yet
+    assert w.update(11.5, [Snap(0.01, mode_age_s=3.5), Snap()], {1}) == []
     back = w.update(12.0, [Snap(0.01), Snap()], {1})
     assert [c.kind for c in back] == ["back"]
     assert "still in OFFBOARD: the failsafe course stands" in back[0].text

@@ -264,6 +264,7 @@ class LinkSnapshot:
     local_position_ok: Optional[bool]
     age_s: float
     position_age_s: float
+    mode_age_s: float = math.inf         # since armed / flight mode were last reported
 
     @property
     def position_enu_m(self) -> Optional[tuple[float, float, float]]:
@@ -336,6 +337,7 @@ class VehicleLink:
         self._local_position_ok: Optional[bool] = None
         self._last_update_t: Optional[float] = None
         self._last_position_t: Optional[float] = None
+        self._last_mode_t: Optional[float] = None     # armed / flight mode (heartbeats)
         self._last_setpoint_t: Optional[float] = None
 
         self.setpoints_sent = 0
@@ -454,9 +456,11 @@ class VehicleLink:
 
     def _on_armed(self, value: bool, now: float) -> None:
         self._armed = bool(value)
+        self._last_mode_t = now
 
     def _on_flight_mode(self, value, now: float) -> None:
         self._flight_mode = FlightMode(value)
+        self._last_mode_t = now
 
     def _on_landed_state(self, value, now: float) -> None:
         self._landed_state = LandedState(value)
@@ -488,6 +492,7 @@ class VehicleLink:
         now = self._clock()
         age = math.inf if self._last_update_t is None else now - self._last_update_t
         pos_age = math.inf if self._last_position_t is None else now - self._last_position_t
+        mode_age = math.inf if self._last_mode_t is None else now - self._last_mode_t
         return LinkSnapshot(
             name=self.name,
             connected=self._connected and not self._closed,
@@ -505,6 +510,7 @@ class VehicleLink:
             local_position_ok=self._local_position_ok,
             age_s=age,
             position_age_s=pos_age,
+            mode_age_s=mode_age,
         )
 
     def last_setpoint_age_s(self) -> float:

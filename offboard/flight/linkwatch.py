@@ -7,7 +7,8 @@ offboard-loss failsafe takes it over COM_OF_LOSS_T after the last one, with the 
 parameters name (:mod:`offboard.flight.px4_failsafe`), whether the link died both ways or
 only from the vehicle. If the link comes back, that is said, with the vehicle's mode, and the
 failsafe course stands: a vehicle still in OFFBOARD gets no setpoints again and leaves
-OFFBOARD by itself; later mode changes of a vehicle once lost are reported as they come.
+OFFBOARD by itself; later mode changes of a vehicle once lost are reported as they come. A
+link is back with its first heartbeat after the silence (the mode it reports is then news).
 
 :class:`LinkWatch` keeps that per vehicle; the application acts on the changes it returns
 (drops the vehicle's setpoint stream, holds and lands the others, writes the events).
@@ -36,6 +37,7 @@ class SnapshotLike(Protocol):
     landed_state: str
     position_enu_m: Optional[tuple]
     position_age_s: float
+    mode_age_s: float          # since armed / mode were last reported (each heartbeat)
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,9 @@ class LinkWatch:
                     out.append(self._lost(t_s, i, name, s, i in commanded))
                 elif i in self._mode and s.flight_mode != self._mode[i]:
                     out.append(self._mode_change(t_s, i, name, s))
-            elif s.age_s < self.lost_after_s:
+            elif s.mode_age_s < self.lost_after_s:
+                # back once a heartbeat came (its mode and arming are news, not the cache
+                # from before the silence): other telemetry may come first
                 out.append(self._back(t_s, i, name, s))
         return out
 
