@@ -1,10 +1,11 @@
 """`offboard`: fly, simulate and analyse cable-suspended load missions.
 
 Exit codes: 0 mission flown and passed, 1 mission failed (crash, swing over the limit, slack
-cable, geofence, did not finish, a failsafe in flight), 2 bad input (mission file, arguments;
-for fly also a port it listens on already in use), 3 (fly) two mocap senders stream the
-mission's bodies at start, 4 (fly) a vehicle's link lost in flight (whatever else happened),
-130 stopped by Ctrl-C or SIGTERM. Nothing is armed on 2 or 3.
+cable, geofence, did not finish, a failsafe in flight; `tune`: the tuned gains failed a
+held-out draw or the verification), 2 bad input (mission file, arguments; for fly also a port
+it listens on already in use), 3 (fly) two mocap senders stream the mission's bodies at start,
+4 (fly) a vehicle's link lost in flight (whatever else happened), 130 stopped by Ctrl-C or
+SIGTERM. Nothing is armed on 2 or 3.
 """
 
 from __future__ import annotations
@@ -296,6 +297,63 @@ def cmd_identify(args) -> int:
     return EXIT_OK
 
 
+def cmd_tune(args) -> int:
+    import os
+    import time
+
+    from offboard.studies.tune.run import TuneOptions, run_tune
+
+    bad = [msg for cond, msg in (
+        (args.budget < 1, "--budget must be at least 1"),
+        (args.jobs is not None and args.jobs < 1, "--jobs must be at least 1"),
+        (args.draws < 1, "--draws must be at least 1"),
+        (args.held_out < 1, "--held-out must be at least 1"),
+        (not 0.5 <= args.quantile <= 1.0, "--quantile must be in 0.5..1"),
+        (args.cluster is not None and "://" not in args.cluster,
+         "--cluster expects a scheduler address like tcp://HOST:8786")) if cond]
+    if bad:
+        for msg in bad:
+            print(msg, file=sys.stderr)
+        return EXIT_BAD_INPUT
+    mission = _load_mission_or_exit(args.mission)  # exits 2 with file:line errors
+    del mission
+    opts = TuneOptions(args.mission, out_dir=args.out, budget=args.budget,
+                       jobs=args.jobs or os.cpu_count() or 1, cluster=args.cluster,
+                       seed=args.seed, study=args.study, verify=args.verify,
+                       search_draws=args.draws, held_out_draws=args.held_out,
+                       quantile=args.quantile)
+    t0 = time.perf_counter()
+
+    def progress(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    def stop(signum, frame):  # SIGTERM stops like Ctrl-C: the best gains written, exit 130
+        raise KeyboardInterrupt
+
+    import signal
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        result = run_tune(opts, progress=progress)
+    except ValueError as exc:  # a resumed study made for another set-up, an unusable mission
+        print(f"offboard tune: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:  # no scheduler at --cluster, an unwritable --out
+        print(f"offboard tune: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    print(f"wrote {result.gains_path} and {result.report_path} after {result.trials_here} "
+          f"trials ({result.trials_total} in the study) in {time.perf_counter() - t0:.0f} s",
+          file=sys.stderr)
+    print(result.gains_path)
+    if result.interrupted:
+        return 130
+    held = result.held_out or {}
+    verified = result.verify is None or result.verify["realtime"].get("ok", False)
+    return EXIT_OK if held.get("tuned_ok", False) and verified else EXIT_FAILED
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="offboard",
@@ -450,6 +508,48 @@ def build_parser() -> argparse.ArgumentParser:
     pap.add_argument("--jobs", type=int, metavar="N",
                      help="parallel lockstep runs (default: up to 2, the CPU count)")
     pap.set_defaults(func=cmd_paper)
+
+    tune = sub.add_parser(
+        "tune", help="tune the gains for the rig a mission describes, robust to what is not "
+        "known exactly",
+        description="Search gains.kp, kd, ki (x/y and z), kp_load, kd_load and "
+        "control.feedforward_lead_s for MISSION's rig with Optuna (TPE). Each candidate flies "
+        "the mission's own pokes, steps and circles (else a standard battery: two pokes, a 1 m "
+        "step, a circle) in lockstep on draws of what is not known exactly (load mass +-30 %, "
+        "cables +-5 %, hover thrust +-0.05, inner loop 0.7-1.5x, mocap latency +20 ms, noise "
+        "x2, 5 % dropout, 0.5 m/s gusts) and scores the worst; a failure on any draw rules it "
+        "out. Writes DIR/gains.yaml (kept current while searching; paste into the mission or "
+        "pass with --gains), DIR/report.md with figures (mission gains against tuned per "
+        "scenario, the optimisation history, a check on held-out draws) and DIR/study.db. "
+        "One progress line per trial on stderr. Ctrl-C (or SIGTERM) stops with the best gains "
+        "written (exit 130); --study resumes. Exits 0 when the tuned gains flew every held-out draw (and "
+        "--verify) without failure, 1 otherwise, 2 on bad input.")
+    tune.add_argument("mission", help="mission YAML file (its rig: vehicles, load, mocap, sim)")
+    tune.add_argument("--out", metavar="DIR", default="out/tune",
+                      help="output folder (default out/tune)")
+    tune.add_argument("--budget", type=int, default=200, metavar="N",
+                      help="trials in the study (default 200; a resumed study counts its own)")
+    tune.add_argument("--jobs", type=int, metavar="K",
+                      help="parallel lockstep flights on this machine (default: the CPU count)")
+    tune.add_argument("--cluster", metavar="ADDRESS",
+                      help="fly on a Dask cluster instead, e.g. tcp://HOST:8786 (`dask "
+                      "scheduler` and `dask worker` processes with this package installed)")
+    tune.add_argument("--seed", type=int, default=0,
+                      help="seed of the draws and the sampler (default 0)")
+    tune.add_argument("--study", metavar="URL",
+                      help="resume the study in this Optuna storage, e.g. "
+                      "sqlite:///out/tune/study.db (default: a new study in DIR/study.db)")
+    tune.add_argument("--verify", action="store_true",
+                      help="then fly the tuned mission with `offboard fly --sitl` in real time "
+                      "and put its figures beside the lockstep ones (DIR/verify/)")
+    tune.add_argument("--draws", type=int, default=6, metavar="N",
+                      help="search draws per scenario: the declared rig, then a Latin "
+                      "hypercube over the unknowns (default 6)")
+    tune.add_argument("--held-out", type=int, default=12, metavar="N",
+                      help="held-out draws for the report's headline (default 12)")
+    tune.add_argument("--quantile", type=float, default=1.0, metavar="Q",
+                      help="score this quantile over the draws (default 1.0: the worst)")
+    tune.set_defaults(func=cmd_tune)
     return ap
 
 

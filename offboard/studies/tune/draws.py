@@ -1,0 +1,166 @@
+"""Draws of what the user does not know exactly about the rig, and the one place they are flown.
+
+A `Draw` is one possible truth: the load heavier or lighter than declared, the cables a little
+longer or shorter, each vehicle's hover thrust off, its inner loop faster or slower, more mocap
+latency and noise, dropped frames, gusts. The controller keeps believing the mission; only the
+simulated plant and mocap fly the draw. Ranges (`UNKNOWNS`, issue 10):
+
+- load mass x0.7 .. x1.3; each cable x0.95 .. x1.05;
+- each vehicle's hover thrust declared -0.05 .. +0.05;
+- each vehicle's inner loop (roll/pitch attitude gain) x0.7 .. x1.5 as fast;
+- mocap latency +0 .. +20 ms, noise x1 .. x2, dropout 0 .. 5 %, gusts 0 .. 0.5 m/s.
+
+`search_draws` are what the optimiser scores against: the declared rig, then a Latin
+hypercube over the ranges (every range cut in as many strata as there are draws, one draw in
+each). Not the corner where every unknown is at its worst at once: measured on the grid point
+L 0.5 m, m_L 0.01 kg, the shipped gains never settle a poke there and the best of 60 trials
+that counted the corner took 4.0 T_pend, at the price of the declared rig (2.3 T against the
+shipped gains' 1.45 T). `held_out_draws` come from another stream of the same
+seed and are never seen by the search: the report's headline figures are flown on them.
+
+`perturbed` is the single function that maps a draw onto what the simulator flies.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from typing import Sequence
+
+import numpy as np
+
+UNKNOWNS = {  # name: (low, high) of the factor or offset, as issue 10 states them
+    "load_mass_factor": (0.7, 1.3),
+    "cable_factor": (0.95, 1.05),
+    "hover_thrust_offset": (-0.05, 0.05),
+    "inner_loop_speed": (0.7, 1.5),
+    "latency_add_s": (0.0, 0.020),
+    "noise_factor": (1.0, 2.0),
+    "dropout": (0.0, 0.05),
+    "gust_m_s": (0.0, 0.5),
+}
+
+
+@dataclass(frozen=True)
+class Draw:
+    """One possible truth of the rig, relative to what the mission declares.
+
+    Per-vehicle and per-cable entries are tuples in the order of the mission's vehicles;
+    a tuple shorter than the rig repeats its last entry.
+    """
+
+    name: str = "declared"
+    load_mass_factor: float = 1.0
+    cable_factor: tuple[float, ...] = (1.0,)
+    hover_thrust_offset: tuple[float, ...] = (0.0,)
+    inner_loop_speed: tuple[float, ...] = (1.0,)
+    latency_add_s: float = 0.0
+    noise_factor: float = 1.0
+    dropout: float = 0.0
+    gust_m_s: float = 0.0
+    seed: int = 0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Draw":
+        d = dict(d)
+        for k in ("cable_factor", "hover_thrust_offset", "inner_loop_speed"):
+            d[k] = tuple(float(x) for x in d[k])
+        return cls(**d)
+
+    def describe(self) -> str:
+        def many(xs, spec):
+            return "/".join(format(x, spec) for x in xs)
+
+        return (f"load x{self.load_mass_factor:.2f}, cable x{many(self.cable_factor, '.3f')}, "
+                f"hover {many(self.hover_thrust_offset, '+.3f')}, "
+                f"inner loop x{many(self.inner_loop_speed, '.2f')}, "
+                f"latency +{1000 * self.latency_add_s:.0f} ms, noise x{self.noise_factor:.2f}, "
+                f"dropout {100 * self.dropout:.1f} %, gust {self.gust_m_s:.2f} m/s")
+
+
+def _at(xs: Sequence[float], i: int) -> float:
+    return float(xs[min(i, len(xs) - 1)])
+
+
+def latin_draws(n: int, n_vehicles: int, rng: np.random.Generator, prefix: str) -> list[Draw]:
+    """n draws on a Latin hypercube over `UNKNOWNS` (each range cut in n strata, one draw in
+    each stratum of every dimension)."""
+    if n <= 0:
+        return []
+    dims = ["load_mass_factor", "latency_add_s", "noise_factor", "dropout", "gust_m_s"]
+    dims += [f"cable_factor{i}" for i in range(n_vehicles)]
+    dims += [f"hover_thrust_offset{i}" for i in range(n_vehicles)]
+    dims += [f"inner_loop_speed{i}" for i in range(n_vehicles)]
+    u = (np.stack([rng.permutation(n) for _ in dims], axis=1) + rng.random((n, len(dims)))) / n
+    out = []
+    for k in range(n):
+        vals = {}
+        for j, name in enumerate(dims):
+            base = name.rstrip("0123456789")
+            lo, hi = UNKNOWNS[base]
+            vals.setdefault(base, []).append(lo + (hi - lo) * float(u[k, j]))
+        out.append(Draw(f"{prefix}{k + 1}", load_mass_factor=vals["load_mass_factor"][0],
+                        cable_factor=tuple(vals["cable_factor"]),
+                        hover_thrust_offset=tuple(vals["hover_thrust_offset"]),
+                        inner_loop_speed=tuple(vals["inner_loop_speed"]),
+                        latency_add_s=vals["latency_add_s"][0],
+                        noise_factor=vals["noise_factor"][0], dropout=vals["dropout"][0],
+                        gust_m_s=vals["gust_m_s"][0], seed=int(rng.integers(0, 2**31 - 1))))
+    return out
+
+
+def search_draws(n: int, n_vehicles: int, seed: int) -> list[Draw]:
+    """The declared rig, then n - 1 Latin-hypercube draws (n >= 1)."""
+    rng = np.random.default_rng([seed, 1])
+    declared = Draw("declared", cable_factor=(1.0,) * n_vehicles,
+                    hover_thrust_offset=(0.0,) * n_vehicles,
+                    inner_loop_speed=(1.0,) * n_vehicles, seed=seed)
+    return [declared] + latin_draws(n - 1, n_vehicles, rng, "search ")
+
+
+def held_out_draws(n: int, n_vehicles: int, seed: int) -> list[Draw]:
+    """n Latin-hypercube draws from a stream the search never uses."""
+    return latin_draws(n, n_vehicles, np.random.default_rng([seed, 2]), "held-out ")
+
+
+def perturbed(plan, params, config, draw: Draw):
+    """(plan, plant params, sim config) with the draw flown: the plant and the simulated mocap
+    change, the plan (what the controller believes) does not.
+
+    The single place a draw meets the simulator: once missions carry `sim.truth`, this writes
+    the draw there instead.
+    """
+    n = len(params.vehicles)
+    vehicles = []
+    for i, v in enumerate(params.vehicles):
+        ap = v.autopilot
+        f = _at(draw.inner_loop_speed, i)
+        att = (ap.attitude_p[0] * f, ap.attitude_p[1] * f, ap.attitude_p[2])
+        hover = min(0.95, max(0.05, v.hover_thrust + _at(draw.hover_thrust_offset, i)))
+        vehicles.append(replace(v, hover_thrust=hover, autopilot=replace(ap, attitude_p=att)))
+    load = replace(params.load, mass_kg=params.load.mass_kg * draw.load_mass_factor)
+    cables = tuple(L * _at(draw.cable_factor, i) for i, L in enumerate(params.cable_lengths_m))
+    wind = params.wind
+    if draw.gust_m_s > 0:
+        wind = replace(wind, gust_m_s=max(wind.gust_m_s, draw.gust_m_s))
+    params = replace(params, vehicles=tuple(vehicles), load=load, cable_lengths_m=cables,
+                     wind=wind, seed=int(draw.seed))
+    # a poke of so many degrees is that many degrees on the true rig too
+    scale = draw.load_mass_factor * math.sqrt(_at(draw.cable_factor, 0))
+    pokes = tuple(replace(d, impulse_n_s=tuple(c * scale for c in d.impulse_n_s))
+                  if d.body == "load" else d for d in config.disturbances)
+    config = replace(config, disturbances=pokes,
+                     mocap_latency_s=config.mocap_latency_s + draw.latency_add_s,
+                     mocap_noise_m=config.mocap_noise_m * draw.noise_factor,
+                     mocap_dropout=min(0.5, max(config.mocap_dropout, draw.dropout)),
+                     seed=int(draw.seed))
+    assert len(vehicles) == n
+    return plan, params, config
+
+
+def pendulum_period_s(length_m: float, g: float = 9.81) -> float:
+    """T_pend = 2 pi sqrt(L / g)."""
+    return 2.0 * math.pi * math.sqrt(length_m / g)

@@ -1,0 +1,265 @@
+"""One flight of the tuner and its score (the worker side, and the pure scoring).
+
+`fly(job)` flies one scenario on one draw with one candidate's gains in lockstep and returns
+plain numbers (picklable, small): the scored items, the failures, the sim and wall time.
+`score(results)` turns a candidate's flights over all scenarios and draws into the objective.
+
+Scored items, each divided by its target so that 1.0 is "on target":
+- a poke with swing control on: settle time (swing under 1 deg for the rest of its window)
+  over the pendulum period T_pend = 2 pi sqrt(L/g), target `POKE_TARGET_T` (1.0);
+- a step waypoint with swing control on: settle time after the step over T_pend, target
+  `STEP_TARGET_T` (1.5); and its arrival (the load within 10 cm of the goal for good) against
+  the mission's own gains on the declared rig: nothing while at most `ARRIVE_SLACK` (10 %)
+  slower, then rising to 1.0 at 20 % slower, 9 if it never arrives in the window (a step
+  settles trivially if the vehicle creeps: this keeps the search from buying a quiet swing
+  with a slow approach);
+- a circle: the load's RMS error after the first revolution over the radius, target
+  `CIRCLE_TARGET` (5 %).
+A window that ends still swinging counts as its length plus one pendulum period plus one
+period per halving the swing still needs from its amplitude in the window's last quarter down
+to 1 deg (a lower bound made worse, and graded: a candidate that nearly settles scores better
+than one that keeps swinging, so the search has a slope to follow). Per item the draws are aggregated by their worst
+(`quantile` 1.0) or a high percentile; the candidate's score is the largest item plus a fifth
+of their mean (the binding target first, the rest as a tie-break). Any failure on any draw
+(crash, geofence, slack in flight, swing limit, tilt or thrust at its limit for
+`SATURATION_LIMIT_S`, not finishing) rules the candidate out: its score is `FAILED_SCORE` plus
+the fraction of flights that failed (so the search still learns which side is worse).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field, replace
+from typing import Optional, Sequence
+
+import numpy as np
+
+from offboard.studies.paper import derive
+from offboard.studies.tune.draws import Draw, perturbed
+
+POKE_TARGET_T = 1.0
+STEP_TARGET_T = 1.5
+CIRCLE_TARGET = 0.05
+ARRIVE_SLACK = 0.10
+FAILED_SCORE = 100.0
+SATURATION_LIMIT_S = 1.0
+MAX_WEIGHT, MEAN_WEIGHT = 1.0, 0.2
+
+
+@dataclass(frozen=True)
+class Job:
+    """One lockstep flight: scenario `scenario` (its mission data with the candidate's gains
+    already in), draw `draw` (a `Draw.as_dict()`); `tag` is the caller's (trial, scenario,
+    draw) bookkeeping, returned unchanged."""
+
+    tag: tuple
+    mission_data: dict
+    draw: dict
+    pendulum_period_s: float
+    ref_arrive_s: Optional[dict] = None   # step key -> arrival with the mission's gains
+    keep_trace: bool = False
+
+
+@dataclass
+class Flight:
+    tag: tuple
+    ok: bool
+    failures: list[str]
+    items: dict[str, float]   # item key -> normalised value (1.0 = on target)
+    raw: dict[str, dict]      # item key -> the measured figures (s, m, censored)
+    sim_s: float
+    wall_s: float
+    record: Optional[dict] = None
+    trace: Optional[object] = None
+    invalid: Optional[str] = None
+    pid: int = 0              # the process that flew it (which worker, on a cluster)
+
+
+def _watched_sim_class():
+    from offboard.sim.lockstep import LockstepSim
+
+    class WatchedSim(LockstepSim):
+        """The lockstep sim, also failing a flight whose setpoints sit at the tilt or thrust
+        limit for more than SATURATION_LIMIT_S while the load is in the air (outside take-off
+        and land): the controller has no authority left there. The first mocap frame is
+        never dropped (the runner needs one to start; the lockstep sim can drop it with a
+        dropout draw and the first task then starts from NaN)."""
+
+        def _sample_mocap(self, t_s):
+            if self._frame_no == 0 and self.config.mocap_dropout > 0:
+                cfg = self.config
+                self.config = replace(cfg, mocap_dropout=0.0)
+                try:
+                    super()._sample_mocap(t_s)
+                finally:
+                    self.config = cfg
+                return
+            super()._sample_mocap(t_s)
+
+        def _apply(self, tick):
+            super()._apply(tick)
+            if tick.finished or tick.load_on_floor or tick.task_kind in ("takeoff", "land"):
+                self._sat_since = None
+                return
+            sat = False
+            for sp, v in zip(tick.setpoints, self.plan.vehicles):
+                lim = v.limits
+                cos_tilt = math.cos(sp.roll_rad) * math.cos(sp.pitch_rad)
+                tilt_deg = math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
+                if tilt_deg >= lim.tilt_max_deg - 0.05 or sp.thrust >= lim.thrust_max - 1e-6 \
+                        or sp.thrust <= lim.thrust_min + 1e-6:
+                    sat = True
+            since = getattr(self, "_sat_since", None)
+            if not sat:
+                self._sat_since = None
+            elif since is None:
+                self._sat_since = tick.t_s
+            elif tick.t_s - since > SATURATION_LIMIT_S:
+                self._fail(getattr(self, "_sat_failed", set()), "saturated", tick.t_s,
+                           f"tilt or thrust at its limit for more than "
+                           f"{SATURATION_LIMIT_S:.1f} s")
+                self._sat_failed = {"saturated"}
+
+    return WatchedSim
+
+
+def fly(job: Job) -> Flight:
+    """Fly one job in lockstep (worker side; module level so it pickles)."""
+    from offboard.analysis.report import build_report
+    from offboard.mission.loader import Mission
+    from offboard.mission.plan import flight_plan, plant_params
+    from offboard.mission.sim_setup import sim_config
+
+    wall0 = time.perf_counter()
+    try:
+        mission = Mission.model_validate(job.mission_data)
+    except ValueError as exc:
+        return Flight(job.tag, False, [f"invalid mission: {exc}"], {}, {}, 0.0,
+                      time.perf_counter() - wall0, invalid=str(exc), pid=os.getpid())
+    draw = Draw.from_dict(job.draw)
+    plan, params, config = perturbed(flight_plan(mission), plant_params(mission),
+                                     sim_config(mission), draw)
+    try:
+        result = _watched_sim_class()(plan, params, config).run()
+    except Exception as exc:  # a crash of the stack is a failed flight, not a failed search
+        return Flight(job.tag, False, [f"the flight raised {type(exc).__name__}: {exc}"], {}, {},
+                      0.0, time.perf_counter() - wall0, pid=os.getpid())
+    record = build_report(mission.name, mission.vehicle_names, result.trace, result.events,
+                          result.disturbances, result.failures, result.sim_time_s,
+                          result.wall_time_s)
+    record["derived"] = derive(record, result.trace, mission)
+    _add_residuals(record["derived"], result.trace)
+    items, raw = scored_items(record["derived"], job.pendulum_period_s, job.ref_arrive_s)
+    return Flight(job.tag, bool(record.get("ok", not result.failures)), list(result.failures),
+                  items, raw, float(result.sim_time_s), time.perf_counter() - wall0,
+                  record=record if job.keep_trace else None,
+                  trace=result.trace if job.keep_trace else None, pid=os.getpid())
+
+
+def _add_residuals(derived: dict, trace) -> None:
+    """Each poke and step window's largest swing in its last quarter (``end_swing_deg``)."""
+    from offboard.analysis.metrics import swing_angle_deg
+
+    if not len(trace.t_s):
+        return
+    sw = swing_angle_deg(trace.rho_m, trace.rho_ref_m)
+    if trace.load_on_floor is not None:
+        sw = np.where(trace.load_on_floor, 0.0, sw)
+    for x in derived.get("pokes", []) + derived.get("steps", []):
+        t0, w = float(x["t_s"]), float(x["window_s"])
+        sel = (trace.t_s >= t0 + 0.75 * w) & (trace.t_s <= t0 + w)
+        x["end_swing_deg"] = round(float(sw[sel].max()), 3) if sel.any() else None
+
+
+def _settle_value(x: dict, t_pend_s: float) -> tuple[float, bool]:
+    """(settle time or its graded lower bound, censored)."""
+    if x.get("settle_s") is None:
+        amp = max(1.0, float(x.get("end_swing_deg") or 1.0))
+        return float(x["window_s"]) + t_pend_s * (1.0 + math.log2(amp)), True
+    return float(x["settle_s"]), False
+
+
+def scored_items(derived: dict, t_pend_s: float, ref_arrive_s: Optional[dict] = None
+                 ) -> tuple[dict[str, float], dict[str, dict]]:
+    """Normalised values of the scored items of one flight (pure). ref_arrive_s: step key ->
+    the reference arrival time (None: arrivals are measured, not scored)."""
+    items, raw = {}, {}
+    k = 0
+    for p in derived.get("pokes", []):
+        if not p.get("swing_on"):
+            continue
+        k += 1
+        v, cens = _settle_value(p, t_pend_s)
+        key = f"poke{k}"
+        items[key] = v / t_pend_s / POKE_TARGET_T
+        raw[key] = {"settle_s": p.get("settle_s"), "window_s": p["window_s"], "censored": cens,
+                    "settle_T": v / t_pend_s, "peak_swing_deg": p.get("peak_swing_deg")}
+    k = 0
+    for s in derived.get("steps", []):
+        if not s.get("swing_on"):
+            continue
+        k += 1
+        v, cens = _settle_value(s, t_pend_s)
+        key = f"step{k}"
+        items[key] = v / t_pend_s / STEP_TARGET_T
+        arrive = s.get("arrive_s")
+        raw[key] = {"settle_s": s.get("settle_s"), "window_s": s["window_s"], "censored": cens,
+                    "settle_T": v / t_pend_s, "peak_swing_deg": s.get("peak_swing_deg"),
+                    "arrive_s": arrive}
+        ref = (ref_arrive_s or {}).get(key)
+        if ref:
+            a = 2.0 * float(ref) if arrive is None else float(arrive)  # never: twice as slow
+            items[f"{key}_arrive"] = max(0.0, a / float(ref) - 1.0 - ARRIVE_SLACK) / ARRIVE_SLACK
+    for k, c in enumerate(derived.get("circles", []), 1):
+        rms, r = c.get("rms_error_m"), c.get("radius_m") or 1.0
+        key = f"circle{k}"
+        if rms is None:
+            continue
+        items[key] = float(rms) / float(r) / CIRCLE_TARGET
+        raw[key] = {"rms_error_m": rms, "radius_m": r, "rms_over_radius": float(rms) / float(r)}
+    return items, raw
+
+
+@dataclass
+class Score:
+    value: float
+    ok: bool
+    per_item: dict[str, float]        # "scenario/item" -> aggregate over draws (normalised)
+    failures: list[str] = field(default_factory=list)
+    failed_flights: int = 0
+    flights: int = 0
+
+
+def aggregate(values: Sequence[float], quantile: float) -> float:
+    """The worst (quantile 1.0) or a high percentile of a list of values."""
+    xs = np.asarray(values, float)
+    if quantile >= 1.0:
+        return float(xs.max())
+    return float(np.quantile(xs, quantile))
+
+
+def score(flights: Sequence[Flight], scenario_names: Sequence[str],
+          quantile: float = 1.0) -> Score:
+    """A candidate's objective from all its flights (tags (trial, scenario index, draw index))."""
+    failed = [f for f in flights if not f.ok]
+    per: dict[str, list[float]] = {}
+    for f in flights:
+        for key, v in f.items.items():
+            per.setdefault(f"{scenario_names[f.tag[1]]}/{key}", []).append(v)
+    per_item = {k: aggregate(v, quantile) for k, v in per.items()}
+    if failed:
+        reasons = []
+        for f in failed:
+            for r in f.failures:
+                text = r.split(": ", 1)[-1]
+                if text not in reasons:
+                    reasons.append(text)
+        return Score(FAILED_SCORE + len(failed) / max(1, len(flights)), False, per_item,
+                     reasons, len(failed), len(flights))
+    if not per_item:
+        return Score(FAILED_SCORE, False, {}, ["nothing to score"], 0, len(flights))
+    vals = list(per_item.values())
+    value = MAX_WEIGHT * max(vals) + MEAN_WEIGHT * float(np.mean(vals))
+    return Score(value, True, per_item, [], 0, len(flights))

@@ -1,0 +1,140 @@
+"""The project's robustness grid as tuning missions, and the tuned gains shipped for it.
+
+The grid (issue 10): cable length 0.5 / 2 m x load mass 0.01 / 0.2 kg, one and two vehicles;
+each point is the robustness study's mission (`offboard paper`: a 15 deg poke while holding,
+then the paper's step (1, 1) -> (-1, -1) m, swing control on, hovering start; vehicles, gains,
+control and mocap of fig08 / fig13) with windows of `scenarios.window_s` (four pendulum
+periods, 4-10 s) instead of the study's 14 / 16 s, so hundreds of trials stay affordable.
+
+`missions/tuned/<run>.yaml` holds the gains `offboard tune` found for grid point <run> (a
+gains.yaml, its header says how it was made); `offboard paper` flies them beside the shipped
+gains in its robustness table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Optional
+
+import yaml
+
+from offboard.studies.tune.draws import pendulum_period_s
+from offboard.studies.tune.scenarios import window_s
+
+LENGTHS_M = (0.5, 2.0)
+MASSES_KG = (0.01, 0.2)
+TUNED_DIR = Path(__file__).resolve().parents[3] / "missions" / "tuned"
+
+
+def grid_points() -> list[tuple[int, float, float]]:
+    return [(n, L, m) for n in (1, 2) for L in LENGTHS_M for m in MASSES_KG]
+
+
+def run_id(n: int, L: float, m: float) -> str:
+    def f(x: float) -> str:
+        return f"{x:g}".replace(".", "p")
+
+    return f"robust-n{n}-L{f(L)}-m{f(m)}"
+
+
+def grid_mission(n: int, L: float, m: float, extra_latency_s: float = 0.0) -> dict:
+    """Grid point (n, L, m) as a tuning mission (plain data). extra_latency_s: that much more
+    simulated mocap latency than the mission's."""
+    from offboard.studies import paper
+
+    w = window_s(pendulum_period_s(L))
+    sw = replace(paper.QUICK, lengths_m=(L,), masses_kg=(m,), robust_poke_window_s=w,
+                 robust_step_window_s=w + 1.0)
+    spec = next(s for s in paper.robust_specs(sw) if s.labels["vehicles"] == n)
+    data = spec.mission_data
+    if extra_latency_s:
+        sim = dict(data.get("sim") or {})
+        mocap = dict(sim.get("mocap") or {})
+        mocap["latency_s"] = float(mocap.get("latency_s", 0.01)) + extra_latency_s
+        sim["mocap"] = mocap
+        data["sim"] = sim
+        data["name"] = f"{data['name']}-lat{round(1000 * extra_latency_s)}ms"
+    return data
+
+
+def write_grid_mission(path: str | Path, n: int, L: float, m: float,
+                       extra_latency_s: float = 0.0) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    data = grid_mission(n, L, m, extra_latency_s)
+    p.write_text(f"# robustness grid point n={n} L={L:g} m m_L={m:g} kg, tuning windows "
+                 f"(offboard.studies.tune.grid)\n" + yaml.safe_dump(data, sort_keys=False))
+    return p
+
+
+def tuned_gains(run: str, folder: Path = TUNED_DIR) -> Optional[dict]:
+    """The shipped tuned `gains:` / `control:` sections for grid run `run`, or None."""
+    p = Path(folder) / f"{run}.yaml"
+    if not p.exists():
+        return None
+    return yaml.safe_load(p.read_text())
+
+
+def tune_grid(out_root: str | Path, budget: int, draws: int, jobs: int,
+              points: Optional[list] = None, extra_latency_s: float = 0.0,
+              write_tuned: bool = False, progress=None) -> list[dict]:
+    """`offboard tune` on every grid point (or `points`): DIR/<run>/ per point; with
+    write_tuned, the gains go to missions/tuned/<run>.yaml too. Returns one summary per point."""
+    from offboard.studies.tune.run import TuneOptions, run_tune
+
+    out = []
+    for n, L, m in points or grid_points():
+        run = run_id(n, L, m)
+        if extra_latency_s:
+            run += f"-lat{round(1000 * extra_latency_s)}ms"
+        folder = Path(out_root) / run
+        mission = write_grid_mission(folder / "mission.yaml", n, L, m, extra_latency_s)
+        res = run_tune(TuneOptions(str(mission), out_dir=str(folder), budget=budget, jobs=jobs,
+                                   search_draws=draws), progress=progress)
+        if write_tuned and res.tuned:
+            TUNED_DIR.mkdir(parents=True, exist_ok=True)
+            text = res.gains_path.read_text()
+            (TUNED_DIR / f"{run}.yaml").write_text(
+                f"# robustness grid point {run}: offboard tune --budget {budget} --draws "
+                f"{draws} (offboard.studies.tune.grid)\n" + text)
+        out.append({"run": run, "tuned": res.tuned, "values": res.values,
+                    "held_out": res.held_out, "search_s": res.search_wall_s})
+    return out
+
+
+def main(argv=None) -> int:
+    """python -m offboard.studies.tune.grid [--budget N] [--draws D] [--jobs K] [--out DIR]
+    [--points n,L,m ...] [--extra-latency-ms MS] [--write-tuned]"""
+    import argparse
+    import os
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m offboard.studies.tune.grid",
+                                 description="Tune the robustness grid's points.")
+    ap.add_argument("--budget", type=int, default=200)
+    ap.add_argument("--draws", type=int, default=6)
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--out", default="out/tune-grid")
+    ap.add_argument("--points", nargs="*", help="n,L,m (default: all eight)")
+    ap.add_argument("--extra-latency-ms", type=float, default=0.0)
+    ap.add_argument("--write-tuned", action="store_true",
+                    help="write the tuned gains to missions/tuned/<run>.yaml")
+    args = ap.parse_args(argv)
+    points = None
+    if args.points:
+        points = [(int(a), float(b), float(c)) for a, b, c in
+                  (p.split(",") for p in args.points)]
+    for s in tune_grid(args.out, args.budget, args.draws, args.jobs, points,
+                       args.extra_latency_ms / 1000.0, args.write_tuned,
+                       progress=lambda line: print(line, file=sys.stderr, flush=True)):
+        h = s["held_out"] or {}
+        print(f"{s['run']}: tuned={s['tuned']} held-out score default "
+              f"{h.get('default_score', float('nan')):.3f} tuned "
+              f"{h.get('tuned_score', float('nan')):.3f} search {s['search_s']:.0f} s",
+              flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

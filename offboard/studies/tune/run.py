@@ -1,0 +1,241 @@
+"""`offboard tune MISSION`: search, held-out check, gains.yaml, report.md, figures (the edge).
+
+`run_tune(TuneOptions)` does it all and returns a `TuneResult`; the CLI only parses flags.
+DIR/gains.yaml is rewritten whenever the search finds a better candidate, so Ctrl-C (a
+KeyboardInterrupt here) leaves the best so far on disk; the report then says the search was
+stopped, and `--study` resumes it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+from offboard.studies.tune import report as rep
+from offboard.studies.tune import space
+from offboard.studies.tune.draws import held_out_draws, search_draws
+from offboard.studies.tune.evaluate import FAILED_SCORE
+from offboard.studies.tune.scenarios import scenarios_for
+from offboard.studies.tune.search import (Setup, best_trial, complete_trials, fly_candidates,
+                                          make_study, optimise)
+
+
+@dataclass
+class TuneOptions:
+    mission_path: str
+    out_dir: str = "out/tune"
+    budget: int = 200
+    jobs: int = field(default_factory=lambda: os.cpu_count() or 1)
+    cluster: Optional[str] = None
+    seed: int = 0
+    study: Optional[str] = None     # an Optuna storage URL: resume the study stored there
+    verify: bool = False
+    search_draws: int = 6
+    held_out_draws: int = 12
+    quantile: float = 1.0
+
+
+@dataclass
+class TuneResult:
+    out_dir: Path
+    gains_path: Path
+    report_path: Path
+    values: dict               # what gains.yaml holds
+    tuned: bool                # False: no candidate beat or matched... the mission's gains kept
+    interrupted: bool
+    trials_here: int
+    trials_total: int
+    search_wall_s: float
+    figures: list[str]
+    held_out: Optional[dict] = None
+    verify: Optional[dict] = None
+
+
+def _mission_data(path: str) -> dict:
+    from offboard.mission.yaml_lines import load_located
+
+    return load_located(Path(path).read_text()).data
+
+
+def _header(mission_name: str, path: str, trial: Optional[int], score: Optional[float],
+            note: str) -> str:
+    lines = [f"offboard tune {path} (mission {mission_name})",
+             "trial %s, score %s" % ("-" if trial is None else trial,
+                                     "-" if score is None else f"{score:.3f}"),
+             note,
+             "Paste into the mission or pass with: offboard sim|fly MISSION --gains FILE"]
+    return "\n".join(lines)
+
+
+def _study_name(mission_name: str) -> str:
+    return f"tune-{mission_name}"
+
+
+def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
+             ) -> TuneResult:
+    from offboard.mission.loader import load_mission
+    from offboard.studies.sweep import executor_for
+
+    say = progress or (lambda line: None)
+    if opts.budget < 1:
+        raise ValueError("--budget must be at least 1")
+    mission = load_mission(opts.mission_path)          # MissionError: the caller exits 2
+    data = _mission_data(opts.mission_path)
+    out = Path(opts.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    n = len(mission.vehicles)
+    start = space.mission_values(mission)
+    ranges = space.ranges_for(start)
+    say(f"scenarios for {mission.name}: flying each once with the mission's gains")
+    scenarios = tuple(scenarios_for(data))
+    draws = tuple(search_draws(opts.search_draws, n, opts.seed))
+    setup = Setup(mission.name, scenarios, draws, opts.quantile, ranges, start)
+    storage = opts.study or f"sqlite:///{(out / 'study.db').resolve()}"
+    study = make_study(storage, _study_name(mission.name), setup, opts.seed,
+                       resume=opts.study is not None)
+    gains_path = out / "gains.yaml"
+
+    def write_gains(values: dict, trial, sc_value, note: str) -> None:
+        tmp = gains_path.with_suffix(".yaml.tmp")
+        tmp.write_text(space.gains_yaml(values, _header(mission.name, opts.mission_path, trial,
+                                                        sc_value, note)))
+        tmp.replace(gains_path)
+
+    def on_best(number, values, sc) -> None:
+        write_gains(values, number, sc.value, "best so far (search running or stopped)")
+
+    prior = best_trial(study)
+    if prior is not None:
+        write_gains(prior.params, prior.number, prior.value, "best so far (resumed study)")
+    executor = executor_for(opts.jobs, opts.cluster)
+    where = (f"Dask cluster {opts.cluster} ({executor.workers} workers)" if opts.cluster
+             else f"{executor.workers} local process{'es' if executor.workers > 1 else ''}")
+    say(f"{len(scenarios)} scenario(s) x {len(draws)} draws per trial on {where}; "
+        f"budget {opts.budget} trials; study {storage}")
+    interrupted = False
+    t0 = time.perf_counter()
+    trials_here = 0
+    try:
+        try:
+            trials_here = optimise(study, setup, executor, opts.budget, progress=say,
+                                   on_best=on_best)
+        except KeyboardInterrupt:
+            interrupted = True
+            say("stopped: writing the best gains so far")
+        search_s = time.perf_counter() - t0
+        best = best_trial(study)
+        values = space.rounded(best.params) if best is not None else dict(start)
+        tuned = best is not None and best.number != 0 and \
+            space.distance(best.params, start, ranges) > 1e-9
+        note = ("tuned" if tuned else "the mission's own gains: no candidate did better") + \
+            ("; search stopped early" if interrupted else "")
+        write_gains(values, best.number if best else None, best.value if best else None, note)
+        trials = complete_trials(study)
+        history = [{"number": t.number, "value": t.value, "ok": bool(t.user_attrs.get("ok"))}
+                   for t in sorted(trials, key=lambda t: t.number)]
+        ctx = {"mission": mission.name, "mission_file": opts.mission_path,
+               "trials": len(trials), "trials_here": trials_here,
+               "ruled_out": sum(not h["ok"] for h in history), "search_s": search_s,
+               "rate": 60.0 * trials_here / search_s if search_s > 0 else 0.0,
+               "executor": where, "seed": opts.seed, "quantile": opts.quantile,
+               "n_search_draws": len(draws), "interrupted": interrupted, "storage": storage,
+               "best": best, "search_draws": draws, "scenarios": scenarios,
+               "t_pend": scenarios[0].pendulum_period_s,
+               "agg_name": "worst" if opts.quantile >= 1 else f"p{100 * opts.quantile:.0f}",
+               "gains_table": rep.gains_table(start, values, ranges)}
+        default_trial = next((t for t in trials if t.number == 0), None)
+        ctx["default_score"] = default_trial.value if default_trial else None
+        ctx["best_score"] = best.value if best else None
+        figures = [rep.figure_history(str(out / "history.png"), history, FAILED_SCORE)]
+        ctx["fig_history"] = "history.png"
+        ctx["fig_scenarios"] = []
+        held = None
+        if not interrupted:
+            held = _final_flights(executor, setup, values, opts, ctx, out, figures, say)
+        text = rep.render(ctx)
+        report_path = out / "report.md"
+        verify = None
+        if opts.verify and not interrupted:
+            from offboard.studies.tune.verify import verify_tuned
+
+            verify = verify_tuned(opts.mission_path, data, values, out, say)
+            ctx["verify_text"] = verify["text"]
+            figures += verify["figures"]
+            text = rep.render(ctx)
+        report_path.write_text(text)
+        _write_results(out, ctx, held, values, tuned, verify)
+    finally:
+        executor.close()
+    return TuneResult(out, gains_path, report_path, values, tuned, interrupted, trials_here,
+                      len(complete_trials(study)), search_s, figures, held, verify)
+
+
+def _final_flights(executor, setup: Setup, values: dict, opts: TuneOptions, ctx: dict,
+                   out: Path, figures: list, say) -> dict:
+    """The held-out check and the declared-rig traces for the figures."""
+    n = len(setup.scenarios[0].mission_data["vehicles"])
+    held_draws = held_out_draws(opts.held_out_draws, n, opts.seed)
+    say(f"held-out check: mission gains and tuned on {len(held_draws)} draws per scenario")
+    t0 = time.perf_counter()
+    res = fly_candidates(executor, setup.scenarios, held_draws,
+                         {"default": None, "tuned": values}, opts.quantile)
+    names = setup.scenario_names
+    (sd, fd), (st, ft) = res["default"], res["tuned"]
+    ctx["held_rows"] = rep.comparison_rows(fd, ft, names, opts.quantile)
+    ctx["held_fail_default"] = rep.failures_line(fd)
+    ctx["held_fail_tuned"] = rep.failures_line(ft)
+    ctx["n_held_out"] = len(held_draws)
+    ctx["held_what"] = "Latin hypercube over the unknowns, another seed stream"
+    ctx["verdict"] = _verdict(ctx["held_rows"], sd, st)
+    figures.append(rep.figure_held_out(str(out / "held_out.png"), fd, ft, names))
+    ctx["fig_held_out"] = "held_out.png"
+    # the search draws' own view, and the declared rig with traces for the scenario figures
+    res_s = fly_candidates(executor, setup.scenarios, setup.draws[:1],
+                           {"default": None, "tuned": values}, opts.quantile, keep_trace=True)
+    for si, s in enumerate(setup.scenarios):
+        d = next(f for f in res_s["default"][1] if f.tag[1] == si)
+        t = next(f for f in res_s["tuned"][1] if f.tag[1] == si)
+        name = f"scenario_{s.name}.png"
+        figures.append(rep.figure_scenario(str(out / name), f"{s.name}: {s.description} "
+                                           f"(declared rig)", d, t))
+        ctx["fig_scenarios"].append(name)
+    say(f"held-out check and figures: {time.perf_counter() - t0:.1f} s")
+    return {"default_score": sd.value, "tuned_score": st.value, "default_ok": sd.ok,
+            "tuned_ok": st.ok, "rows": ctx["held_rows"],
+            "pids": sorted({f.pid for f in fd + ft}),
+            "draws": [d.as_dict() for d in held_draws]}
+
+
+def _verdict(rows, sd, st) -> str:
+    if not st.ok:
+        return "**The tuned gains failed on a held-out draw** (see the failures above)."
+    worse = [r["item"] for r in rows if r["default_worst"] is not None and
+             r["tuned_worst"] is not None and r["tuned_worst"] > r["default_worst"] * 1.02]
+    text = (f"Held-out score: mission gains {sd.value:.3f}"
+            f"{'' if sd.ok else ' (ruled out: a failure)'}, tuned {st.value:.3f}.")
+    if worse:
+        text += f" Tuned is worse than the mission's gains on: {', '.join(worse)}."
+    else:
+        text += " Tuned is no worse than the mission's gains on any item."
+    return text
+
+
+def _write_results(out: Path, ctx: dict, held, values, tuned, verify) -> None:
+    keep = {k: v for k, v in ctx.items()
+            if k in ("mission", "mission_file", "trials", "trials_here", "ruled_out",
+                     "search_s", "rate", "executor", "seed", "quantile", "interrupted",
+                     "storage", "default_score", "best_score", "n_search_draws")}
+    keep["values"] = values
+    keep["tuned"] = tuned
+    keep["held_out"] = held
+    keep["search_draws"] = [d.as_dict() for d in ctx["search_draws"]]
+    keep["scenarios"] = [{"name": s.name, "description": s.description,
+                          "pendulum_period_s": s.pendulum_period_s,
+                          "ref_arrive_s": s.ref_arrive_s} for s in ctx["scenarios"]]
+    if verify is not None:
+        keep["verify"] = {k: v for k, v in verify.items() if k != "text"}
+    (out / "results.json").write_text(json.dumps(keep, indent=2, default=str))

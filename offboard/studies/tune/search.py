@@ -1,0 +1,203 @@
+"""The search: Optuna asks for candidates, the sweep engine flies them, the objective answers.
+
+Optuna's TPE sampler (multivariate, seeded, a constant liar while trials run in parallel)
+proposes the nine numbers of `space.PARAMS`; trial 0 is the mission's own gains. Every
+candidate is flown on every scenario and every search draw through the sweep engine's
+executor (this process, a local process pool or a Dask cluster: the same code path); the
+trial's value is `evaluate.score`. Trials are asked in small batches so that a batch's flights
+fill the executor's workers. A progress line per trial: its score, the best so far, trials
+per minute. The study lives in an Optuna storage (SQLite by default), so a stopped search
+resumes where it stopped; its fingerprint (scenarios, draws, objective, ranges) must match.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+from offboard.studies.tune import space
+from offboard.studies.tune.draws import Draw
+from offboard.studies.tune.evaluate import FAILED_SCORE, Flight, Job, Score, fly, score
+from offboard.studies.tune.scenarios import Scenario
+
+
+@dataclass(frozen=True)
+class Setup:
+    """Everything that defines the objective of one study."""
+
+    mission_name: str
+    scenarios: tuple[Scenario, ...]
+    draws: tuple[Draw, ...]
+    quantile: float
+    ranges: dict
+    start: dict  # the mission's own values (trial 0)
+
+    @property
+    def scenario_names(self) -> list[str]:
+        return [s.name for s in self.scenarios]
+
+    def fingerprint(self) -> str:
+        blob = json.dumps({"scenarios": [(s.name, s.mission_data) for s in self.scenarios],
+                           "draws": [d.as_dict() for d in self.draws], "q": self.quantile,
+                           "ranges": self.ranges}, sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def jobs_for(setup_scenarios: Sequence[Scenario], draws: Sequence[Draw],
+             values: Optional[dict], tag: object, keep_trace: bool = False) -> list[Job]:
+    """One job per (scenario, draw) for a candidate (values None: the mission's gains)."""
+    jobs = []
+    for si, s in enumerate(setup_scenarios):
+        data = space.with_values(s.mission_data, values)
+        for di, d in enumerate(draws):
+            jobs.append(Job((tag, si, di), data, d.as_dict(), s.pendulum_period_s,
+                            s.ref_arrive_s, keep_trace))
+    return jobs
+
+
+def fly_candidates(executor, scenarios: Sequence[Scenario], draws: Sequence[Draw],
+                   candidates: dict, quantile: float, keep_trace: bool = False
+                   ) -> dict[object, tuple[Score, list[Flight]]]:
+    """Fly each candidate (tag -> values) on every scenario and draw; tag -> (score, flights)."""
+    jobs = []
+    for tag, values in candidates.items():
+        jobs += jobs_for(scenarios, draws, values, tag, keep_trace)
+    flights: dict[object, list[Flight]] = {tag: [] for tag in candidates}
+    for _, f in executor.map_unordered(fly, jobs):
+        flights[f.tag[0]].append(f)
+    names = [s.name for s in scenarios]
+    return {tag: (score(fl, names, quantile), sorted(fl, key=lambda f: f.tag[1:]))
+            for tag, fl in flights.items()}
+
+
+@dataclass
+class Progress:
+    """Trial bookkeeping for the progress line and the best so far."""
+
+    budget: int
+    t0: float = field(default_factory=time.perf_counter)
+    done_here: int = 0
+    best_value: float = math.inf
+    best_number: Optional[int] = None
+
+    def rate_per_min(self) -> float:
+        dt = time.perf_counter() - self.t0
+        return 60.0 * self.done_here / dt if dt > 0 else 0.0
+
+    def line(self, number: int, done: int, sc: Score) -> str:
+        what = f"score {sc.value:7.3f}" if sc.ok else \
+            f"ruled out ({sc.failed_flights}/{sc.flights} flights: {'; '.join(sc.failures[:2])})"
+        best = "-" if self.best_number is None else f"{self.best_value:.3f} (#{self.best_number})"
+        return (f"trial {number:4d} [{done:4d}/{self.budget}] {what} | best {best} | "
+                f"{self.rate_per_min():.1f} trials/min")
+
+
+def make_study(storage: str, name: str, setup: Setup, seed: int, resume: bool):
+    """Create (or, resume=True, load) the study; a resumed study must have the same
+    fingerprint. A fresh study replaces one of the same name in that storage."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
+                                         n_startup_trials=10)
+    fp = setup.fingerprint()
+    if resume:
+        try:
+            study = optuna.load_study(study_name=name, storage=storage, sampler=sampler)
+        except KeyError:
+            study = None
+        if study is not None:
+            old = study.user_attrs.get("fingerprint")
+            if old != fp:
+                raise ValueError(f"the study {name!r} in {storage} was made for another mission "
+                                 f"or set-up (fingerprint {old}, this one {fp}); use another "
+                                 f"--study or --out")
+            return study
+    else:
+        try:
+            optuna.delete_study(study_name=name, storage=storage)
+        except KeyError:
+            pass
+    study = optuna.create_study(storage=storage, study_name=name, direction="minimize",
+                                sampler=sampler)
+    study.set_user_attr("fingerprint", fp)
+    study.set_user_attr("mission", setup.mission_name)
+    study.enqueue_trial(setup.start, user_attrs={"source": "mission gains"})
+    return study
+
+
+def complete_trials(study) -> list:
+    from optuna.trial import TrialState
+
+    return [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
+
+
+def best_trial(study):
+    """The best trial that no draw ruled out, or None."""
+    ok = [t for t in complete_trials(study) if t.user_attrs.get("ok") and t.value is not None
+          and t.value < FAILED_SCORE]
+    return min(ok, key=lambda t: (t.value, t.number)) if ok else None
+
+
+def batch_size(workers: int, jobs_per_trial: int) -> int:
+    """Trials per batch: enough flights for every worker twice over, at least one trial."""
+    return max(1, math.ceil(2 * max(1, workers) / max(1, jobs_per_trial)))
+
+
+def optimise(study, setup: Setup, executor, budget: int,
+             progress: Optional[Callable[[str], None]] = None,
+             on_best: Optional[Callable[[int, dict, Score], None]] = None) -> int:
+    """Run trials until the study has `budget` complete ones. Returns the trials run here.
+    KeyboardInterrupt propagates after the unfinished trials are marked failed."""
+    from optuna.trial import TrialState
+
+    done = len(complete_trials(study))
+    prog = Progress(budget)
+    best = best_trial(study)
+    if best is not None:
+        prog.best_value, prog.best_number = best.value, best.number
+    per_trial = len(setup.scenarios) * len(setup.draws)
+    workers = int(getattr(executor, "workers", 1) or 1)
+    while done < budget:
+        k = min(batch_size(workers, per_trial), budget - done)
+        trials = {}
+        for _ in range(k):
+            t = study.ask()
+            trials[t.number] = (t, space.suggest(t, setup.ranges))
+        jobs = []
+        for number, (t, values) in trials.items():
+            jobs += jobs_for(setup.scenarios, setup.draws, values, number)
+        got: dict[int, list[Flight]] = {n: [] for n in trials}
+        told = set()
+        try:
+            for _, f in executor.map_unordered(fly, jobs):
+                number = f.tag[0]
+                got[number].append(f)
+                if len(got[number]) < per_trial:
+                    continue
+                t, values = trials[number]
+                sc = score(got[number], setup.scenario_names, setup.quantile)
+                t.set_user_attr("ok", sc.ok)
+                t.set_user_attr("per_item", {k2: round(v, 4) for k2, v in sc.per_item.items()})
+                t.set_user_attr("failures", sc.failures[:5])
+                t.set_user_attr("sim_s", round(sum(x.sim_s for x in got[number]), 2))
+                study.tell(t, sc.value)
+                told.add(number)
+                done += 1
+                prog.done_here += 1
+                if sc.ok and sc.value < prog.best_value:
+                    prog.best_value, prog.best_number = sc.value, number
+                    if on_best is not None:
+                        on_best(number, values, sc)
+                if progress is not None:
+                    progress(prog.line(number, done, sc))
+        except BaseException:
+            for number, (t, _) in trials.items():
+                if number not in told:
+                    study.tell(t, state=TrialState.FAIL)
+            raise
+    return prog.done_here

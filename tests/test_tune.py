@@ -1,0 +1,370 @@
+"""`offboard tune`: draws, the search space, scoring, scenarios, and real (small) tunes.
+
+The tunes here are short (a few trials, one or two draws, a 9 s mission) but real: a rig
+whose mission ships deliberately bad swing gains must come out with a better score and a
+poke that settles sooner; Ctrl-C on the process group leaves valid gains and exits 130; a
+study resumes; the same search runs on a Dask cluster (a real `dask scheduler` and two
+`dask worker` processes on loopback, started and stopped here).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from offboard.mission.loader import Mission, load_mission
+from offboard.mission.plan import flight_plan, plant_params
+from offboard.mission.sim_setup import sim_config
+from offboard.studies.tune import space
+from offboard.studies.tune.draws import (UNKNOWNS, Draw, held_out_draws,
+                                         pendulum_period_s, perturbed, search_draws)
+from offboard.studies.tune.evaluate import (FAILED_SCORE, Flight, Job, fly, score,
+                                            scored_items)
+from offboard.studies.tune.scenarios import battery, scenarios_for
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# one vehicle, 0.5 m cable, 50 g, swing control nearly off and a soft position loop: a poke
+# rings for the whole window
+BAD_RIG = """\
+name: bad-rig
+vehicles:
+  - {name: q1, mocap_body: quad1, connection: "udpin://0.0.0.0:14540", mass_kg: 0.5,
+     hover_thrust: 0.5}
+load: {mocap_body: load, mass_kg: 0.05, cable_lengths_m: [0.5]}
+gains: {kp: [0.6, 0.6, 3.0], kd: [1.0, 1.0, 2.5], ki: 0.0, kp_load: 0.0, kd_load: 0.1}
+tasks:
+  - {kind: hold, name: poke, duration_s: 5.0, swing_control: on}
+  - {kind: land, duration_s: 4.0, swing_control: on}
+sim:
+  start: hovering
+  start_position_m: [0, 0, 1.0]
+  disturbances: [{at_s: 1.0, body: load, swing_deg: 15}]
+"""
+
+
+def _data(text: str = BAD_RIG) -> dict:
+    return yaml.safe_load(text)
+
+
+def _declared(n: int = 1) -> Draw:
+    return Draw(cable_factor=(1.0,) * n, hover_thrust_offset=(0.0,) * n,
+                inner_loop_speed=(1.0,) * n)
+
+
+# ------------------------------------------------------------------------------ draws
+
+
+def test_search_draws_start_declared_then_a_latin_hypercube():
+    draws = search_draws(7, 2, seed=3)
+    assert len(draws) == 7
+    assert draws[0].name == "declared" and draws[0].load_mass_factor == 1.0
+    lhs = draws[1:]
+    for name, (lo, hi) in UNKNOWNS.items():
+        vals = np.array([np.atleast_1d(getattr(d, name)) for d in lhs])
+        assert (vals >= lo).all() and (vals <= hi).all(), name
+        # one draw in each of the six strata of every dimension
+        for col in vals.T:
+            strata = np.floor((col - lo) / (hi - lo) * len(lhs)).astype(int)
+            assert sorted(strata) == list(range(len(lhs))), name
+    held = held_out_draws(8, 2, seed=3)
+    assert not {d.as_dict()["load_mass_factor"] for d in held} & \
+        {d.as_dict()["load_mass_factor"] for d in draws}
+    assert held == held_out_draws(8, 2, seed=3)  # seeded
+
+
+def test_a_draw_changes_the_plant_and_mocap_not_what_the_controller_believes():
+    m = Mission.model_validate(_data())
+    plan, params, cfg = flight_plan(m), plant_params(m), sim_config(m)
+    d = Draw("x", load_mass_factor=1.3, cable_factor=(1.05,), hover_thrust_offset=(0.05,),
+             inner_loop_speed=(0.7,), latency_add_s=0.02, noise_factor=2.0, dropout=0.05,
+             gust_m_s=0.5, seed=7)
+    plan2, p2, c2 = perturbed(plan, params, cfg, d)
+    assert plan2 is plan  # the controller flies the declared mission
+    assert p2.load.mass_kg == pytest.approx(0.065)
+    assert p2.cable_lengths_m == pytest.approx((0.525,))
+    assert p2.vehicles[0].hover_thrust == pytest.approx(0.55)
+    assert p2.vehicles[0].autopilot.attitude_p[:2] == pytest.approx(
+        tuple(0.7 * x for x in params.vehicles[0].autopilot.attitude_p[:2]))
+    assert c2.mocap_latency_s == pytest.approx(cfg.mocap_latency_s + 0.02)
+    assert c2.mocap_noise_m == pytest.approx(2 * cfg.mocap_noise_m)
+    assert c2.mocap_dropout == pytest.approx(0.05) and p2.wind.gust_m_s == pytest.approx(0.5)
+    # the 15 deg poke is 15 deg on the true rig: impulse scaled with mass and sqrt(length)
+    j0, j1 = cfg.disturbances[0].impulse_n_s[0], c2.disturbances[0].impulse_n_s[0]
+    assert j1 == pytest.approx(j0 * 1.3 * math.sqrt(1.05))
+
+
+# ------------------------------------------------------------------------------ space
+
+
+def test_the_mission_gains_are_a_point_of_the_search_and_gains_yaml_validates(tmp_path):
+    m = Mission.model_validate(_data())
+    start = space.mission_values(m)
+    ranges = space.ranges_for(start)
+    for p in space.PARAMS:
+        lo, hi = ranges[p.name]
+        assert lo <= start[p.name] <= hi
+        assert hi <= (0.3 if p.name == "feedforward_lead_s" else 20.0)
+    # widened for a mission outside a range
+    assert space.ranges_for(dict(start, kp_xy=12.0))["kp_xy"][1] == 12.0
+    values = dict(start, kp_xy=2.5, kd_load=1.25, feedforward_lead_s=0.05)
+    text = space.gains_yaml(values, header="test")
+    assert text.startswith("# test\n")
+    doc = yaml.safe_load(text)
+    assert set(doc) == {"gains", "control"}
+    merged = _data()
+    merged["gains"] = doc["gains"]
+    merged["control"] = doc["control"]
+    tuned = Mission.model_validate(merged)
+    assert tuned.gains.kp == (2.5, 2.5, 3.0) and tuned.gains.kd_load == (1.25, 1.25)
+    assert tuned.control.feedforward_lead_s == pytest.approx(0.05)
+    assert space.mission_values(tuned) == pytest.approx(values)
+
+
+# ------------------------------------------------------------------------------ scoring
+
+
+def _flight(tag, ok=True, **items):
+    return Flight(tag, ok, [] if ok else ["t=1.00s: vehicle 0 hit the floor"], items, {}, 1.0,
+                  0.1)
+
+
+def test_score_takes_the_worst_draw_and_a_failure_rules_the_candidate_out():
+    fl = [_flight((0, 0, 0), poke1=0.8, step1=0.5), _flight((0, 0, 1), poke1=1.4, step1=0.6)]
+    sc = score(fl, ["s"])
+    assert sc.ok and sc.per_item == {"s/poke1": 1.4, "s/step1": 0.6}
+    assert sc.value == pytest.approx(1.4 + 0.2 * 1.0)
+    assert score(fl, ["s"], quantile=0.5).per_item["s/poke1"] == pytest.approx(1.1)
+    bad = score(fl + [_flight((0, 0, 2), ok=False, poke1=0.1)], ["s"])
+    assert not bad.ok and bad.value > FAILED_SCORE and "vehicle 0 hit the floor" in bad.failures
+
+
+def test_scored_items_grade_a_window_that_ends_swinging():
+    t_pend = pendulum_period_s(1.0)
+    d = {"pokes": [{"swing_on": True, "settle_s": 1.0, "window_s": 6.0},
+                   {"swing_on": False, "settle_s": None, "window_s": 6.0},  # free: not scored
+                   {"swing_on": True, "settle_s": None, "window_s": 6.0, "end_swing_deg": 4.0}],
+         "steps": [{"swing_on": True, "settle_s": 3.0, "window_s": 8.0, "arrive_s": 5.0}],
+         "circles": [{"rms_error_m": 0.03, "radius_m": 1.0}]}
+    items, raw = scored_items(d, t_pend, ref_arrive_s={"step1": 4.0})
+    assert items["poke1"] == pytest.approx(1.0 / t_pend)
+    # censored: window + one period + one period per halving from 4 deg down to 1 deg
+    assert items["poke2"] == pytest.approx((6.0 + 3 * t_pend) / t_pend) and raw["poke2"]["censored"]
+    assert items["step1"] == pytest.approx(3.0 / t_pend / 1.5)
+    assert items["step1_arrive"] == pytest.approx((5.0 / 4.0 - 1.1) / 0.1)  # 25 % slower
+    assert items["circle1"] == pytest.approx(0.6)
+    assert scored_items(d, t_pend, ref_arrive_s={"step1": 5.0})[0]["step1_arrive"] == 0.0
+
+
+# ------------------------------------------------------------------------------ scenarios
+
+
+@pytest.mark.parametrize("n", [1, 2])
+def test_the_battery_flies_on_a_rig_without_anything_to_score(n):
+    base = yaml.safe_load((ROOT / "missions" / ("fig10.yaml" if n == 2 else "fig09.yaml"))
+                          .read_text())
+    base["tasks"] = [t for t in base["tasks"] if t["kind"] in ("takeoff", "land")]
+    base["sim"] = {"seed": 1}
+    scen = battery(base)
+    assert [s.name for s in scen] == ["pokes", "step", "circle"]
+    for s in scen:
+        Mission.model_validate(s.mission_data)
+    # the pokes on the declared rig with the shipped gains: two scored, both settle, no failure
+    f = fly(Job((0, 0, 0), scen[0].mission_data, _declared(n).as_dict(),
+                scen[0].pendulum_period_s))
+    assert f.ok, f.failures
+    assert set(f.items) == {"poke1", "poke2"}
+    assert all(not r["censored"] for r in f.raw.values())
+    assert scenarios_for(base)[0].name == "pokes"  # nothing of its own to score
+
+
+def test_a_mission_with_its_own_pokes_is_its_own_scenario():
+    scen = scenarios_for(_data())
+    assert len(scen) == 1 and scen[0].name == "mission"
+    assert scen[0].pendulum_period_s == pytest.approx(2 * math.pi * math.sqrt(0.5 / 9.81))
+
+
+# ------------------------------------------------------------------------------ real tunes
+
+
+def _settle_on_declared(data: dict, values) -> float:
+    f = fly(Job((0, 0, 0), space.with_values(data, values), _declared().as_dict(),
+                pendulum_period_s(0.5)))
+    assert f.ok, f.failures
+    return f.raw["poke1"]["settle_T"]
+
+
+def test_a_tune_of_a_bad_rig_improves_its_score_and_writes_gains_and_report(tmp_path):
+    from offboard.studies.tune.run import TuneOptions, run_tune
+
+    mpath = tmp_path / "bad.yaml"
+    mpath.write_text(BAD_RIG)
+    lines = []
+    res = run_tune(TuneOptions(str(mpath), out_dir=str(tmp_path / "out"), budget=10, jobs=1,
+                               search_draws=2, held_out_draws=2, seed=0), progress=lines.append)
+    trial_lines = [x for x in lines if x.startswith("trial ")]
+    assert len(trial_lines) == 10 and all("trials/min" in x and "best" in x for x in trial_lines)
+    results = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert res.tuned and results["best_score"] < results["default_score"]
+    # the headline comes from the held-out draws, and the tuned gains are better there too
+    held = results["held_out"]
+    assert held["tuned_ok"] and held["tuned_score"] < held["default_score"]
+    # gains.yaml merges into the mission and flies a poke that settles sooner
+    doc = yaml.safe_load(res.gains_path.read_text())
+    merged = _data()
+    merged.update(doc)
+    tuned_values = space.mission_values(Mission.model_validate(merged))
+    assert tuned_values == pytest.approx(res.values)
+    assert _settle_on_declared(_data(), tuned_values) < _settle_on_declared(_data(), None)
+    report = res.report_path.read_text()
+    for png in ("history.png", "held_out.png", "scenario_mission.png"):
+        assert (tmp_path / "out" / png).stat().st_size > 5000 and png in report
+    assert "Headline: held-out draws" in report
+    assert (tmp_path / "out" / "study.db").exists()
+
+
+def test_a_study_resumes_up_to_its_budget(tmp_path):
+    from offboard.studies.tune.run import TuneOptions, run_tune
+
+    mpath = tmp_path / "bad.yaml"
+    mpath.write_text(BAD_RIG)
+    out = tmp_path / "out"
+    opts = TuneOptions(str(mpath), out_dir=str(out), budget=2, jobs=1, search_draws=1,
+                       held_out_draws=1)
+    first = run_tune(opts)
+    assert first.trials_here == 2 and first.trials_total == 2
+    url = f"sqlite:///{out / 'study.db'}"
+    again = run_tune(replace(opts, budget=4, study=url))
+    assert again.trials_here == 2 and again.trials_total == 4
+    with pytest.raises(ValueError, match="another mission"):
+        run_tune(replace(opts, budget=5, study=url, search_draws=2))  # another objective
+
+
+def test_ctrl_c_stops_cleanly_with_the_best_gains_written(tmp_path):
+    mpath = tmp_path / "bad.yaml"
+    mpath.write_text(BAD_RIG)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "offboard.cli", "tune", str(mpath),
+                             "--out", str(out), "--budget", "500", "--jobs", "2",
+                             "--draws", "2"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        seen = []
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            seen.append(line)
+            if line.startswith("trial ") and "best" in line and "(#" in line:
+                break
+        else:
+            pytest.fail("no trial finished: " + "".join(seen[-5:]))
+        os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the workers get it too
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err[-2000:]
+    doc = yaml.safe_load((out / "gains.yaml").read_text())
+    merged = _data()
+    merged.update(doc)
+    Mission.model_validate(merged)
+    report = (out / "report.md").read_text()
+    assert "Stopped before the budget" in report and "--study" in report
+
+
+# ------------------------------------------------------------------------------ Dask
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _dask(*args) -> subprocess.Popen:
+    exe = Path(sys.executable).with_name("dask")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.Popen([str(exe), *args], cwd=ROOT, env=env, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_workers(address: str, n: int, timeout_s: float = 60.0) -> None:
+    from distributed import Client
+
+    with Client(address, timeout=timeout_s, set_as_default=False) as c:
+        c.wait_for_workers(n, timeout=timeout_s)
+
+
+def test_the_same_search_runs_on_a_dask_cluster_on_loopback(tmp_path):
+    from offboard.studies.tune.run import TuneOptions, run_tune
+
+    port = _free_tcp_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = [_dask("scheduler", "--host", "127.0.0.1", "--port", str(port),
+                   "--no-dashboard")]
+    try:
+        time.sleep(0.5)
+        for _ in range(2):
+            procs.append(_dask("worker", address, "--nthreads", "1", "--no-nanny",
+                               "--no-dashboard", "--host", "127.0.0.1"))
+        _wait_workers(address, 2)
+        mpath = tmp_path / "bad.yaml"
+        mpath.write_text(BAD_RIG)
+        res = run_tune(TuneOptions(str(mpath), out_dir=str(tmp_path / "out"), budget=3,
+                                   cluster=address, search_draws=2, held_out_draws=2))
+        assert res.trials_total == 3
+        held = res.held_out
+        worker_pids = {p.pid for p in procs[1:]}
+        assert held["pids"] and set(held["pids"]) <= worker_pids  # flown on the workers
+        assert "Dask cluster" in res.report_path.read_text()
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in reversed(procs):
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+# ------------------------------------------------------------------------------ --verify
+
+
+@pytest.mark.e2e
+def test_verify_flies_the_tuned_mission_in_real_time_beside_lockstep(tmp_path):
+    mpath = tmp_path / "rig.yaml"
+    mpath.write_text("\n".join(x for x in BAD_RIG.splitlines()
+                               if not x.startswith("gains:")))  # the shipped gains
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "offboard.cli", "tune", str(mpath), "--out",
+                        str(out), "--budget", "3", "--jobs", "1", "--draws", "1",
+                        "--held-out", "1", "--verify"], cwd=ROOT, capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode in (0, 1), p.stderr[-2000:]
+    results = json.loads((out / "results.json").read_text())
+    v = results["verify"]
+    assert v["exit_code"] == 0 and v["realtime"]["ok"], v
+    # the same poke, flown in real time and in lockstep, settles alike (within 0.5 s)
+    rt, ls = v["realtime"]["raw"]["poke1"], v["lockstep"]["raw"]["poke1"]
+    assert not rt["censored"] and not ls["censored"]
+    assert abs(rt["settle_s"] - ls["settle_s"]) < 0.5
+    report = (out / "report.md").read_text()
+    assert "Verified in real time" in report
+    for kind in ("realtime", "lockstep"):
+        figs = list((out / "verify").glob(f"{kind}-*.png"))
+        assert len(figs) == 2 and all(f.name in report for f in figs)
