@@ -29,7 +29,7 @@ from offboard.mission.plan import flight_plan, plant_params
 from offboard.mission.sim_setup import sim_config
 from offboard.studies.tune import space
 from offboard.studies.tune.draws import (UNKNOWNS, Draw, held_out_draws,
-                                         pendulum_period_s, perturbed, search_draws)
+                                         pendulum_period_s, search_draws, with_draw)
 from offboard.studies.tune.evaluate import (FAILED_SCORE, Flight, Job, fly, score,
                                             scored_items)
 from offboard.studies.tune.scenarios import battery, scenarios_for
@@ -46,7 +46,7 @@ vehicles:
 load: {mocap_body: load, mass_kg: 0.05, cable_lengths_m: [0.5]}
 gains: {kp: [0.6, 0.6, 3.0], kd: [1.0, 1.0, 2.5], ki: 0.0, kp_load: 0.0, kd_load: 0.1}
 tasks:
-  - {kind: hold, name: poke, duration_s: 5.0, swing_control: on}
+  - {kind: hold, name: poke, duration_s: 6.0, swing_control: on}
   - {kind: land, duration_s: 4.0, swing_control: on}
 sim:
   start: hovering
@@ -85,25 +85,33 @@ def test_search_draws_start_declared_then_a_latin_hypercube():
     assert held == held_out_draws(8, 2, seed=3)  # seeded
 
 
-def test_a_draw_changes_the_plant_and_mocap_not_what_the_controller_believes():
-    m = Mission.model_validate(_data())
+def test_a_draw_changes_the_truth_and_mocap_not_what_the_controller_believes():
+    data = _data()
+    m = Mission.model_validate(data)
     plan, params, cfg = flight_plan(m), plant_params(m), sim_config(m)
     d = Draw("x", load_mass_factor=1.3, cable_factor=(1.05,), hover_thrust_offset=(0.05,),
-             inner_loop_speed=(0.7,), latency_add_s=0.02, noise_factor=2.0, dropout=0.05,
+             inner_loop_speed=(0.8,), latency_add_s=0.02, noise_factor=2.0, dropout=0.05,
              gust_m_s=0.5, seed=7)
-    plan2, p2, c2 = perturbed(plan, params, cfg, d)
-    assert plan2 is plan  # the controller flies the declared mission
+    drawn = Mission.model_validate(with_draw(data, d))
+    assert drawn.gains == m.gains and drawn.vehicles == m.vehicles and drawn.load == m.load
+    assert flight_plan(drawn) == plan  # the controller flies the declared mission
+    p2, c2 = plant_params(drawn), sim_config(drawn)
     assert p2.load.mass_kg == pytest.approx(0.065)
     assert p2.cable_lengths_m == pytest.approx((0.525,))
     assert p2.vehicles[0].hover_thrust == pytest.approx(0.55)
-    assert p2.vehicles[0].autopilot.attitude_p[:2] == pytest.approx(
-        tuple(0.7 * x for x in params.vehicles[0].autopilot.attitude_p[:2]))
+    # 0.8x as fast: the attitude P gain (1 / time constant) 0.8 times the plant's default 8
+    assert p2.vehicles[0].autopilot.attitude_p[:2] == pytest.approx((6.4, 6.4))
     assert c2.mocap_latency_s == pytest.approx(cfg.mocap_latency_s + 0.02)
     assert c2.mocap_noise_m == pytest.approx(2 * cfg.mocap_noise_m)
     assert c2.mocap_dropout == pytest.approx(0.05) and p2.wind.gust_m_s == pytest.approx(0.5)
-    # the 15 deg poke is 15 deg on the true rig: impulse scaled with mass and sqrt(length)
+    assert c2.seed == 7
+    # the 15 deg poke is 15 deg on the true rig: impulse with the true mass and sqrt(length)
     j0, j1 = cfg.disturbances[0].impulse_n_s[0], c2.disturbances[0].impulse_n_s[0]
     assert j1 == pytest.approx(j0 * 1.3 * math.sqrt(1.05))
+    # a mission's own truth is the base the draw perturbs
+    data["sim"]["truth"] = {"load": {"mass_kg": 0.1}}
+    assert plant_params(Mission.model_validate(with_draw(data, d))).load.mass_kg == \
+        pytest.approx(0.13)
 
 
 # ------------------------------------------------------------------------------ space
@@ -203,7 +211,7 @@ def _settle_on_declared(data: dict, values) -> float:
     f = fly(Job((0, 0, 0), space.with_values(data, values), _declared().as_dict(),
                 pendulum_period_s(0.5)))
     assert f.ok, f.failures
-    return f.raw["poke1"]["settle_T"]
+    return f.items["poke1"]  # settle over T_pend, graded past the window
 
 
 def test_a_tune_of_a_bad_rig_improves_its_score_and_writes_gains_and_report(tmp_path):
@@ -228,6 +236,11 @@ def test_a_tune_of_a_bad_rig_improves_its_score_and_writes_gains_and_report(tmp_
     tuned_values = space.mission_values(Mission.model_validate(merged))
     assert tuned_values == pytest.approx(res.values)
     assert _settle_on_declared(_data(), tuned_values) < _settle_on_declared(_data(), None)
+    # ... and loads through offboard sim --gains (validated like the mission)
+    from offboard import cli
+
+    assert cli.main(["sim", str(mpath), "--gains", str(res.gains_path), "--quiet",
+                     "--report", str(tmp_path / "sim.json")]) == 0
     report = res.report_path.read_text()
     for png in ("history.png", "held_out.png", "scenario_mission.png"):
         assert (tmp_path / "out" / png).stat().st_size > 5000 and png in report

@@ -86,7 +86,9 @@ class DaskCluster(_Closing):
             raise RuntimeError(f"--cluster needs the `distributed` package ({exc})") from None
         self.address = address
         self.client = Client(address, timeout=timeout_s, set_as_default=False)
-        self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
+        # capacity: the workers' threads (a worker may run several tasks at once)
+        workers = self.client.scheduler_info().get("workers", {})
+        self.workers = max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
 
     def map_unordered(self, fn, items):
         from distributed import as_completed as dask_completed
@@ -94,7 +96,8 @@ class DaskCluster(_Closing):
         futures = self.client.map(fn, list(items), pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         try:
-            for fut in dask_completed(futures):
+            # this client's loop: not being the default client, as_completed cannot find it
+            for fut in dask_completed(futures, loop=self.client.loop):
                 yield index[fut.key], fut.result()
         finally:
             for fut in futures:

@@ -1,8 +1,8 @@
 """`offboard tune`: gains for the user's own rig, robust to what is not known exactly.
 
 draws      what is not known exactly (load mass, cables, hover thrust, inner loop, mocap,
-           gusts): `Draw`, the search and held-out draws, and `perturbed`, the one place a
-           draw meets the simulator
+           gusts): `Draw`, the search and held-out draws, and `with_draw`, the one place a
+           draw meets the simulator (it writes the mission's sim.truth)
 space      the nine searched numbers, their ranges, gains.yaml
 scenarios  the flights a candidate is scored on (the mission's own, else a standard battery)
 evaluate   one lockstep flight (`fly`, the worker function) and the objective (`score`)

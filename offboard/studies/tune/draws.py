@@ -18,13 +18,15 @@ that counted the corner took 4.0 T_pend, at the price of the declared rig (2.3 T
 shipped gains' 1.45 T). `held_out_draws` come from another stream of the same
 seed and are never seen by the search: the report's headline figures are flown on them.
 
-`perturbed` is the single function that maps a draw onto what the simulator flies.
+`with_draw` is the single function that maps a draw onto what the simulator flies: the
+mission's `sim.truth` and simulated mocap.
 """
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Sequence
 
 import numpy as np
@@ -126,39 +128,54 @@ def held_out_draws(n: int, n_vehicles: int, seed: int) -> list[Draw]:
     return latin_draws(n, n_vehicles, np.random.default_rng([seed, 2]), "held-out ")
 
 
-def perturbed(plan, params, config, draw: Draw):
-    """(plan, plant params, sim config) with the draw flown: the plant and the simulated mocap
-    change, the plan (what the controller believes) does not.
+ATTITUDE_TIME_CONSTANT_S = 0.125  # the plant's default inner loop (attitude P gain 8)
 
-    The single place a draw meets the simulator: once missions carry `sim.truth`, this writes
-    the draw there instead.
+
+def with_draw(data: dict, draw: Draw) -> dict:
+    """The mission data with the draw flown: written into `sim.truth` (relative to the truth
+    the mission already states, else to what it declares) and the simulated mocap, wind and
+    seed of `sim:`. The controller keeps seeing the declared mission; the pokes' swing_deg are
+    on the true rig (`sim_config` sizes them on the truth).
+
+    The single place a draw meets the simulator.
     """
-    n = len(params.vehicles)
+    from offboard.mission.loader import Mission
+
+    m = Mission.model_validate(data)
+    truth = m.sim.truth
     vehicles = []
-    for i, v in enumerate(params.vehicles):
-        ap = v.autopilot
-        f = _at(draw.inner_loop_speed, i)
-        att = (ap.attitude_p[0] * f, ap.attitude_p[1] * f, ap.attitude_p[2])
-        hover = min(0.95, max(0.05, v.hover_thrust + _at(draw.hover_thrust_offset, i)))
-        vehicles.append(replace(v, hover_thrust=hover, autopilot=replace(ap, attitude_p=att)))
-    load = replace(params.load, mass_kg=params.load.mass_kg * draw.load_mass_factor)
-    cables = tuple(L * _at(draw.cable_factor, i) for i, L in enumerate(params.cable_lengths_m))
-    wind = params.wind
+    for i, v in enumerate(m.vehicles):
+        t = truth.vehicles[i] if truth.vehicles else None
+        hover = t.hover_thrust if t is not None and t.hover_thrust is not None else \
+            v.hover_thrust
+        tc = t.attitude_time_constant_s if t is not None and \
+            t.attitude_time_constant_s is not None else ATTITUDE_TIME_CONSTANT_S
+        entry = {} if t is None else t.model_dump(exclude_none=True)
+        entry["hover_thrust"] = min(0.95, max(0.05, hover + _at(draw.hover_thrust_offset, i)))
+        entry["attitude_time_constant_s"] = min(1.0, max(0.04, tc / _at(draw.inner_loop_speed,
+                                                                        i)))
+        vehicles.append(entry)
+    load = truth.load.model_dump(exclude_none=True)
+    mass = truth.load.mass_kg if truth.load.mass_kg is not None else m.load.mass_kg
+    lengths = truth.load.cable_lengths_m or m.load.cable_lengths_m
+    load["mass_kg"] = mass * draw.load_mass_factor
+    load["cable_lengths_m"] = [min(5.0, max(0.2, L * _at(draw.cable_factor, i)))
+                               for i, L in enumerate(lengths)]
+    out = copy.deepcopy(data)
+    sim = dict(out.get("sim") or {})
+    sim["truth"] = {"vehicles": vehicles, "load": load}
+    mocap = dict(sim.get("mocap") or {})
+    mocap["latency_s"] = m.sim.mocap.latency_s + draw.latency_add_s
+    mocap["noise_m"] = min(0.05, m.sim.mocap.noise_m * draw.noise_factor)
+    mocap["dropout"] = min(0.5, max(m.sim.mocap.dropout, draw.dropout))
+    sim["mocap"] = mocap
     if draw.gust_m_s > 0:
-        wind = replace(wind, gust_m_s=max(wind.gust_m_s, draw.gust_m_s))
-    params = replace(params, vehicles=tuple(vehicles), load=load, cable_lengths_m=cables,
-                     wind=wind, seed=int(draw.seed))
-    # a poke of so many degrees is that many degrees on the true rig too
-    scale = draw.load_mass_factor * math.sqrt(_at(draw.cable_factor, 0))
-    pokes = tuple(replace(d, impulse_n_s=tuple(c * scale for c in d.impulse_n_s))
-                  if d.body == "load" else d for d in config.disturbances)
-    config = replace(config, disturbances=pokes,
-                     mocap_latency_s=config.mocap_latency_s + draw.latency_add_s,
-                     mocap_noise_m=config.mocap_noise_m * draw.noise_factor,
-                     mocap_dropout=min(0.5, max(config.mocap_dropout, draw.dropout)),
-                     seed=int(draw.seed))
-    assert len(vehicles) == n
-    return plan, params, config
+        wind = dict(sim.get("wind") or {})
+        wind["gust_m_s"] = max(m.sim.wind.gust_m_s, draw.gust_m_s)
+        sim["wind"] = wind
+    sim["seed"] = int(draw.seed)
+    out["sim"] = sim
+    return out
 
 
 def pendulum_period_s(length_m: float, g: float = 9.81) -> float:

@@ -20,7 +20,12 @@ period per halving the swing still needs from its amplitude in the window's last
 to 1 deg (a lower bound made worse, and graded: a candidate that nearly settles scores better
 than one that keeps swinging, so the search has a slope to follow). Per item the draws are aggregated by their worst
 (`quantile` 1.0) or a high percentile; the candidate's score is the largest item plus a fifth
-of their mean (the binding target first, the rest as a tie-break). Any failure on any draw
+of their mean (the binding target first, the rest as a tie-break), plus a steep penalty
+(`NOT_WORSE_WEIGHT` per unit) wherever the candidate is worse on the declared rig than the
+mission's own gains (by more than 2 %): the worst draw alone would trade the rig the user
+declared for the draws around it (measured at L 0.5 m, m_L 0.01 kg: the best worst-case
+candidate of 60 trials settled the declared poke in 2.5 T_pend, the shipped gains in 1.45).
+Any failure on any draw
 (crash, geofence, slack in flight, swing limit, tilt or thrust at its limit for
 `SATURATION_LIMIT_S`, not finishing) rules the candidate out: its score is `FAILED_SCORE` plus
 the fraction of flights that failed (so the search still learns which side is worse).
@@ -36,16 +41,17 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from offboard.studies.paper import derive
-from offboard.studies.tune.draws import Draw, perturbed
+from offboard.studies.runs import derive
+from offboard.studies.tune.draws import Draw, with_draw
 
 POKE_TARGET_T = 1.0
 STEP_TARGET_T = 1.5
 CIRCLE_TARGET = 0.05
 ARRIVE_SLACK = 0.10
-FAILED_SCORE = 100.0
+FAILED_SCORE = 1000.0
 SATURATION_LIMIT_S = 1.0
 MAX_WEIGHT, MEAN_WEIGHT = 1.0, 0.2
+NOT_WORSE_WEIGHT, NOT_WORSE_TOLERANCE = 3.0, 0.02
 
 
 @dataclass(frozen=True)
@@ -128,19 +134,18 @@ def _watched_sim_class():
 def fly(job: Job) -> Flight:
     """Fly one job in lockstep (worker side; module level so it pickles)."""
     from offboard.analysis.report import build_report
-    from offboard.mission.loader import Mission
+    from offboard.mission.loader import Mission, MissionError
     from offboard.mission.plan import flight_plan, plant_params
     from offboard.mission.sim_setup import sim_config
 
     wall0 = time.perf_counter()
     try:
-        mission = Mission.model_validate(job.mission_data)
-    except ValueError as exc:
+        mission = Mission.model_validate(with_draw(job.mission_data,
+                                                   Draw.from_dict(job.draw)))
+    except (MissionError, ValueError) as exc:
         return Flight(job.tag, False, [f"invalid mission: {exc}"], {}, {}, 0.0,
                       time.perf_counter() - wall0, invalid=str(exc), pid=os.getpid())
-    draw = Draw.from_dict(job.draw)
-    plan, params, config = perturbed(flight_plan(mission), plant_params(mission),
-                                     sim_config(mission), draw)
+    plan, params, config = flight_plan(mission), plant_params(mission), sim_config(mission)
     try:
         result = _watched_sim_class()(plan, params, config).run()
     except Exception as exc:  # a crash of the stack is a failed flight, not a failed search
@@ -150,7 +155,7 @@ def fly(job: Job) -> Flight:
                           result.disturbances, result.failures, result.sim_time_s,
                           result.wall_time_s)
     record["derived"] = derive(record, result.trace, mission)
-    _add_residuals(record["derived"], result.trace)
+    trail_settles(record["derived"], result.trace)
     items, raw = scored_items(record["derived"], job.pendulum_period_s, job.ref_arrive_s)
     return Flight(job.tag, bool(record.get("ok", not result.failures)), list(result.failures),
                   items, raw, float(result.sim_time_s), time.perf_counter() - wall0,
@@ -158,24 +163,35 @@ def fly(job: Job) -> Flight:
                   trace=result.trace if job.keep_trace else None, pid=os.getpid())
 
 
-def _add_residuals(derived: dict, trace) -> None:
-    """Each poke and step window's largest swing in its last quarter (``end_swing_deg``)."""
-    from offboard.analysis.metrics import swing_angle_deg
+def trail_settles(derived: dict, trace) -> None:
+    """Each poke and step window's settle and peak measured against the load's own steady
+    trail (`offboard.analysis.metrics.swing_about_trail_deg`, as the mission report does: a
+    load that hangs off its reference by drag, wind or unequal cables is not swinging), and
+    its largest swing in the window's last quarter (``end_swing_deg``). In place."""
+    from offboard.analysis.metrics import settle_time_s, swing_about_trail_deg
 
     if not len(trace.t_s):
         return
-    sw = swing_angle_deg(trace.rho_m, trace.rho_ref_m)
+    sw, _trail = swing_about_trail_deg(trace)
     if trace.load_on_floor is not None:
         sw = np.where(trace.load_on_floor, 0.0, sw)
+    t = trace.t_s
     for x in derived.get("pokes", []) + derived.get("steps", []):
         t0, w = float(x["t_s"]), float(x["window_s"])
-        sel = (trace.t_s >= t0 + 0.75 * w) & (trace.t_s <= t0 + w)
-        x["end_swing_deg"] = round(float(sw[sel].max()), 3) if sel.any() else None
+        sel = (t >= t0) & (t <= t0 + w)
+        settle = settle_time_s(t, sw, t0, t0 + w, 1.0)
+        x["raw_settle_s"], x["raw_peak_swing_deg"] = x.get("settle_s"), x.get("peak_swing_deg")
+        x["settle_s"] = None if settle is None else round(float(settle), 3)
+        x["censored"] = settle is None
+        x["peak_swing_deg"] = round(float(sw[sel].max()), 3) if sel.any() else 0.0
+        end = (t >= t0 + 0.75 * w) & (t <= t0 + w)
+        x["end_swing_deg"] = round(float(sw[end].max()), 3) if end.any() else None
 
 
 def _settle_value(x: dict, t_pend_s: float) -> tuple[float, bool]:
-    """(settle time or its graded lower bound, censored)."""
-    if x.get("settle_s") is None:
+    """(settle time or its graded lower bound, censored). A settle in the window's last 50 ms
+    (the swing happened to be under 1 deg at the last sample) is no settle."""
+    if x.get("settle_s") is None or float(x["settle_s"]) >= float(x["window_s"]) - 0.05:
         amp = max(1.0, float(x.get("end_swing_deg") or 1.0))
         return float(x["window_s"]) + t_pend_s * (1.0 + math.log2(amp)), True
     return float(x["settle_s"]), False
@@ -230,6 +246,7 @@ class Score:
     failures: list[str] = field(default_factory=list)
     failed_flights: int = 0
     flights: int = 0
+    declared_penalty: float = 0.0
 
 
 def aggregate(values: Sequence[float], quantile: float) -> float:
@@ -241,13 +258,23 @@ def aggregate(values: Sequence[float], quantile: float) -> float:
 
 
 def score(flights: Sequence[Flight], scenario_names: Sequence[str],
-          quantile: float = 1.0) -> Score:
-    """A candidate's objective from all its flights (tags (trial, scenario index, draw index))."""
+          quantile: float = 1.0, declared_refs: Optional[dict] = None) -> Score:
+    """A candidate's objective from all its flights (tags (trial, scenario index, draw index)).
+
+    declared_refs: "scenario/item" -> the mission's own gains' value on the declared rig
+    (draw index 0); a candidate worse than that on the declared rig pays `NOT_WORSE_WEIGHT`
+    per unit it is worse (beyond `NOT_WORSE_TOLERANCE`)."""
     failed = [f for f in flights if not f.ok]
     per: dict[str, list[float]] = {}
+    penalty = 0.0
     for f in flights:
         for key, v in f.items.items():
-            per.setdefault(f"{scenario_names[f.tag[1]]}/{key}", []).append(v)
+            k = f"{scenario_names[f.tag[1]]}/{key}"
+            per.setdefault(k, []).append(v)
+            ref = (declared_refs or {}).get(k)
+            if f.tag[2] == 0 and ref is not None:
+                penalty += NOT_WORSE_WEIGHT * max(0.0, v - ref * (1 + NOT_WORSE_TOLERANCE)
+                                                  - 1e-9)
     per_item = {k: aggregate(v, quantile) for k, v in per.items()}
     if failed:
         reasons = []
@@ -261,5 +288,5 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
     if not per_item:
         return Score(FAILED_SCORE, False, {}, ["nothing to score"], 0, len(flights))
     vals = list(per_item.values())
-    value = MAX_WEIGHT * max(vals) + MEAN_WEIGHT * float(np.mean(vals))
-    return Score(value, True, per_item, [], 0, len(flights))
+    value = MAX_WEIGHT * max(vals) + MEAN_WEIGHT * float(np.mean(vals)) + penalty
+    return Score(value, True, per_item, [], 0, len(flights), round(penalty, 4))

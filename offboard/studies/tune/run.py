@@ -91,7 +91,7 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
     start = space.mission_values(mission)
     ranges = space.ranges_for(start)
     say(f"scenarios for {mission.name}: flying each once with the mission's gains")
-    scenarios = tuple(scenarios_for(data))
+    scenarios = tuple(scenarios_for(data, seed=opts.seed))
     draws = tuple(search_draws(opts.search_draws, n, opts.seed))
     setup = Setup(mission.name, scenarios, draws, opts.quantile, ranges, start)
     storage = opts.study or f"sqlite:///{(out / 'study.db').resolve()}"

@@ -11,7 +11,7 @@ each starting hovering at the mission's working height:
   one way and the other (the pendulum mode; 15 deg along the axis slackens a cable);
 - ``step``: a 1 m step waypoint along x with swing control on, `window_s` to settle;
 - ``circle``: the mission's first circle task (two revolutions at most), else a 1 m circle at
-  1.25 rad/s (one vehicle) or 0.75 rad/s (more), the paper's.
+  1.25 rad/s (one vehicle) or 0.75 rad/s (more), the paper's, around the geofence's centre.
 
 Windows: four pendulum periods, 4 s at least and 10 s at most: long enough to see a settle
 well past the targets (1 and 1.5 T_pend), short enough for hundreds of trials.
@@ -35,6 +35,7 @@ class Scenario:
     pendulum_period_s: float
     description: str
     ref_arrive_s: Optional[dict] = None  # step key -> arrival with the mission's own gains
+    ref_items: Optional[dict] = None     # item -> its value with the mission's gains, declared
 
 
 def window_s(t_pend_s: float) -> float:
@@ -97,7 +98,9 @@ def battery(data: dict) -> list[Scenario]:
         spin = float(circ.get("spin_up_s", 3.0))
         what = f"the mission's circle ({r:g} m at {om:g} rad/s)"
     else:
-        centre, ch, r = [p0[0] - 1.0, p0[1]], h, 1.0
+        fence = ((data.get("control") or {}).get("geofence") or {})
+        lo, hi = fence.get("min_m", (-2.5, -2.5, 0)), fence.get("max_m", (2.5, 2.5, 3))
+        centre, ch, r = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])], h, 1.0
         om, revs, spin = (1.25 if n == 1 else 0.75), 2.0, 3.0
         what = f"a 1 m circle at {om:g} rad/s"
     circle = _variant(data, f"{base}-tune-circle", [
@@ -113,14 +116,13 @@ def battery(data: dict) -> list[Scenario]:
     ]
 
 
-def _probe(s: Scenario):
-    """Fly a scenario once on the declared rig with the mission's own gains."""
-    from offboard.studies.tune.draws import Draw
+def _probe(s: Scenario, seed: int):
+    """Fly a scenario once on the declared rig (the search's first draw) with the mission's
+    own gains."""
+    from offboard.studies.tune.draws import search_draws
     from offboard.studies.tune.evaluate import Job, fly
 
-    n = len(s.mission_data["vehicles"])
-    declared = Draw(cable_factor=(1.0,) * n, hover_thrust_offset=(0.0,) * n,
-                    inner_loop_speed=(1.0,) * n)
+    declared = search_draws(1, len(s.mission_data["vehicles"]), seed)[0]
     f = fly(Job((0, 0, 0), s.mission_data, declared.as_dict(), s.pendulum_period_s))
     if f.invalid:
         raise ValueError(f"scenario {s.name}: {f.invalid}")
@@ -128,19 +130,24 @@ def _probe(s: Scenario):
 
 
 def _with_refs(s: Scenario, probe) -> Scenario:
+    """The scenario with its references from the mission's gains on the declared rig: step
+    arrival times, and every scored item's value (with the arrivals themselves scored)."""
     refs = {k: v["arrive_s"] for k, v in probe.raw.items()
             if k.startswith("step") and v.get("arrive_s")}
-    return replace(s, ref_arrive_s=refs or None)
+    items = dict(probe.items)
+    for k in refs:
+        items[f"{k}_arrive"] = 0.0  # the reference itself
+    return replace(s, ref_arrive_s=refs or None, ref_items=items)
 
 
-def scenarios_for(data: dict, name: Optional[str] = None) -> list[Scenario]:
+def scenarios_for(data: dict, name: Optional[str] = None, seed: int = 0) -> list[Scenario]:
     """The mission itself if it has something to score (flown once, declared rig, its own
-    gains), else the battery. Each keeps its step arrivals with the mission's gains."""
+    gains), else the battery. Each keeps its references from that flight."""
     mission = Scenario(name or "mission", copy.deepcopy(data),
                        pendulum_period_s(_mean_length(data)), "")
-    probe = _probe(mission)
+    probe = _probe(mission, seed)
     if probe.items:
         kinds = sorted({k.rstrip("0123456789") for k in probe.items})
         return [_with_refs(replace(mission, description="the mission's own tasks and pokes "
                                    f"(scored: {', '.join(kinds)})"), probe)]
-    return [_with_refs(s, _probe(s)) for s in battery(data)]
+    return [_with_refs(s, _probe(s, seed)) for s in battery(data)]

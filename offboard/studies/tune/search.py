@@ -40,6 +40,12 @@ class Setup:
     def scenario_names(self) -> list[str]:
         return [s.name for s in self.scenarios]
 
+    @property
+    def declared_refs(self) -> dict:
+        """"scenario/item" -> the mission's gains' value on the declared rig (draw 0)."""
+        return {f"{s.name}/{k}": v for s in self.scenarios
+                for k, v in (s.ref_items or {}).items()}
+
     def fingerprint(self) -> str:
         blob = json.dumps({"scenarios": [(s.name, s.mission_data) for s in self.scenarios],
                            "draws": [d.as_dict() for d in self.draws], "q": self.quantile,
@@ -89,7 +95,9 @@ class Progress:
         return 60.0 * self.done_here / dt if dt > 0 else 0.0
 
     def line(self, number: int, done: int, sc: Score) -> str:
-        what = f"score {sc.value:7.3f}" if sc.ok else \
+        worse = f" (worse than the mission's gains on the declared rig: +{sc.declared_penalty:.2f})" \
+            if sc.declared_penalty > 0 else ""
+        what = f"score {sc.value:7.3f}{worse}" if sc.ok else \
             f"ruled out ({sc.failed_flights}/{sc.flights} flights: {'; '.join(sc.failures[:2])})"
         best = "-" if self.best_number is None else f"{self.best_value:.3f} (#{self.best_number})"
         return (f"trial {number:4d} [{done:4d}/{self.budget}] {what} | best {best} | "
@@ -180,10 +188,12 @@ def optimise(study, setup: Setup, executor, budget: int,
                 if len(got[number]) < per_trial:
                     continue
                 t, values = trials[number]
-                sc = score(got[number], setup.scenario_names, setup.quantile)
+                sc = score(got[number], setup.scenario_names, setup.quantile,
+                           setup.declared_refs)
                 t.set_user_attr("ok", sc.ok)
                 t.set_user_attr("per_item", {k2: round(v, 4) for k2, v in sc.per_item.items()})
                 t.set_user_attr("failures", sc.failures[:5])
+                t.set_user_attr("declared_penalty", sc.declared_penalty)
                 t.set_user_attr("sim_s", round(sum(x.sim_s for x in got[number]), 2))
                 study.tell(t, sc.value)
                 told.add(number)
