@@ -236,7 +236,7 @@ class PlantServer:
                                             setting) from exc
                 self.endpoints.append(ep)
             try:
-                self.control = ControlServer(self.handle_control, port=config.control_port)
+                self.control = ControlServer(self._answer_control, port=config.control_port)
             except OSError as exc:
                 raise PlantPortError.of(exc, "127.0.0.1", config.control_port,
                                         "the plant's control port",
@@ -529,7 +529,8 @@ class PlantServer:
     def _log_event(self, t_s: float, payload: dict) -> None:
         if self._truth_log is not None:
             try:
-                self._truth_log.write("/event", t_s, {"t_s": t_s, **payload})
+                self._truth_log.write("/event", t_s, {"t_s": t_s, "mono_s": self.mono_s(t_s),
+                                                      **payload})
             except Exception:  # noqa: BLE001 - logging must not stop the plant
                 pass
 
@@ -570,6 +571,7 @@ class PlantServer:
             "load_on_ground": s.load_on_ground, "tension_n": s.cable_tension_n,
             "cable_taut": s.cable_taut, "wind_m_s": s.wind_m_s,
             "mission_t_s": None if m0 is None else t_s - m0,
+            "mono_s": self.mono_s(t_s),  # to put the flight log's ticks beside it (logtrace)
             "vehicles": [{"p_m": v.position_m, "v_m_s": v.velocity_m_s, "q": v.q_wxyz,
                           "w_rad_s": v.omega_rad_s, "thrust_n": v.thrust_n,
                           "on_ground": v.on_ground, "armed": p.armed, "mode": _mode(p)}
@@ -623,6 +625,19 @@ class PlantServer:
         return " | ".join(parts)
 
     # ----------------------------------------------------------------- control port
+    def mono_s(self, t_s: float) -> float:
+        """The time.monotonic() instant of plant time t_s (CLOCK_MONOTONIC, one clock for every
+        process on the machine). Not a fixed offset: time dropped after a stall moves it."""
+        return self._t0 + t_s
+
+    def _answer_control(self, req: dict) -> dict:
+        """The control port's answer, its plant time also as a monotonic instant (mono_s)."""
+        reply = self.handle_control(req)
+        t = reply.get("t_s")
+        if isinstance(t, (int, float)) and not isinstance(t, bool):
+            reply["mono_s"] = self.mono_s(t)
+        return reply
+
     def handle_control(self, req: dict) -> dict:
         cmd = req.get("cmd")
         t = self.clock()

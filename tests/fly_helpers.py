@@ -195,8 +195,22 @@ class FlyRig:
         self.plant_t0_mono = t0(lambda: self.plant({"cmd": "ping"})["t_s"])
 
     def plant_to_mission(self, plant_t_s: float) -> float:
-        """A plant time (its replies, its truth log's t_s) as the app's mission time."""
+        """A plant time as the app's mission time, through the plant's time 0 found at start
+        (off by any time the plant dropped after a stall since: prefer `mission_time_of`)."""
         return self.plant_t0_mono + plant_t_s - self.app_t0_mono
+
+    def mission_time_of(self, rec: dict) -> float:
+        """The app's mission time of a plant reply or a truth-log event: its mono_s (the
+        instant on CLOCK_MONOTONIC) when it has one, else its plant time t_s."""
+        if rec.get("mono_s") is not None:
+            return float(rec["mono_s"]) - self.app_t0_mono
+        return self.plant_to_mission(rec["t_s"])
+
+    def truth_mission_t(self, ts: "TruthSeries") -> np.ndarray:
+        """The app's mission time of each row of the plant's truth log."""
+        if np.isfinite(ts.mono_s).all():
+            return ts.mono_s - self.app_t0_mono
+        return np.array([self.plant_to_mission(t) for t in ts.t_s])
 
     def mono_to_mission(self, mono_s: float) -> float:
         return mono_s - self.app_t0_mono
@@ -315,6 +329,7 @@ class TruthSeries:
     on_ground: np.ndarray    # (N, T) bool
     modes: list              # T lists of N mode names
     events: list             # the plant's /event messages
+    mono_s: np.ndarray       # each row's instant on CLOCK_MONOTONIC (nan if not logged)
 
     def at_mission(self, t_s: float) -> int:
         return int(np.nanargmin(np.abs(self.mission_t_s - t_s)))
@@ -331,8 +346,9 @@ def truth_series(path: Path) -> TruthSeries:
     armed = np.array([[bool(v["armed"]) for v in m["vehicles"]] for m in rows]).T
     ground = np.array([[bool(v["on_ground"]) for v in m["vehicles"]] for m in rows]).T
     modes = [[v["mode"] for v in m["vehicles"]] for m in rows]
+    mono = np.array([np.nan if m.get("mono_s") is None else m["mono_s"] for m in rows], float)
     return TruthSeries(ts, mt, load, veh, ten, armed, ground, modes,
-                       [m for _t, m in topics.get("/event", [])])
+                       [m for _t, m in topics.get("/event", [])], mono)
 
 
 def swing_deg(load_m: np.ndarray, vehicle_m: np.ndarray, rho_ref_m: np.ndarray) -> np.ndarray:

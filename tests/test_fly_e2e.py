@@ -147,7 +147,7 @@ def plant_event(rig: FlyRig, text: str, after_plant_s: float = 0.0) -> dict:
 def touchdowns(rig: FlyRig, after_mission_s: float) -> list[float]:
     """Mission time at which each vehicle was last put on the ground (true state)."""
     ts = truth_series(rig.truth_path)
-    t_m = np.array([rig.plant_to_mission(t) for t in ts.t_s])
+    t_m = rig.truth_mission_t(ts)
     out = []
     for i in range(ts.on_ground.shape[0]):
         g = ts.on_ground[i] & (t_m >= after_mission_s)
@@ -163,7 +163,7 @@ def drift_m(rig: FlyRig, t0: float, t1: float) -> float:
     """Largest true displacement of any vehicle from where it was at mission time t0, over
     [t0, t1]."""
     ts = truth_series(rig.truth_path)
-    t_m = np.array([rig.plant_to_mission(t) for t in ts.t_s])
+    t_m = rig.truth_mission_t(ts)
     k0 = int(np.argmin(np.abs(t_m - t0)))
     sel = (t_m >= t0) & (t_m <= t1)
     assert sel.any(), f"no truth sample in [{t0:.3f}, {t1:.3f}] s"
@@ -237,17 +237,24 @@ def fly_full_mission(tmp_path, n: int) -> dict:
         switch = first_event(evs, "swing_switch", "operator")
         assert switch["on"] is True and SWITCH_AT_S <= switch["t_s"] < SWITCH_AT_S + 1.0
 
-        # the poke: by hand, or from the plant at the mission time counted from OFFBOARD
+        # the poke: by hand once the app's clock passed POKE_AT_S, or from the plant at ITS
+        # mission time POKE_AT_S, counted from its first vehicle in OFFBOARD: ahead of the
+        # app's clock (started once every OFFBOARD was acknowledged) by that round trip
         poke = plant_event(rig, "(control port)" if n == 1 else "disturbance at mission t=7")
-        poke_t = rig.plant_to_mission(poke["t_s"])
-        assert POKE_AT_S - 0.05 < poke_t < POKE_AT_S + (1.5 if n == 1 else 0.05), poke_t
+        poke_t = rig.mission_time_of(poke)
+        if n == 1:
+            assert POKE_AT_S <= poke_t < POKE_AT_S + 1.5, poke_t
+        else:
+            assert poke["mission_t_s"] == POKE_AT_S, poke
+            figure(f"2 vehicles: the plant's mission clock {(POKE_AT_S - poke_t) * 1e3:.1f} ms "
+                   f"ahead of the app's")
+            assert POKE_AT_S - 0.5 < poke_t <= POKE_AT_S + 0.005, poke_t
 
         c = truth_trace(rig)
         assert len(c.disturbances) == 1, c.disturbances
-        figure(f"{n} vehicle(s): the poke on the plant's mission clock (logtrace) "
-               f"{(c.disturbances[0].t_s - poke_t) * 1e3:+.1f} ms from the app's")
-        assert abs(c.disturbances[0].t_s - poke_t) < 0.02, \
-            c.disturbances  # the plant's poke, on the mission clock (offboard.analysis.logtrace)
+        figure(f"{n} vehicle(s): the poke in the report (logtrace, through CLOCK_MONOTONIC) "
+               f"{(c.disturbances[0].t_s - poke_t) * 1e3:+.1f} ms from the test's own sync")
+        assert abs(c.disturbances[0].t_s - poke_t) < 0.02, c.disturbances
         t, tr = c.trace.t_s, c.trace
         swing = swing_of(tr)
         ticks = read_topics(rig.log_path)["/tick"]
@@ -337,7 +344,8 @@ def test_two_vehicles_equal_tension_and_report_agrees_with_truth(tmp_path):
     est_rep = build_report("estimate", names, est.trace, est.events, c.disturbances, [],
                            est.t_end_s, 0.0)
     poke_truth, poke_app = truth_rep["disturbances"], est_rep["disturbances"]
-    assert len(poke_truth) == len(poke_app) == 1 and poke_truth[0]["t_s"] == POKE_AT_S
+    assert len(poke_truth) == len(poke_app) == 1
+    assert poke_truth[0]["t_s"] == pytest.approx(got["poke_t"], abs=0.02)
     poke_diff = poke_app[0]["peak_swing_deg"] - poke_truth[0]["peak_swing_deg"]
     figure("2 vehicles: tension shares " + ", ".join(
         f"{k} {sh[0]:.3f}/{sh[1]:.3f}" for k, sh in shares.items())
@@ -374,7 +382,7 @@ def test_watchdog_stalled_loop_lands_every_vehicle(tmp_path):
         evs = ended_safely(rig, 1, failsafe="watchdog")
         margin = 0.2 + 0.02  # control.watchdog_margin_s + one period
         stall_t = rig.mono_to_mission(sent)
-        land_t = [rig.plant_to_mission(e["t_s"]) for e in truth_series(rig.truth_path).events
+        land_t = [rig.mission_time_of(e) for e in truth_series(rig.truth_path).events
                   if "OFFBOARD -> AUTO.LAND" in e.get("text", "")]
         assert len(land_t) == 2, land_t
         reaction = max(land_t) - stall_t
@@ -390,13 +398,17 @@ def test_load_lost_by_mocap_swing_off_vehicles_hold_then_land(tmp_path):
         occ = rig.plant({"cmd": "occlude", "body": "load", "duration_s": 2.0})
         assert occ["ok"], occ
         evs = ended_safely(rig, 1, failsafe="load not seen by mocap")
-        t_occ = rig.plant_to_mission(occ["t_s"])
+        t_occ = rig.mission_time_of(occ)
         fs = first_event(evs, "failsafe", "load not seen by mocap")
         reaction = fs["t_s"] - t_occ
         ticks = [(t, m) for t, m in read_topics(rig.log_path)["/tick"]]
-        after = [m for t, m in ticks if fs["t_s"] <= t < fs["t_s"] + 5.0]
+        # the tick that decides the failsafe may still carry the old task (its event has the
+        # tick's own time): the hold starts at the next tick at the latest, and lasts
+        held = [t for t, m in ticks if t >= fs["t_s"] and m["task"] == "failsafe hold"]
+        assert held and held[0] - fs["t_s"] < 0.05, (fs, held[:1])
+        after = [m for t, m in ticks if held[0] <= t < fs["t_s"] + 4.9]  # landing at 5 s
         assert after and not any(m["swing_on"] for m in after)
-        assert [m["task"] for m in after][:3] == ["failsafe hold"] * 3
+        assert {m["task"] for m in after} == {"failsafe hold"}, {m["task"] for m in after}
         hold_drift = drift_m(rig, fs["t_s"], fs["t_s"] + 4.9)
         land = first_event(evs, "task", "failsafe land")
         figure(f"load lost: failsafe {reaction * 1e3:.0f} ms after the occlusion "
@@ -413,7 +425,7 @@ def test_vehicle_lost_by_mocap_pair_holds_then_lands_together(tmp_path):
         occ = rig.plant({"cmd": "occlude", "body": "q1", "duration_s": 3.0})
         assert occ["ok"] and occ["body"] == "quad1", occ
         evs = ended_safely(rig, 1, failsafe="vehicle q1 not seen by mocap")
-        t_occ = rig.plant_to_mission(occ["t_s"])
+        t_occ = rig.mission_time_of(occ)
         fs = first_event(evs, "failsafe", "vehicle q1 not seen by mocap")
         land = first_event(evs, "task", "failsafe land")
         reaction = fs["t_s"] - t_occ
@@ -438,7 +450,7 @@ def test_geofence_lands(tmp_path):
         evs = ended_safely(rig, 1, failsafe="outside the geofence")
         fs = first_event(evs, "failsafe", "outside the geofence")
         ts = truth_series(rig.truth_path)
-        t_m = np.array([rig.plant_to_mission(t) for t in ts.t_s])
+        t_m = rig.truth_mission_t(ts)
         x = ts.vehicle_m[0, :, 0]
         out = np.nonzero((x > 0.5) & (t_m > TRIGGER_AT_S))[0]
         assert out.size, "the poke did not push the vehicle out of the box"
@@ -446,7 +458,7 @@ def test_geofence_lands(tmp_path):
         crossed = float(t_m[k - 1] + (0.5 - x[k - 1]) / (x[k] - x[k - 1])
                         * (t_m[k] - t_m[k - 1]))
         reaction = fs["t_s"] - crossed
-        from_poke = fs["t_s"] - rig.plant_to_mission(poke["t_s"])
+        from_poke = fs["t_s"] - rig.mission_time_of(poke)
         figure(f"geofence: vehicle poked at 3 m/s, crossed x = 0.5 m at t={crossed:.3f} s "
                f"(true state), failsafe {reaction * 1e3:.0f} ms later (mocap latency 10 ms + "
                f"up to a tick; {from_poke * 1e3:.0f} ms after the poke), landed")
@@ -466,7 +478,7 @@ def test_tilt_limit_lands(tmp_path):
         assert blow["ok"], blow
         evs = ended_safely(rig, 1, failsafe="tilted")
         fs = first_event(evs, "failsafe", "tilted")
-        reaction = fs["t_s"] - rig.plant_to_mission(blow["t_s"])
+        reaction = fs["t_s"] - rig.mission_time_of(blow)
         figure(f"tilt: '{fs['text']}' {reaction * 1e3:.0f} ms after the blow, landed")
         assert fs["action"] == "land"
         assert 0.0 < reaction < 0.3, reaction
@@ -481,7 +493,7 @@ def test_vehicle_leaving_offboard_noticed_partner_holds_and_lands(tmp_path):
         assert r["ok"] and r["mode"] == "AUTO.LOITER", r
         evs = ended_safely(rig, 1, failsafe="vehicle q1 left OFFBOARD")
         fs = first_event(evs, "failsafe", "vehicle q1 left OFFBOARD")
-        noticed = fs["t_s"] - rig.plant_to_mission(r["t_s"])
+        noticed = fs["t_s"] - rig.mission_time_of(r)
         land = first_event(evs, "task", "failsafe land")
         told = first_event(evs, "failsafe", "PX4 LAND")
         partner_drift = float(np.max(np.linalg.norm(
@@ -507,7 +519,7 @@ def test_vehicle_leaving_offboard_noticed_partner_holds_and_lands(tmp_path):
 def _vehicle_truth(rig: FlyRig, i: int, t0: float, t1: float) -> np.ndarray:
     """Vehicle i's true positions over mission time [t0, t1] (the window must hold samples)."""
     ts = truth_series(rig.truth_path)
-    t_m = np.array([rig.plant_to_mission(t) for t in ts.t_s])
+    t_m = rig.truth_mission_t(ts)
     sel = (t_m >= t0) & (t_m <= t1)
     assert sel.any(), f"no truth sample of vehicle {i} in [{t0:.3f}, {t1:.3f}] s"
     return ts.vehicle_m[i, sel, :]
@@ -517,7 +529,7 @@ def _vehicle_truth_at(rig: FlyRig, i: int, t_s: float) -> np.ndarray:
     """Vehicle i's true position at the truth sample nearest mission time t_s, shape (1, 3).
     (Not a short window: the truth log is 50 Hz, so 20 ms after t_s may hold no sample.)"""
     ts = truth_series(rig.truth_path)
-    t_m = np.array([rig.plant_to_mission(t) for t in ts.t_s])
+    t_m = rig.truth_mission_t(ts)
     k = int(np.argmin(np.abs(t_m - t_s)))
     assert abs(t_m[k] - t_s) < 0.1, f"truth log has no sample near t={t_s:.3f} s"
     return ts.vehicle_m[i, k:k + 1, :]
@@ -551,7 +563,7 @@ def test_second_ctrl_c_aborts_to_px4_land_at_once(tmp_path):
                           0.01), rig.tail()
         evs = ended_safely(rig, 130)
         abort = first_event(evs, "operator", "abort: PX4 LAND")
-        land_t = rig.plant_to_mission(plant_event(rig, "OFFBOARD -> AUTO.LAND")["t_s"])
+        land_t = rig.mission_time_of(plant_event(rig, "OFFBOARD -> AUTO.LAND"))
         reaction = land_t - rig.mono_to_mission(sent)
         ticks = read_topics(rig.log_path)["/tick"]
         last_tick = ticks[-1][0]

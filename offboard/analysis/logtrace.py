@@ -4,6 +4,11 @@ Works on logs of `offboard sim` (true state on /truth) and `offboard fly` (estim
 or the plant's truth when it was logged alongside). Tolerates a log cut short by a crash.
 Both files are streamed once and only the numbers of the trace are kept, so an hour's flight
 is reported in tens of MB.
+
+The plant's truth is put beside the app's ticks on CLOCK_MONOTONIC when both logs carry it
+(the app's /clock: mission time 0; each truth row and plant event: mono_s), else on the plant's
+own mission clock (from its first vehicle in OFFBOARD: ahead of the app's by the OFFBOARD
+command's round trip, and apart from it by any time the plant dropped after a stall).
 """
 
 from __future__ import annotations
@@ -111,6 +116,7 @@ def load_log(path: str, truth_path: str | None = None) -> LogContents:
     mission: dict = {}
     events: list[dict] = []
     ticks, truth = _Rows(), _Rows()
+    mono0 = None  # the app's mission time 0 on CLOCK_MONOTONIC (offboard fly)
     for topic, t_s, msg in read_log(path):
         if topic == "/tick":
             if msg.get("vehicles"):
@@ -121,16 +127,21 @@ def load_log(path: str, truth_path: str | None = None) -> LogContents:
             mission = msg
         elif topic == "/event":
             events.append(msg)
+        elif topic == "/clock" and isinstance(msg.get("mono_s"), (int, float)):
+            mono0 = float(msg["mono_s"])
     tick_t, tick = ticks.arrays()
     keep = _last_of_each(tick_t)
     tick_t, tick = tick_t[keep], tick[keep]
     n = (tick.shape[1] - 9) // 9 if len(tick) else (len(mission.get("vehicles", [])) or 1)
     if truth_path:
-        truth, pokes, t0 = _read_truth_log(truth_path)
+        truth, pokes, t0 = _read_truth_log(truth_path, mono0)
         truth_t, truth_a = truth.arrays()
         src = _nearest(truth_t, truth_a, tick_t, 0.03)
         for msg in pokes:  # pokes made through the plant
-            if msg.get("mission_t_s") is not None:
+            if mono0 is not None and msg.get("mono_s") is not None:
+                t = msg["mono_s"] - mono0
+                events.append(dict(msg, t_s=t, mission_t_s=t))
+            elif msg.get("mission_t_s") is not None:
                 events.append(dict(msg, t_s=msg["mission_t_s"]))
             elif t0 is not None and msg.get("t_s") is not None and msg["t_s"] >= t0:
                 # a poke on the plant's control port: stamped with plant time only
@@ -148,14 +159,18 @@ def load_log(path: str, truth_path: str | None = None) -> LogContents:
                        "truth" if use_truth else "estimate", t_end)
 
 
-def _read_truth_log(path: str):
-    """The plant's truth log: /truth rows keyed by mission time, its pokes (/event
-    disturbances), and the plant time of mission time 0 (None if never started)."""
+def _read_truth_log(path: str, mono0: float | None = None):
+    """The plant's truth log: /truth rows keyed by mission time (the app's, through mono_s,
+    when `mono0` is its mission time 0 on CLOCK_MONOTONIC; else the plant's mission clock),
+    its pokes (/event disturbances), and the plant time of the plant's mission time 0 (None if
+    never started)."""
     rows = _Rows()
     offsets, pokes = [], []
     for topic, t, msg in read_log(path):
         if topic == "/truth" and msg.get("mission_t_s") is not None:
-            rows.add(msg["mission_t_s"], _truth_row(msg))
+            mono = msg.get("mono_s")
+            rows.add(msg["mission_t_s"] if mono0 is None or mono is None else mono - mono0,
+                     _truth_row(msg))
             if len(offsets) < 50:
                 offsets.append(t - msg["mission_t_s"])  # plant time of mission time 0
         elif topic == "/event" and msg.get("kind") == "disturbance":

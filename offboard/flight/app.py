@@ -439,6 +439,8 @@ class FlightApp:
         self.t0 = self.clock()
         if self.flog is not None:
             self.flog.anchor(time.time())  # log times: the wall clock of mission time 0 + t
+            # mission time 0 on CLOCK_MONOTONIC: the plant's truth log stamps its rows on it too
+            self.flog.write("/clock", 0.0, {"t_s": 0.0, "mono_s": time.monotonic()})
         next_t = self.t0
         last_view = -1.0
         while True:
