@@ -1,10 +1,12 @@
 """Real-time factor of whole missions in the lockstep simulator (model + mocap + runner).
 
 Usage: python benchmarks/bench_sim.py [--seconds S] [--repeats R]
-Targets (issue, 2-core machine): a 60 s mission runs >= 20x real time with one vehicle and
->= 10x with two. Everything `offboard sim` does is timed: the plant at 1 ms, Vicon datagrams
-encoded and decoded at 50 Hz with 1 mm noise, the estimator, the runner and the controllers at
-50 Hz, the trace at 100 Hz, the report. The best of R runs is reported (the machine is shared).
+Targets (issue 10, 2-core machine): a 60 s mission runs >= 100x real time with one vehicle
+and >= 60x with two (issue 2 asked 20x / 10x). Everything `offboard sim` does is timed: the
+plant at 1 ms, Vicon datagrams encoded and decoded at 50 Hz with 1 mm noise, the estimator,
+the runner and the controllers at 50 Hz, the trace, the report. The best of R runs is
+reported (the machine is shared); "cpu x" is simulated seconds per second of this process's
+CPU time, which other processes on a busy machine disturb less than the wall clock.
 
 The mission: take-off, a hold with a 15 deg poke (swing control switched on half-way), a
 waypoint to a circle's start, a circle (one vehicle 1.25 rad/s, two 0.75 rad/s, the paper's
@@ -27,7 +29,7 @@ from offboard.mission.plan import flight_plan, plant_params
 from offboard.mission.sim_setup import sim_config  # noqa: E402
 from offboard.analysis.report import build_report  # noqa: E402
 
-TARGETS = {1: 20.0, 2: 10.0}
+TARGETS = {1: 100.0, 2: 60.0}
 
 _VEHICLE = """  - name: q{i}
     mocap_body: quad{i}
@@ -104,21 +106,23 @@ def build_mission(n: int, duration_s: float):
 
 def run_once(n: int, duration_s: float) -> dict:
     mission = build_mission(n, duration_s)
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     r = LockstepSim(flight_plan(mission), plant_params(mission), sim_config(mission)).run()
     build_report(mission.name, mission.vehicle_names, r.trace, r.events, r.disturbances,
                  r.failures, r.sim_time_s, r.wall_time_s)
-    wall = time.perf_counter() - wall0
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     return {"vehicles": n, "sim_time_s": r.sim_time_s, "wall_time_s": wall,
-            "realtime_factor": r.sim_time_s / wall, "ok": not r.failures}
+            "realtime_factor": r.sim_time_s / wall, "cpu_factor": r.sim_time_s / cpu,
+            "ok": not r.failures}
 
 
 def run(duration_s: float = 60.0, repeats: int = 3) -> list[dict]:
     """Best-of-`repeats` figures for one and two vehicles."""
     rows = []
     for n in (1, 2):
-        best = max((run_once(n, duration_s) for _ in range(max(repeats, 1))),
-                   key=lambda row: row["realtime_factor"])
+        runs = [run_once(n, duration_s) for _ in range(max(repeats, 1))]
+        best = max(runs, key=lambda row: row["realtime_factor"])
+        best["cpu_factor"] = max(row["cpu_factor"] for row in runs)
         best["target"] = TARGETS[n]
         rows.append(best)
     return rows
@@ -130,13 +134,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="runs per case, best reported")
     args = ap.parse_args(argv)
     rows = run(args.seconds, args.repeats)
-    print(f"{'vehicles':>8} {'sim s':>7} {'wall s':>7} {'realtime x':>11} {'target':>7}")
+    print(f"{'vehicles':>8} {'sim s':>7} {'wall s':>7} {'realtime x':>11} {'cpu x':>7} "
+          f"{'target':>7}")
     missed = False
     for r in rows:
         good = r["realtime_factor"] >= r["target"] and r["ok"]
         missed |= not good
         print(f"{r['vehicles']:>8} {r['sim_time_s']:>7.1f} {r['wall_time_s']:>7.2f} "
-              f"{r['realtime_factor']:>10.1f}x {r['target']:>6.0f}x "
+              f"{r['realtime_factor']:>10.1f}x {r['cpu_factor']:>6.1f}x {r['target']:>6.0f}x "
               f"{'ok' if good else 'MISS'}{'' if r['ok'] else ' (mission failed)'}")
     return 1 if missed else 0
 

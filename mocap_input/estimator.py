@@ -167,7 +167,8 @@ class MocapEstimator:
         """
         track = self._tracks[body]
         t_s = float(t_s)
-        x, y, z = (float(c) for c in position_m)
+        x, y, z = position_m
+        x, y, z = float(x), float(y), float(z)
         if not (math.isfinite(t_s) and math.isfinite(x) and math.isfinite(y)
                 and math.isfinite(z)) or t_s <= track.t_s:
             self.rejected_samples += 1
@@ -260,9 +261,14 @@ class MocapEstimator:
         # acceleration" model).
         h = 0.5 * dt * dt
         p, v, a = track.p, track.v, track.a
-        for i in range(3):
-            p[i] += v[i] * dt + a[i] * h
-            v[i] += a[i] * dt
+        a0, a1, a2 = a
+        v0, v1, v2 = v
+        p[0] += v0 * dt + a0 * h
+        p[1] += v1 * dt + a1 * h
+        p[2] += v2 * dt + a2 * h
+        v[0] = v0 + a0 * dt
+        v[1] = v1 + a1 * dt
+        v[2] = v2 + a2 * dt
         P00, P01, P02 = track.P00, track.P01, track.P02
         P11, P12, P22 = track.P11, track.P12, track.P22
         r00 = P00 + dt * P01 + h * P02  # row 0 of F P
@@ -287,10 +293,15 @@ class MocapEstimator:
         s = P00 + self._r
         k0, k1, k2 = P00 / s, P01 / s, P02 / s
         p, v, a = track.p, track.v, track.a
-        for i, e in ((0, ex), (1, ey), (2, ez)):
-            p[i] += k0 * e
-            v[i] += k1 * e
-            a[i] += k2 * e
+        p[0] += k0 * ex
+        p[1] += k0 * ey
+        p[2] += k0 * ez
+        v[0] += k1 * ex
+        v[1] += k1 * ey
+        v[2] += k1 * ez
+        a[0] += k2 * ex
+        a[1] += k2 * ey
+        a[2] += k2 * ez
         track.P00 = P00 - k0 * P00
         track.P01 = P01 - k0 * P01
         track.P02 = P02 - k0 * P02
@@ -307,7 +318,8 @@ def _check_range(name: str, value: float, low: float, high: float) -> None:
 
 def _unit_quat(q: Sequence[float]) -> tuple[float, float, float, float] | None:
     try:
-        w, x, y, z = (float(c) for c in q)
+        w, x, y, z = q
+        w, x, y, z = float(w), float(x), float(y), float(z)
     except (TypeError, ValueError):
         return None
     n = math.sqrt(w * w + x * x + y * y + z * z)

@@ -118,7 +118,8 @@ class ViconFrame:
 
 def _finite3(values: Iterable[float], what: str) -> tuple[float, float, float]:
     try:
-        x, y, z = (float(v) for v in values)
+        x, y, z = values
+        x, y, z = float(x), float(y), float(z)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{what} must be 3 numbers") from exc
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
@@ -162,7 +163,10 @@ def encode_frame(
         seen.add(raw)
         pos = (0.0, 0.0, 0.0) if position_m is None else _finite3(position_m, "position_m")
         rot = (0.0, 0.0, 0.0) if euler_xyz_rad is None else _finite3(euler_xyz_rad, "euler_xyz_rad")
-        pos_mm = _finite3((p * _MM_PER_M for p in pos), f"position_m of {name!r} in mm")
+        pos_mm = (pos[0] * _MM_PER_M, pos[1] * _MM_PER_M, pos[2] * _MM_PER_M)
+        if not (math.isfinite(pos_mm[0]) and math.isfinite(pos_mm[1])
+                and math.isfinite(pos_mm[2])):
+            raise ValueError(f"position_m of {name!r} in mm must be finite, got {pos_mm}")
         parts.append(ITEM.pack(ITEM_ID_OBJECT, ITEM_DATA_SIZE, raw, *pos_mm, *rot))
     return b"".join(parts)
 
@@ -187,6 +191,7 @@ def decode_frame(data: bytes | bytearray | memoryview) -> ViconFrame:
     if n < HEADER.size:
         raise MalformedDatagram(f"truncated header: {n} bytes < {HEADER.size}")
     frame_number, count = HEADER.unpack_from(buf, 0)
+    isfinite = math.isfinite
     offset = HEADER.size
     bodies: dict[str, BodyPose] = {}
     for index in range(count):
@@ -212,11 +217,12 @@ def decode_frame(data: bytes | bytearray | memoryview) -> ViconFrame:
             raise MalformedDatagram(f"item {index} name is not UTF-8: {name_bytes!r}") from exc
         if name in bodies:
             raise MalformedDatagram(f"object {name!r} appears twice")
-        if not all(math.isfinite(v) for v in values):
+        x, y, z, rx, ry, rz = values
+        if not (isfinite(x) and isfinite(y) and isfinite(z) and isfinite(rx) and isfinite(ry)
+                and isfinite(rz)):
             raise MalformedDatagram(f"object {name!r} has a non-finite value: {values}")
         # -0.0 == 0.0, so a sender writing negative zeros still means "not seen".
-        visible = any(v != 0.0 for v in values)
-        x, y, z, rx, ry, rz = values
+        visible = x != 0.0 or y != 0.0 or z != 0.0 or rx != 0.0 or ry != 0.0 or rz != 0.0
         bodies[name] = BodyPose(
             position_m=(x / _MM_PER_M, y / _MM_PER_M, z / _MM_PER_M),
             euler_xyz_rad=(rx, ry, rz),

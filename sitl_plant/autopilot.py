@@ -92,7 +92,7 @@ class Autopilot:
     """
 
     __slots__ = ("_ap", "_rp", "_ri", "_rd", "_ilim", "_rmax", "_inertia", "_max_moment",
-                 "_integ", "_prev_rate")
+                 "_integ", "_prev_rate", "_k")
 
     def __init__(self, gains: AutopilotGains, inertia_kg_m2: tuple[float, float, float],
                  max_moment_n_m: tuple[float, float, float]):
@@ -104,6 +104,10 @@ class Autopilot:
         self._rmax = gains.max_rate_rad_s
         self._inertia = inertia_kg_m2
         self._max_moment = max_moment_n_m
+        # the same numbers flat, in the order `update` reads them (it runs at 1 kHz per vehicle)
+        self._k = (*gains.attitude_p, *gains.max_rate_rad_s, *gains.rate_i,
+                   gains.rate_i_limit_rad_s2, *gains.rate_d, *gains.rate_p, *inertia_kg_m2,
+                   *max_moment_n_m)
         self._integ = [0.0, 0.0, 0.0]
         self._prev_rate = None
 
@@ -115,7 +119,11 @@ class Autopilot:
         """Moment setpoint (N m, body) for attitude q (wxyz), body rates omega, target q_sp.
 
         `integrate=False` freezes the rate integrator (on the ground, like PX4's landed state).
+        Limits clamp symmetrically (|x| <= limit), written out inline: this is the model's
+        innermost loop.
         """
+        (ap0, ap1, ap2, rmax0, rmax1, rmax2, ri0, ri1, ri2, lim, rd0, rd1, rd2, rp0, rp1, rp2,
+         ixx, iyy, izz, mm0, mm1, mm2) = self._k
         w, x, y, z = q
         sw, sx, sy, sz = q_sp
         # error quaternion qe = conj(q) * q_sp, expressed in the body frame
@@ -125,40 +133,68 @@ class Autopilot:
         ez = w * sz - x * sy + y * sx - z * sw
         if ew < 0.0:  # shortest way round
             ex, ey, ez = -ex, -ey, -ez
-        ap = self._ap
-        rmax = self._rmax
-        r0 = _clamp(2.0 * ap[0] * ex, rmax[0])
-        r1 = _clamp(2.0 * ap[1] * ey, rmax[1])
-        r2 = _clamp(2.0 * ap[2] * ez, rmax[2])
+        r0 = 2.0 * ap0 * ex
+        if r0 > rmax0:
+            r0 = rmax0
+        elif r0 < -rmax0:
+            r0 = -rmax0
+        r1 = 2.0 * ap1 * ey
+        if r1 > rmax1:
+            r1 = rmax1
+        elif r1 < -rmax1:
+            r1 = -rmax1
+        r2 = 2.0 * ap2 * ez
+        if r2 > rmax2:
+            r2 = rmax2
+        elif r2 < -rmax2:
+            r2 = -rmax2
         p, qq, r = omega_rad_s
         e0, e1, e2 = r0 - p, r1 - qq, r2 - r
         integ = self._integ
-        ri = self._ri
-        lim = self._ilim
+        i0, i1, i2 = integ
         if integrate:
-            integ[0] = _clamp(integ[0] + ri[0] * e0 * dt_s, lim)
-            integ[1] = _clamp(integ[1] + ri[1] * e1 * dt_s, lim)
-            integ[2] = _clamp(integ[2] + ri[2] * e2 * dt_s, lim)
+            i0 = i0 + ri0 * e0 * dt_s
+            if i0 > lim:
+                i0 = lim
+            elif i0 < -lim:
+                i0 = -lim
+            i1 = i1 + ri1 * e1 * dt_s
+            if i1 > lim:
+                i1 = lim
+            elif i1 < -lim:
+                i1 = -lim
+            i2 = i2 + ri2 * e2 * dt_s
+            if i2 > lim:
+                i2 = lim
+            elif i2 < -lim:
+                i2 = -lim
+            integ[0] = i0
+            integ[1] = i1
+            integ[2] = i2
         prev = self._prev_rate
-        rd = self._rd
         if prev is None or dt_s <= 0.0:
             d0 = d1 = d2 = 0.0
         else:  # derivative on measurement: no kick on setpoint steps
-            d0 = rd[0] * (p - prev[0]) / dt_s
-            d1 = rd[1] * (qq - prev[1]) / dt_s
-            d2 = rd[2] * (r - prev[2]) / dt_s
+            d0 = rd0 * (p - prev[0]) / dt_s
+            d1 = rd1 * (qq - prev[1]) / dt_s
+            d2 = rd2 * (r - prev[2]) / dt_s
         self._prev_rate = (p, qq, r)
-        rp = self._rp
-        inertia = self._inertia
-        mm = self._max_moment
-        ixx, iyy, izz = inertia
         # gyroscopic feed-forward omega x I omega keeps the loop linear in the rate error
-        gx = (izz - iyy) * qq * r
-        gy = (ixx - izz) * p * r
-        gz = (iyy - ixx) * p * qq
-        m0 = _clamp(ixx * (rp[0] * e0 + integ[0] - d0) + gx, mm[0])
-        m1 = _clamp(iyy * (rp[1] * e1 + integ[1] - d1) + gy, mm[1])
-        m2 = _clamp(izz * (rp[2] * e2 + integ[2] - d2) + gz, mm[2])
+        m0 = ixx * (rp0 * e0 + i0 - d0) + (izz - iyy) * qq * r
+        if m0 > mm0:
+            m0 = mm0
+        elif m0 < -mm0:
+            m0 = -mm0
+        m1 = iyy * (rp1 * e1 + i1 - d1) + (ixx - izz) * p * r
+        if m1 > mm1:
+            m1 = mm1
+        elif m1 < -mm1:
+            m1 = -mm1
+        m2 = izz * (rp2 * e2 + i2 - d2) + (iyy - ixx) * p * qq
+        if m2 > mm2:
+            m2 = mm2
+        elif m2 < -mm2:
+            m2 = -mm2
         return m0, m1, m2
 
 

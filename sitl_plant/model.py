@@ -1,7 +1,8 @@
 """N quadrotors carrying one point-mass load on tension-only cables (paper eq. 1-12, generalised).
 
 Pure physics: no sockets, no clock. A fixed step (`PlantParams.dt_s`, 1 ms default) advanced by
-`Plant.step()`; the lockstep simulator and the real-time MAVLink plant both drive it.
+`Plant.step()` (or `Plant.step_n(k)`, k steps in one call); the lockstep simulator and the
+real-time MAVLink plant both drive it.
 
 Frames: world ENU-like with z up (paper, Vicon), body FLU, quaternions (w, x, y, z) body->world.
 
@@ -183,7 +184,7 @@ class _Vehicle:
 
     __slots__ = ("p", "v", "q", "w", "thrust_n", "moment", "target_q", "target_thrust",
                  "autopilot", "on_ground", "pinned", "params", "inv_mass", "max_thrust_n",
-                 "lag_alpha", "ext_force")
+                 "lag_alpha", "ext_force", "drag_kq", "weight_n", "inertia")
 
     def __init__(self, params: VehicleParams, dt_s: float):
         self.params = params
@@ -203,6 +204,10 @@ class _Vehicle:
         # exact discretisation of the first-order lag over one step
         self.lag_alpha = 1.0 - math.exp(-dt_s / params.motor_time_constant_s)
         self.ext_force = [0.0, 0.0, 0.0]
+        # the step's constants, looked up once
+        self.drag_kq = params.drag_quadratic_n_s2_m2
+        self.inertia = params.inertia_kg_m2
+        self.weight_n = None  # set by the Plant (its gravity)
 
 
 class Plant:
@@ -214,6 +219,8 @@ class Plant:
         self._dt = dt
         self._g = params.gravity_m_s2
         self._veh = [_Vehicle(vp, dt) for vp in params.vehicles]
+        for veh in self._veh:
+            veh.weight_n = veh.params.mass_kg * params.gravity_m_s2
         self._lengths = list(params.cable_lengths_m)
         self._k = params.cable_stiffness_n_m
         self._c = params.cable_damping_n_s_m
@@ -403,6 +410,15 @@ class Plant:
         return PlantState(self._t, vs, tuple(self._load_p), tuple(self._load_v),
                           self._load_on_ground, tuple(self._tension), taut, tuple(self._wind))
 
+    def poses(self):
+        """(vehicle positions, vehicle quaternions wxyz, load position, load on the ground,
+        cable tensions, vehicles on the ground): tuples of the current values, what a mocap
+        frame and the lockstep's checks need, without building a PlantState."""
+        vs = self._veh
+        return (tuple(tuple(v.p) for v in vs), tuple(tuple(v.q) for v in vs),
+                tuple(self._load_p), self._load_on_ground, tuple(self._tension),
+                tuple(v.on_ground for v in vs))
+
     def energy_j(self) -> float:
         """Kinetic + gravitational + cable elastic energy, J (rotational energy included)."""
         g = self._g
@@ -423,141 +439,156 @@ class Plant:
     # ---------------------------------------------------------------- dynamics
     def advance(self, duration_s: float) -> None:
         """Step for `duration_s` (rounded to whole steps)."""
-        for _ in range(int(round(duration_s / self._dt))):
-            self.step()
+        self.step_n(int(round(duration_s / self._dt)))
 
     def step(self) -> None:
+        self.step_n(1)
+
+    def step_n(self, steps: int) -> None:
+        """`steps` steps of dt_s with the targets held: the same arithmetic as `step` that many
+        times, with the loop's lookups done once (the model's hot path)."""
         dt = self._dt
         g = self._g
-        while self._scheduled and self._scheduled[0][0] <= self._t + 0.5 * dt:
-            _, body, imp = self._scheduled.pop(0)
-            self.apply_impulse(body, imp)
-        wind = self._update_wind()
-        wx, wy, wz = wind
         lp, lv = self._load_p, self._load_v
         k, c = self._k, self._c
-        # ---- cables: tension-only springs; forces accumulate on the load
-        flx = fly = 0.0
-        flz = -self._m_load * g
+        lengths = self._lengths
         tensions = self._tension
-        cable_f = []
-        for i, veh in enumerate(self._veh):
-            p, v = veh.p, veh.v
-            dx, dy, dz = lp[0] - p[0], lp[1] - p[1], lp[2] - p[2]
-            d = math.sqrt(dx * dx + dy * dy + dz * dz)
-            length = self._lengths[i]
-            tension = 0.0
-            if d > length:
-                inv = 1.0 / d
-                ux, uy, uz = dx * inv, dy * inv, dz * inv
-                rate = (lv[0] - v[0]) * ux + (lv[1] - v[1]) * uy + (lv[2] - v[2]) * uz
-                tension = k * (d - length) + c * rate
-                if tension < 0.0:
-                    tension = 0.0
-                fx, fy, fz = tension * ux, tension * uy, tension * uz  # on the vehicle
-                flx -= fx
-                fly -= fy
-                flz -= fz
-                cable_f.append((fx, fy, fz))
-            else:
-                cable_f.append((0.0, 0.0, 0.0))
-            tensions[i] = tension
-        # ---- load drag and integration
+        vehicles = self._veh
         lpar = self.params.load
-        ax_, ay_, az_ = lv[0] - wx, lv[1] - wy, lv[2] - wz
-        sp = math.sqrt(ax_ * ax_ + ay_ * ay_ + az_ * az_)
-        kd = lpar.drag_quadratic_n_s2_m2 * sp + lpar.drag_linear_n_s_m
-        flx -= kd * ax_
-        fly -= kd * ay_
-        flz -= kd * az_
+        load_kq, load_kl = lpar.drag_quadratic_n_s2_m2, lpar.drag_linear_n_s_m
+        m_load_g = self._m_load * g
         inv_m = self._inv_m_load
-        if self._load_on_ground and flz <= 0.0:
-            lv[0] *= self._load_friction
-            lv[1] *= self._load_friction
-            lv[2] = 0.0
-            # horizontal cable pull still slides it (friction damps it)
-            lv[0] += flx * inv_m * dt
-            lv[1] += fly * inv_m * dt
-        else:
-            self._load_on_ground = False
-            lv[0] += flx * inv_m * dt
-            lv[1] += fly * inv_m * dt
-            lv[2] += flz * inv_m * dt
-        lp[0] += lv[0] * dt
-        lp[1] += lv[1] * dt
-        lp[2] += lv[2] * dt
-        if lp[2] <= 0.0:
-            lp[2] = 0.0
-            if lv[2] < 0.0:
-                lv[2] = 0.0
-            self._load_on_ground = True
-        # ---- vehicles
-        for veh, (cfx, cfy, cfz) in zip(self._veh, cable_f):
-            self._step_vehicle(veh, cfx, cfy, cfz, wx, wy, wz, dt, g)
-        self._steps += 1
-        self._t = self._steps * dt
-
-    def _step_vehicle(self, veh: _Vehicle, cfx, cfy, cfz, wx, wy, wz, dt, g) -> None:
-        if veh.pinned:
-            return
-        q, w = veh.q, veh.w
-        qw, qx, qy, qz = q
-        # inner loop (frozen integrator on the ground, like PX4's landed state)
-        m_sp = veh.autopilot.update(dt, q, w, veh.target_q, integrate=not veh.on_ground)
-        a = veh.lag_alpha
-        thrust_sp = veh.target_thrust * veh.max_thrust_n
-        veh.thrust_n += a * (thrust_sp - veh.thrust_n)
-        mom = veh.moment
-        mom[0] += a * (m_sp[0] - mom[0])
-        mom[1] += a * (m_sp[1] - mom[1])
-        mom[2] += a * (m_sp[2] - mom[2])
-        # translational: thrust along body z, gravity, cable, drag, external
-        t = veh.thrust_n
-        bx = 2.0 * (qx * qz + qw * qy)
-        by = 2.0 * (qy * qz - qw * qx)
-        bz = 1.0 - 2.0 * (qx * qx + qy * qy)
-        v, p = veh.v, veh.p
-        rx, ry, rz = v[0] - wx, v[1] - wy, v[2] - wz
-        kd = veh.params.drag_quadratic_n_s2_m2 * math.sqrt(rx * rx + ry * ry + rz * rz)
-        ef = veh.ext_force
-        m = veh.params.mass_kg
-        fx = t * bx + cfx - kd * rx + ef[0]
-        fy = t * by + cfy - kd * ry + ef[1]
-        fz = t * bz + cfz - kd * rz + ef[2] - m * g
-        inv_m = veh.inv_mass
-        if veh.on_ground and fz <= 0.0:
-            # resting on its legs: no vertical motion, friction holds it, kept level
-            v[0] = v[1] = v[2] = 0.0
-            w[0] = w[1] = w[2] = 0.0
-            yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-            veh.q = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
-            return
-        veh.on_ground = False
-        v[0] += fx * inv_m * dt
-        v[1] += fy * inv_m * dt
-        v[2] += fz * inv_m * dt
-        p[0] += v[0] * dt
-        p[1] += v[1] * dt
-        p[2] += v[2] * dt
-        if p[2] <= 0.0:
-            p[2] = 0.0
-            if v[2] < 0.0:
-                v[2] = 0.0
-            veh.on_ground = True
-        # rotational: Euler's equations (eq. 11), body frame
-        ixx, iyy, izz = veh.params.inertia_kg_m2
-        p_, q_, r_ = w
-        w[0] = p_ + dt * (mom[0] - (izz - iyy) * q_ * r_) / ixx
-        w[1] = q_ + dt * (mom[1] - (ixx - izz) * p_ * r_) / iyy
-        w[2] = r_ + dt * (mom[2] - (iyy - ixx) * p_ * q_) / izz
-        p_, q_, r_ = w
+        friction = self._load_friction
         h = 0.5 * dt
-        nw = qw + h * (-qx * p_ - qy * q_ - qz * r_)
-        nx = qx + h * (qw * p_ + qy * r_ - qz * q_)
-        ny = qy + h * (qw * q_ - qx * r_ + qz * p_)
-        nz = qz + h * (qw * r_ + qx * q_ - qy * p_)
-        inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        q[0], q[1], q[2], q[3] = nw * inv, nx * inv, ny * inv, nz * inv
+        update_wind = self._update_wind
+        scheduled = self._scheduled
+        gusts = self._gust_m_s > 0.0
+        if not gusts and steps > 0:  # steady air: the same wind every step
+            wx, wy, wz = update_wind()
+        for _ in range(steps):
+            while scheduled and scheduled[0][0] <= self._t + 0.5 * dt:
+                _, body, imp = scheduled.pop(0)
+                self.apply_impulse(body, imp)
+            if gusts:
+                wx, wy, wz = update_wind()
+            lx, ly, lz = lp
+            lvx, lvy, lvz = lv
+            # ---- cables: tension-only springs; forces accumulate on the load
+            flx = fly = 0.0
+            flz = -m_load_g
+            cable_f = []
+            for i, veh in enumerate(vehicles):
+                p, v = veh.p, veh.v
+                dx, dy, dz = lx - p[0], ly - p[1], lz - p[2]
+                d = math.sqrt(dx * dx + dy * dy + dz * dz)
+                length = lengths[i]
+                tension = 0.0
+                if d > length:
+                    inv = 1.0 / d
+                    ux, uy, uz = dx * inv, dy * inv, dz * inv
+                    rate = (lvx - v[0]) * ux + (lvy - v[1]) * uy + (lvz - v[2]) * uz
+                    tension = k * (d - length) + c * rate
+                    if tension < 0.0:
+                        tension = 0.0
+                    fx, fy, fz = tension * ux, tension * uy, tension * uz  # on the vehicle
+                    flx -= fx
+                    fly -= fy
+                    flz -= fz
+                    cable_f.append((fx, fy, fz))
+                else:
+                    cable_f.append((0.0, 0.0, 0.0))
+                tensions[i] = tension
+            # ---- load drag and integration
+            ax_, ay_, az_ = lvx - wx, lvy - wy, lvz - wz
+            sp = math.sqrt(ax_ * ax_ + ay_ * ay_ + az_ * az_)
+            kd = load_kq * sp + load_kl
+            flx -= kd * ax_
+            fly -= kd * ay_
+            flz -= kd * az_
+            if self._load_on_ground and flz <= 0.0:
+                lvx *= friction
+                lvy *= friction
+                lvz = 0.0
+                # horizontal cable pull still slides it (friction damps it)
+                lvx += flx * inv_m * dt
+                lvy += fly * inv_m * dt
+            else:
+                self._load_on_ground = False
+                lvx += flx * inv_m * dt
+                lvy += fly * inv_m * dt
+                lvz += flz * inv_m * dt
+            lx += lvx * dt
+            ly += lvy * dt
+            lz += lvz * dt
+            if lz <= 0.0:
+                lz = 0.0
+                if lvz < 0.0:
+                    lvz = 0.0
+                self._load_on_ground = True
+            lp[0], lp[1], lp[2] = lx, ly, lz
+            lv[0], lv[1], lv[2] = lvx, lvy, lvz
+            # ---- vehicles
+            for veh, (cfx, cfy, cfz) in zip(vehicles, cable_f):
+                if veh.pinned:
+                    continue
+                q, w = veh.q, veh.w
+                qw, qx, qy, qz = q
+                # inner loop (frozen integrator on the ground, like PX4's landed state)
+                m0, m1, m2 = veh.autopilot.update(dt, q, w, veh.target_q, not veh.on_ground)
+                a = veh.lag_alpha
+                veh.thrust_n += a * (veh.target_thrust * veh.max_thrust_n - veh.thrust_n)
+                mom = veh.moment
+                mo0, mo1, mo2 = mom
+                mo0 += a * (m0 - mo0)
+                mo1 += a * (m1 - mo1)
+                mo2 += a * (m2 - mo2)
+                mom[0], mom[1], mom[2] = mo0, mo1, mo2
+                # translational: thrust along body z, gravity, cable, drag, external
+                t = veh.thrust_n
+                v, p = veh.v, veh.p
+                vx, vy, vz = v
+                rx, ry, rz = vx - wx, vy - wy, vz - wz
+                kd = veh.drag_kq * math.sqrt(rx * rx + ry * ry + rz * rz)
+                ef = veh.ext_force
+                fz = (t * (1.0 - 2.0 * (qx * qx + qy * qy)) + cfz - kd * rz + ef[2]
+                      - veh.weight_n)
+                if veh.on_ground and fz <= 0.0:
+                    # resting on its legs: no vertical motion, friction holds it, kept level
+                    v[0] = v[1] = v[2] = 0.0
+                    w[0] = w[1] = w[2] = 0.0
+                    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+                    veh.q = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
+                    continue
+                veh.on_ground = False
+                inv_mv = veh.inv_mass
+                vx += (t * (2.0 * (qx * qz + qw * qy)) + cfx - kd * rx + ef[0]) * inv_mv * dt
+                vy += (t * (2.0 * (qy * qz - qw * qx)) + cfy - kd * ry + ef[1]) * inv_mv * dt
+                vz += fz * inv_mv * dt
+                v[0], v[1], v[2] = vx, vy, vz
+                px = p[0] + vx * dt
+                py = p[1] + vy * dt
+                pz = p[2] + vz * dt
+                if pz <= 0.0:
+                    pz = 0.0
+                    if vz < 0.0:
+                        v[2] = 0.0
+                    veh.on_ground = True
+                p[0], p[1], p[2] = px, py, pz
+                # rotational: Euler's equations (eq. 11), body frame
+                ixx, iyy, izz = veh.inertia
+                p_, q_, r_ = w
+                p_, q_, r_ = (p_ + dt * (mo0 - (izz - iyy) * q_ * r_) / ixx,
+                              q_ + dt * (mo1 - (ixx - izz) * p_ * r_) / iyy,
+                              r_ + dt * (mo2 - (iyy - ixx) * p_ * q_) / izz)
+                w[0], w[1], w[2] = p_, q_, r_
+                nw = qw + h * (-qx * p_ - qy * q_ - qz * r_)
+                nx = qx + h * (qw * p_ + qy * r_ - qz * q_)
+                ny = qy + h * (qw * q_ - qx * r_ + qz * p_)
+                nz = qz + h * (qw * r_ + qx * q_ - qy * p_)
+                inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+                q[0], q[1], q[2], q[3] = nw * inv, nx * inv, ny * inv, nz * inv
+            self._steps += 1
+            self._t = self._steps * dt
 
     def _update_wind(self):
         wind = self._wind

@@ -450,8 +450,8 @@ class PlantServer:
     def _tick(self, t_s: float) -> None:
         plant = self.plant
         steps = int(round(t_s / self._dt)) - int(round(plant.t_s / self._dt))
-        for _ in range(steps):
-            plant.step()
+        if steps > 0:
+            plant.step_n(steps)
         state = plant.state()
         if not _finite_state(state):
             # The model should never do this; keep the last good state for the edges.

@@ -85,7 +85,12 @@ def _vec3(v: Sequence[float]) -> Vec3:
 
 
 def _finite(*vs: Sequence[float]) -> bool:
-    return all(math.isfinite(c) for v in vs for c in v)
+    isfinite = math.isfinite
+    for v in vs:
+        for c in v:
+            if not isfinite(c):
+                return False
+    return True
 
 
 # --------------------------------------------------------------------------- output
@@ -338,11 +343,12 @@ def position_pid_acceleration(gains: PositionPidGains, position_error_m: Sequenc
     position_error_m = r_Q - r_Q_des (m); velocity_error_m_s = v_Q - v_Q_des (m/s);
     error_integral_m_s = int(e_p) dt (m s), already clamped by the caller.
     """
-    return tuple(  # type: ignore[return-value]
-        -gains.kp[k] * position_error_m[k] - gains.ki[k] * error_integral_m_s[k]
-        - gains.kd[k] * velocity_error_m_s[k] + reference_acceleration_m_s2[k]
-        for k in range(3)
-    )
+    kp, ki, kd = gains.kp, gains.ki, gains.kd
+    e, i, v, a = (position_error_m, error_integral_m_s, velocity_error_m_s,
+                  reference_acceleration_m_s2)
+    return (-kp[0] * e[0] - ki[0] * i[0] - kd[0] * v[0] + a[0],
+            -kp[1] * e[1] - ki[1] * i[1] - kd[1] * v[1] + a[1],
+            -kp[2] * e[2] - ki[2] * i[2] - kd[2] * v[2] + a[2])
 
 
 def swing_pd_acceleration(gains: SwingPdGains, rho_error_m: Sequence[float],
@@ -628,10 +634,11 @@ class LoadController:
             rho_dot_ref = (rho_dot_ref[0] - dx, rho_dot_ref[1] - dy, rho_dot_ref[2])
 
         # Eq. 13 with the integrator as it stands (updated after the output is known).
-        e_p = tuple(p[k] - p_ref[k] for k in range(3))
-        e_v = tuple(v[k] - v_ref[k] for k in range(3))
+        e_p = (p[0] - p_ref[0], p[1] - p_ref[1], p[2] - p_ref[2])
+        e_v = (v[0] - v_ref[0], v[1] - v_ref[1], v[2] - v_ref[2])
         ki = self.pid.ki
-        i_term = tuple(-ki[k] * self._integral_m_s[k] for k in range(3))
+        integ = self._integral_m_s
+        i_term = (-ki[0] * integ[0], -ki[1] * integ[1], -ki[2] * integ[2])
         a_q = position_pid_acceleration(self.pid, e_p, e_v, self._integral_m_s, a_ref)
 
         # Eq. 16 (sign derived), weighted for the bumpless switch.

@@ -63,6 +63,7 @@ __all__ = [
     "VehicleRef",
     "vehicles_from_load",
     "vehicle_references",
+    "vehicle_accelerations",
     "circle_tilt_rad",
     "min_vehicle_radius_m",
     "CircleCheck",
@@ -194,6 +195,84 @@ def _normalise_jet(x: np.ndarray, x1: np.ndarray, x2: np.ndarray):
     return b, b1, b2, n
 
 
+def _t3(x) -> tuple[float, float, float]:
+    return (float(x[0]), float(x[1]), float(x[2]))
+
+
+def _d3(a, b) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _jet3(x, x1, x2):
+    """`_normalise_jet` in plain floats (the same operations in the same order): b, b', b'', |x|."""
+    n = math.sqrt(_d3(x, x))
+    b = (x[0] / n, x[1] / n, x[2] / n)
+    n1 = _d3(b, x1)
+    b1 = ((x1[0] - n1 * b[0]) / n, (x1[1] - n1 * b[1]) / n, (x1[2] - n1 * b[2]) / n)
+    n2 = _d3(b1, x1) + _d3(b, x2)
+    k = 2.0 * n1
+    b2 = ((x2[0] - n2 * b[0] - k * b1[0]) / n, (x2[1] - n2 * b[1] - k * b1[1]) / n,
+          (x2[2] - n2 * b[2] - k * b1[2]) / n)
+    return b, b1, b2, n
+
+
+def _cable_jets(formation: Formation, load: LoadReference,
+                axis_azimuth_rad: tuple[float, float, float] | None):
+    """Per vehicle the cable direction (load -> vehicle) and its two time derivatives, and the
+    load reference's acceleration as floats: what `vehicles_from_load` builds on."""
+    if load.jerk_m_s3 is None or load.snap_m_s4 is None:
+        raise ValueError("load reference without jerk/snap: use vehicle_references()")
+    g = formation.gravity_m_s2
+    acc = _t3(load.acceleration_m_s2)
+    f = (acc[0], acc[1], acc[2] + g)
+    if not _d3(f, f) >= (_MIN_SPECIFIC_FORCE_FRACTION * g) ** 2:  # also catches NaN
+        raise ValueError(f"load reference acceleration {load.acceleration_m_s2} is near free "
+                         f"fall: no cable direction")
+    b, b1, b2, _ = _jet3(f, _t3(load.jerk_m_s3), _t3(load.snap_m_s4))
+    n = formation.n_vehicles
+    if n == 1:
+        dirs = [(b, b1, b2)]
+    else:
+        psi, psi1, psi2 = axis_azimuth_rad if axis_azimuth_rad is not None else (
+            formation.axis_rad, 0.0, 0.0)
+        cp, sp = math.cos(psi), math.sin(psi)
+        e = (cp, sp, 0.0)
+        ep = (-sp, cp, 0.0)
+        e1 = (psi1 * ep[0], psi1 * ep[1], psi1 * ep[2])
+        pp = psi1 * psi1
+        e2 = (psi2 * ep[0] - pp * e[0], psi2 * ep[1] - pp * e[1], psi2 * ep[2] - pp * e[2])
+        # y = e - (e.b) b: the axis made orthogonal to b, then normalised to u.
+        eb = _d3(e, b)
+        eb1 = _d3(e1, b) + _d3(e, b1)
+        eb2 = _d3(e2, b) + 2.0 * _d3(e1, b1) + _d3(e, b2)
+        y = tuple(e[k] - eb * b[k] for k in range(3))
+        if _d3(y, y) < _MIN_AXIS_NORM ** 2:
+            raise ValueError("formation axis parallel to the cable direction: geometry undefined")
+        y1 = tuple(e1[k] - eb1 * b[k] - eb * b1[k] for k in range(3))
+        k2 = 2.0 * eb1
+        y2 = tuple(e2[k] - eb2 * b[k] - k2 * b1[k] - eb * b2[k] for k in range(3))
+        u, u1, u2, _ = _jet3(y, y1, y2)
+        ca, sa = math.cos(formation.half_angle_rad), math.sin(formation.half_angle_rad)
+        if n == 2:
+            dirs = [(tuple(ca * b[k] + sa * u[k] for k in range(3)),
+                     tuple(ca * b1[k] + sa * u1[k] for k in range(3)),
+                     tuple(ca * b2[k] + sa * u2[k] for k in range(3))),
+                    (tuple(ca * b[k] - sa * u[k] for k in range(3)),
+                     tuple(ca * b1[k] - sa * u1[k] for k in range(3)),
+                     tuple(ca * b2[k] - sa * u2[k] for k in range(3)))]
+        else:
+            ab, ab1, ab2, au, au1, au2 = (np.array(x) for x in (b, b1, b2, u, u1, u2))
+            w = _cross(ab, au)
+            w1 = _cross(ab1, au) + _cross(ab, au1)
+            w2 = _cross(ab2, au) + 2.0 * _cross(ab1, au1) + _cross(ab, au2)
+            dirs = []
+            for cpsi, spsi in formation._cone:  # type: ignore[attr-defined]
+                dirs.append((ca * ab + sa * (cpsi * au + spsi * w),
+                             ca * ab1 + sa * (cpsi * au1 + spsi * w1),
+                             ca * ab2 + sa * (cpsi * au2 + spsi * w2)))
+    return dirs, acc
+
+
 def vehicles_from_load(formation: Formation, load: LoadReference,
                        axis_azimuth_rad: tuple[float, float, float] | None = None
                        ) -> list[VehicleRef]:
@@ -202,59 +281,25 @@ def vehicles_from_load(formation: Formation, load: LoadReference,
     axis_azimuth_rad: (psi rad, psi' rad/s, psi'' rad/s^2) of the formation axis; default the
     fixed ``formation.axis_rad``. Raises ValueError if the load reference asks for free fall
     (|a_L + g e3| < 0.1 g) or the axis is (nearly) parallel to the cable direction.
+
+    Runs every control tick (twice with the feed-forward lead): the 3-vectors are plain float
+    tuples inside (numpy costs about a microsecond per operation on them) and arrays only in
+    the result; the arithmetic is element by element what the vector form says.
     """
-    if load.jerk_m_s3 is None or load.snap_m_s4 is None:
-        raise ValueError("load reference without jerk/snap: use vehicle_references()")
-    g = formation.gravity_m_s2
-    f = np.array(load.acceleration_m_s2, dtype=float)
-    f[2] += g
-    if not _dot(f, f) >= (_MIN_SPECIFIC_FORCE_FRACTION * g) ** 2:  # also catches NaN
-        raise ValueError(f"load reference acceleration {load.acceleration_m_s2} is near free "
-                         f"fall: no cable direction")
-    b, b1, b2, _ = _normalise_jet(f, load.jerk_m_s3, load.snap_m_s4)
-    n = formation.n_vehicles
-    if n == 1:
-        dirs = [(b, b1, b2)]
-    else:
-        psi, psi1, psi2 = axis_azimuth_rad if axis_azimuth_rad is not None else (
-            formation.axis_rad, 0.0, 0.0)
-        cp, sp = math.cos(psi), math.sin(psi)
-        e = np.array([cp, sp, 0.0])
-        ep = np.array([-sp, cp, 0.0])
-        e1 = psi1 * ep
-        e2 = psi2 * ep - (psi1 * psi1) * e
-        # y = e - (e.b) b: the axis made orthogonal to b, then normalised to u.
-        eb = _dot(e, b)
-        eb1 = _dot(e1, b) + _dot(e, b1)
-        eb2 = _dot(e2, b) + 2.0 * _dot(e1, b1) + _dot(e, b2)
-        y = e - eb * b
-        if _dot(y, y) < _MIN_AXIS_NORM ** 2:
-            raise ValueError("formation axis parallel to the cable direction: geometry undefined")
-        y1 = e1 - eb1 * b - eb * b1
-        y2 = e2 - eb2 * b - 2.0 * eb1 * b1 - eb * b2
-        u, u1, u2, _ = _normalise_jet(y, y1, y2)
-        ca, sa = math.cos(formation.half_angle_rad), math.sin(formation.half_angle_rad)
-        if n == 2:
-            dirs = [(ca * b + sa * u, ca * b1 + sa * u1, ca * b2 + sa * u2),
-                    (ca * b - sa * u, ca * b1 - sa * u1, ca * b2 - sa * u2)]
-        else:
-            w = _cross(b, u)
-            w1 = _cross(b1, u) + _cross(b, u1)
-            w2 = _cross(b2, u) + 2.0 * _cross(b1, u1) + _cross(b, u2)
-            dirs = []
-            for cpsi, spsi in formation._cone:  # type: ignore[attr-defined]
-                dirs.append((ca * b + sa * (cpsi * u + spsi * w),
-                             ca * b1 + sa * (cpsi * u1 + spsi * w1),
-                             ca * b2 + sa * (cpsi * u2 + spsi * w2)))
+    dirs, acc = _cable_jets(formation, load, axis_azimuth_rad)
+    pos, vel = _t3(load.position_m), _t3(load.velocity_m_s)
     out = []
     for length, (c, c1, c2) in zip(formation.cable_lengths_m, dirs):
+        lc = (length * c[0], length * c[1], length * c[2])
+        lc1 = (length * c1[0], length * c1[1], length * c1[2])
         out.append(VehicleRef(
-            position_m=load.position_m + length * c,
-            velocity_m_s=load.velocity_m_s + length * c1,
-            acceleration_m_s2=load.acceleration_m_s2 + length * c2,
+            position_m=np.array((pos[0] + lc[0], pos[1] + lc[1], pos[2] + lc[2])),
+            velocity_m_s=np.array((vel[0] + lc1[0], vel[1] + lc1[1], vel[2] + lc1[2])),
+            acceleration_m_s2=np.array((acc[0] + length * c2[0], acc[1] + length * c2[1],
+                                        acc[2] + length * c2[2])),
             yaw_rad=load.yaw_rad,
-            rho_m=-length * c,
-            rho_rate_m_s=-length * c1,
+            rho_m=np.array((-lc[0], -lc[1], -lc[2])),
+            rho_rate_m_s=np.array((-lc1[0], -lc1[1], -lc1[2])),
         ))
     return out
 
@@ -274,7 +319,8 @@ def _radial_azimuth(formation: Formation, trajectory, t_s: float) -> tuple[float
 
 
 def vehicle_references(formation: Formation, trajectory: Trajectory, t_s: float,
-                       axis_mode: str = "fixed") -> list[VehicleRef]:
+                       axis_mode: str = "fixed", load_ref: LoadReference | None = None
+                       ) -> list[VehicleRef]:
     """References for every vehicle at task time ``t_s`` (s), in vehicle order.
 
     axis_mode: ``"fixed"`` (the formation axis stays at ``formation.axis_rad``) or ``"radial"``
@@ -282,9 +328,27 @@ def vehicle_references(formation: Formation, trajectory: Trajectory, t_s: float,
     gives the paper's eq. 21-23 with cables at alpha -/+ beta; the radial copy chosen is the one
     nearest ``formation.axis_rad`` at the start, so with axis_rad = start_phase_rad (mod pi for two
     vehicles) the switch from a fixed-axis hold is seamless, otherwise the vehicles must rotate
-    into place first). Irrelevant for one vehicle.
+    into place first). Irrelevant for one vehicle. load_ref: ``trajectory.update(t_s)`` when
+    the caller has it already (trajectories are pure: the same reference).
     """
-    ref = trajectory.update(t_s)
+    ref, az = _load_and_axis(formation, trajectory, t_s, axis_mode, load_ref)
+    return vehicles_from_load(formation, ref, az)
+
+
+def vehicle_accelerations(formation: Formation, trajectory: Trajectory, t_s: float,
+                          axis_mode: str = "fixed") -> list[np.ndarray]:
+    """Only the ``acceleration_m_s2`` of each of ``vehicle_references``' references (the
+    runner's feed-forward lead needs no more), the same numbers."""
+    ref, az = _load_and_axis(formation, trajectory, t_s, axis_mode, None)
+    dirs, acc = _cable_jets(formation, ref, az)
+    return [np.array((acc[0] + length * c2[0], acc[1] + length * c2[1], acc[2] + length * c2[2]))
+            for length, (_c, _c1, c2) in zip(formation.cable_lengths_m, dirs)]
+
+
+def _load_and_axis(formation: Formation, trajectory: Trajectory, t_s: float, axis_mode: str,
+                   load_ref: LoadReference | None):
+    """The load reference at t_s with jerk and snap, and the formation axis for axis_mode."""
+    ref = trajectory.update(t_s) if load_ref is None else load_ref
     if ref.jerk_m_s3 is None or ref.snap_m_s4 is None:
         h = FD_STEP_S
         a_p = np.asarray(trajectory.update(t_s + h).acceleration_m_s2, dtype=float)
@@ -300,7 +364,7 @@ def vehicle_references(formation: Formation, trajectory: Trajectory, t_s: float,
         az = _radial_azimuth(formation, trajectory, t_s)
     else:
         raise ValueError(f"axis_mode must be 'fixed' or 'radial', got {axis_mode!r}")
-    return vehicles_from_load(formation, ref, az)
+    return ref, az
 
 
 # --------------------------------------------------------------------------------------------

@@ -25,7 +25,7 @@ import numpy as np
 from offboard.core.control import (AttitudeSetpoint, LoadController, PositionPidGains, SwingPdGains,
                       ThrustModel, VehicleEstimate, VehicleLimits, VehicleReference)
 from offboard.core.excitation import doublet_offsets_rad
-from offboard.core.formation import Formation, VehicleRef, vehicle_references
+from offboard.core.formation import Formation, VehicleRef, vehicle_accelerations, vehicle_references
 from offboard.core.trajectories import Circle, Hold, Land, TakeOff, Trajectory, Waypoint
 
 ENTRY_SPEED_M_S = 0.4  # peak speed of automatic entry moves (to a circle's start), m/s
@@ -195,17 +195,19 @@ class MissionRunner:
             return self._finished_tick(t_s, estimate)
         local = t_s - task.t_start_s
         traj_t = min(local, task.trajectory.duration_s)
-        refs = vehicle_references(self.plan.formation, task.trajectory, traj_t, task.axis_mode)
+        now = task.trajectory.update(traj_t)
+        refs = vehicle_references(self.plan.formation, task.trajectory, traj_t, task.axis_mode,
+                                  load_ref=now)
         lead = self.plan.feedforward_lead_s
         if lead > 0.0:
             # the acceleration asked now is produced about `lead` later (attitude loop, motor
             # lag, mocap and the control period): feed forward the acceleration of then
-            ahead = vehicle_references(self.plan.formation, task.trajectory,
-                                       min(traj_t + lead, task.trajectory.duration_s),
-                                       task.axis_mode)
-            refs = [replace(r, acceleration_m_s2=a.acceleration_m_s2)
-                    for r, a in zip(refs, ahead)]
-        load_ref = task.trajectory.update(traj_t).position_m
+            ahead = vehicle_accelerations(self.plan.formation, task.trajectory,
+                                          min(traj_t + lead, task.trajectory.duration_s),
+                                          task.axis_mode)
+            refs = [VehicleRef(r.position_m, r.velocity_m_s, a, r.yaw_rad, r.rho_m,
+                               r.rho_rate_m_s) for r, a in zip(refs, ahead)]
+        load_ref = now.position_m
         on_floor = bool(task.trajectory.load_on_floor(traj_t))
         requested = self._requested_swing(task, local, t_s)
         load_stale = bool(estimate.load.stale)
@@ -218,14 +220,14 @@ class MissionRunner:
             self._swing_applied = applied
             self._event(t_s, "swing_applied", f"swing control applied: {'on' if applied else 'off'}",
                         on=applied)
-        lp = np.asarray(estimate.load.position_m, float)
-        lv = np.asarray(estimate.load.velocity_m_s, float)
+        lp = _floats3(estimate.load.position_m)
+        lv = _floats3(estimate.load.velocity_m_s)
         setpoints = []
         for ctrl, vest, ref in zip(self.controllers, estimate.vehicles, refs):
-            vp = np.asarray(vest.position_m, float)
-            vv = np.asarray(vest.velocity_m_s, float)
-            rho = None if load_stale else lp - vp
-            rho_rate = None if load_stale else lv - vv
+            vp = _floats3(vest.position_m)
+            vv = _floats3(vest.velocity_m_s)
+            rho = None if load_stale else (lp[0] - vp[0], lp[1] - vp[1], lp[2] - vp[2])
+            rho_rate = None if load_stale else (lv[0] - vv[0], lv[1] - vv[1], lv[2] - vv[2])
             est = VehicleEstimate(vp, vv, rho, rho_rate)
             vref = VehicleReference(ref.position_m, ref.velocity_m_s, ref.acceleration_m_s2,
                                     ref.yaw_rad, ref.rho_m, ref.rho_rate_m_s)
@@ -424,6 +426,11 @@ def expected_duration_s(plan: FlightPlan) -> float:
         else:
             total += float(p.get("duration_s") or 5.0) + float(p.get("hold_s") or 0.0)
     return total
+
+
+def _floats3(v) -> tuple[float, float, float]:
+    """Three plain floats (what np.asarray(v, float) holds, without the array)."""
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def tick_payload(tick: Tick, estimate: SystemEstimate) -> dict:

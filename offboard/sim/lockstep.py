@@ -26,7 +26,7 @@ from sitl_plant.model import AttitudeTarget, Plant, PlantParams
 
 from offboard.core import frames
 from offboard.analysis.flightlog import FlightLog
-from offboard.analysis.metrics import TraceRecorder, Trace, swing_angle_deg
+from offboard.analysis.metrics import TraceRecorder, Trace
 from offboard.core.runner import (BodyEstimate, FlightPlan, MissionRunner, SystemEstimate, Tick,
                                   expected_duration_s, tick_payload)
 from offboard.mission.sim_setup import Disturbance, SimConfig  # noqa: F401  (re-exported)
@@ -97,28 +97,32 @@ class LockstepSim:
         self._frame_no += 1
         if self.config.mocap_dropout > 0 and self._rng.random() < self.config.mocap_dropout:
             return
-        s = self.plant.state()
-        noise = self._rng.normal(0.0, self.config.mocap_noise_m, (len(s.vehicles) + 1, 3)) \
-            if self.config.mocap_noise_m > 0 else np.zeros((len(s.vehicles) + 1, 3))
+        vpos, vq, load_p, _, _, _ = self.plant.poses()
+        n = len(vpos)
+        noise = self._rng.normal(0.0, self.config.mocap_noise_m, (n + 1, 3)).tolist() \
+            if self.config.mocap_noise_m > 0 else [[0.0, 0.0, 0.0]] * (n + 1)
         bodies = []
         names = self.config.body_names
-        for i, v in enumerate(s.vehicles):
-            bodies.append((names[i], tuple(np.add(v.position_m, noise[i])),
-                           quat_wxyz_to_euler_xyz(v.q_wxyz)))
-        bodies.append((names[-1], tuple(np.add(s.load_position_m, noise[-1])), (0.0, 0.0, 0.0)))
+        for i in range(n):
+            p, e = vpos[i], noise[i]
+            bodies.append((names[i], (p[0] + e[0], p[1] + e[1], p[2] + e[2]),
+                           quat_wxyz_to_euler_xyz(vq[i])))
+        e = noise[-1]
+        bodies.append((names[-1], (load_p[0] + e[0], load_p[1] + e[1], load_p[2] + e[2]),
+                       (0.0, 0.0, 0.0)))
         # Vicon sends an all-zero pose for "not seen": a true pose of exactly zero (a load at
         # the origin with noise off) is moved by 1 um so it is not taken for that
         bodies = [(name, p, e) if any(p) or any(e) else (name, (1e-6, 0.0, 0.0), e)
                   for name, p, e in bodies]
         if self.config.mocap_source == "natnet":
-            data = self._natnet_frame(s, bodies)
+            data = self._natnet_frame(vq, bodies)
         else:
             data = encode_frame(self._frame_no, bodies)
         self._pending.append((t_s + self.config.mocap_latency_s, data))
 
-    def _natnet_frame(self, s, bodies) -> bytes:
+    def _natnet_frame(self, vehicle_q, bodies) -> bytes:
         """The same poses as Motive would stream them: rigid body i + 1, its up axis."""
-        qs = [v.q_wxyz for v in s.vehicles] + [(1.0, 0.0, 0.0, 0.0)]
+        qs = list(vehicle_q) + [(1.0, 0.0, 0.0, 0.0)]
         rbs = []
         for i, ((_, p, _), q) in enumerate(zip(bodies, qs)):
             ps, qq = nn.enu_to_stream(self.config.mocap_up_axis, p, q)
@@ -172,6 +176,7 @@ class LockstepSim:
         grounded_since: list[Optional[float]] = [None] * n
         failed = set()
         pokes = sorted(cfg.disturbances, key=lambda d: d.t_s)
+        pending = self._pending
         while step < total_steps:
             t = step * dt
             while pokes and pokes[0].t_s <= t + 0.5 * dt:
@@ -202,8 +207,18 @@ class LockstepSim:
                     if frac - last_progress >= 0.02:
                         last_progress = frac
                         self.progress(frac, f"{tick.task_name} t={t:5.1f}s")
-            plant.step()
-            step += 1
+            # nothing but the model happens until the next tick, mocap sample, datagram
+            # arrival or poke: step the model there in one go (the same steps, fewer calls)
+            nxt = min((step // steps_per_tick + 1) * steps_per_tick,
+                      (step // steps_per_mocap + 1) * steps_per_mocap, total_steps)
+            if pending:
+                nxt = min(nxt, _first_step(step + 1, nxt, dt,
+                                           lambda tt: pending[0][0] <= tt + 1e-9))
+            if pokes:
+                nxt = min(nxt, _first_step(step + 1, nxt, dt,
+                                           lambda tt: pokes[0].t_s <= tt + 0.5 * dt))
+            plant.step_n(nxt - step)
+            step = nxt
         for i, since in enumerate(slack_since):
             if since is not None:
                 self._end_slack(i, since, plant.t_s)
@@ -272,27 +287,27 @@ class LockstepSim:
 
     def _record(self, rec: TraceRecorder, tick: Tick, slack_since, grounded_since,
                 failed: set) -> None:
-        s = self.plant.state()
         if not tick.vehicle_refs:
             return
+        vpos, vq, load, load_on_ground, tension, grounded = self.plant.poses()
         cfg = self.config
-        t = s.t_s
-        load = np.asarray(s.load_position_m)
-        veh = np.array([v.position_m for v in s.vehicles])
-        rho = load - veh
-        rho_ref = np.array([r.rho_m for r in tick.vehicle_refs])
-        vref = np.array([r.position_m for r in tick.vehicle_refs])
-        airborne = (not s.load_on_ground) and not tick.load_on_floor
-        rec.add(t, load, tick.load_ref_m, rho, rho_ref, s.cable_tension_n, veh, vref,
+        t = self.plant.t_s
+        lx, ly, lz = load
+        rho = [(lx - p[0], ly - p[1], lz - p[2]) for p in vpos]
+        refs = tick.vehicle_refs
+        rho_ref = [r.rho_m for r in refs]
+        vref = [r.position_m for r in refs]
+        airborne = (not load_on_ground) and not tick.load_on_floor
+        rec.add(t, load, tick.load_ref_m, rho, rho_ref, tension, vpos, vref,
                 tick.segment, tick.swing_on, not airborne)
         # ---- failure checks on the true state
         if airborne:
-            swing = float(swing_angle_deg(rho[:, None, :], rho_ref[:, None, :])[0])
+            swing = _largest_angle_deg(rho, rho_ref)
             if swing > cfg.swing_limit_deg:
                 self._fail(failed, "swing", t, f"swing {swing:.1f} deg over the mission's "
                            f"limit {cfg.swing_limit_deg:.1f} deg")
-        for i, v in enumerate(s.vehicles):
-            slack = airborne and s.cable_tension_n[i] <= 0.0
+        for i in range(len(vpos)):
+            slack = airborne and tension[i] <= 0.0
             if slack:
                 if slack_since[i] is None:
                     slack_since[i] = t
@@ -307,17 +322,17 @@ class LockstepSim:
                 self._end_slack(i, slack_since[i], t)
                 slack_since[i] = None
             # on the floor while its reference is well above it: a crash
-            if v.on_ground and vref[i][2] > 0.3:
+            if grounded[i] and vref[i][2] > 0.3:
                 grounded_since[i] = t if grounded_since[i] is None else grounded_since[i]
                 if t - grounded_since[i] > 0.3:
                     self._fail(failed, f"crash{i}", t, f"vehicle {i} hit the floor")
             else:
                 grounded_since[i] = None
-            w, x, y, _z = v.q_wxyz
+            w, x, y, _z = vq[i]
             up = 1.0 - 2.0 * (x * x + y * y)  # body z . world z
             if up < 0.0:
                 self._fail(failed, f"flip{i}", t, f"vehicle {i} turned over")
-            p = v.position_m
+            p = vpos[i]
             if any(p[k] < cfg.geofence_min_m[k] or p[k] > cfg.geofence_max_m[k]
                    for k in range(3)):
                 self._fail(failed, f"fence{i}", t, f"vehicle {i} left the geofence at "
@@ -341,6 +356,31 @@ class LockstepSim:
         self.events.append(event)
         if self.log is not None:
             self.log.write("/event", event["t_s"], event)
+
+
+def _largest_angle_deg(rho, rho_ref) -> float:
+    """The largest angle over cables between rho_i and rho_ref_i, deg (swing_angle_deg for
+    one instant, in plain floats)."""
+    worst = 0.0
+    for a, b in zip(rho, rho_ref):
+        na = max(math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), 1e-9)
+        nb = max(math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), 1e-9)
+        c = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / (na * nb)
+        worst = max(worst, math.degrees(math.acos(min(1.0, max(-1.0, c)))))
+    return worst
+
+
+def _first_step(lo: int, hi: int, dt: float, due: Callable[[float], bool]) -> int:
+    """The first step k in [lo, hi) whose time k * dt makes `due` true (monotone), else hi."""
+    if lo >= hi or not due((hi - 1) * dt):
+        return hi
+    while lo < hi:  # bisection on the same float test the loop makes at each step
+        mid = (lo + hi) // 2
+        if due(mid * dt):
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
 
 
 def print_progress(stream=sys.stderr) -> Callable[[float, str], None]:
