@@ -465,6 +465,13 @@ class Plant:
         gusts = self._gust_m_s > 0.0
         if not gusts and steps > 0:  # steady air: the same wind every step
             wx, wy, wz = update_wind()
+        # what stays the same through these steps, per vehicle (targets are held; the state
+        # lists are mutated in place, except q, which landing replaces)
+        fixed = [None if veh.pinned else
+                 (veh, veh.autopilot.update, veh.target_q, veh.lag_alpha,
+                  veh.target_thrust * veh.max_thrust_n, veh.moment, veh.v, veh.p, veh.w,
+                  veh.drag_kq, veh.ext_force, veh.weight_n, veh.inv_mass, *veh.inertia)
+                 for veh in vehicles]  # in the order of the cable forces; None: pinned
         for _ in range(steps):
             while scheduled and scheduled[0][0] <= self._t + 0.5 * dt:
                 _, body, imp = scheduled.pop(0)
@@ -528,16 +535,16 @@ class Plant:
             lp[0], lp[1], lp[2] = lx, ly, lz
             lv[0], lv[1], lv[2] = lvx, lvy, lvz
             # ---- vehicles
-            for veh, (cfx, cfy, cfz) in zip(vehicles, cable_f):
-                if veh.pinned:
+            for held, (cfx, cfy, cfz) in zip(fixed, cable_f):
+                if held is None:
                     continue
-                q, w = veh.q, veh.w
+                (veh, ap_update, target_q, a, thrust_sp, mom, v, p, w, drag_kq, ef, weight_n,
+                 inv_mv, ixx, iyy, izz) = held
+                q = veh.q
                 qw, qx, qy, qz = q
                 # inner loop (frozen integrator on the ground, like PX4's landed state)
-                m0, m1, m2 = veh.autopilot.update(dt, q, w, veh.target_q, not veh.on_ground)
-                a = veh.lag_alpha
-                veh.thrust_n += a * (veh.target_thrust * veh.max_thrust_n - veh.thrust_n)
-                mom = veh.moment
+                m0, m1, m2 = ap_update(dt, q, w, target_q, not veh.on_ground)
+                veh.thrust_n += a * (thrust_sp - veh.thrust_n)
                 mo0, mo1, mo2 = mom
                 mo0 += a * (m0 - mo0)
                 mo1 += a * (m1 - mo1)
@@ -545,13 +552,11 @@ class Plant:
                 mom[0], mom[1], mom[2] = mo0, mo1, mo2
                 # translational: thrust along body z, gravity, cable, drag, external
                 t = veh.thrust_n
-                v, p = veh.v, veh.p
                 vx, vy, vz = v
                 rx, ry, rz = vx - wx, vy - wy, vz - wz
-                kd = veh.drag_kq * math.sqrt(rx * rx + ry * ry + rz * rz)
-                ef = veh.ext_force
+                kd = drag_kq * math.sqrt(rx * rx + ry * ry + rz * rz)
                 fz = (t * (1.0 - 2.0 * (qx * qx + qy * qy)) + cfz - kd * rz + ef[2]
-                      - veh.weight_n)
+                      - weight_n)
                 if veh.on_ground and fz <= 0.0:
                     # resting on its legs: no vertical motion, friction holds it, kept level
                     v[0] = v[1] = v[2] = 0.0
@@ -560,7 +565,6 @@ class Plant:
                     veh.q = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
                     continue
                 veh.on_ground = False
-                inv_mv = veh.inv_mass
                 vx += (t * (2.0 * (qx * qz + qw * qy)) + cfx - kd * rx + ef[0]) * inv_mv * dt
                 vy += (t * (2.0 * (qy * qz - qw * qx)) + cfy - kd * ry + ef[1]) * inv_mv * dt
                 vz += fz * inv_mv * dt
@@ -575,7 +579,6 @@ class Plant:
                     veh.on_ground = True
                 p[0], p[1], p[2] = px, py, pz
                 # rotational: Euler's equations (eq. 11), body frame
-                ixx, iyy, izz = veh.inertia
                 p_, q_, r_ = w
                 p_, q_, r_ = (p_ + dt * (mo0 - (izz - iyy) * q_ * r_) / ixx,
                               q_ + dt * (mo1 - (ixx - izz) * p_ * r_) / iyy,

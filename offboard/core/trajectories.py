@@ -193,8 +193,14 @@ def _finite(name: str, value: float) -> float:
 def _line(start: np.ndarray, delta: np.ndarray, s: tuple[float, float, float, float, float],
           yaw_rad: float) -> LoadReference:
     s0, s1, s2, s3, s4 = s
-    return LoadReference(start + s0 * delta, s1 * delta, s2 * delta, yaw_rad, s3 * delta,
-                         s4 * delta)
+    # element by element what start + s0 * delta, ... give, without numpy's per-call cost
+    d0, d1, d2 = delta.tolist()
+    p0, p1, p2 = start.tolist()
+    return LoadReference(np.array((p0 + s0 * d0, p1 + s0 * d1, p2 + s0 * d2)),
+                         np.array((s1 * d0, s1 * d1, s1 * d2)),
+                         np.array((s2 * d0, s2 * d1, s2 * d2)), yaw_rad,
+                         np.array((s3 * d0, s3 * d1, s3 * d2)),
+                         np.array((s4 * d0, s4 * d1, s4 * d2)))
 
 
 # --------------------------------------------------------------------------------------------
