@@ -275,8 +275,15 @@ def cmd_paper(args) -> int:
             print(f"offboard paper: {why}", file=sys.stderr)
             return EXIT_BAD_INPUT
         flown = paper.fly_realtime(args.out, progress=progress)
-    result = paper.run_paper(args.out, quick=args.quick, jobs=jobs, progress=progress,
-                             paper_results=flown)
+    if args.cluster is not None and "://" not in args.cluster:
+        print("--cluster expects a scheduler address like tcp://HOST:8786", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        result = paper.run_paper(args.out, quick=args.quick, jobs=jobs, progress=progress,
+                                 paper_results=flown, cluster=args.cluster)
+    except OSError as exc:  # no scheduler at --cluster
+        print(f"offboard paper: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     print(f"wrote {result.report_path} and {len(result.figures)} figures from {result.runs} "
           f"runs in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     print(result.report_path)
@@ -494,8 +501,9 @@ def build_parser() -> argparse.ArgumentParser:
     pap = sub.add_parser("paper", help="run the paper's experiments and studies beyond it, "
                          "write report.md and figures",
                          description="Run the shipped fig07-fig14 missions (lockstep unless "
-                         "--realtime), sweeps of cable length and load mass, a ZV input shaper "
-                         "against swing control and mocap quality; write DIR/report.md, the "
+                         "--realtime), sweeps of cable length and load mass (shipped gains, and "
+                         "beside them the tuned ones of missions/tuned/ where a grid point has "
+                         "them), a ZV input shaper against swing control and mocap quality; write DIR/report.md, the "
                          "figures (PNG) and every run's JSON report (DIR/runs/). Progress on "
                          "stderr, one line per run.")
     pap.add_argument("--out", metavar="DIR", default="out/paper",
@@ -507,6 +515,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "fly --sitl` (the sweeps stay lockstep)")
     pap.add_argument("--jobs", type=int, metavar="N",
                      help="parallel lockstep runs (default: up to 2, the CPU count)")
+    pap.add_argument("--cluster", metavar="ADDRESS",
+                     help="run the lockstep runs on a Dask cluster instead, e.g. "
+                     "tcp://HOST:8786 (workers with this package installed)")
     pap.set_defaults(func=cmd_paper)
 
     tune = sub.add_parser(

@@ -361,6 +361,22 @@ def test_robustness_section(quick):
                          (("Step settle [s]", "settle_s"), ("Step peak [deg]", "peak_swing_deg")))
         assert row[col["Status"]] in ("ok", "FAILED", "INVALID", "no settle")
         assert (row[col["Status"]] == "FAILED") == (not rec["ok"] and not rec.get("invalid"))
+        # the tuned gains of missions/tuned/<run>.yaml, flown on the same run, beside it
+        tuned_file = ROOT / "missions" / "tuned" / f"{rec['spec']['run']}.yaml"
+        if not tuned_file.exists():
+            assert [row[col[h]] for h in paper.ROBUST_HEAD[-4:]] == ["-"] * 4
+            continue
+        trun = row[col["Tuned run"]].strip("`")
+        assert trun == f"{rec['spec']['run']}-tuned"
+        trec = runs[trun]
+        assert trec["spec"]["labels"]["cable_m"] == lab["cable_m"]
+        assert trec["spec"]["labels"]["gains_file"].endswith(tuned_file.name)
+        td = trec["derived"]
+        _check_row_parts(row, col, (td.get("pokes") or [None])[0],
+                         (("Tuned: poke settle [s]", "settle_s"),))
+        _check_row_parts(row, col, (td.get("steps") or [None])[0],
+                         (("Tuned: step settle [s]", "settle_s"),))
+        assert (row[col["Tuned: status"]] == "FAILED") == (not trec["ok"])
     assert "![robustness](robustness.png)" in md
 
 

@@ -322,6 +322,8 @@ def _wait_workers(address: str, n: int, timeout_s: float = 60.0) -> None:
 
 
 def test_the_same_search_runs_on_a_dask_cluster_on_loopback(tmp_path):
+    """offboard tune --cluster, and offboard paper's runs, on a real scheduler and two
+    workers started here on loopback (stopped at the end)."""
     from offboard.studies.tune.run import TuneOptions, run_tune
 
     port = _free_tcp_port()
@@ -343,6 +345,20 @@ def test_the_same_search_runs_on_a_dask_cluster_on_loopback(tmp_path):
         worker_pids = {p.pid for p in procs[1:]}
         assert held["pids"] and set(held["pids"]) <= worker_pids  # flown on the workers
         assert "Dask cluster" in res.report_path.read_text()
+        # offboard paper's runs take the same path: two robustness runs on the cluster, the
+        # same records as in this process
+        from offboard.studies import paper
+        from offboard.studies.runs import execute, run_all
+        from offboard.studies.sweep import DaskCluster
+
+        specs = paper.robust_specs(replace(paper.QUICK, lengths_m=(0.5,), masses_kg=(0.01,),
+                                           robust_poke_window_s=3.0, robust_step_window_s=3.0))
+        with DaskCluster(address) as ex:
+            remote = run_all(specs, executor=ex)
+        for spec, r in zip(specs, remote):
+            here = execute(spec)
+            assert r.spec.run_id == spec.run_id
+            assert r.record["derived"] == here.record["derived"]
     finally:
         for p in reversed(procs):
             if p.poll() is None:
@@ -353,6 +369,21 @@ def test_the_same_search_runs_on_a_dask_cluster_on_loopback(tmp_path):
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+def test_cluster_address_checked_before_anything_runs(tmp_path, capsys):
+    from offboard import cli
+
+    mpath = tmp_path / "bad.yaml"
+    mpath.write_text(BAD_RIG)
+    assert cli.main(["tune", str(mpath), "--cluster", "localhost", "--out",
+                     str(tmp_path / "o")]) == 2
+    assert cli.main(["paper", "--quick", "--cluster", "localhost", "--out",
+                     str(tmp_path / "p")]) == 2
+    assert "tcp://HOST:8786" in capsys.readouterr().err
+    port = _free_tcp_port()  # nothing listens there: one line, exit 2
+    assert cli.main(["tune", str(mpath), "--cluster", f"tcp://127.0.0.1:{port}", "--out",
+                     str(tmp_path / "o"), "--budget", "1"]) == 2
 
 
 # ------------------------------------------------------------------------------ --verify

@@ -31,6 +31,7 @@ from offboard.studies.paper.specs import (
     paper_specs,
     robust_specs,
     shaper_specs,
+    tuned_robust_specs,
 )
 from offboard.studies.paper.tables import (
     FACTOR_UNITS,
@@ -49,6 +50,7 @@ from offboard.studies.paper.tables import (
     shaper_winners,
 )
 from offboard.studies.runs import RunResult, run_all
+from offboard.studies.sweep import executor_for
 
 # =============================================================================================
 # The whole study
@@ -128,6 +130,22 @@ def robust_summary(rows: Sequence[dict]) -> str:
     return "\n".join(lines)
 
 
+def tuned_text(rows: Sequence[dict]) -> str:
+    """How many grid points have tuned gains, and where tuned is slower than shipped."""
+    tuned = [r for r in rows if r.get("tuned")]
+    if not tuned:
+        return "no grid point of this sweep has tuned gains."
+    worse = []
+    for r in tuned:
+        for key in ("poke", "step"):
+            a, b = settle_or_window(r[key]), settle_or_window(r["tuned"][key])
+            if a is not None and b is not None and b > a + 0.02:
+                worse.append(f"{key} at {r['vehicles']} x L {r['cable_m']:g} m / "
+                             f"{r['load_kg']:g} kg ({b:.2f} s against {a:.2f} s)")
+    return (f"{len(tuned)} of {len(rows)} grid points have them; tuned settles slower than "
+            f"the shipped gains: " + ("; ".join(worse) if worse else "nowhere") + ".")
+
+
 def shaper_summary(winners: Sequence[dict], nominal: float) -> str:
     lines = []
     for key, what in (("step_settle", "settle after the step"),
@@ -196,10 +214,14 @@ class PaperResult:
 def run_paper(out_dir: str | os.PathLike, quick: bool = False, jobs: int = 1,
               progress: Optional[Callable[[str], None]] = None,
               missions_dir: Path = MISSIONS_DIR,
-              paper_results: Optional[Sequence[RunResult]] = None) -> PaperResult:
+              paper_results: Optional[Sequence[RunResult]] = None,
+              cluster: Optional[str] = None, tuned_dir: Optional[Path] = None) -> PaperResult:
     """Run everything and write report.md, runs/*.json and the figures to `out_dir`.
 
     paper_results: the eight paper runs already flown (the real-time path); None = lockstep.
+    cluster: a Dask scheduler's address: the lockstep runs go to its workers instead of a
+    local pool of `jobs`. tuned_dir: where the tuned gains per grid point are (default
+    missions/tuned/ beside the missions).
     """
     t_start = time.perf_counter()
     out = Path(out_dir)
@@ -212,9 +234,15 @@ def run_paper(out_dir: str | os.PathLike, quick: bool = False, jobs: int = 1,
     sw = QUICK if quick else FULL
     keep = (1.0, max(sw.shaper_lengths_m), min(sw.shaper_lengths_m))
     specs = [] if paper_results is not None else paper_specs(missions_dir)
-    specs += robust_specs(sw, missions_dir) + shaper_specs(sw, missions_dir, keep) + \
-        mocap_specs(sw, missions_dir)
-    results = list(paper_results or []) + run_all(specs, jobs=jobs, progress=progress)
+    robust = robust_specs(sw, missions_dir)
+    specs += robust + tuned_robust_specs(robust, tuned_dir or Path(missions_dir) / "tuned") + \
+        shaper_specs(sw, missions_dir, keep) + mocap_specs(sw, missions_dir)
+    if cluster:
+        with executor_for(jobs, cluster) as ex:
+            flown = run_all(specs, progress=progress, executor=ex)
+    else:
+        flown = run_all(specs, jobs=jobs, progress=progress)
+    results = list(paper_results or []) + flown
     for r in results:
         _write_json(runs_dir / f"{r.spec.run_id}.json", r.record)
     by_group: dict[str, list[RunResult]] = {}
@@ -224,7 +252,8 @@ def run_paper(out_dir: str | os.PathLike, quick: bool = False, jobs: int = 1,
     records = {k: r.record for k, r in paper.items()}
     figs = _paper_figures(out, paper) if progress is None else _timed(
         progress, "figures: paper experiments", lambda: _paper_figures(out, paper))
-    rob = robust_rows([r.record for r in by_group.get("robust", [])])
+    rob = robust_rows([r.record for r in by_group.get("robust", [])],
+                      [r.record for r in by_group.get("robust-tuned", [])])
     shp = shaper_rows([r.record for r in by_group.get("shaper", [])])
     moc = mocap_rows([r.record for r in by_group.get("mocap", [])])
     traces: dict[float, dict] = {}
@@ -361,7 +390,9 @@ def render_report(records: dict[str, dict], rob: list, shp: list, moc: list, sw:
         f"{sw.robust_poke_window_s:g} s to settle, then the paper's step to (-1, -1, 1) m and "
         f"{sw.robust_step_window_s:g} s of hold. FAILED: a mission check failed (crash, swing "
         f"over the limit, slack cable); INVALID: the mission validator rejects the variant; "
-        f"no settle: still swinging at the end of a window.",
+        f"no settle: still swinging at the end of a window. Tuned: the same run with the gains "
+        f"`offboard tune` found for that grid point (`missions/tuned/<run>.yaml`, its header "
+        f"says how); {tuned_text(rob)}",
         "",
         robust_summary(rob),
         "",

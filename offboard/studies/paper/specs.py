@@ -123,6 +123,32 @@ def robust_specs(sw: Sweeps, missions_dir: Path = MISSIONS_DIR) -> list[RunSpec]
     return specs
 
 
+TUNED_DIR = MISSIONS_DIR / "tuned"
+
+
+def tuned_robust_specs(robust: Sequence[RunSpec], tuned_dir: Path = TUNED_DIR) -> list[RunSpec]:
+    """The robustness runs again with the gains `offboard tune` found for that grid point
+    (`tuned_dir/<run>.yaml`, a gains file: `gains:` and `control:` laid over the mission);
+    grid points without a file are not repeated."""
+    import yaml
+
+    out = []
+    for spec in robust:
+        path = Path(tuned_dir) / f"{spec.run_id}.yaml"
+        if not path.exists():
+            continue
+        gains = yaml.safe_load(path.read_text()) or {}
+        data = copy.deepcopy(spec.mission_data)
+        for key in ("gains", "control"):
+            if key in gains:
+                cur = dict(data.get(key) or {})
+                cur.update(gains[key])
+                data[key] = cur
+        out.append(RunSpec(f"{spec.run_id}-tuned", "robust-tuned", mission_data=data,
+                           labels=dict(spec.labels, gains_file=str(path))))
+    return out
+
+
 SHAPER_CONFIGS = (  # (key, label, swing control, ZV shaper)
     ("free", "free (neither)", False, False),
     ("zv", "ZV shaper", False, True),

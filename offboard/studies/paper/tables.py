@@ -123,35 +123,61 @@ def _status(rec: dict, *items) -> str:
     return "ok"
 
 
-def robust_rows(records: Sequence[dict]) -> list[dict]:
+def _robust_parts(rec: dict) -> tuple:
+    d = rec.get("derived", {})
+    poke = (d.get("pokes") or [None])[0]
+    step = (d.get("steps") or [None])[0]
+    return poke, step, _status(rec, poke, step)
+
+
+def robust_rows(records: Sequence[dict], tuned: Sequence[dict] = ()) -> list[dict]:
+    """One row per grid point; `tuned`: the same points flown with the gains `offboard tune`
+    found for them (matched by vehicles, cable and load)."""
+    by_point = {(r["spec"]["labels"]["vehicles"], r["spec"]["labels"]["cable_m"],
+                 r["spec"]["labels"]["load_kg"]): r for r in tuned}
     rows = []
     for rec in records:
         lab = rec["spec"]["labels"]
-        d = rec.get("derived", {})
-        poke = (d.get("pokes") or [None])[0]
-        step = (d.get("steps") or [None])[0]
-        rows.append({"run": rec["spec"]["run"], "vehicles": lab["vehicles"],
-                     "cable_m": lab["cable_m"], "load_kg": lab["load_kg"], "poke": poke,
-                     "step": step, "status": _status(rec, poke, step),
-                     "failures": rec.get("failures", [])})
+        poke, step, status = _robust_parts(rec)
+        row = {"run": rec["spec"]["run"], "vehicles": lab["vehicles"],
+               "cable_m": lab["cable_m"], "load_kg": lab["load_kg"], "poke": poke,
+               "step": step, "status": status, "failures": rec.get("failures", []),
+               "tuned": None}
+        t = by_point.get((lab["vehicles"], lab["cable_m"], lab["load_kg"]))
+        if t is not None:
+            tp, ts, tst = _robust_parts(t)
+            row["tuned"] = {"run": t["spec"]["run"], "poke": tp, "step": ts, "status": tst,
+                            "failures": t.get("failures", []),
+                            "gains_file": t["spec"]["labels"].get("gains_file")}
+        rows.append(row)
     return rows
 
 
 ROBUST_HEAD = ("Vehicles", "Cable [m]", "Load [kg]", "Poke settle [s]", "Poke peak [deg]",
-               "Step settle [s]", "Step peak [deg]", "Status", "Run")
+               "Step settle [s]", "Step peak [deg]", "Status", "Run", "Tuned: poke settle [s]",
+               "Tuned: step settle [s]", "Tuned: status", "Tuned run")
 
 
 def robust_table(rows: Sequence[dict]) -> str:
+    """Shipped gains and, where `offboard tune` tuned the grid point, its gains side by side."""
     def g(x, key, spec):
         if x is None:
             return "-"
         return fmt(x["window_s"] if key == "settle_s" and x["settle_s"] is None else x[key],
                    spec, key == "settle_s" and x["settle_s"] is None)
 
+    def tuned(r):
+        t = r.get("tuned")
+        if t is None:
+            return ("-", "-", "-", "-")
+        return (g(t["poke"], "settle_s", ".2f"), g(t["step"], "settle_s", ".2f"), t["status"],
+                f"`{t['run']}`")
+
     return _md_table(ROBUST_HEAD, [
         (r["vehicles"], f"{r['cable_m']:g}", f"{r['load_kg']:g}", g(r["poke"], "settle_s", ".2f"),
          g(r["poke"], "peak_swing_deg", ".1f"), g(r["step"], "settle_s", ".2f"),
-         g(r["step"], "peak_swing_deg", ".1f"), r["status"], f"`{r['run']}`") for r in rows])
+         g(r["step"], "peak_swing_deg", ".1f"), r["status"], f"`{r['run']}`") + tuned(r)
+        for r in rows])
 
 
 def settle_or_window(x) -> Optional[float]:
