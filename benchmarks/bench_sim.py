@@ -1,6 +1,6 @@
 """Real-time factor of whole missions in the lockstep simulator (model + mocap + runner).
 
-Usage: python benchmarks/bench_sim.py [--seconds S] [--repeats R]
+Usage: python benchmarks/bench_sim.py [--seconds S] [--repeats R] [--parts]
 Targets (issue 10, 2-core machine): a 60 s mission runs >= 100x real time with one vehicle
 and >= 60x with two (issue 2 asked 20x / 10x). Everything `offboard sim` does is timed: the
 plant at 1 ms, Vicon datagrams encoded and decoded at 50 Hz with 1 mm noise, the estimator,
@@ -128,10 +128,62 @@ def run(duration_s: float = 60.0, repeats: int = 3) -> list[dict]:
     return rows
 
 
+def parts(n: int, duration_s: float, repeats: int) -> dict[str, float]:
+    """CPU microseconds per control tick spent in each part of a lockstep run (best of
+    `repeats`): the model, the mocap frames (sample: true poses -> datagram; deliver: decode ->
+    estimator), the estimate, the runner (references, controllers), applying the setpoints,
+    the trace and checks, the rest of the loop, and the report."""
+    from offboard.core.runner import MissionRunner
+    from offboard.sim import lockstep
+    from sitl_plant.model import Plant
+
+    spent: dict[str, float] = {}
+    hooks = [(Plant, "step_n", "model"), (lockstep.LockstepSim, "_sample_mocap", "sample"),
+             (lockstep.LockstepSim, "_deliver_mocap", "deliver"),
+             (lockstep.LockstepSim, "_estimate", "estimate"), (MissionRunner, "update", "runner"),
+             (lockstep.LockstepSim, "_apply", "apply"), (lockstep.LockstepSim, "_record", "record")]
+    saved = [(cls, name, getattr(cls, name)) for cls, name, _ in hooks]
+
+    def timed(f, label):
+        def wrapper(*a, **k):
+            t0 = time.process_time()
+            try:
+                return f(*a, **k)
+            finally:
+                spent[label] = spent.get(label, 0.0) + time.process_time() - t0
+        return wrapper
+
+    best: dict[str, float] = {}
+    try:
+        for cls, name, label in hooks:
+            setattr(cls, name, timed(getattr(cls, name), label))
+        for _ in range(max(repeats, 1)):
+            spent.clear()
+            mission = build_mission(n, duration_s)
+            cpu0 = time.process_time()
+            r = LockstepSim(flight_plan(mission), plant_params(mission), sim_config(mission)).run()
+            cpu1 = time.process_time()
+            build_report(mission.name, mission.vehicle_names, r.trace, r.events, r.disturbances,
+                         r.failures, r.sim_time_s, r.wall_time_s)
+            spent["report"] = time.process_time() - cpu1
+            spent["loop, trace"] = (cpu1 - cpu0) - sum(v for k, v in spent.items()
+                                                       if k != "report")
+            spent["total"] = time.process_time() - cpu0
+            ticks = r.sim_time_s * mission.control.rate_hz
+            for k, v in spent.items():
+                best[k] = min(best.get(k, float("inf")), v * 1e6 / ticks)
+    finally:
+        for cls, name, f in saved:
+            setattr(cls, name, f)
+    return best
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="mission length, s")
     ap.add_argument("--repeats", type=int, default=3, help="runs per case, best reported")
+    ap.add_argument("--parts", action="store_true",
+                    help="also print where the CPU time goes, microseconds per control tick")
     args = ap.parse_args(argv)
     rows = run(args.seconds, args.repeats)
     print(f"{'vehicles':>8} {'sim s':>7} {'wall s':>7} {'realtime x':>11} {'cpu x':>7} "
@@ -143,6 +195,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['vehicles']:>8} {r['sim_time_s']:>7.1f} {r['wall_time_s']:>7.2f} "
               f"{r['realtime_factor']:>10.1f}x {r['cpu_factor']:>6.1f}x {r['target']:>6.0f}x "
               f"{'ok' if good else 'MISS'}{'' if r['ok'] else ' (mission failed)'}")
+    if args.parts:
+        print("\nCPU us per control tick (best of the runs; the wrappers add a little):")
+        for n in (1, 2):
+            figures = parts(n, args.seconds, args.repeats)
+            print(f"{n} vehicle(s): " + ", ".join(f"{k} {v:.0f}" for k, v in figures.items()))
     return 1 if missed else 0
 
 
