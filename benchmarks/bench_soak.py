@@ -1,7 +1,8 @@
 """Soak: a long hold with periodic pokes flown with `offboard fly --sitl`; does anything grow?
 
 Usage: python benchmarks/bench_soak.py [--minutes 30] [--vehicles 2] [--block-minutes 5]
-                                       [--poke-every 20] [--json FILE] [--keep DIR]
+                                       [--poke-every 20] [--nice N] [--json FILE] [--keep DIR]
+       python benchmarks/bench_soak.py --again DIR     (the figures of a kept run again)
 
 One mission (n vehicles carrying the 22 g load, two or more on a 30 deg cone): take-off 4 s,
 a hold of `--minutes` with swing control on and a poke of the load every `--poke-every` s
@@ -334,6 +335,52 @@ def verdicts(summary: dict, rows: list[dict]) -> list[str]:
     return out
 
 
+def report(samples: list[dict], log: Path, truth: Path, *, vehicles: int, minutes: float,
+           block_minutes: float, nice: int, code: int, pokes: int) -> dict:
+    """Print the figures of a run (its samples and flight log); return its summary."""
+    tick_t, late = tick_lateness(log)
+    hold_end = TAKEOFF_S + 60.0 * minutes
+    rows = blocks(samples, tick_t, late, vehicles, 60.0 * block_minutes, hold_end)
+    # the hold only: landing and the exit (a process being torn down) are not the soak
+    hold = [s for s in samples if s["t_s"] <= hold_end and s.get("app_rss_mb", 0) > 0
+            and s.get("plant_rss_mb", 0) > 0]
+    last = [s for s in samples if "overruns" in s]
+    slips = [s["plant_slip"] for s in samples if "plant_slip" in s]
+    summary = {
+        "vehicles": vehicles, "minutes": minutes, "exit_code": code, "pokes": pokes,
+        "cpus": os.cpu_count(), "nice": nice,
+        "app_rss_slope_mb_h": slope_mb_h(hold, "app_rss_mb"),
+        "plant_rss_slope_mb_h": slope_mb_h(hold, "plant_rss_mb"),
+        "app_rss_mb_first_last": [hold[0]["app_rss_mb"], hold[-1]["app_rss_mb"]],
+        "plant_rss_mb_first_last": [hold[0]["plant_rss_mb"], hold[-1]["plant_rss_mb"]],
+        "overruns": last[-1]["overruns"] if last else None,
+        "failsafe": last[-1].get("failsafe") if last else None,
+        "log_mb": size_mb(log), "truth_log_mb": size_mb(truth),
+        "ticks_logged": int(len(tick_t)),
+        "flown_s": float(tick_t[-1]) if len(tick_t) else 0.0,
+        "plant_slip": slips[-1] if slips else None,
+    }
+    print(f"offboard fly --sitl soak: {vehicles} vehicle(s), {minutes:g} min, "
+          f"{os.cpu_count()} CPU(s), nice {nice}; blocks of {block_minutes:g} min of mission "
+          f"time (RSS at the block's end, CPU % of one core, load = 1-min load average)")
+    print(table(rows))
+    print(f"RSS slope over the hold after its first minute: app "
+          f"{summary['app_rss_slope_mb_h']:+.2f} MB/h ({summary['app_rss_mb_first_last'][0]:.1f}"
+          f" -> {summary['app_rss_mb_first_last'][1]:.1f} MB), plant "
+          f"{summary['plant_rss_slope_mb_h']:+.2f} MB/h "
+          f"({summary['plant_rss_mb_first_last'][0]:.1f} -> "
+          f"{summary['plant_rss_mb_first_last'][1]:.1f} MB); flight log "
+          f"{summary['log_mb']:.1f} MB, truth log {summary['truth_log_mb']:.1f} MB")
+    if summary["plant_slip"]:
+        sl = summary["plant_slip"]
+        print(f"plant real-time slip over the run: p50 {sl['p50_ms']:.3f} ms, p99 "
+              f"{sl['p99_ms']:.3f} ms, max {sl['max_ms']:.1f} ms ({sl['ticks']} ticks)")
+    for line in verdicts(summary, rows):
+        print(line)
+    summary["blocks"] = rows
+    return summary
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=30.0, help="length of the hold (30)")
@@ -343,8 +390,18 @@ def main(argv=None) -> int:
     ap.add_argument("--nice", type=int, default=0,
                     help="niceness of the app and the plant, e.g. -5 on a busy machine (root)")
     ap.add_argument("--json", metavar="FILE", help="write samples, blocks and summary here")
-    ap.add_argument("--keep", metavar="DIR", help="keep mission and logs in DIR")
+    ap.add_argument("--keep", metavar="DIR", help="keep mission, logs and soak.json in DIR")
+    ap.add_argument("--again", metavar="DIR",
+                    help="print the figures of a run kept with --keep DIR, flying nothing")
     args = ap.parse_args(argv)
+    if args.again:
+        folder = Path(args.again)
+        saved = json.loads((folder / "soak.json").read_text())
+        s = saved["summary"]
+        report(saved["samples"], folder / "soak.mcap", folder / "soak.mcap.truth.mcap",
+               vehicles=s["vehicles"], minutes=s["minutes"], block_minutes=args.block_minutes,
+               nice=s.get("nice", 0), code=s["exit_code"], pokes=s["pokes"])
+        return 0
     if not 0.5 <= args.minutes <= 60.0:
         ap.error("--minutes must be in 0.5..60 (one hold task)")
     with tempfile.TemporaryDirectory(prefix="bench_soak_") as tmp:
@@ -354,52 +411,15 @@ def main(argv=None) -> int:
         print(f"soak: {args.vehicles} vehicle(s), {args.minutes:g} min hold, a poke every "
               f"{args.poke_every:g} s ({soak.pokes}), offboard fly --sitl; machine: "
               f"{os.cpu_count()} CPU(s), load {os.getloadavg()[0]:.2f}, nice {args.nice}",
-              file=sys.stderr,
-              flush=True)
+              file=sys.stderr, flush=True)
         code = soak.run()
-        tick_t, late = tick_lateness(soak.log)
-        hold_end = TAKEOFF_S + 60.0 * args.minutes
-        rows = blocks(soak.samples, tick_t, late, args.vehicles, 60.0 * args.block_minutes,
-                      hold_end)
-        last = [s for s in soak.samples if "overruns" in s]
-        slips = [s["plant_slip"] for s in soak.samples if "plant_slip" in s]
-        summary = {
-            "vehicles": args.vehicles, "minutes": args.minutes, "exit_code": code,
-            "pokes": soak.pokes, "cpus": os.cpu_count(), "nice": args.nice,
-            "app_rss_slope_mb_h": slope_mb_h(soak.samples, "app_rss_mb"),
-            "plant_rss_slope_mb_h": slope_mb_h(soak.samples, "plant_rss_mb"),
-            "app_rss_mb_first_last": [soak.samples[0]["app_rss_mb"],
-                                      soak.samples[-1]["app_rss_mb"]],
-            "plant_rss_mb_first_last": [soak.samples[0]["plant_rss_mb"],
-                                        soak.samples[-1]["plant_rss_mb"]],
-            "overruns": last[-1]["overruns"] if last else None,
-            "failsafe": last[-1].get("failsafe") if last else None,
-            "log_mb": size_mb(soak.log), "truth_log_mb": size_mb(soak.truth),
-            "ticks_logged": int(len(tick_t)),
-            "flown_s": float(tick_t[-1]) if len(tick_t) else 0.0,
-            "plant_slip": slips[-1] if slips else None,
-        }
-        print(f"offboard fly --sitl soak: {args.vehicles} vehicle(s), {args.minutes:g} min, "
-              f"{os.cpu_count()} CPU(s), nice {args.nice}; blocks of {args.block_minutes:g} min of mission time "
-              f"(RSS at the block's end, CPU % of one core, load = 1-min load average)")
-        print(table(rows))
-        print(f"RSS slope after the first minute: app {summary['app_rss_slope_mb_h']:+.2f} MB/h"
-              f" ({summary['app_rss_mb_first_last'][0]:.1f} -> "
-              f"{summary['app_rss_mb_first_last'][1]:.1f} MB), plant "
-              f"{summary['plant_rss_slope_mb_h']:+.2f} MB/h "
-              f"({summary['plant_rss_mb_first_last'][0]:.1f} -> "
-              f"{summary['plant_rss_mb_first_last'][1]:.1f} MB); flight log "
-              f"{summary['log_mb']:.1f} MB, truth log {summary['truth_log_mb']:.1f} MB")
-        if summary["plant_slip"]:
-            sl = summary["plant_slip"]
-            print(f"plant real-time slip over the run: p50 {sl['p50_ms']:.3f} ms, p99 "
-                  f"{sl['p99_ms']:.3f} ms, max {sl['max_ms']:.1f} ms ({sl['ticks']} ticks)")
-        for line in verdicts(summary, rows):
-            print(line)
-        if args.json:
-            with open(args.json, "w") as f:
-                json.dump({"summary": summary, "blocks": rows, "samples": soak.samples}, f,
-                          indent=1)
+        summary = report(soak.samples, soak.log, soak.truth, vehicles=args.vehicles,
+                         minutes=args.minutes, block_minutes=args.block_minutes,
+                         nice=args.nice, code=code, pokes=soak.pokes)
+        out = {"summary": summary, "samples": soak.samples}
+        for path in filter(None, (args.json, args.keep and str(folder / "soak.json"))):
+            with open(path, "w") as f:
+                json.dump(out, f, indent=1)
     return 0 if code == 0 else 1
 
 

@@ -1,6 +1,20 @@
 """Long flights: what a running plant, estimator and flight app keep does not grow with flight
-time, and what is kept for the end-of-flight report costs a few bytes a tick. Each structure is driven for a simulated hour (no clock, no sockets) and the bytes it
-holds (all it refers to included) are compared with those after the first minute.
+time, and what is kept for the end-of-flight report costs a few bytes a tick. Each structure is
+driven for a simulated hour (no clock, no sockets) and the bytes it holds (all it refers to
+included) are compared with those after the first minute.
+
+What was found growing, and what it does now:
+- the plant's real-time slip statistics: every tick's lateness in a list emptied only by the
+  status line (off under `offboard fly --sitl`): 59 MB a simulated hour; now two fixed
+  histograms;
+- the mocap stream's run-time occlusion windows (control port `occlude`): kept forever; now
+  forgotten once over, at most 64 open;
+- the MCAP writer's per-chunk index (native memory): 2.1 MB an hour per writer; now 0.5 MB;
+- the report of a flight (`fly --report`, `offboard report`): every parsed message held,
+  about 10 kB a tick (GBs for an hour); now streamed into the trace's numbers;
+- the trace itself (kept on purpose: the report needs it): ~1 kB a sample, now 0.3 kB.
+Checked and bounded already: the vehicle protocol (events, vision record, peers), the Vicon
+receiver and sender pin, the estimator, the app's loop health window, the runner's events.
 
 benchmarks/bench_soak.py measures the same on the real processes (RSS over 30 minutes).
 """
