@@ -24,9 +24,10 @@ import time
 import pytest
 
 from fly_helpers import REPO, FlyRig, events, read_topics, truth_series
+from suite_deps import need_module
 from test_fly_e2e import HOLD_TASKS, MCAP_MAGIC, TRIGGER_AT_S, figure, first_event, touchdowns
 
-pytest.importorskip("mavsdk")
+need_module("mavsdk")
 
 pytestmark = pytest.mark.e2e
 
@@ -172,7 +173,7 @@ def test_one_radio_silenced_partner_lands_link_back_course_stands_px4_lands_it(t
         lines = console_lines_since(rig, sizes)
         assert code == EXIT_LINK_LOST, f"exit {code}\n{rig.tail()}"
         evs = events(rig.log_path)
-        t_sil = rig.plant_to_mission(ans["t_s"])
+        t_sil = rig.mission_time_of(ans)
         connect_time_policy(evs, "q1", loss_t)
         lost = lost_event(evs, "q1")
         assert not [e for e in evs if e.get("action") == "link_lost" and e["vehicle"] != "q1"]
@@ -197,7 +198,7 @@ def test_one_radio_silenced_partner_lands_link_back_course_stands_px4_lands_it(t
         px4 = [e for e in ts.events if e.get("vehicle") == "q1"
                and "OFFBOARD -> AUTO.LAND" in e.get("text", "")]
         assert len(px4) == 1, [e.get("text") for e in ts.events]
-        px4_t = rig.plant_to_mission(px4[0]["t_s"])
+        px4_t = rig.mission_time_of(px4[0])
         assert loss_t - 0.5 < px4_t - lost["t_s"] < loss_t + 2.0, px4_t - lost["t_s"]
         assert px4_t > back["t_s"]                 # the link was back before it left OFFBOARD
         truth = rig.truth()
@@ -231,7 +232,7 @@ def test_radio_silenced_longer_px4_lands_it_meanwhile_link_back_says_so(tmp_path
         code = rig.wait_exit(90)
         assert code == EXIT_LINK_LOST, f"exit {code}\n{rig.tail()}"
         evs = events(rig.log_path)
-        t_sil = rig.plant_to_mission(ans["t_s"])
+        t_sil = rig.mission_time_of(ans)
         lost = lost_event(evs, "q1")
         back = first_event(evs, "link_back", "vehicle q1")
         assert "still in OFFBOARD" not in back["text"] and back["mode"] != "OFFBOARD", back
@@ -240,7 +241,7 @@ def test_radio_silenced_longer_px4_lands_it_meanwhile_link_back_says_so(tmp_path
         px4 = [e for e in ts.events if e.get("vehicle") == "q1"
                and "OFFBOARD -> AUTO.LAND" in e.get("text", "")]
         assert len(px4) == 1, [e.get("text") for e in ts.events]
-        px4_t = rig.plant_to_mission(px4[0]["t_s"])
+        px4_t = rig.mission_time_of(px4[0])
         assert 0.5 < px4_t - lost["t_s"] < 3.0           # COM_OF_LOSS_T after the last setpoint
         assert px4_t < back["t_s"]                        # while the radio was still dead
         ticks = [t for t, _m in read_topics(rig.log_path)["/tick"]]
