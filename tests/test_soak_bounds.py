@@ -12,7 +12,9 @@ What was found growing, and what it does now:
 - the MCAP writer's per-chunk index (native memory): 2.1 MB an hour per writer; now 0.5 MB;
 - the report of a flight (`fly --report`, `offboard report`): every parsed message held,
   about 10 kB a tick (GBs for an hour); now streamed into the trace's numbers;
-- the trace itself (kept on purpose: the report needs it): ~1 kB a sample, now 0.3 kB.
+- the trace itself (kept on purpose: the report needs it): ~1 kB a sample, now 0.3 kB;
+- the link's telemetry: MAVSDK's asyncio subscriptions queue every value, unbounded while the
+  loop stalls; now the newest value and one pending delivery per topic.
 Checked and bounded already: the vehicle protocol (events, vision record, peers), the Vicon
 receiver and sender pin, the estimator, the app's loop health window, the runner's events.
 
@@ -394,3 +396,31 @@ def test_flight_log_writer_memory_for_an_hour_of_ticks(tmp_path):
     assert rss["hour"] - rss["minute"] < 1.5, rss
     n = sum(1 for topic, _t, _m in read_log(str(tmp_path / "hour.mcap")) if topic == "/tick")
     assert n == 180_000
+
+
+def test_link_telemetry_waits_one_value_per_topic_while_the_loop_is_stalled():
+    """MAVSDK calls the link's telemetry callbacks on its own thread; while the event loop is
+    stalled (a busy machine, a long tick) values keep coming. MAVSDK's asyncio wrapper queues
+    every one (unbounded); the link keeps the newest and one pending delivery per topic."""
+    import asyncio
+    import threading
+
+    from offboard.flight.link import VehicleLink
+
+    link = VehicleLink("q1", "udpin://127.0.0.1:0", logging.getLogger("test.link"))
+    loop = asyncio.new_event_loop()
+    try:
+        seen = []
+        on_value = link._latest(loop, "position", lambda v, now: seen.append(v))
+        # an hour of 50 Hz positions arriving while the loop does not run
+        t = threading.Thread(target=lambda: [on_value(k) for k in range(180_000)])
+        t.start()
+        t.join()
+        assert len(loop._ready) == 1  # one delivery scheduled, not 180 000
+        loop.run_until_complete(asyncio.sleep(0))
+        assert seen == [179_999] and link.telemetry_coalesced == 179_999
+        on_value(-1)  # the next value is delivered again
+        loop.run_until_complete(asyncio.sleep(0))
+        assert seen == [179_999, -1]
+    finally:
+        loop.close()

@@ -26,8 +26,12 @@ machine; see ``benchmarks/bench_link.py`` and the tests):
   for about 3 s (MAVSDK's own retries); the awaiting coroutine still times out when asked.
 * **mocap** (:meth:`VehicleLink.send_vision_pose`): blocking ``Mocap.set_odometry``, direct, as
   for setpoints (it only sends).
-* **telemetry**: ``TelemetryAsync`` subscriptions (callback -> queue, no executor) consumed by
-  one background task per topic under ``contextlib.aclosing``.
+* **telemetry**: the plugin's callback subscriptions, each coalesced to its latest value: the
+  callback (MAVSDK's thread) stores the value and schedules one delivery on the loop unless
+  one is already pending. ``TelemetryAsync``'s subscriptions put every value in an unbounded
+  queue instead, which a stalled loop lets grow (and then applies stale values one by one);
+  here at most one value per topic waits, whatever the stall (``telemetry_coalesced`` counts
+  the ones replaced before the loop saw them).
 
 MAVSDK's own log is routed to the ``logging`` logger ``"mavsdk"``, or to the application's sink
 (:func:`set_mavsdk_log_sink`), each line with the vehicle it concerns: ``mavsdk.log_subscribe``
@@ -42,7 +46,6 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
-import contextlib
 import logging
 import math
 import re
@@ -61,7 +64,7 @@ from mavsdk.plugins.mocap import (AngularVelocityBody, Covariance, Mocap, MocapE
 from mavsdk.plugins.offboard import Attitude, Offboard, OffboardError, OffboardResult
 from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param, ParamError
-from mavsdk.plugins.telemetry import FlightMode, LandedState
+from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
 from offboard.core.control import AttitudeSetpoint
 from offboard.core.frames import (enu_to_ned, ned_to_enu, quat_enu_flu_to_ned_frd,
@@ -311,7 +314,9 @@ class VehicleLink:
 
         self._mavsdk: Optional[Mavsdk] = None
         self._system = None
-        self._telemetry: Optional[TelemetryAsync] = None
+        self._telemetry: Optional[TelemetryAsync] = None   # one-shot reads (seeding)
+        self._telemetry_cb: Optional[Telemetry] = None     # the subscriptions
+        self.telemetry_coalesced = 0   # values replaced by a newer one before the loop ran
         self._action: Optional[Action] = None
         self._offboard: Optional[Offboard] = None   # kept for the link's lifetime (FACTS.md)
         self._mocap: Optional[Mocap] = None
@@ -409,9 +414,9 @@ class VehicleLink:
         self._param = Param(raw)
         self._param_executor = concurrent.futures.ThreadPoolExecutor(
             max_workers=3, thread_name_prefix=f"link-{self.name}-param")
-        tel = self._telemetry
+        tel = self._telemetry_cb = Telemetry(raw)
         watches = {
-            "connection": (system.is_connected_state, self._on_connected),
+            "connection": (raw.subscribe_is_connected, self._on_connected),
             "armed": (tel.subscribe_armed, self._on_armed),
             "flight_mode": (tel.subscribe_flight_mode, self._on_flight_mode),
             "landed_state": (tel.subscribe_landed_state, self._on_landed_state),
@@ -421,9 +426,9 @@ class VehicleLink:
             "battery": (tel.subscribe_battery, self._on_battery),
             "health": (tel.subscribe_health, self._on_health),
         }
+        loop = asyncio.get_running_loop()
         for topic, (subscribe, apply) in watches.items():
-            self._tasks.append(asyncio.create_task(self._watch(topic, subscribe, apply),
-                                                   name=f"link-{self.name}-{topic}"))
+            subscribe(self._latest(loop, topic, apply))
 
     async def _seed_from_heartbeat(self) -> None:
         """Armed and flight mode from MAVSDK's cache: a heartbeat has been seen by now, while
@@ -435,18 +440,39 @@ class VehicleLink:
         if self._flight_mode == FlightMode.UNKNOWN:
             self._flight_mode = FlightMode(mode)
 
-    async def _watch(self, topic: str, subscribe, apply) -> None:
-        try:
-            async with contextlib.aclosing(subscribe()) as updates:
-                async for value in updates:
-                    now = self._clock()
-                    apply(value, now)
-                    if topic != "connection":
-                        self._last_update_t = now
-        except asyncio.CancelledError:
-            raise
-        except Exception:
-            self._log.exception("%s: telemetry %s stopped", self._who, topic)
+    def _latest(self, loop, topic: str, apply) -> Callable:
+        """A MAVSDK callback for `topic` that hands `apply(value, now)` the newest value on
+        the loop thread: one delivery pending at most, a newer value replaces a waiting one."""
+        lock = threading.Lock()
+        slot = [None, False]   # the newest value, a delivery scheduled
+
+        def deliver() -> None:   # loop thread
+            with lock:
+                value, slot[0], slot[1] = slot[0], None, False
+            if self._closed:
+                return
+            now = self._clock()
+            try:
+                apply(value, now)
+            except Exception:  # noqa: BLE001 - one bad value must not end the subscription
+                self._log.exception("%s: telemetry %s: bad value %r", self._who, topic, value)
+                return
+            if topic != "connection":
+                self._last_update_t = now
+
+        def on_value(value, _user_data=None) -> None:   # MAVSDK's thread
+            with lock:
+                slot[0] = value
+                if slot[1]:
+                    self.telemetry_coalesced += 1
+                    return
+                slot[1] = True
+            try:
+                loop.call_soon_threadsafe(deliver)
+            except RuntimeError:   # the loop is closed: nobody reads telemetry any more
+                pass
+
+        return on_value
 
     # telemetry appliers: (value, now) -> None, run on the loop thread
     def _on_connected(self, value: bool, now: float) -> None:
@@ -807,10 +833,12 @@ class VehicleLink:
                                   self._who, len(not_done))
         if self._param_executor is not None:
             self._param_executor.shutdown(wait=False, cancel_futures=True)
-        for plugin in (self._telemetry, self._action, self._offboard, self._mocap, self._param):
+        for plugin in (self._telemetry_cb, self._telemetry, self._action, self._offboard,
+                       self._mocap, self._param):
             if plugin is not None:
                 plugin.destroy()
         self._telemetry = self._action = self._offboard = self._mocap = self._param = None
+        self._telemetry_cb = None
         self._system = None
         if self._mavsdk is not None:
             self._mavsdk.destroy()
