@@ -308,6 +308,7 @@ def cmd_tune(args) -> int:
     import os
     import time
 
+    from offboard.mission.fields import MissionError
     from offboard.studies.tune.run import TuneOptions, run_tune
 
     bad = [msg for cond, msg in (
@@ -328,7 +329,7 @@ def cmd_tune(args) -> int:
                        jobs=args.jobs or os.cpu_count() or 1, cluster=args.cluster,
                        seed=args.seed, study=args.study, verify=args.verify,
                        search_draws=args.draws, held_out_draws=args.held_out,
-                       quantile=args.quantile)
+                       quantile=args.quantile, rig_path=args.rig)
     t0 = time.perf_counter()
 
     def progress(line: str) -> None:
@@ -342,6 +343,9 @@ def cmd_tune(args) -> int:
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         result = run_tune(opts, progress=progress)
+    except MissionError as exc:  # --rig: a rig file whose values do not validate
+        print(exc, file=sys.stderr)
+        return EXIT_BAD_INPUT
     except ValueError as exc:  # a resumed study made for another set-up, an unusable mission
         print(f"offboard tune: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -558,6 +562,10 @@ def build_parser() -> argparse.ArgumentParser:
                       "hypercube over the unknowns (default 6)")
     tune.add_argument("--held-out", type=int, default=12, metavar="N",
                       help="held-out draws for the report's headline (default 12)")
+    tune.add_argument("--rig", metavar="RIG.yaml",
+                      help="fly the rig `offboard identify --out` found (its vehicles/load "
+                      "as sim.truth, the draws around it); the controller keeps the "
+                      "mission's declared values")
     tune.add_argument("--quantile", type=float, default=1.0, metavar="Q",
                       help="score this quantile over the draws (default 1.0: the worst)")
     tune.set_defaults(func=cmd_tune)

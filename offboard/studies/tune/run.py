@@ -37,6 +37,7 @@ class TuneOptions:
     search_draws: int = 6
     held_out_draws: int = 12
     quantile: float = 1.0
+    rig_path: Optional[str] = None  # --rig RIG.yaml: offboard identify's estimates as sim.truth
 
 
 @dataclass
@@ -59,6 +60,17 @@ def _mission_data(path: str) -> dict:
     from offboard.mission.yaml_lines import load_located
 
     return load_located(Path(path).read_text()).data
+
+
+def _with_rig_checked(data: dict, rig_path: str, mission, say) -> dict:
+    """The mission data flown on the rig file's values (sim.truth)."""
+    from offboard.mission.rig import differences, mission_with_rig
+
+    out, _validated, rig = mission_with_rig(data, rig_path)  # MissionError: the CLI exits 2
+    say(f"flying the rig of {rig_path} (sim.truth); the controller keeps the mission's values")
+    for line in differences(mission, rig):
+        say(f"  {line} (paste it into the mission for the controller to use it)")
+    return out
 
 
 def _header(mission_name: str, path: str, trial: Optional[int], score: Optional[float],
@@ -85,6 +97,8 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
         raise ValueError("--budget must be at least 1")
     mission = load_mission(opts.mission_path)          # MissionError: the caller exits 2
     data = _mission_data(opts.mission_path)
+    if opts.rig_path:
+        data = _with_rig_checked(data, opts.rig_path, mission, say)
     out = Path(opts.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n = len(mission.vehicles)
