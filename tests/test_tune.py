@@ -176,6 +176,22 @@ def test_scored_items_grade_a_window_that_ends_swinging():
     assert scored_items(d, t_pend, ref_arrive_s={"step1": 5.0})[0]["step1_arrive"] == 0.0
 
 
+def test_a_flight_held_at_its_tilt_limit_fails_and_a_dropped_first_frame_does_not():
+    data = _data()
+    data["vehicles"][0]["limits"] = {"tilt_max_deg": 2.0}  # the step below needs far more
+    data["tasks"].insert(1, {"kind": "waypoint", "to_m": [1.5, 0.0, 1.0], "profile": "step",
+                             "hold_s": 3.0, "swing_control": True})
+    f = fly(Job((0, 0, 0), data, _declared().as_dict(), pendulum_period_s(0.5)))
+    assert not f.ok and any("at its limit for more than 1.0 s" in x for x in f.failures)
+    # half the frames dropped, the first among them with this seed: the flight still starts
+    data = _data()
+    data["sim"]["mocap"] = {"dropout": 0.5}
+    for seed in range(6):
+        f = fly(Job((0, 0, 0), data, replace(_declared(), seed=seed).as_dict(),
+                    pendulum_period_s(0.5)))
+        assert not any("raised" in x for x in f.failures), f.failures
+
+
 # ------------------------------------------------------------------------------ scenarios
 
 
