@@ -179,7 +179,12 @@ def figure_history(path: str, history: Sequence[dict], failed_score: float) -> s
             ys.append(best)
         ax.step(xs, ys, where="post", color="tab:red", lw=1.5, label="best so far")
         top = max(v for _, v in ok)
-        ax.set_ylim(0, top * 1.1 if top > 0 else 1)
+        low = min(v for _, v in ok)
+        if low > 0 and top / low > 8:  # a few wild candidates would flatten the rest
+            ax.set_yscale("log")
+            ax.set_ylim(low / 1.5, top * 1.5)
+        else:
+            ax.set_ylim(0, top * 1.1 if top > 0 else 1)
         ax.plot(bad, [top * 1.05] * len(bad), "x", color="k", ms=4,
                 label=f"ruled out ({len(bad)})")
     elif bad:
