@@ -30,8 +30,8 @@ from offboard.mission.sim_setup import sim_config
 from offboard.studies.tune import space
 from offboard.studies.tune.draws import (UNKNOWNS, Draw, held_out_draws,
                                          pendulum_period_s, search_draws, with_draw)
-from offboard.studies.tune.evaluate import (FAILED_SCORE, Flight, Job, fly, score,
-                                            scored_items)
+from offboard.studies.tune.evaluate import (FAILED_SCORE, WORSE_SCORE, Flight, Job, fly,
+                                            score, scored_items)
 from offboard.studies.tune.scenarios import battery, scenarios_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -157,6 +157,11 @@ def test_score_takes_the_worst_draw_and_a_failure_rules_the_candidate_out():
     assert score(fl, ["s"], quantile=0.5).per_item["s/poke1"] == pytest.approx(1.1)
     bad = score(fl + [_flight((0, 0, 2), ok=False, poke1=0.1)], ["s"])
     assert not bad.ok and bad.value > FAILED_SCORE and "vehicle 0 hit the floor" in bad.failures
+    # worse than the mission's gains on the declared rig (draw 0) by more than 5 %: out too
+    assert score(fl, ["s"], declared_refs={"s/poke1": 0.78}).ok  # 0.8 within 5 % of 0.78
+    worse = score(fl, ["s"], declared_refs={"s/poke1": 0.7})
+    assert not worse.ok and WORSE_SCORE < worse.value < FAILED_SCORE
+    assert worse.declared_penalty == pytest.approx(0.8 - 0.7 * 1.05)
 
 
 def test_scored_items_grade_a_window_that_ends_swinging():

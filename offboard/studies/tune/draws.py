@@ -27,6 +27,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import asdict, dataclass
+from typing import Optional
 from typing import Sequence
 
 import numpy as np
@@ -60,7 +61,7 @@ class Draw:
     noise_factor: float = 1.0
     dropout: float = 0.0
     gust_m_s: float = 0.0
-    seed: int = 0
+    seed: Optional[int] = None  # noise and gust seed; None: the mission's own sim.seed
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -119,7 +120,7 @@ def search_draws(n: int, n_vehicles: int, seed: int) -> list[Draw]:
     rng = np.random.default_rng([seed, 1])
     declared = Draw("declared", cable_factor=(1.0,) * n_vehicles,
                     hover_thrust_offset=(0.0,) * n_vehicles,
-                    inner_loop_speed=(1.0,) * n_vehicles, seed=seed)
+                    inner_loop_speed=(1.0,) * n_vehicles)  # the mission's own seed too
     return [declared] + latin_draws(n - 1, n_vehicles, rng, "search ")
 
 
@@ -173,7 +174,8 @@ def with_draw(data: dict, draw: Draw) -> dict:
         wind = dict(sim.get("wind") or {})
         wind["gust_m_s"] = max(m.sim.wind.gust_m_s, draw.gust_m_s)
         sim["wind"] = wind
-    sim["seed"] = int(draw.seed)
+    if draw.seed is not None:
+        sim["seed"] = int(draw.seed)
     out["sim"] = sim
     return out
 

@@ -20,12 +20,12 @@ period per halving the swing still needs from its amplitude in the window's last
 to 1 deg (a lower bound made worse, and graded: a candidate that nearly settles scores better
 than one that keeps swinging, so the search has a slope to follow). Per item the draws are aggregated by their worst
 (`quantile` 1.0) or a high percentile; the candidate's score is the largest item plus a fifth
-of their mean (the binding target first, the rest as a tie-break), plus a steep penalty
-(`NOT_WORSE_WEIGHT` per unit) wherever the candidate is worse on the declared rig than the
-mission's own gains (by more than 2 %): the worst draw alone would trade the rig the user
-declared for the draws around it (measured at L 0.5 m, m_L 0.01 kg: the best worst-case
-candidate of 60 trials settled the declared poke in 2.5 T_pend, the shipped gains in 1.45).
-Any failure on any draw
+of their mean (the binding target first, the rest as a tie-break). A candidate worse on the
+declared rig than the mission's own gains (by more than 5 % on any item) is ruled out: the
+worst draw alone would trade the rig the user declared for the draws around it (measured at
+L 0.5 m, m_L 0.01 kg: the best worst-case candidate of 60 trials settled the declared poke in
+2.5 T_pend, the shipped gains in 1.45; a penalty of 3 per unit instead still let 30-trial
+tunes of three of the eight grid points come out up to 40 % slower there). Any failure on any draw
 (crash, geofence, slack in flight, swing limit, tilt or thrust at its limit for
 `SATURATION_LIMIT_S`, not finishing) rules the candidate out: its score is `FAILED_SCORE` plus
 the fraction of flights that failed (so the search still learns which side is worse).
@@ -51,7 +51,8 @@ ARRIVE_SLACK = 0.10
 FAILED_SCORE = 1000.0
 SATURATION_LIMIT_S = 1.0
 MAX_WEIGHT, MEAN_WEIGHT = 1.0, 0.2
-NOT_WORSE_WEIGHT, NOT_WORSE_TOLERANCE = 3.0, 0.02
+NOT_WORSE_TOLERANCE = 0.05
+WORSE_SCORE = 500.0
 
 
 @dataclass(frozen=True)
@@ -262,8 +263,9 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
     """A candidate's objective from all its flights (tags (trial, scenario index, draw index)).
 
     declared_refs: "scenario/item" -> the mission's own gains' value on the declared rig
-    (draw index 0); a candidate worse than that on the declared rig pays `NOT_WORSE_WEIGHT`
-    per unit it is worse (beyond `NOT_WORSE_TOLERANCE`)."""
+    (draw index 0); a candidate worse than that on the declared rig by more than
+    `NOT_WORSE_TOLERANCE` is ruled out (score `WORSE_SCORE` plus how much worse: between the
+    candidates that count and those that failed)."""
     failed = [f for f in flights if not f.ok]
     per: dict[str, list[float]] = {}
     penalty = 0.0
@@ -273,8 +275,7 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
             per.setdefault(k, []).append(v)
             ref = (declared_refs or {}).get(k)
             if f.tag[2] == 0 and ref is not None:
-                penalty += NOT_WORSE_WEIGHT * max(0.0, v - ref * (1 + NOT_WORSE_TOLERANCE)
-                                                  - 1e-9)
+                penalty += max(0.0, v - ref * (1 + NOT_WORSE_TOLERANCE) - 1e-9)
     per_item = {k: aggregate(v, quantile) for k, v in per.items()}
     if failed:
         reasons = []
@@ -287,6 +288,10 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
                      reasons, len(failed), len(flights))
     if not per_item:
         return Score(FAILED_SCORE, False, {}, ["nothing to score"], 0, len(flights))
+    if penalty > 0:
+        return Score(WORSE_SCORE + penalty, False, per_item,
+                     ["worse than the mission's gains on the declared rig"], 0, len(flights),
+                     round(penalty, 4))
     vals = list(per_item.values())
-    value = MAX_WEIGHT * max(vals) + MEAN_WEIGHT * float(np.mean(vals)) + penalty
-    return Score(value, True, per_item, [], 0, len(flights), round(penalty, 4))
+    value = MAX_WEIGHT * max(vals) + MEAN_WEIGHT * float(np.mean(vals))
+    return Score(value, True, per_item, [], 0, len(flights), 0.0)

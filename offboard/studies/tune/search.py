@@ -95,10 +95,13 @@ class Progress:
         return 60.0 * self.done_here / dt if dt > 0 else 0.0
 
     def line(self, number: int, done: int, sc: Score) -> str:
-        worse = f" (worse than the mission's gains on the declared rig: +{sc.declared_penalty:.2f})" \
-            if sc.declared_penalty > 0 else ""
-        what = f"score {sc.value:7.3f}{worse}" if sc.ok else \
-            f"ruled out ({sc.failed_flights}/{sc.flights} flights: {'; '.join(sc.failures[:2])})"
+        if sc.ok:
+            what = f"score {sc.value:7.3f}"
+        elif sc.failed_flights:
+            what = (f"ruled out ({sc.failed_flights}/{sc.flights} flights: "
+                    f"{'; '.join(sc.failures[:2])})")
+        else:
+            what = f"ruled out ({'; '.join(sc.failures[:1])}, by {sc.declared_penalty:.2f})"
         best = "-" if self.best_number is None else f"{self.best_value:.3f} (#{self.best_number})"
         return (f"trial {number:4d} [{done:4d}/{self.budget}] {what} | best {best} | "
                 f"{self.rate_per_min():.1f} trials/min")
