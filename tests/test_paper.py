@@ -249,6 +249,9 @@ def test_quick_runs_and_writes_everything(quick):
                   + len(paper.SHAPER_CONFIGS) * len(sw.shaper_lengths_m)
                   + 2 * (len(sw.mocap_rates_hz) + len(sw.mocap_noises_m)
                          + len(sw.mocap_latencies_s)))
+    # and each grid point with tuned gains (missions/tuned/<run>.yaml) once more with them
+    n_expected += sum((ROOT / "missions" / "tuned" / f"{s.run_id}.yaml").exists()
+                      for s in paper.robust_specs(sw))
     assert len(runs) == n_expected
     for p in (out / "runs").glob("*.json"):
         assert p.stat().st_mtime >= t0 - 1  # written by this invocation
