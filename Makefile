@@ -23,8 +23,11 @@ sim-demo: $(STAMP)
 	mkdir -p out
 	$(BIN)/offboard sim missions/demo.yaml --report out/demo-sim.json --log out/demo-sim.mcap --plot out
 
+# three workers: the real-time flights of different files overlap (each uses a fraction of a
+# core) beside the CPU-bound tests; tests/conftest.py keeps each file, and the fixed-port
+# tests, in one worker
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 3 --dist loadgroup
 
 # every benchmark but the soak (30 minutes: make soak)
 bench: $(STAMP)

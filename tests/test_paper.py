@@ -467,6 +467,7 @@ def test_realtime_refused_without_the_flight_app_or_the_plant(tmp_path, capsys, 
 
 @pytest.mark.e2e
 @pytest.mark.slow
+@pytest.mark.fixed_ports
 def test_realtime_flies_a_paper_mission_through_the_plant(tmp_path):
     ok, why = paper.realtime_support()
     assert ok, why

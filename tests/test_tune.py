@@ -411,6 +411,7 @@ def test_cluster_address_checked_before_anything_runs(tmp_path, capsys):
 
 
 @pytest.mark.e2e
+@pytest.mark.fixed_ports
 def test_verify_flies_the_tuned_mission_in_real_time_beside_lockstep(tmp_path):
     mpath = tmp_path / "rig.yaml"
     mpath.write_text("\n".join(x for x in BAD_RIG.splitlines()
