@@ -234,7 +234,7 @@ def test_second_sender_during_flight_is_dropped_counted_and_changes_nothing(tmp_
     assert kinds.index(("mocap", "pinned")) < kinds.index(("armed", None)), kinds
     dropped = [e for e in evs if e.get("pin") == "dropped"]
     assert len(dropped) == 1 and dropped[0]["senders"] == [intruder.address], dropped
-    total = [e for e in evs if e["kind"] == "mocap" and e.get("pin") is None]
+    total = [e for e in evs if e["kind"] == "mocap" and "dropped_by_sender" in e]  # the summary
     assert len(total) == 1 and total[0]["dropped_by_sender"] == {intruder.address: counted}
     # the live view: /health (in the log, as a Foxglove viewer gets it) names the sender and
     # counts; the terminal view's mocap line
