@@ -219,6 +219,15 @@ def test_the_battery_flies_on_a_rig_without_anything_to_score(n):
     assert scenarios_for(base)[0].name == "pokes"  # nothing of its own to score
 
 
+def test_every_step_has_an_arrival_reference_even_if_the_mission_gains_arrive_late():
+    data = _data()
+    data["tasks"].insert(1, {"kind": "waypoint", "to_m": [1.0, 0.0, 1.0], "profile": "step",
+                             "hold_s": 1.0, "swing_control": True})  # too short to arrive
+    (s,) = scenarios_for(data)
+    assert s.ref_arrive_s == {"step1": pytest.approx(1.0, abs=0.05)}
+    assert s.ref_items["step1_arrive"] == 9.0  # the mission's gains: never arrived
+
+
 def test_a_mission_with_its_own_pokes_is_its_own_scenario():
     scen = scenarios_for(_data())
     assert len(scen) == 1 and scen[0].name == "mission"

@@ -198,6 +198,13 @@ def _settle_value(x: dict, t_pend_s: float) -> tuple[float, bool]:
     return float(x["settle_s"]), False
 
 
+def arrive_item(arrive_s: Optional[float], ref_s: float) -> float:
+    """A step's arrival against its reference: 0 up to ARRIVE_SLACK slower, 1.0 at twice
+    that, 9 if it never arrives in the window (counted as twice as slow)."""
+    a = 2.0 * ref_s if arrive_s is None else float(arrive_s)
+    return max(0.0, a / ref_s - 1.0 - ARRIVE_SLACK) / ARRIVE_SLACK
+
+
 def scored_items(derived: dict, t_pend_s: float, ref_arrive_s: Optional[dict] = None
                  ) -> tuple[dict[str, float], dict[str, dict]]:
     """Normalised values of the scored items of one flight (pure). ref_arrive_s: step key ->
@@ -227,8 +234,7 @@ def scored_items(derived: dict, t_pend_s: float, ref_arrive_s: Optional[dict] = 
                     "arrive_s": arrive}
         ref = (ref_arrive_s or {}).get(key)
         if ref:
-            a = 2.0 * float(ref) if arrive is None else float(arrive)  # never: twice as slow
-            items[f"{key}_arrive"] = max(0.0, a / float(ref) - 1.0 - ARRIVE_SLACK) / ARRIVE_SLACK
+            items[f"{key}_arrive"] = arrive_item(arrive, float(ref))
     for k, c in enumerate(derived.get("circles", []), 1):
         rms, r = c.get("rms_error_m"), c.get("radius_m") or 1.0
         key = f"circle{k}"

@@ -4,7 +4,8 @@ The grid (issue 10): cable length 0.5 / 2 m x load mass 0.01 / 0.2 kg, one and t
 each point is the robustness study's mission (`offboard paper`: a 15 deg poke while holding,
 then the paper's step (1, 1) -> (-1, -1) m, swing control on, hovering start; vehicles, gains,
 control and mocap of fig08 / fig13) with windows of `scenarios.window_s` (four pendulum
-periods, 4-10 s) instead of the study's 14 / 16 s, so hundreds of trials stay affordable.
+periods, 4-10 s; the step's 3 s longer, so the shipped gains' arrival falls inside it) instead
+of the study's 14 / 16 s, so hundreds of trials stay affordable.
 
 `missions/tuned/<run>.yaml` holds the gains `offboard tune` found for grid point <run> (a
 gains.yaml, its header says how it was made); `offboard paper` flies them beside the shipped
@@ -45,7 +46,7 @@ def grid_mission(n: int, L: float, m: float, extra_latency_s: float = 0.0) -> di
 
     w = window_s(pendulum_period_s(L))
     sw = replace(paper.QUICK, lengths_m=(L,), masses_kg=(m,), robust_poke_window_s=w,
-                 robust_step_window_s=w + 1.0)
+                 robust_step_window_s=w + 3.0)
     spec = next(s for s in paper.robust_specs(sw) if s.labels["vehicles"] == n)
     data = spec.mission_data
     if extra_latency_s:

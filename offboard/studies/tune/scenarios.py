@@ -132,11 +132,15 @@ def _probe(s: Scenario, seed: int):
 def _with_refs(s: Scenario, probe) -> Scenario:
     """The scenario with its references from the mission's gains on the declared rig: step
     arrival times, and every scored item's value (with the arrivals themselves scored)."""
-    refs = {k: v["arrive_s"] for k, v in probe.raw.items()
-            if k.startswith("step") and v.get("arrive_s")}
+    # the mission's gains may not arrive within the window: then the window is the reference
+    # (a candidate must arrive by then, or pay as one that never does)
+    refs = {k: (v.get("arrive_s") or v["window_s"]) for k, v in probe.raw.items()
+            if k.startswith("step")}
+    from offboard.studies.tune.evaluate import arrive_item
+
     items = dict(probe.items)
-    for k in refs:
-        items[f"{k}_arrive"] = 0.0  # the reference itself
+    for k, ref in refs.items():  # the mission's gains against the reference
+        items[f"{k}_arrive"] = arrive_item(probe.raw[k].get("arrive_s"), ref)
     return replace(s, ref_arrive_s=refs or None, ref_items=items)
 
 
