@@ -1,5 +1,5 @@
 # robustness grid point robust-n1-L0p5-m0p2: offboard tune --budget 30 --draws 3 (offboard.studies.tune.grid)
-# held-out check (12 draws the search never saw): score mission gains 8.923, tuned 3.905; search 30 trials, 31 s
+# held-out check (12 draws the search never saw): score mission gains 8.984, tuned 3.919; search 30 trials, 95 s
 # trial 12, score 2.582
 # tuned
 # Paste into the mission or pass with: offboard sim|fly MISSION --gains FILE

@@ -1,6 +1,6 @@
 # robustness grid point robust-n2-L0p5-m0p2: offboard tune --budget 30 --draws 3 (offboard.studies.tune.grid)
-# held-out check (12 draws the search never saw): score mission gains 10.429, tuned 7.820; search 30 trials, 44 s
-# trial 12, score 4.270
+# held-out check (12 draws the search never saw): score mission gains 10.485, tuned 7.958; search 30 trials, 50 s
+# trial 12, score 4.271
 # tuned
 # Paste into the mission or pass with: offboard sim|fly MISSION --gains FILE
 gains:

@@ -1,6 +1,6 @@
 # robustness grid point robust-n2-L2-m0p01: offboard tune --budget 30 --draws 3 (offboard.studies.tune.grid)
-# held-out check (12 draws the search never saw): score mission gains ruled out (failed a draw), tuned ruled out (failed a draw); search 30 trials, 74 s
-# trial 11, score 9.775
+# held-out check (12 draws the search never saw): score mission gains ruled out (failed a draw), tuned ruled out (failed a draw); search 30 trials, 105 s
+# trial 11, score 8.463
 # tuned
 # Paste into the mission or pass with: offboard sim|fly MISSION --gains FILE
 gains:
