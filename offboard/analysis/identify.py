@@ -94,6 +94,7 @@ class FlightSeries:
     task_kind: Sequence[str]
     pokes_t_s: Sequence[float] = ()
     mocap_delay_s: float = 0.0  # the measurement's own delay (latency + mean sample age)
+    mocap_delay_sd_s: float = 0.0  # the spread of the sample age
     doublet_rad: Optional[np.ndarray] = None  # (n,) the current task's doublet amplitude
     doublet_half_s: Optional[np.ndarray] = None  # (n,) and the length of its halves
 
@@ -367,8 +368,16 @@ def attitude_time_constant(s: FlightSeries, i: int) -> Estimate | Missing:
              "delay_improves_fit_pct": round(100.0 * (1.0 - totals[best] / no_delay), 1)
              if no_delay > 0 else 0.0}
     wins = [(float(s.t_s[a]), float(s.t_s[b - 1])) for a, b, *_x in series]
-    return _combine(area, wins, sum(len(u) for *_x, u, _y in series),
-                    spread_floor=0.5 * dt / math.sqrt(len(area)), extra=extra)
+    est = _combine(area, wins, sum(len(u) for *_x, u, _y in series), extra=extra)
+    # beside the windows' scatter, what no window averages away: the model (a lag and a delay
+    # for a loop of higher order) and the 50 Hz sampling, about a quarter of a control period
+    # (measured: lockstep and real-time flights of known truth land 2-8 ms from it), and the
+    # spread of the mocap sample's age that the measurement delay is corrected by
+    systematic = math.hypot(0.25 * dt, s.mocap_delay_sd_s)
+    se = math.hypot(est.std_error, systematic)
+    half = math.hypot(est.interval[1] - est.value, 1.96 * systematic)
+    return Estimate(est.value, se, (est.value - half, est.value + half), est.windows_s,
+                    est.n_samples, {**extra, "systematic_s": systematic})
 
 
 # ----------------------------------------------------------------------------- cable

@@ -95,8 +95,10 @@ def read_series(path: str, mocap_latency_s: Optional[float] = None):
     if mocap_latency_s is None:
         mocap_latency_s = float(mission.sim.mocap.latency_s) if simulated else 0.0
     mean_age = float(np.nanmean(age)) if np.isfinite(age).any() else 0.0
+    sd_age = float(np.nanstd(age)) if np.isfinite(age).any() else 0.0
     series = FlightSeries(t, sp, pos, vel, q, load, stale, floor, swing, kinds, tuple(pokes),
-                          mocap_delay_s=mocap_latency_s + mean_age, doublet_rad=doublet,
+                          mocap_delay_s=mocap_latency_s + mean_age, mocap_delay_sd_s=sd_age,
+                          doublet_rad=doublet,
                           doublet_half_s=half)
     d = Declared(tuple(v.mass_kg for v in mission.vehicles),
                  tuple(v.hover_thrust for v in mission.vehicles), mission.load.mass_kg,
