@@ -29,10 +29,12 @@ sim-demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 3 --dist loadgroup
 
-# every benchmark but the soak (30 minutes: make soak)
+# every benchmark but the soak (30 minutes: make soak); one that misses its target says so
+# and the rest still run; the exit status is 1 if any missed
 bench: $(STAMP)
-	for b in $(filter-out benchmarks/bench_soak.py,$(wildcard benchmarks/bench_*.py)); do \
-		echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	status=0; for b in $(filter-out benchmarks/bench_soak.py,$(wildcard benchmarks/bench_*.py)); do \
+		echo "== $$b"; $(BIN)/python $$b || { echo "== $$b: MISS or error"; status=1; }; done; \
+		exit $$status
 
 soak: $(STAMP)
 	$(BIN)/python benchmarks/bench_soak.py --minutes 30 --vehicles 2
