@@ -689,3 +689,16 @@ def test_too_fast_takeoff_is_rejected_with_the_duration_it_needs(tmp_path):
     with pytest.raises(MissionError) as exc:
         parse_mission(text, "fast.yaml")
     assert "tasks[0].duration_s" in str(exc.value) and "expected at least" in str(exc.value)
+
+
+def test_gains_beyond_what_the_controller_accepts_are_a_file_error(tmp_path):
+    """The controller refuses kp, kd, kp_load, kd_load over 20 and ki over 10; a mission that
+    asks for more is told so at check time (it validated, then raised in flight_plan)."""
+    lines = error_lines(tmp_path, BASE + "gains: {kp: [25, 1.6, 3.0], ki: 12, kd_load: 21}\n")
+    assert lines == ["m.yaml:17:14: gains.kp[0]: expected a number <= 20, got 25",
+                     "m.yaml:17:29: gains.ki: expected a number <= 10, got 12",
+                     "m.yaml:17:37: gains.kd_load: expected a number <= 20, got 21"], lines
+    ok = load_mission(write(tmp_path, BASE + "gains: {kp: 20, ki: 10, kd_load: 20}\n", "ok.yaml"))
+    from offboard.mission.plan import flight_plan
+
+    assert flight_plan(ok).pid.kp == (20.0, 20.0, 20.0)

@@ -124,22 +124,24 @@ OnOff = Annotated[bool, BeforeValidator(_on_off)]
 
 Vec3 = Annotated[tuple[Number, Number, Number], _vector(3, "[x, y, z]")]
 Vec2 = Annotated[tuple[Number, Number], _vector(2, "[x, y]")]
+# the controller's own bounds (offboard.core.control): kp, kd, kp_load, kd_load <= 20, ki <= 10
+_P = Annotated[float, Strict(), Gt(0), Le(20)]
+_NN = Annotated[float, Strict(), Ge(0), Le(20)]
+_I = Annotated[float, Strict(), Ge(0), Le(10)]
 PositiveGain3 = Annotated[
-    tuple[Annotated[float, Strict(), Gt(0)], Annotated[float, Strict(), Gt(0)],
-          Annotated[float, Strict(), Gt(0)]],
+    tuple[_P, _P, _P],
     _scalar_or_vector(3, "[x, y, z]"),
 ]
-NonNegativeGain3 = Annotated[
-    tuple[Annotated[float, Strict(), Ge(0)], Annotated[float, Strict(), Ge(0)],
-          Annotated[float, Strict(), Ge(0)]],
+NonNegativeGain3 = Annotated[  # ki
+    tuple[_I, _I, _I],
     _scalar_or_vector(3, "[x, y, z]"),
 ]
 PositiveGain2 = Annotated[
-    tuple[Annotated[float, Strict(), Gt(0)], Annotated[float, Strict(), Gt(0)]],
+    tuple[_P, _P],
     _scalar_or_vector(2, "[x, y]"),
 ]
 NonNegativeGain2 = Annotated[
-    tuple[Annotated[float, Strict(), Ge(0)], Annotated[float, Strict(), Ge(0)]],
+    tuple[_NN, _NN],
     _scalar_or_vector(2, "[x, y]"),
 ]
 CableLength = Annotated[float, Strict(), Ge(0.2), Le(5.0)]

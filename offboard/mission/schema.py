@@ -167,13 +167,13 @@ class Gains(_Model):
 
     kp: PositiveGain3 = Field((1.6, 1.6, 3.0), **_doc(
         "Position P gain K_po of eq. 13, per axis [x, y, z] or one number for all.",
-        unit="1/s^2", type_="number or [x, y, z]", range_="> 0"))
+        unit="1/s^2", type_="number or [x, y, z]", range_="0 < x <= 20"))
     ki: NonNegativeGain3 = Field((0.3, 0.3, 0.4), **_doc(
         "Position I gain K_io of eq. 13 (0 disables the integral).",
-        unit="1/s^3", type_="number or [x, y, z]", range_=">= 0"))
+        unit="1/s^3", type_="number or [x, y, z]", range_="0 <= x <= 10"))
     kd: PositiveGain3 = Field((3.7, 3.7, 2.5), **_doc(
         "Position D gain K_do of eq. 13.", unit="1/s", type_="number or [x, y, z]",
-        range_="> 0"))
+        range_="0 < x <= 20"))
     integral_limit_m_s2: Number = Field(1.0, gt=0, le=10, **_doc(
         "Anti-windup: clamp on each axis of the integral term's acceleration, K_io * integral."))
     kp_load: NonNegativeGain2 = Field((7.0, 7.0), **_doc(
@@ -181,12 +181,12 @@ class Gains(_Model):
         "by the project (eq. 16 corrected): a_L = +K_pL (rho - rho_des) + K_dL (rho' - rho'_des), "
         "rho = load minus vehicle; positive gains DAMP the swing (the vehicle accelerates with "
         "the load's motion relative to it). Eq. 16 as printed has the opposite sign and pumps "
-        "energy into the swing.", unit="1/s^2", type_="number or [x, y]", range_=">= 0"))
+        "energy into the swing.", unit="1/s^2", type_="number or [x, y]", range_="0 <= x <= 20"))
     kd_load: PositiveGain2 = Field((0.95, 0.95), **_doc(
         "Swing D gain K_dL on rho' - rho'_des; positive damps (same sign convention as "
         "kp_load). With the vehicle following exactly it adds K_dL to the pendulum's "
         "2 zeta omega_n; with the vehicle's lag more is not faster.",
-        unit="1/s", type_="number or [x, y]", range_="> 0"))
+        unit="1/s", type_="number or [x, y]", range_="0 < x <= 20"))
 
 
 # --------------------------------------------------------------------------------------------
