@@ -701,4 +701,4 @@ def test_gains_beyond_what_the_controller_accepts_are_a_file_error(tmp_path):
     ok = load_mission(write(tmp_path, BASE + "gains: {kp: 20, ki: 10, kd_load: 20}\n", "ok.yaml"))
     from offboard.mission.plan import flight_plan
 
-    assert flight_plan(ok).pid.kp == (20.0, 20.0, 20.0)
+    assert flight_plan(ok).position_gains.kp == (20.0, 20.0, 20.0)
