@@ -50,6 +50,15 @@ class InProcess(_Closing):
             yield k, fn(item)
 
 
+def _ignore_sigint() -> None:
+    """Pool workers leave Ctrl-C to the parent: a terminal's SIGINT goes to the whole process
+    group, and a worker killed by it while idle can leave the pool's shutdown waiting for
+    ever; the parent cancels what has not started and waits for the runs in flight."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class ProcessPool(_Closing):
     """A local process pool of `jobs` workers, started on first use and reused until close()."""
 
@@ -61,7 +70,8 @@ class ProcessPool(_Closing):
 
     def map_unordered(self, fn, items):
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers)
+            self._pool = ProcessPoolExecutor(max_workers=self.workers,
+                                             initializer=_ignore_sigint)
         futures = {self._pool.submit(fn, item): k for k, item in enumerate(items)}
         try:
             for fut in as_completed(futures):
