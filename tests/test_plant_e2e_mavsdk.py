@@ -116,7 +116,8 @@ async def test_mavsdk_connects_reads_telemetry_arms_flies_offboard_and_disarms(t
             await v.until(v.tel.landed_state, lambda s: s == LandedState.ON_GROUND)
             await v.until(v.tel.health, lambda h: h.is_armable and h.is_local_position_ok
                           and h.is_home_position_ok)
-            att = await v.tel.attitude_euler()
+            # MAVSDK answers NaN until its first ATTITUDE has arrived (seen once on a busy machine)
+            att = await v.until(v.tel.attitude_euler, lambda a: math.isfinite(a.roll_deg))
             assert abs(att.roll_deg) < 0.5 and abs(att.yaw_deg - 90.0) < 0.5  # ENU yaw 0
             pv = await v.tel.position_velocity_ned()
             assert abs(pv.position.down_m) < 0.01

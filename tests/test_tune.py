@@ -299,10 +299,14 @@ def test_ctrl_c_stops_cleanly_with_the_best_gains_written(tmp_path):
     mpath = tmp_path / "bad.yaml"
     mpath.write_text(BAD_RIG)
     out = tmp_path / "out"
+    # as from a terminal: SIGINT at its default. Under pytest-xdist the worker ignores SIGINT,
+    # and an ignored signal stays ignored in its children (Python then installs no
+    # KeyboardInterrupt handler): the tune would never see the Ctrl-C
     proc = subprocess.Popen([sys.executable, "-m", "offboard.cli", "tune", str(mpath),
                              "--out", str(out), "--budget", "500", "--jobs", "2",
                              "--draws", "2"], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         seen = []
         deadline = time.monotonic() + 120
