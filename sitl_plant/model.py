@@ -2,7 +2,8 @@
 
 Pure physics: no sockets, no clock. A fixed step (`PlantParams.dt_s`, 1 ms default) advanced by
 `Plant.step()` (or `Plant.step_n(k)`, k steps in one call); the lockstep simulator and the
-real-time MAVLink plant both drive it.
+real-time MAVLink plant both drive it. The step loop itself is `model_kernel.advance`, compiled
+with Numba (this class keeps the state in plain floats and packs it for each call).
 
 Frames: world ENU-like with z up (paper, Vicon), body FLU, quaternions (w, x, y, z) body->world.
 
@@ -31,6 +32,8 @@ import math
 import random
 from dataclasses import dataclass, field, replace
 from typing import Sequence, Union
+
+import numpy as np
 
 from .autopilot import Autopilot, AutopilotGains
 
@@ -180,7 +183,7 @@ class PlantState:
 
 
 class _Vehicle:
-    """Mutable per-vehicle state in plain floats (the step is hot: no numpy per step)."""
+    """Mutable per-vehicle state in plain floats (packed into the kernel's arrays per step_n)."""
 
     __slots__ = ("p", "v", "q", "w", "thrust_n", "moment", "target_q", "target_thrust",
                  "autopilot", "on_ground", "pinned", "params", "inv_mass", "max_thrust_n",
@@ -245,6 +248,11 @@ class Plant:
             [(rng.uniform(0.5, 1.5) * 2.0 * math.pi / params.wind.gust_period_s,
               rng.uniform(0.0, 2.0 * math.pi)) for _ in range(3)] for _ in range(2)]
         self._gust_m_s = params.wind.gust_m_s
+        # the kernel's constants (model_kernel.advance's P and lengths)
+        self._params_row = np.array((dt, self._g, self._k, self._c, lp.drag_quadratic_n_s2_m2,
+                                     lp.drag_linear_n_s_m, self._m_load, self._inv_m_load,
+                                     self._load_friction), dtype=float)
+        self._lengths_a = np.array(self._lengths, dtype=float)
 
     # ---------------------------------------------------------------- construction helpers
     @classmethod
@@ -445,169 +453,80 @@ class Plant:
         self.step_n(1)
 
     def step_n(self, steps: int) -> None:
-        """`steps` steps of dt_s with the targets held: the same arithmetic as `step` that many
-        times, with the loop's lookups done once (the model's hot path)."""
+        """`steps` steps of dt_s with the targets held, in the compiled kernel
+        (`model_kernel.advance`): the state is packed into its arrays, advanced to the next
+        scheduled impulse (applied at the first step whose time reaches it), and unpacked."""
+        if steps <= 0:
+            return
+        from . import model_kernel
+
+        n = len(self._veh)
+        S = np.empty((n, model_kernel.STATE))
+        C = np.empty((n, model_kernel.CONST))
+        for i, veh in enumerate(self._veh):
+            ap = veh.autopilot
+            prev = ap._prev_rate
+            S[i] = (*veh.p, *veh.v, *veh.q, *veh.w, veh.thrust_n, *veh.moment, *ap._integ,
+                    *(prev or (0.0, 0.0, 0.0)), prev is not None, veh.on_ground)
+            C[i] = (*veh.target_q, veh.target_thrust * veh.max_thrust_n, veh.lag_alpha,
+                    veh.drag_kq, *veh.ext_force, veh.weight_n, veh.inv_mass, *veh.inertia,
+                    veh.pinned, *ap._k)
+        L = np.array((*self._load_p, *self._load_v, self._load_on_ground), dtype=float)
+        A = np.array((*self._wind_steady, self._gust_m_s, *self._wind,
+                      *(x for axis in self._gust_terms for term in axis for x in term)),
+                     dtype=float)
+        tensions = np.array(self._tension, dtype=float)
         dt = self._dt
-        g = self._g
-        lp, lv = self._load_p, self._load_v
-        k, c = self._k, self._c
-        lengths = self._lengths
-        tensions = self._tension
-        vehicles = self._veh
-        lpar = self.params.load
-        load_kq, load_kl = lpar.drag_quadratic_n_s2_m2, lpar.drag_linear_n_s_m
-        m_load_g = self._m_load * g
-        inv_m = self._inv_m_load
-        friction = self._load_friction
-        h = 0.5 * dt
-        update_wind = self._update_wind
+        step, left = self._steps, steps
         scheduled = self._scheduled
-        gusts = self._gust_m_s > 0.0
-        if not gusts and steps > 0:  # steady air: the same wind every step
-            wx, wy, wz = update_wind()
-        # what stays the same through these steps, per vehicle (targets are held; the state
-        # lists are mutated in place, except q, which landing replaces)
-        fixed = [None if veh.pinned else
-                 (veh, veh.autopilot.update, veh.target_q, veh.lag_alpha,
-                  veh.target_thrust * veh.max_thrust_n, veh.moment, veh.v, veh.p, veh.w,
-                  veh.drag_kq, veh.ext_force, veh.weight_n, veh.inv_mass, *veh.inertia)
-                 for veh in vehicles]  # in the order of the cable forces; None: pinned
-        for _ in range(steps):
-            while scheduled and scheduled[0][0] <= self._t + 0.5 * dt:
+        while left > 0:
+            # impulses due now, then the steps until the next one is due
+            while scheduled and scheduled[0][0] <= step * dt + 0.5 * dt:
+                self._unpack(S, L)
                 _, body, imp = scheduled.pop(0)
                 self.apply_impulse(body, imp)
-            if gusts:
-                wx, wy, wz = update_wind()
-            lx, ly, lz = lp
-            lvx, lvy, lvz = lv
-            # ---- cables: tension-only springs; forces accumulate on the load
-            flx = fly = 0.0
-            flz = -m_load_g
-            cable_f = []
-            for i, veh in enumerate(vehicles):
-                p, v = veh.p, veh.v
-                dx, dy, dz = lx - p[0], ly - p[1], lz - p[2]
-                d = math.sqrt(dx * dx + dy * dy + dz * dz)
-                length = lengths[i]
-                tension = 0.0
-                if d > length:
-                    inv = 1.0 / d
-                    ux, uy, uz = dx * inv, dy * inv, dz * inv
-                    rate = (lvx - v[0]) * ux + (lvy - v[1]) * uy + (lvz - v[2]) * uz
-                    tension = k * (d - length) + c * rate
-                    if tension < 0.0:
-                        tension = 0.0
-                    fx, fy, fz = tension * ux, tension * uy, tension * uz  # on the vehicle
-                    flx -= fx
-                    fly -= fy
-                    flz -= fz
-                    cable_f.append((fx, fy, fz))
-                else:
-                    cable_f.append((0.0, 0.0, 0.0))
-                tensions[i] = tension
-            # ---- load drag and integration
-            ax_, ay_, az_ = lvx - wx, lvy - wy, lvz - wz
-            sp = math.sqrt(ax_ * ax_ + ay_ * ay_ + az_ * az_)
-            kd = load_kq * sp + load_kl
-            flx -= kd * ax_
-            fly -= kd * ay_
-            flz -= kd * az_
-            if self._load_on_ground and flz <= 0.0:
-                lvx *= friction
-                lvy *= friction
-                lvz = 0.0
-                # horizontal cable pull still slides it (friction damps it)
-                lvx += flx * inv_m * dt
-                lvy += fly * inv_m * dt
-            else:
-                self._load_on_ground = False
-                lvx += flx * inv_m * dt
-                lvy += fly * inv_m * dt
-                lvz += flz * inv_m * dt
-            lx += lvx * dt
-            ly += lvy * dt
-            lz += lvz * dt
-            if lz <= 0.0:
-                lz = 0.0
-                if lvz < 0.0:
-                    lvz = 0.0
-                self._load_on_ground = True
-            lp[0], lp[1], lp[2] = lx, ly, lz
-            lv[0], lv[1], lv[2] = lvx, lvy, lvz
-            # ---- vehicles
-            for held, (cfx, cfy, cfz) in zip(fixed, cable_f):
-                if held is None:
-                    continue
-                (veh, ap_update, target_q, a, thrust_sp, mom, v, p, w, drag_kq, ef, weight_n,
-                 inv_mv, ixx, iyy, izz) = held
-                q = veh.q
-                qw, qx, qy, qz = q
-                # inner loop (frozen integrator on the ground, like PX4's landed state)
-                m0, m1, m2 = ap_update(dt, q, w, target_q, not veh.on_ground)
-                veh.thrust_n += a * (thrust_sp - veh.thrust_n)
-                mo0, mo1, mo2 = mom
-                mo0 += a * (m0 - mo0)
-                mo1 += a * (m1 - mo1)
-                mo2 += a * (m2 - mo2)
-                mom[0], mom[1], mom[2] = mo0, mo1, mo2
-                # translational: thrust along body z, gravity, cable, drag, external
-                t = veh.thrust_n
-                vx, vy, vz = v
-                rx, ry, rz = vx - wx, vy - wy, vz - wz
-                kd = drag_kq * math.sqrt(rx * rx + ry * ry + rz * rz)
-                fz = (t * (1.0 - 2.0 * (qx * qx + qy * qy)) + cfz - kd * rz + ef[2]
-                      - weight_n)
-                if veh.on_ground and fz <= 0.0:
-                    # resting on its legs: no vertical motion, friction holds it, kept level
-                    v[0] = v[1] = v[2] = 0.0
-                    w[0] = w[1] = w[2] = 0.0
-                    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-                    veh.q = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
-                    continue
-                veh.on_ground = False
-                vx += (t * (2.0 * (qx * qz + qw * qy)) + cfx - kd * rx + ef[0]) * inv_mv * dt
-                vy += (t * (2.0 * (qy * qz - qw * qx)) + cfy - kd * ry + ef[1]) * inv_mv * dt
-                vz += fz * inv_mv * dt
-                v[0], v[1], v[2] = vx, vy, vz
-                px = p[0] + vx * dt
-                py = p[1] + vy * dt
-                pz = p[2] + vz * dt
-                if pz <= 0.0:
-                    pz = 0.0
-                    if vz < 0.0:
-                        v[2] = 0.0
-                    veh.on_ground = True
-                p[0], p[1], p[2] = px, py, pz
-                # rotational: Euler's equations (eq. 11), body frame
-                p_, q_, r_ = w
-                p_, q_, r_ = (p_ + dt * (mo0 - (izz - iyy) * q_ * r_) / ixx,
-                              q_ + dt * (mo1 - (ixx - izz) * p_ * r_) / iyy,
-                              r_ + dt * (mo2 - (iyy - ixx) * p_ * q_) / izz)
-                w[0], w[1], w[2] = p_, q_, r_
-                nw = qw + h * (-qx * p_ - qy * q_ - qz * r_)
-                nx = qx + h * (qw * p_ + qy * r_ - qz * q_)
-                ny = qy + h * (qw * q_ - qx * r_ + qz * p_)
-                nz = qz + h * (qw * r_ + qx * q_ - qy * p_)
-                inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-                q[0], q[1], q[2], q[3] = nw * inv, nx * inv, ny * inv, nz * inv
-            self._steps += 1
-            self._t = self._steps * dt
+                self._pack_moved(S, L)
+            chunk = left
+            if scheduled:
+                t_next = scheduled[0][0]
+                for j in range(1, left):
+                    if t_next <= (step + j) * dt + 0.5 * dt:
+                        chunk = j
+                        break
+            step = model_kernel.advance(chunk, step, S, C, L, A, self._params_row, self._lengths_a,
+                                        tensions)
+            left -= chunk
+        self._unpack(S, L)
+        self._tension[:] = tensions.tolist()
+        self._wind[:] = A[4:7].tolist()
+        self._steps = step
+        self._t = step * dt
 
-    def _update_wind(self):
-        wind = self._wind
-        steady = self._wind_steady
-        if self._gust_m_s > 0.0:
-            t = self._t
-            amp = self._gust_m_s / 3.0
-            for axis in (0, 1):
-                gust = 0.0
-                for omega, phase in self._gust_terms[axis]:
-                    gust += math.sin(omega * t + phase)
-                wind[axis] = steady[axis] + amp * gust
-            wind[2] = steady[2]
-        else:
-            wind[0], wind[1], wind[2] = steady
-        return wind
+    def _unpack(self, S, L) -> None:
+        for veh, row in zip(self._veh, S.tolist()):
+            veh.p[:] = row[0:3]
+            veh.v[:] = row[3:6]
+            veh.q = row[6:10]
+            veh.w[:] = row[10:13]
+            veh.thrust_n = row[13]
+            veh.moment[:] = row[14:17]
+            ap = veh.autopilot
+            ap._integ[:] = row[17:20]
+            ap._prev_rate = tuple(row[20:23]) if row[23] else None
+            veh.on_ground = bool(row[24])
+        lrow = L.tolist()
+        self._load_p[:] = lrow[0:3]
+        self._load_v[:] = lrow[3:6]
+        self._load_on_ground = bool(lrow[6])
+
+    def _pack_moved(self, S, L) -> None:
+        """What an impulse changes (velocities, rates, on the ground) back into the arrays."""
+        for i, veh in enumerate(self._veh):
+            S[i, 3:6] = veh.v
+            S[i, 10:13] = veh.w
+            S[i, 24] = veh.on_ground
+        L[3:6] = self._load_v
+        L[6] = self._load_on_ground
 
 
 # -------------------------------------------------------------------- geometry helpers
