@@ -88,7 +88,7 @@ class MocapEstimator:
 
     body_names: the bodies (e.g. Vicon object names); others raise KeyError.
     stale_after_s: a body with no sample for longer than this is stale. Default 0.1 s
-        (5 frames at 50 Hz); range 0.02..1 s.
+        (5 frames at 50 Hz); range 0.02..2 s (the mission schema's).
     measurement_noise_m: standard deviation of one position sample, per axis, m. Default
         0.001; range 1e-5..0.05. Lower -> more trust in samples, more velocity noise.
     jerk_psd_m2_s5: spectral density of the white jerk driving the model, m^2/s^5. Default 5;
@@ -120,7 +120,7 @@ class MocapEstimator:
         initial_velocity_std_m_s: float = 3.0,
         initial_acceleration_std_m_s2: float = 5.0,
     ) -> None:
-        _check_range("stale_after_s", stale_after_s, 0.02, 1.0)
+        _check_range("stale_after_s", stale_after_s, 0.02, 2.0)
         _check_range("measurement_noise_m", measurement_noise_m, 1e-5, 0.05)
         _check_range("jerk_psd_m2_s5", jerk_psd_m2_s5, 0.01, 1e4)
         _check_range("latency_s", latency_s, 0.0, 0.05)

@@ -702,3 +702,24 @@ def test_gains_beyond_what_the_controller_accepts_are_a_file_error(tmp_path):
     from offboard.mission.plan import flight_plan
 
     assert flight_plan(ok).position_gains.kp == (20.0, 20.0, 20.0)
+
+
+@pytest.mark.parametrize("stale_s", [0.02, 2.0])
+def test_every_stale_after_the_schema_accepts_flies(stale_s):
+    # the schema and the estimator once disagreed (schema <= 2 s, estimator <= 1 s): a mission
+    # that passed `offboard check` raised at the start of the flight
+    from offboard.mission.plan import flight_plan, plant_params
+    from offboard.mission.sim_setup import sim_config
+    from offboard.sim.lockstep import LockstepSim
+
+    text = BASE.replace("tasks:", f"mocap:\n  rate_hz: 100\n  stale_after_s: {stale_s}\n"
+                        "sim:\n  mocap:\n    rate_hz: 100\ntasks:").replace(
+        "duration_s: 10", "duration_s: 2")
+    m = parse_mission(text, "stale.yaml")
+    r = LockstepSim(flight_plan(m), plant_params(m), sim_config(m)).run()
+    assert not r.failures
+
+
+def test_a_stale_after_below_the_estimators_range_is_refused(tmp_path):
+    text = BASE.replace("tasks:", "mocap:\n  stale_after_s: 0.01\ntasks:")
+    assert "stale_after_s" in one_error(tmp_path, text)

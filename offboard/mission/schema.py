@@ -284,7 +284,7 @@ class Mocap(_Model):
         "NatNet server and ports (source natnet only).", type_="mapping"))
     rate_hz: Number = Field(50.0, ge=1, le=1000, **_doc(
         "Frame rate Tracker or Motive streams at (the paper: 50 Hz)."))
-    stale_after_s: Number = Field(0.1, gt=0, le=2, **_doc(
+    stale_after_s: Number = Field(0.1, ge=0.02, le=2, **_doc(
         "A body not seen for this long is stale and the runner's failsafe acts; must exceed "
         "one frame, 1/rate_hz."))
     allowed_sources: tuple[IpAddress, ...] = Field((), **_doc(
