@@ -30,8 +30,9 @@ from offboard.mission.sim_setup import sim_config
 from offboard.studies.tune import space
 from offboard.studies.tune.draws import (UNKNOWNS, Draw, held_out_draws,
                                          pendulum_period_s, search_draws, with_draw)
-from offboard.studies.tune.evaluate import (FAILED_SCORE, WORSE_SCORE, Flight, Job, fly,
-                                            score, scored_items)
+from offboard.studies.tune.evaluate import (DRAW_TARGET_FACTOR, FAILED_SCORE, WORSE_SCORE,
+                                            Flight, Job, fly, gust_allowance_deg, score,
+                                            scored_items)
 from offboard.studies.tune.scenarios import battery, scenarios_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -150,11 +151,16 @@ def _flight(tag, ok=True, **items):
 
 
 def test_score_takes_the_worst_draw_and_a_failure_rules_the_candidate_out():
-    fl = [_flight((0, 0, 0), poke1=0.8, step1=0.5), _flight((0, 0, 1), poke1=1.4, step1=0.6)]
+    fl = [_flight((0, 0, 0), poke1=0.8, step1=0.5), _flight((0, 0, 1), poke1=1.8, step1=0.6)]
+    # the declared rig (draw 0) against the targets, the other draws against 1.5 times them
     sc = score(fl, ["s"])
-    assert sc.ok and sc.per_item == {"s/poke1": 1.4, "s/step1": 0.6}
-    assert sc.value == pytest.approx(1.4 + 0.2 * 1.0)
-    assert score(fl, ["s"], quantile=0.5).per_item["s/poke1"] == pytest.approx(1.1)
+    assert DRAW_TARGET_FACTOR == 1.5
+    assert sc.ok and sc.per_item == pytest.approx({"s/poke1": 1.2, "s/step1": 0.5})
+    assert sc.value == pytest.approx(1.2 + 0.2 * 0.85)
+    assert score(fl, ["s"], quantile=0.5).per_item["s/poke1"] == pytest.approx(1.0)
+    # no declared rig among the draws (held-out): every draw against 1.5 times the targets
+    assert score(fl, ["s"], declared_index=None).per_item["s/poke1"] == pytest.approx(1.2)
+    assert score(fl[:1], ["s"], declared_index=None).per_item["s/poke1"] == pytest.approx(0.8 / 1.5)
     bad = score(fl + [_flight((0, 0, 2), ok=False, poke1=0.1)], ["s"])
     assert not bad.ok and bad.value > FAILED_SCORE and "vehicle 0 hit the floor" in bad.failures
     # worse than the mission's gains on the declared rig (draw 0) by more than 5 %: out too
@@ -179,6 +185,25 @@ def test_scored_items_grade_a_window_that_ends_swinging():
     assert items["step1_arrive"] == pytest.approx((5.0 / 4.0 - 1.1) / 0.1)  # 25 % slower
     assert items["circle1"] == pytest.approx(0.6)
     assert scored_items(d, t_pend, ref_arrive_s={"step1": 5.0})[0]["step1_arrive"] == 0.0
+
+
+def test_a_gusty_draw_settles_against_its_gusts_drag():
+    # the steady trail follows steady wind, not gusts: a 10 g load in 0.5 m/s gusts hangs
+    # about 1.2 deg off it with no poke at all, so the threshold is 1 deg plus the gust's drag
+    assert gust_allowance_deg(0.0, 0.01, 0.006, 0.003) == 0.0
+    a = gust_allowance_deg(0.5, 0.01, 0.006, 0.003)
+    assert a == pytest.approx(math.degrees(math.atan(0.003 / (0.01 * 9.81))))
+    assert gust_allowance_deg(0.5, 0.2, 0.006, 0.003) < a / 15  # a heavy load: hardly any
+    d = {"pokes": [{"swing_on": True, "settle_s": None, "window_s": 6.0, "end_swing_deg": 4.0,
+                    "settle_threshold_deg": 2.0}]}
+    items, _ = scored_items(d, 1.0)
+    assert items["poke1"] == pytest.approx(6.0 + 2.0)  # one halving from 4 to 2 deg, not two
+    data = _data()
+    f = fly(Job((0, 0, 0), data, replace(_declared(), gust_m_s=0.5).as_dict(),
+                pendulum_period_s(0.5), keep_trace=True))
+    thresholds = {x["settle_threshold_deg"] for x in f.record["derived"]["pokes"]}
+    load = data["load"]["mass_kg"]
+    assert thresholds == {round(1.0 + gust_allowance_deg(0.5, load, 0.006, 0.003), 3)}
 
 
 def test_a_flight_held_at_its_tilt_limit_fails_and_a_dropped_first_frame_does_not():
@@ -447,3 +472,29 @@ def test_verify_flies_the_tuned_mission_in_real_time_beside_lockstep(tmp_path):
     for kind in ("realtime", "lockstep"):
         figs = list((out / "verify").glob(f"{kind}-*.png"))
         assert len(figs) == 2 and all(f.name in report for f in figs)
+
+
+def test_the_grid_check_flies_shipped_and_tuned_gains_and_names_the_targets(tmp_path):
+    from offboard.studies.runs import execute
+    from offboard.studies.tune import grid
+
+    point = (1, 2.0, 0.01)
+    run = grid.run_id(*point)
+    # "tuned" gains that are the shipped ones with the swing gains off: slower to settle
+    (tmp_path / f"{run}.yaml").write_text("gains: {kp_load: 0.0, kd_load: 0.05}\n")
+    specs = grid.check_specs([point], folder=tmp_path)
+    assert [s.group for s in specs] == ["default", "tuned"]
+    assert specs[1].mission_data["gains"]["kp_load"] == 0.0
+    rows = grid.check_rows([execute(s) for s in specs])
+    assert len(rows) == 1 and rows[0]["run"] == run
+    d, t = rows[0]["default"], rows[0]["tuned"]
+    assert rows[0]["t_pend_s"] == pytest.approx(pendulum_period_s(2.0))
+    assert d["ok"] and d["poke_ok"] and d["poke_T"] < 1.0  # the shipped gains at L 2 m
+    assert t["poke_T"] is None or t["poke_T"] > d["poke_T"]  # swing control off: slower
+    text = grid.check_table(rows)
+    assert run in text and ("MISS" in text) and "poke <= 1 T" in text
+    # with more latency: the mission flown has it, and gains tuned for it are looked up
+    lat = grid.check_specs([point], extra_latency_s=0.03, folder=tmp_path)
+    assert [s.group for s in lat] == ["default"]  # no <run>-lat30ms.yaml here
+    assert lat[0].mission_data["sim"]["mocap"]["latency_s"] == pytest.approx(
+        specs[0].mission_data.get("sim", {}).get("mocap", {}).get("latency_s", 0.01) + 0.03)

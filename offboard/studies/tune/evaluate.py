@@ -5,8 +5,9 @@ plain numbers (picklable, small): the scored items, the failures, the sim and wa
 `score(results)` turns a candidate's flights over all scenarios and draws into the objective.
 
 Scored items, each divided by its target so that 1.0 is "on target":
-- a poke with swing control on: settle time (swing under 1 deg for the rest of its window)
-  over the pendulum period T_pend = 2 pi sqrt(L/g), target `POKE_TARGET_T` (1.0);
+- a poke with swing control on: settle time (swing under 1 deg for the rest of its window;
+  on a draw with gusts 1 deg plus what the gust's drag holds the load off by,
+  `gust_allowance_deg`) over the pendulum period T_pend = 2 pi sqrt(L/g), target `POKE_TARGET_T` (1.0);
 - a step waypoint with swing control on: settle time after the step over T_pend, target
   `STEP_TARGET_T` (1.5); and its arrival (the load within 10 cm of the goal for good) against
   the mission's own gains on the declared rig: nothing while at most `ARRIVE_SLACK` (10 %)
@@ -17,9 +18,13 @@ Scored items, each divided by its target so that 1.0 is "on target":
   `CIRCLE_TARGET` (5 %).
 A window that ends still swinging counts as its length plus one pendulum period plus one
 period per halving the swing still needs from its amplitude in the window's last quarter down
-to 1 deg (a lower bound made worse, and graded: a candidate that nearly settles scores better
+to the threshold (a lower bound made worse, and graded: a candidate that nearly settles scores better
 than one that keeps swinging, so the search has a slope to follow). Per item the draws are aggregated by their worst
-(`quantile` 1.0) or a high percentile; the candidate's score is the largest item plus a fifth
+(`quantile` 1.0) or a high percentile, the declared rig against the targets and every other
+draw against `DRAW_TARGET_FACTOR` (1.5) times them: the worst draw alone made the declared rig
+irrelevant (at L 0.5 m, m_L 0.01 kg the worst-draw tune settled the declared poke in 1.13
+T_pend, a tune of the declared rig alone in 0.72 T_pend and no worse than 1.95 on any single
+unknown at its extreme); 1.5 is what issue 10 allows for 30 ms more latency. The candidate's score is the largest item plus a fifth
 of their mean (the binding target first, the rest as a tie-break). A candidate worse on the
 declared rig than the mission's own gains (by more than 5 % on any item) is ruled out: the
 worst draw alone would trade the rig the user declared for the draws around it (measured at
@@ -52,6 +57,7 @@ FAILED_SCORE = 1000.0
 SATURATION_LIMIT_S = 1.0
 MAX_WEIGHT, MEAN_WEIGHT = 1.0, 0.2
 NOT_WORSE_TOLERANCE = 0.05
+DRAW_TARGET_FACTOR = 1.5
 WORSE_SCORE = 500.0
 
 
@@ -156,7 +162,11 @@ def fly(job: Job) -> Flight:
                           result.disturbances, result.failures, result.sim_time_s,
                           result.wall_time_s)
     record["derived"] = derive(record, result.trace, mission)
-    trail_settles(record["derived"], result.trace)
+    load = params.load
+    trail_settles(record["derived"], result.trace,
+                  1.0 + gust_allowance_deg(params.wind.gust_m_s, load.mass_kg,
+                                           load.drag_quadratic_n_s2_m2, load.drag_linear_n_s_m,
+                                           params.gravity_m_s2))
     items, raw = scored_items(record["derived"], job.pendulum_period_s, job.ref_arrive_s)
     return Flight(job.tag, bool(record.get("ok", not result.failures)), list(result.failures),
                   items, raw, float(result.sim_time_s), time.perf_counter() - wall0,
@@ -164,11 +174,27 @@ def fly(job: Job) -> Flight:
                   trace=result.trace if job.keep_trace else None, pid=os.getpid())
 
 
-def trail_settles(derived: dict, trace) -> None:
-    """Each poke and step window's settle and peak measured against the load's own steady
-    trail (`offboard.analysis.metrics.swing_about_trail_deg`, as the mission report does: a
-    load that hangs off its reference by drag, wind or unequal cables is not swinging), and
-    its largest swing in the window's last quarter (``end_swing_deg``). In place."""
+def gust_allowance_deg(gust_m_s: float, load_mass_kg: float, drag_quadratic_n_s2_m2: float,
+                       drag_linear_n_s_m: float, g: float = 9.81) -> float:
+    """How far a gust of `gust_m_s` holds a hanging load off its trail, deg (pure): the drag
+    of that air speed against the load's weight, atan(F / m g).
+
+    The steady trail follows steady wind, not gusts (periods of seconds, like the pendulum's);
+    measured at L 0.5 m, m_L 0.01 kg with 0.5 m/s gusts: 1.2 deg off the trail with no poke at
+    all (this gives 1.75), so a 1 deg settle never comes whatever the gains, and the worst
+    draw scored nothing but the gusts. The settle threshold on a draw is 1 deg plus this."""
+    if gust_m_s <= 0.0:
+        return 0.0
+    force = drag_quadratic_n_s2_m2 * gust_m_s * gust_m_s + drag_linear_n_s_m * gust_m_s
+    return math.degrees(math.atan2(force, load_mass_kg * g))
+
+
+def trail_settles(derived: dict, trace, threshold_deg: float = 1.0) -> None:
+    """Each poke and step window's settle (swing under `threshold_deg`) and peak measured
+    against the load's own steady trail (`offboard.analysis.metrics.swing_about_trail_deg`,
+    as the mission report does: a load that hangs off its reference by drag, wind or unequal
+    cables is not swinging), and its largest swing in the window's last quarter
+    (``end_swing_deg``). In place."""
     from offboard.analysis.metrics import settle_time_s, swing_about_trail_deg
 
     if not len(trace.t_s):
@@ -180,7 +206,8 @@ def trail_settles(derived: dict, trace) -> None:
     for x in derived.get("pokes", []) + derived.get("steps", []):
         t0, w = float(x["t_s"]), float(x["window_s"])
         sel = (t >= t0) & (t <= t0 + w)
-        settle = settle_time_s(t, sw, t0, t0 + w, 1.0)
+        settle = settle_time_s(t, sw, t0, t0 + w, threshold_deg)
+        x["settle_threshold_deg"] = round(float(threshold_deg), 3)
         x["raw_settle_s"], x["raw_peak_swing_deg"] = x.get("settle_s"), x.get("peak_swing_deg")
         x["settle_s"] = None if settle is None else round(float(settle), 3)
         x["censored"] = settle is None
@@ -191,9 +218,10 @@ def trail_settles(derived: dict, trace) -> None:
 
 def _settle_value(x: dict, t_pend_s: float) -> tuple[float, bool]:
     """(settle time or its graded lower bound, censored). A settle in the window's last 50 ms
-    (the swing happened to be under 1 deg at the last sample) is no settle."""
+    (the swing happened to be under its threshold at the last sample) is no settle."""
     if x.get("settle_s") is None or float(x["settle_s"]) >= float(x["window_s"]) - 0.05:
-        amp = max(1.0, float(x.get("end_swing_deg") or 1.0))
+        threshold = float(x.get("settle_threshold_deg") or 1.0)
+        amp = max(1.0, float(x.get("end_swing_deg") or threshold) / threshold)
         return float(x["window_s"]) + t_pend_s * (1.0 + math.log2(amp)), True
     return float(x["settle_s"]), False
 
@@ -265,10 +293,13 @@ def aggregate(values: Sequence[float], quantile: float) -> float:
 
 
 def score(flights: Sequence[Flight], scenario_names: Sequence[str],
-          quantile: float = 1.0, declared_refs: Optional[dict] = None) -> Score:
+          quantile: float = 1.0, declared_refs: Optional[dict] = None,
+          declared_index: Optional[int] = 0) -> Score:
     """A candidate's objective from all its flights (tags (trial, scenario index, draw index)).
 
-    declared_refs: "scenario/item" -> the mission's own gains' value on the declared rig
+    The declared rig's flights (draw `declared_index`; None: there are none, as on held-out
+    draws) count against the targets, every other draw's against `DRAW_TARGET_FACTOR` times
+    them. declared_refs: "scenario/item" -> the mission's own gains' value on the declared rig
     (draw index 0); a candidate worse than that on the declared rig by more than
     `NOT_WORSE_TOLERANCE` is ruled out (score `WORSE_SCORE` plus how much worse: between the
     candidates that count and those that failed)."""
@@ -278,7 +309,8 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
     for f in flights:
         for key, v in f.items.items():
             k = f"{scenario_names[f.tag[1]]}/{key}"
-            per.setdefault(k, []).append(v)
+            declared = declared_index is not None and f.tag[2] == declared_index
+            per.setdefault(k, []).append(v if declared else v / DRAW_TARGET_FACTOR)
             ref = (declared_refs or {}).get(k)
             if f.tag[2] == 0 and ref is not None:
                 penalty += max(0.0, v - ref * (1 + NOT_WORSE_TOLERANCE) - 1e-9)

@@ -104,6 +104,104 @@ def tune_grid(out_root: str | Path, budget: int, draws: int, jobs: int,
     return out
 
 
+def check_specs(points: Optional[list] = None, extra_latency_s: float = 0.0,
+                folder: Path = TUNED_DIR) -> list:
+    """The robustness study's runs of `points` (full windows, as `offboard paper` flies them)
+    with the shipped gains and with the tuned ones of `folder` where a point has them; with
+    extra_latency_s, that much more mocap latency and the gains tuned for it
+    (`<run>-lat<ms>ms.yaml`)."""
+    from offboard.studies import paper
+    from offboard.studies.runs import RunSpec
+
+    specs = []
+    for n, L, m in points or grid_points():
+        sw = replace(paper.FULL, lengths_m=(L,), masses_kg=(m,))
+        spec = next(s for s in paper.robust_specs(sw) if s.labels["vehicles"] == n)
+        data = spec.mission_data
+        suffix = ""
+        if extra_latency_s:
+            suffix = f"-lat{round(1000 * extra_latency_s)}ms"
+            sim = dict(data.get("sim") or {})
+            mocap = dict(sim.get("mocap") or {})
+            mocap["latency_s"] = float(mocap.get("latency_s", 0.01)) + extra_latency_s
+            sim["mocap"] = mocap
+            data = dict(data, sim=sim)
+        specs.append(RunSpec(spec.run_id + suffix, "default", mission_data=data,
+                             labels=dict(spec.labels)))
+        tuned = tuned_gains(spec.run_id + suffix, folder)
+        if tuned:
+            t = dict(data)
+            for key in ("gains", "control"):
+                if key in tuned:
+                    t[key] = dict(t.get(key) or {}, **tuned[key])
+            specs.append(RunSpec(spec.run_id + suffix + "-tuned", "tuned", mission_data=t,
+                                 labels=dict(spec.labels)))
+    return specs
+
+
+def _settle_T(x: Optional[dict], t_pend: float) -> Optional[float]:
+    if x is None or x.get("settle_s") is None:
+        return None
+    return float(x["settle_s"]) / t_pend
+
+
+def check_rows(results) -> list[dict]:
+    """One row per grid point from `check_specs`' results (RunResult): settle times over the
+    pendulum period, default and tuned, and the targets met."""
+    from offboard.studies.tune.evaluate import POKE_TARGET_T, STEP_TARGET_T
+
+    rows: dict[tuple, dict] = {}
+    for r in results:
+        lab = r.spec.labels
+        key = (lab["vehicles"], lab["cable_m"], lab["load_kg"])
+        t_pend = pendulum_period_s(float(lab["cable_m"]))
+        d = r.record.get("derived", {})
+        poke = (d.get("pokes") or [None])[0]
+        step = (d.get("steps") or [None])[0]
+        row = rows.setdefault(key, {"run": r.spec.run_id, "t_pend_s": t_pend})
+        row[r.spec.group] = {"ok": bool(r.record.get("ok")),
+                             "failures": list(r.record.get("failures", [])),
+                             "poke_T": _settle_T(poke, t_pend), "step_T": _settle_T(step, t_pend)}
+    out = []
+    for key, row in rows.items():
+        for g in ("default", "tuned"):
+            x = row.get(g)
+            if x is not None:
+                x["poke_ok"] = x["poke_T"] is not None and x["poke_T"] <= POKE_TARGET_T
+                x["step_ok"] = x["step_T"] is not None and x["step_T"] <= STEP_TARGET_T
+        out.append(dict(row, vehicles=key[0], cable_m=key[1], load_kg=key[2]))
+    return out
+
+
+def check_table(rows: list[dict], poke_target_T: Optional[float] = None) -> str:
+    """Plain text: per point, default and tuned poke / step settle in T_pend, and status."""
+    from offboard.studies.tune.evaluate import POKE_TARGET_T, STEP_TARGET_T
+
+    pt = POKE_TARGET_T if poke_target_T is None else poke_target_T
+
+    def f(x):
+        if x is None:
+            return "    -"
+        return ("never" if x.get("poke_T") is None else f"{x['poke_T']:5.2f}") + " / " + \
+            ("never" if x.get("step_T") is None else f"{x['step_T']:5.2f}") + \
+            ("" if x["ok"] else " FAILED")
+
+    lines = [f"{'point':<28} {'T_pend':>6}  {'default poke / step [T]':<24} "
+             f"{'tuned poke / step [T]':<24} targets (poke <= {pt:g} T, step <= "
+             f"{STEP_TARGET_T:g} T)"]
+    for r in rows:
+        t = r.get("tuned")
+        if t is None:
+            verdict = "no tuned gains"
+        else:
+            poke_ok = t["poke_T"] is not None and t["poke_T"] <= pt
+            verdict = "PASS" if (t["ok"] and poke_ok and (t["step_ok"] or poke_target_T)) \
+                else "MISS"
+        lines.append(f"{r['run']:<28} {r['t_pend_s']:6.2f}  {f(r.get('default')):<24} "
+                     f"{f(t):<24} {verdict}")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     """python -m offboard.studies.tune.grid [--budget N] [--draws D] [--jobs K] [--out DIR]
     [--points n,L,m ...] [--extra-latency-ms MS] [--write-tuned]"""
@@ -121,11 +219,23 @@ def main(argv=None) -> int:
     ap.add_argument("--extra-latency-ms", type=float, default=0.0)
     ap.add_argument("--write-tuned", action="store_true",
                     help="write the tuned gains to missions/tuned/<run>.yaml")
+    ap.add_argument("--check", action="store_true",
+                    help="tune nothing: fly the robustness runs (full windows) with the shipped "
+                         "and the tuned gains of missions/tuned/ and print the targets met")
     args = ap.parse_args(argv)
     points = None
     if args.points:
         points = [(int(a), float(b), float(c)) for a, b, c in
                   (p.split(",") for p in args.points)]
+    if args.check:
+        from offboard.studies.runs import execute
+        from offboard.studies.sweep import executor_for, run_sweep
+
+        lat = args.extra_latency_ms / 1000.0
+        with executor_for(args.jobs, None) as ex:
+            results = run_sweep(check_specs(points, lat), execute, ex)
+        print(check_table(check_rows(results), 1.5 if lat else None))
+        return 0
     for s in tune_grid(args.out, args.budget, args.draws, args.jobs, points,
                        args.extra_latency_ms / 1000.0, args.write_tuned,
                        progress=lambda line: print(line, file=sys.stderr, flush=True)):

@@ -14,8 +14,8 @@ from typing import Optional, Sequence
 import numpy as np
 
 from offboard.studies.tune import space
-from offboard.studies.tune.evaluate import (CIRCLE_TARGET, POKE_TARGET_T, STEP_TARGET_T,
-                                            Flight, aggregate)
+from offboard.studies.tune.evaluate import (CIRCLE_TARGET, DRAW_TARGET_FACTOR, POKE_TARGET_T,
+                                            STEP_TARGET_T, Flight, aggregate)
 
 DEFAULT_COLOUR, TUNED_COLOUR = "tab:gray", "tab:red"
 
@@ -311,6 +311,9 @@ def render(ctx: dict) -> str:
         L.append("")
     L.append("Score: per scored item its value over its target (poke settle 1 T_pend, step "
              "settle 1.5 T_pend, circle RMS 5 % of the radius; a step's arrival penalised past "
-             "10 % slower than the mission's gains), the worst over the draws; the largest item "
-             "plus a fifth of their mean. A failure on any draw rules a candidate out.")
+             "10 % slower than the mission's gains), the worst over the draws, the declared rig "
+             f"against the targets and the other draws against {DRAW_TARGET_FACTOR:g} times "
+             "them (a settle "
+             "threshold of 1 deg plus what a draw's gusts hold the load off by); the largest "
+             "item plus a fifth of their mean. A failure on any draw rules a candidate out.")
     return "\n".join(L) + "\n"

@@ -76,7 +76,9 @@ def fly_candidates(executor, scenarios: Sequence[Scenario], draws: Sequence[Draw
     for _, f in executor.map_unordered(fly, jobs):
         flights[f.tag[0]].append(f)
     names = [s.name for s in scenarios]
-    return {tag: (score(fl, names, quantile), sorted(fl, key=lambda f: f.tag[1:]))
+    declared = 0 if draws and draws[0].name == "declared" else None
+    return {tag: (score(fl, names, quantile, declared_index=declared),
+                  sorted(fl, key=lambda f: f.tag[1:]))
             for tag, fl in flights.items()}
 
 
