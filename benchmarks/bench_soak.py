@@ -77,6 +77,12 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / _CLK_TCK  # utime + stime, all threads
 
 
+def major_faults(pid: int) -> int:
+    """Page faults that had to read from disk (a page the kernel had evicted), all threads."""
+    with open(f"/proc/{pid}/stat") as f:
+        return int(f.read().rsplit(")", 1)[1].split()[9])
+
+
 def children(pid: int) -> list[int]:
     try:
         with open(f"/proc/{pid}/task/{pid}/children") as f:
@@ -193,7 +199,9 @@ class Soak:
              "log_mb": size_mb(self.log), "truth_mb": size_mb(self.truth)}
         try:
             s.update(app_rss_mb=rss_mb(self.proc.pid), app_cpu_s=cpu_s(self.proc.pid),
-                     plant_rss_mb=rss_mb(self.plant_pid), plant_cpu_s=cpu_s(self.plant_pid))
+                     plant_rss_mb=rss_mb(self.plant_pid), plant_cpu_s=cpu_s(self.plant_pid),
+                     app_majflt=major_faults(self.proc.pid),
+                     plant_majflt=major_faults(self.plant_pid))
         except OSError:
             return  # one of them has gone: the end of the run
         st = self.app({"cmd": "status"})
@@ -291,6 +299,8 @@ def blocks(samples: list[dict], tick_t: np.ndarray, late_ms: np.ndarray, n: int,
             "jitter_p99_ms": float(np.percentile(lat, 99)) if len(lat) else float("nan"),
             "ticks_per_s": len(lat) / (b - max(a, TAKEOFF_S)),
             "overruns": (s1.get("overruns", 0) - s0.get("overruns", 0)),
+            "major_faults": (s1.get("app_majflt", 0) - s0.get("app_majflt", 0),
+                             s1.get("plant_majflt", 0) - s0.get("plant_majflt", 0)),
             "setpoints_per_s_min": sp,
             "log_mb_h": 3600.0 * (s1["log_mb"] - s0["log_mb"]) / dt,
             "truth_log_mb_h": 3600.0 * (s1["truth_mb"] - s0["truth_mb"]) / dt,
@@ -301,7 +311,8 @@ def blocks(samples: list[dict], tick_t: np.ndarray, late_ms: np.ndarray, n: int,
 
 def table(rows: list[dict]) -> str:
     head = (f"{'block (min)':>11} {'app MB':>7} {'plant MB':>8} {'app CPU':>8} "
-            f"{'plant CPU':>9} {'jitter p50/p99 ms':>17} {'overrun':>7} {'sp/s min':>8} "
+            f"{'plant CPU':>9} {'jitter p50/p99 ms':>17} {'overrun':>7} {'majflt':>11} "
+            f"{'sp/s min':>8} "
             f"{'log MB/h':>8} {'truth MB/h':>10} {'load':>5}")
     out = [head, "-" * len(head)]
     for r in rows:
@@ -309,7 +320,7 @@ def table(rows: list[dict]) -> str:
         out.append(f"{r['t0_s'] / 60:5.1f}-{r['t1_s'] / 60:<5.1f} {r['app_rss_mb']:7.1f} "
                    f"{r['plant_rss_mb']:8.1f} {r['app_cpu_pct']:7.1f}% {r['plant_cpu_pct']:8.1f}% "
                    f"{r['jitter_p50_ms']:7.3f} / {r['jitter_p99_ms']:6.3f} {r['overruns']:7d} "
-                   f"{sp:>8} {r['log_mb_h']:8.1f} {r['truth_log_mb_h']:10.1f} "
+                   f"{'%d/%d' % tuple(r.get('major_faults', (0, 0))):>11} {sp:>8} {r['log_mb_h']:8.1f} {r['truth_log_mb_h']:10.1f} "
                    f"{r['load1']:5.2f}")
     return "\n".join(out)
 

@@ -182,6 +182,12 @@ class PlantState:
     wind_m_s: tuple[float, float, float]
 
 
+def _numba_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("numba") is not None
+
+
 class _Vehicle:
     """Mutable per-vehicle state in plain floats (packed into the kernel's arrays per step_n)."""
 
@@ -216,8 +222,12 @@ class _Vehicle:
 class Plant:
     """The coupled vehicles-cables-load system. See the module docstring for the method."""
 
-    def __init__(self, params: PlantParams):
+    def __init__(self, params: PlantParams, compiled: bool | None = None):
+        """compiled: step with the Numba kernel (None: if Numba is installed). The lockstep
+        sim and the tuner want it (3-4x faster); the real-time plant does not (it is paced by
+        the clock, and importing Numba costs 120 MB of memory and 0.3 s)."""
         self.params = params
+        self.compiled = _numba_available() if compiled is None else bool(compiled)
         dt = params.dt_s
         self._dt = dt
         self._g = params.gravity_m_s2
@@ -258,14 +268,15 @@ class Plant:
     @classmethod
     def on_ground(cls, params: PlantParams, vehicle_xy_m: Sequence[Sequence[float]] | None = None,
                   load_xy_m: Sequence[float] = (0.0, 0.0), half_angle_rad: float = math.radians(30),
-                  axis_rad: float = 0.0, yaw_rad: float = 0.0) -> "Plant":
+                  axis_rad: float = 0.0, yaw_rad: float = 0.0,
+                  compiled: bool | None = None) -> "Plant":
         """Vehicles and load resting on the floor, disarmed (thrust 0), cables slack.
 
         Default placement: one vehicle right above the load's spot (its cable coiled under it);
         N vehicles on a circle of radius L_i sin(half_angle) around the load, so that a vertical
         climb makes each cable taut at the formation's hover geometry.
         """
-        plant = cls(params)
+        plant = cls(params, compiled)
         if vehicle_xy_m is None:
             vehicle_xy_m = _formation_xy(params, load_xy_m, half_angle_rad, axis_rad)
         if len(vehicle_xy_m) != len(plant._veh):
@@ -284,7 +295,7 @@ class Plant:
     def hovering(cls, params: PlantParams, load_position_m: Sequence[float] = (0.0, 0.0, 1.0),
                  swing_deg: float = 0.0, swing_azimuth_rad: float = 0.0,
                  half_angle_rad: float = math.radians(30), axis_rad: float = 0.0,
-                 yaw_rad: float = 0.0) -> "Plant":
+                 yaw_rad: float = 0.0, compiled: bool | None = None) -> "Plant":
         """Vehicles hovering in formation above a load hanging at rest (cables at static stretch).
 
         With `swing_deg`, the load is displaced by that cable angle (at rest) towards
@@ -292,7 +303,7 @@ class Plant:
         vehicles: the load rotates about the line through the suspension points).
         Thrust targets are set to the static hover values so the system starts in equilibrium.
         """
-        plant = cls(params)
+        plant = cls(params, compiled)
         n = len(plant._veh)
         g = params.gravity_m_s2
         stretch = plant._m_load * g / plant._k  # one cable's static stretch (approx. for N)
@@ -453,9 +464,13 @@ class Plant:
         self.step_n(1)
 
     def step_n(self, steps: int) -> None:
-        """`steps` steps of dt_s with the targets held, in the compiled kernel
+        """`steps` steps of dt_s with the targets held (the model's hot path). Compiled
         (`model_kernel.advance`): the state is packed into its arrays, advanced to the next
-        scheduled impulse (applied at the first step whose time reaches it), and unpacked."""
+        scheduled impulse (applied at the first step whose time reaches it), and unpacked;
+        otherwise `_step_n_python`, the same arithmetic in plain Python."""
+        if not self.compiled:
+            self._step_n_python(steps)
+            return
         if steps <= 0:
             return
         from . import model_kernel
@@ -527,6 +542,173 @@ class Plant:
             S[i, 24] = veh.on_ground
         L[3:6] = self._load_v
         L[6] = self._load_on_ground
+
+
+    def _step_n_python(self, steps: int) -> None:
+        """`step_n` in plain Python over this class's floats: the real-time plant's (it needs
+        no speed and should not carry Numba's 120 MB) and the fallback without Numba; the
+        compiled kernel must agree with it bit for bit (tests/test_model_kernel.py)."""
+        dt = self._dt
+        g = self._g
+        lp, lv = self._load_p, self._load_v
+        k, c = self._k, self._c
+        lengths = self._lengths
+        tensions = self._tension
+        vehicles = self._veh
+        lpar = self.params.load
+        load_kq, load_kl = lpar.drag_quadratic_n_s2_m2, lpar.drag_linear_n_s_m
+        m_load_g = self._m_load * g
+        inv_m = self._inv_m_load
+        friction = self._load_friction
+        h = 0.5 * dt
+        update_wind = self._update_wind
+        scheduled = self._scheduled
+        gusts = self._gust_m_s > 0.0
+        if not gusts and steps > 0:  # steady air: the same wind every step
+            wx, wy, wz = update_wind()
+        # what stays the same through these steps, per vehicle (targets are held; the state
+        # lists are mutated in place, except q, which landing replaces)
+        fixed = [None if veh.pinned else
+                 (veh, veh.autopilot.update, veh.target_q, veh.lag_alpha,
+                  veh.target_thrust * veh.max_thrust_n, veh.moment, veh.v, veh.p, veh.w,
+                  veh.drag_kq, veh.ext_force, veh.weight_n, veh.inv_mass, *veh.inertia)
+                 for veh in vehicles]  # in the order of the cable forces; None: pinned
+        for _ in range(steps):
+            while scheduled and scheduled[0][0] <= self._t + 0.5 * dt:
+                _, body, imp = scheduled.pop(0)
+                self.apply_impulse(body, imp)
+            if gusts:
+                wx, wy, wz = update_wind()
+            lx, ly, lz = lp
+            lvx, lvy, lvz = lv
+            # ---- cables: tension-only springs; forces accumulate on the load
+            flx = fly = 0.0
+            flz = -m_load_g
+            cable_f = []
+            for i, veh in enumerate(vehicles):
+                p, v = veh.p, veh.v
+                dx, dy, dz = lx - p[0], ly - p[1], lz - p[2]
+                d = math.sqrt(dx * dx + dy * dy + dz * dz)
+                length = lengths[i]
+                tension = 0.0
+                if d > length:
+                    inv = 1.0 / d
+                    ux, uy, uz = dx * inv, dy * inv, dz * inv
+                    rate = (lvx - v[0]) * ux + (lvy - v[1]) * uy + (lvz - v[2]) * uz
+                    tension = k * (d - length) + c * rate
+                    if tension < 0.0:
+                        tension = 0.0
+                    fx, fy, fz = tension * ux, tension * uy, tension * uz  # on the vehicle
+                    flx -= fx
+                    fly -= fy
+                    flz -= fz
+                    cable_f.append((fx, fy, fz))
+                else:
+                    cable_f.append((0.0, 0.0, 0.0))
+                tensions[i] = tension
+            # ---- load drag and integration
+            ax_, ay_, az_ = lvx - wx, lvy - wy, lvz - wz
+            sp = math.sqrt(ax_ * ax_ + ay_ * ay_ + az_ * az_)
+            kd = load_kq * sp + load_kl
+            flx -= kd * ax_
+            fly -= kd * ay_
+            flz -= kd * az_
+            if self._load_on_ground and flz <= 0.0:
+                lvx *= friction
+                lvy *= friction
+                lvz = 0.0
+                # horizontal cable pull still slides it (friction damps it)
+                lvx += flx * inv_m * dt
+                lvy += fly * inv_m * dt
+            else:
+                self._load_on_ground = False
+                lvx += flx * inv_m * dt
+                lvy += fly * inv_m * dt
+                lvz += flz * inv_m * dt
+            lx += lvx * dt
+            ly += lvy * dt
+            lz += lvz * dt
+            if lz <= 0.0:
+                lz = 0.0
+                if lvz < 0.0:
+                    lvz = 0.0
+                self._load_on_ground = True
+            lp[0], lp[1], lp[2] = lx, ly, lz
+            lv[0], lv[1], lv[2] = lvx, lvy, lvz
+            # ---- vehicles
+            for held, (cfx, cfy, cfz) in zip(fixed, cable_f):
+                if held is None:
+                    continue
+                (veh, ap_update, target_q, a, thrust_sp, mom, v, p, w, drag_kq, ef, weight_n,
+                 inv_mv, ixx, iyy, izz) = held
+                q = veh.q
+                qw, qx, qy, qz = q
+                # inner loop (frozen integrator on the ground, like PX4's landed state)
+                m0, m1, m2 = ap_update(dt, q, w, target_q, not veh.on_ground)
+                veh.thrust_n += a * (thrust_sp - veh.thrust_n)
+                mo0, mo1, mo2 = mom
+                mo0 += a * (m0 - mo0)
+                mo1 += a * (m1 - mo1)
+                mo2 += a * (m2 - mo2)
+                mom[0], mom[1], mom[2] = mo0, mo1, mo2
+                # translational: thrust along body z, gravity, cable, drag, external
+                t = veh.thrust_n
+                vx, vy, vz = v
+                rx, ry, rz = vx - wx, vy - wy, vz - wz
+                kd = drag_kq * math.sqrt(rx * rx + ry * ry + rz * rz)
+                fz = (t * (1.0 - 2.0 * (qx * qx + qy * qy)) + cfz - kd * rz + ef[2]
+                      - weight_n)
+                if veh.on_ground and fz <= 0.0:
+                    # resting on its legs: no vertical motion, friction holds it, kept level
+                    v[0] = v[1] = v[2] = 0.0
+                    w[0] = w[1] = w[2] = 0.0
+                    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+                    veh.q = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
+                    continue
+                veh.on_ground = False
+                vx += (t * (2.0 * (qx * qz + qw * qy)) + cfx - kd * rx + ef[0]) * inv_mv * dt
+                vy += (t * (2.0 * (qy * qz - qw * qx)) + cfy - kd * ry + ef[1]) * inv_mv * dt
+                vz += fz * inv_mv * dt
+                v[0], v[1], v[2] = vx, vy, vz
+                px = p[0] + vx * dt
+                py = p[1] + vy * dt
+                pz = p[2] + vz * dt
+                if pz <= 0.0:
+                    pz = 0.0
+                    if vz < 0.0:
+                        v[2] = 0.0
+                    veh.on_ground = True
+                p[0], p[1], p[2] = px, py, pz
+                # rotational: Euler's equations (eq. 11), body frame
+                p_, q_, r_ = w
+                p_, q_, r_ = (p_ + dt * (mo0 - (izz - iyy) * q_ * r_) / ixx,
+                              q_ + dt * (mo1 - (ixx - izz) * p_ * r_) / iyy,
+                              r_ + dt * (mo2 - (iyy - ixx) * p_ * q_) / izz)
+                w[0], w[1], w[2] = p_, q_, r_
+                nw = qw + h * (-qx * p_ - qy * q_ - qz * r_)
+                nx = qx + h * (qw * p_ + qy * r_ - qz * q_)
+                ny = qy + h * (qw * q_ - qx * r_ + qz * p_)
+                nz = qz + h * (qw * r_ + qx * q_ - qy * p_)
+                inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+                q[0], q[1], q[2], q[3] = nw * inv, nx * inv, ny * inv, nz * inv
+            self._steps += 1
+            self._t = self._steps * dt
+
+    def _update_wind(self):
+        wind = self._wind
+        steady = self._wind_steady
+        if self._gust_m_s > 0.0:
+            t = self._t
+            amp = self._gust_m_s / 3.0
+            for axis in (0, 1):
+                gust = 0.0
+                for omega, phase in self._gust_terms[axis]:
+                    gust += math.sin(omega * t + phase)
+                wind[axis] = steady[axis] + amp * gust
+            wind[2] = steady[2]
+        else:
+            wind[0], wind[1], wind[2] = steady
+        return wind
 
 
 # -------------------------------------------------------------------- geometry helpers

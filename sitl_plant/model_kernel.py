@@ -1,14 +1,15 @@
 """The model's inner step loop over flat arrays, compiled with Numba: `Plant.step_n`'s hot path.
 
-The arithmetic is `model.py`'s and `autopilot.py`'s, expression for expression, so a compiled
-run is bit-identical to the same function run by the interpreter (`advance.py_func`;
-tests/test_model_kernel.py flies both). Plain IEEE double arithmetic: no fastmath, no
-reassociation, libm's sin/cos/atan2/sqrt as CPython calls them.
+The arithmetic is `Plant._step_n_python`'s and `Autopilot.update`'s, expression for expression
+and in the same order, so the compiled kernel and the plain-Python step agree bit for bit
+(tests/test_model_kernel.py flies both through every branch). Plain IEEE double arithmetic:
+no fastmath, no reassociation, libm's sin/cos/atan2/sqrt as CPython calls them.
 
 Why compiled: at 1 kHz per vehicle this loop was two fifths of a lockstep run (100 us of the
-243 us a control tick cost with one vehicle); compiled it costs a few microseconds, and the
-tuner flies more trials for it. `Plant` packs its state into these arrays, calls `advance` for
-the steps between two scheduled impulses, and unpacks (see `Plant.step_n`).
+243 us a control tick cost with one vehicle); compiled, with the packing, 11 us, and the tuner
+flies more trials for it. `Plant` packs its state into these arrays, calls `advance` for the
+steps between two scheduled impulses, and unpacks (see `Plant.step_n`). The real-time plant
+keeps the plain-Python step: it is paced by the clock, and Numba costs 120 MB of memory.
 
 Layout (one row per vehicle):
 - state `S[i]`: position 0:3, velocity 3:6, quaternion wxyz 6:10, body rates 10:13, thrust (N,
@@ -27,7 +28,6 @@ Layout (one row per vehicle):
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
@@ -251,14 +251,10 @@ def _clamp(v, limit):
 
 
 def _compile():
-    """Compile (or load from numba's cache beside this file) unless COOP_LOAD_NO_JIT is set."""
+    """Compile, or load what Numba cached beside this file (0.3 s; 1.7 s the first time)."""
     global advance, _autopilot, _clamp
-    if os.environ.get("COOP_LOAD_NO_JIT"):
-        return
-    try:
-        import numba
-    except ImportError:  # the interpreter runs the same function, about 10x slower
-        return
+    import numba
+
     jit = numba.njit(cache=True, nogil=True)
     _clamp = jit(_clamp)
     _autopilot = jit(_autopilot)

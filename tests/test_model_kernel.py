@@ -1,60 +1,59 @@
-"""The model's compiled step loop (sitl_plant/model_kernel.py) against the same code interpreted.
+"""The model's compiled step (sitl_plant/model_kernel.py) against its plain-Python step.
 
-Compiled and interpreted runs of the kernel must agree bit for bit: the same IEEE arithmetic in
-the same order. Each scenario exercises a branch of the step: a swinging load, two vehicles in
-steady wind plus gusts, vehicles and load resting on the floor then taking off and landing
-again, a pinned vehicle and an external force, impulses scheduled between control ticks,
-angular impulses, and control ticks of 3 and 20 steps. (When the kernel replaced the
-pure-Python step, these scenarios were also run against the old model: identical.)
+Two implementations of the same arithmetic: `Plant._step_n_python` (the real-time plant's) and
+the Numba kernel (the lockstep sim's and the tuner's). They must agree bit for bit. Each
+scenario exercises a branch of the step: a swinging load, two vehicles in steady wind plus
+gusts, vehicles and load resting on the floor then taking off and landing again, a pinned
+vehicle and an external force, impulses scheduled between control ticks, angular impulses,
+and control ticks of 3 and 20 steps.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import os
-import subprocess
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 
 from sitl_plant import model_kernel
 from sitl_plant.model import AttitudeTarget, Plant, PlantParams, WindParams
+from sitl_plant.plant_setup import PlantSetup
 
-REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = ("hover1", "hover2gust", "ground2", "pinned3")
 
 
-def fly(kind: str, ticks: int = 400) -> list[str]:
+def _thrust(kind: str, tick: int) -> float:
+    if kind == "ground2":  # up, down onto the floor, disarmed there
+        return 0.6 if tick < 60 else 0.4 if tick < 300 else 0.0
+    return 0.55 + 0.05 * math.sin(tick * 0.1)
+
+
+def fly(kind: str, compiled: bool, ticks: int = 400) -> list[str]:
     """The plant's state after every control tick, as exact reprs."""
     if kind == "hover1":
-        plant = Plant.hovering(PlantParams.paper(1), swing_deg=10)
+        plant = Plant.hovering(PlantParams.paper(1), swing_deg=10, compiled=compiled)
     elif kind == "hover2gust":
         wind = WindParams(steady_m_s=(0.3, -0.1, 0.0), gust_m_s=0.5)
-        plant = Plant.hovering(replace(PlantParams.paper(2), wind=wind), swing_deg=5)
+        plant = Plant.hovering(replace(PlantParams.paper(2), wind=wind), swing_deg=5,
+                               compiled=compiled)
     elif kind == "ground2":
-        plant = Plant.on_ground(PlantParams.paper(2))
+        plant = Plant.on_ground(PlantParams.paper(2), compiled=compiled)
     else:
-        plant = Plant.hovering(PlantParams.paper(3))
+        plant = Plant.hovering(PlantParams.paper(3), compiled=compiled)
         plant.pin_vehicle(1)
         plant.set_external_force(0, (0.1, 0.0, 0.05))
+    assert plant.compiled == compiled
     imp = plant.impulse_for_swing(15)
     plant.schedule_impulse(0.2537, "load", (imp, 0.0, 0.0))
     plant.schedule_impulse(0.2537, 0, (0.0, 0.01, 0.0))
     plant.schedule_impulse(1.0004, "load", (0.0, imp, 0.0))
     out = []
     for tick in range(ticks):
-        if kind == "ground2":  # up, down, disarmed on the floor
-            thrust = 0.6 if tick < 60 else 0.4 if tick < 300 else 0.0
-        else:
-            thrust = 0.55 + 0.05 * math.sin(tick * 0.1)
         for i in range(plant.n_vehicles):
             a = 0.1 * math.sin(tick * 0.05 + i)
             plant.set_target(i, AttitudeTarget((math.cos(a / 2), math.sin(a / 2), 0.0, 0.0),
-                                               thrust))
+                                               _thrust(kind, tick)))
         if tick == 100:
             plant.apply_angular_impulse(0, (0.5, 0.0, 0.1))
         plant.step_n(20 if tick % 7 else 3)
@@ -62,25 +61,23 @@ def fly(kind: str, ticks: int = 400) -> list[str]:
     return out
 
 
-def test_the_kernel_is_compiled():
-    # numba is a dependency: the interpreted fallback is for debugging (COOP_LOAD_NO_JIT=1)
+def test_the_kernel_is_compiled_and_the_lockstep_uses_it():
     assert hasattr(model_kernel.advance, "py_func"), "model_kernel.advance is not compiled"
+    assert Plant(PlantParams.paper(1)).compiled  # Numba is a dependency: on by default
 
 
-@pytest.mark.slow
-def test_compiled_and_interpreted_kernels_agree_bit_for_bit():
-    code = ("import json, sys; sys.path.insert(0, 'tests'); import test_model_kernel as t; "
-            "from sitl_plant import model_kernel as k; assert not hasattr(k.advance, 'py_func'); "
-            f"print(json.dumps({{s: t.fly(s, 240) for s in {SCENARIOS!r}}}))")
-    env = dict(os.environ, COOP_LOAD_NO_JIT="1")
-    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=240, check=True)
-    interpreted = json.loads(done.stdout)
-    for kind in SCENARIOS:
-        compiled = fly(kind, 240)
-        assert len(compiled) == len(interpreted[kind]) == 240
-        for tick, (a, b) in enumerate(zip(compiled, interpreted[kind])):
-            assert a == b, f"{kind}: compiled and interpreted differ at tick {tick}"
+def test_the_real_time_plant_steps_in_plain_python():
+    setup = PlantSetup(params=PlantParams.paper(1), vehicle_names=("q1",),
+                       vehicle_mocap_names=("quad1",))
+    assert not setup.build_plant().compiled
+
+
+@pytest.mark.parametrize("kind", SCENARIOS)
+def test_compiled_and_plain_python_steps_agree_bit_for_bit(kind):
+    compiled, plain = fly(kind, True), fly(kind, False)
+    assert len(compiled) == len(plain) == 400
+    for tick, (a, b) in enumerate(zip(compiled, plain)):
+        assert a == b, f"{kind}: the compiled and plain-Python steps differ at tick {tick}"
 
 
 def test_the_scenarios_reach_their_branches():
@@ -88,9 +85,8 @@ def test_the_scenarios_reach_their_branches():
     ground = Plant.on_ground(PlantParams.paper(2))
     lifted = landed = False
     for tick in range(400):
-        thrust = 0.6 if tick < 60 else 0.4 if tick < 300 else 0.0
         for i in range(2):
-            ground.set_target(i, AttitudeTarget((1.0, 0.0, 0.0, 0.0), thrust))
+            ground.set_target(i, AttitudeTarget((1.0, 0.0, 0.0, 0.0), _thrust("ground2", tick)))
         ground.step_n(20)
         s = ground.state()
         lifted |= not s.vehicles[0].on_ground and all(s.cable_taut)
