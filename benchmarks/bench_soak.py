@@ -98,6 +98,50 @@ def size_mb(path: Path) -> float:
         return float("nan")
 
 
+# ------------------------------------------------------------------------------ stalls
+# A process of its own that only sleeps 2 ms at a time and writes down every wake-up more than
+# STALL_S late (CLOCK_MONOTONIC, shared by all processes). When the app overruns while this
+# process, doing nothing else, was kept off the CPU too, the machine stalled everyone: on
+# this VM (2 vCPUs, kernel 6.18) every 120 s, 20-270 ms, in system and softirq time, with
+# no page faults and no load. Those overruns are the machine's, not the app's.
+STALL_S = 0.010
+WATCHER = """
+import sys, time
+out = open(sys.argv[1], "w", buffering=1)
+prev = time.monotonic()
+while True:
+    time.sleep(0.002)
+    now = time.monotonic()
+    if now - prev > 0.002 + %r:
+        out.write("%%.6f %%.6f\\n" %% (prev, now))
+    prev = now
+""" % STALL_S
+
+
+def read_stalls(path: Path) -> list[tuple[float, float]]:
+    try:
+        lines = path.read_text().splitlines()
+    except OSError:
+        return []
+    return [(float(a), float(b)) for a, b in (line.split() for line in lines if line.strip())]
+
+
+def attribute_overruns(tick_t: np.ndarray, late_ms: np.ndarray, period_s: float, t0_mono: float,
+                       stalls: list[tuple[float, float]], margin_s: float = 0.002
+                       ) -> tuple[int, int]:
+    """(overruns, how many of them fall inside a stall the watcher saw): a tick more than a
+    period late, whose lateness [deadline, start] overlaps a stall (pure)."""
+    late_s = np.asarray(late_ms, float) / 1e3
+    over = np.nonzero(late_s > period_s)[0]
+    machine = 0
+    for k in over:
+        start = t0_mono + float(tick_t[k])
+        deadline = start - late_s[k]
+        if any(a < start + margin_s and b > deadline - margin_s for a, b in stalls):
+            machine += 1
+    return int(len(over)), machine
+
+
 # ------------------------------------------------------------------------------ mission
 def soak_mission(name: str, n: int, minutes: float, poke_every_s: float, base_port: int,
                  mocap_port: int) -> str:
@@ -136,6 +180,7 @@ class Soak:
         self.log = folder / "soak.mcap"
         self.truth = folder / "soak.mcap.truth.mcap"  # where `fly --sitl` puts the plant's
         self.err_path = folder / "soak.fly.log"
+        self.stalls_path = folder / "soak.stalls.txt"
         self.samples: list[dict] = []
         self.proc = None
         self.plant_pid = None
@@ -151,6 +196,8 @@ class Soak:
         self.proc = subprocess.Popen(cmd, cwd=REPO, stdin=subprocess.DEVNULL, stdout=self._out,
                                      stderr=self._err, env=dict(os.environ,
                                                                 PYTHONUNBUFFERED="1"))
+        self.watcher = subprocess.Popen([sys.executable, "-c", WATCHER, str(self.stalls_path)],
+                                        stdin=subprocess.DEVNULL)
 
     def app(self, req: dict):
         try:
@@ -245,6 +292,8 @@ class Soak:
                     self.proc.kill()
             self._err.close()
             self._out.close()
+            self.watcher.kill()
+            self.watcher.wait()
 
 
 # ------------------------------------------------------------------------------ figures
@@ -337,7 +386,16 @@ def verdicts(summary: dict, rows: list[dict]) -> list[str]:
                    f" -> {rows[-1]['jitter_p99_ms']:.3f}; target within 0.3 ms): "
                    f"{'PASS' if d <= 0.3 else 'FAIL'}")
     ov = summary["overruns"]
-    out.append(f"overruns: {ov} (target 0): {'PASS' if ov == 0 else 'FAIL'}")
+    if summary.get("watched"):
+        mine = summary["overruns_logged"] - summary["overruns_in_machine_stalls"]
+        out.append(f"machine stalls (an idle watcher process woken more than "
+                   f"{1e3 * STALL_S:.0f} ms late): {summary['machine_stalls']}, the longest "
+                   f"{summary['longest_machine_stall_ms']:.0f} ms")
+        out.append(f"overruns: {ov}, {summary['overruns_in_machine_stalls']} of them inside a "
+                   f"machine stall; the app's own: {mine} (target 0): "
+                   f"{'PASS' if mine == 0 else 'FAIL'}")
+    else:
+        out.append(f"overruns: {ov} (target 0): {'PASS' if ov == 0 else 'FAIL'}")
     end = TAKEOFF_S + 60.0 * summary["minutes"]
     whole = summary["flown_s"] >= end - SAMPLE_S
     out.append(f"exit code {summary['exit_code']} ({summary['pokes']} pokes, failsafe: "
@@ -347,9 +405,12 @@ def verdicts(summary: dict, rows: list[dict]) -> list[str]:
 
 
 def report(samples: list[dict], log: Path, truth: Path, *, vehicles: int, minutes: float,
-           block_minutes: float, nice: int, code: int, pokes: int) -> dict:
+           block_minutes: float, nice: int, code: int, pokes: int,
+           stalls: list[tuple[float, float]] = (), t0_mono: float | None = None) -> dict:
     """Print the figures of a run (its samples and flight log); return its summary."""
     tick_t, late = tick_lateness(log)
+    over, machine = attribute_overruns(tick_t, late, 1.0 / 50.0, t0_mono or 0.0,
+                                       list(stalls) if t0_mono is not None else [])
     hold_end = TAKEOFF_S + 60.0 * minutes
     rows = blocks(samples, tick_t, late, vehicles, 60.0 * block_minutes, hold_end)
     # the hold only: landing and the exit (a process being torn down) are not the soak
@@ -365,6 +426,9 @@ def report(samples: list[dict], log: Path, truth: Path, *, vehicles: int, minute
         "app_rss_mb_first_last": [hold[0]["app_rss_mb"], hold[-1]["app_rss_mb"]],
         "plant_rss_mb_first_last": [hold[0]["plant_rss_mb"], hold[-1]["plant_rss_mb"]],
         "overruns": last[-1]["overruns"] if last else None,
+        "overruns_logged": over, "overruns_in_machine_stalls": machine,
+        "machine_stalls": len(stalls), "watched": t0_mono is not None,
+        "longest_machine_stall_ms": round(1e3 * max((b - a for a, b in stalls), default=0.0), 1),
         "failsafe": last[-1].get("failsafe") if last else None,
         "log_mb": size_mb(log), "truth_log_mb": size_mb(truth),
         "ticks_logged": int(len(tick_t)),
@@ -411,7 +475,8 @@ def main(argv=None) -> int:
         s = saved["summary"]
         report(saved["samples"], folder / "soak.mcap", folder / "soak.mcap.truth.mcap",
                vehicles=s["vehicles"], minutes=s["minutes"], block_minutes=args.block_minutes,
-               nice=s.get("nice", 0), code=s["exit_code"], pokes=s["pokes"])
+               nice=s.get("nice", 0), code=s["exit_code"], pokes=s["pokes"],
+               stalls=read_stalls(folder / "soak.stalls.txt"), t0_mono=saved.get("t0_mono"))
         return 0
     if not 0.5 <= args.minutes <= 60.0:
         ap.error("--minutes must be in 0.5..60 (one hold task)")
@@ -426,8 +491,9 @@ def main(argv=None) -> int:
         code = soak.run()
         summary = report(soak.samples, soak.log, soak.truth, vehicles=args.vehicles,
                          minutes=args.minutes, block_minutes=args.block_minutes,
-                         nice=args.nice, code=code, pokes=soak.pokes)
-        out = {"summary": summary, "samples": soak.samples}
+                         nice=args.nice, code=code, pokes=soak.pokes,
+                         stalls=read_stalls(soak.stalls_path), t0_mono=soak.t0)
+        out = {"summary": summary, "samples": soak.samples, "t0_mono": soak.t0}
         for path in filter(None, (args.json, args.keep and str(folder / "soak.json"))):
             with open(path, "w") as f:
                 json.dump(out, f, indent=1)

@@ -32,6 +32,7 @@ import sys
 import tracemalloc
 import types
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -424,3 +425,29 @@ def test_link_telemetry_waits_one_value_per_topic_while_the_loop_is_stalled():
         assert seen == [179_999, -1]
     finally:
         loop.close()
+
+
+def _bench_soak():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_soak.py"
+    spec = importlib.util.spec_from_file_location("bench_soak", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench
+
+
+def test_the_soak_tells_the_machines_stalls_from_the_apps_own_overruns(tmp_path):
+    bench = _bench_soak()
+    t0 = 1000.0
+    tick_t = np.array([1.00, 2.00, 3.00, 4.00])
+    late_ms = np.array([0.3, 45.0, 30.0, 25.0])  # three overruns (> 20 ms)
+    stalls = [(t0 + 1.96, t0 + 2.01),   # covers tick 2's lateness: the machine's
+              (t0 + 3.50, t0 + 3.60)]   # nowhere near tick 3 or 4: those are the app's
+    assert bench.attribute_overruns(tick_t, late_ms, 0.02, t0, stalls) == (3, 1)
+    assert bench.attribute_overruns(tick_t, late_ms, 0.02, t0, []) == (3, 0)
+    # the watcher writes "start end" lines of CLOCK_MONOTONIC seconds
+    f = tmp_path / "stalls.txt"
+    f.write_text("1001.960000 1002.010000\n1003.500000 1003.600000\n")
+    assert bench.read_stalls(f) == stalls
+    assert bench.read_stalls(tmp_path / "none.txt") == []
