@@ -723,3 +723,21 @@ def test_every_stale_after_the_schema_accepts_flies(stale_s):
 def test_a_stale_after_below_the_estimators_range_is_refused(tmp_path):
     text = BASE.replace("tasks:", "mocap:\n  stale_after_s: 0.01\ntasks:")
     assert "stale_after_s" in one_error(tmp_path, text)
+
+
+def test_a_mission_starts_with_the_first_mocap_frame_that_comes_through():
+    # with half the frames dropped, some seeds lose the very first one; the flight used to start
+    # its first task from NaN then (the estimate had nothing)
+    import numpy as np
+
+    from offboard.mission.plan import flight_plan, plant_params
+    from offboard.mission.sim_setup import sim_config
+    from offboard.sim.lockstep import LockstepSim
+
+    for seed in range(6):
+        text = BASE.replace("tasks:", f"sim:\n  seed: {seed}\n  mocap:\n    dropout: 0.5\n"
+                            "tasks:").replace("duration_s: 10", "duration_s: 2")
+        m = parse_mission(text, "dropout.yaml")
+        r = LockstepSim(flight_plan(m), plant_params(m), sim_config(m)).run()
+        assert not r.failures, (seed, r.failures)
+        assert np.isfinite(r.trace.vehicle_ref_m).all() and np.isfinite(r.trace.load_ref_m).all()

@@ -151,16 +151,16 @@ def _flight(tag, ok=True, **items):
 
 
 def test_score_takes_the_worst_draw_and_a_failure_rules_the_candidate_out():
-    fl = [_flight((0, 0, 0), poke1=0.8, step1=0.5), _flight((0, 0, 1), poke1=1.8, step1=0.6)]
-    # the declared rig (draw 0) against the targets, the other draws against 1.5 times them
+    fl = [_flight((0, 0, 0), poke1=0.8, step1=0.5), _flight((0, 0, 1), poke1=2.4, step1=0.6)]
+    # the declared rig (draw 0) against the targets, the other draws against twice them
     sc = score(fl, ["s"])
-    assert DRAW_TARGET_FACTOR == 1.5
+    assert DRAW_TARGET_FACTOR == 2.0
     assert sc.ok and sc.per_item == pytest.approx({"s/poke1": 1.2, "s/step1": 0.5})
     assert sc.value == pytest.approx(1.2 + 0.2 * 0.85)
     assert score(fl, ["s"], quantile=0.5).per_item["s/poke1"] == pytest.approx(1.0)
-    # no declared rig among the draws (held-out): every draw against 1.5 times the targets
+    # no declared rig among the draws (held-out): every draw against twice the targets
     assert score(fl, ["s"], declared_index=None).per_item["s/poke1"] == pytest.approx(1.2)
-    assert score(fl[:1], ["s"], declared_index=None).per_item["s/poke1"] == pytest.approx(0.8 / 1.5)
+    assert score(fl[:1], ["s"], declared_index=None).per_item["s/poke1"] == pytest.approx(0.4)
     bad = score(fl + [_flight((0, 0, 2), ok=False, poke1=0.1)], ["s"])
     assert not bad.ok and bad.value > FAILED_SCORE and "vehicle 0 hit the floor" in bad.failures
     # worse than the mission's gains on the declared rig (draw 0) by more than 5 %: out too

@@ -164,8 +164,14 @@ class LockstepSim:
         steps_per_mocap = max(1, int(round(1.0 / (cfg.mocap_rate_hz * dt))))
         n = plant.n_vehicles
         rec = TraceRecorder(n)
-        # the first estimate needs mocap: deliver one frame before the first tick
+        # the first estimate needs mocap: the mission starts with the first frame that comes
+        # through (as `offboard fly` waits for every body before it arms); a dropout may lose
+        # some, the plant stands still meanwhile
         self._sample_mocap(0.0)
+        for _ in range(1000):
+            if self._pending:
+                break
+            self._sample_mocap(0.0)
         self._deliver_mocap(cfg.mocap_latency_s)
         tick: Optional[Tick] = None
         wall0 = time.perf_counter()

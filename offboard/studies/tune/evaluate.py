@@ -21,10 +21,11 @@ period per halving the swing still needs from its amplitude in the window's last
 to the threshold (a lower bound made worse, and graded: a candidate that nearly settles scores better
 than one that keeps swinging, so the search has a slope to follow). Per item the draws are aggregated by their worst
 (`quantile` 1.0) or a high percentile, the declared rig against the targets and every other
-draw against `DRAW_TARGET_FACTOR` (1.5) times them: the worst draw alone made the declared rig
-irrelevant (at L 0.5 m, m_L 0.01 kg the worst-draw tune settled the declared poke in 1.13
-T_pend, a tune of the declared rig alone in 0.72 T_pend and no worse than 1.95 on any single
-unknown at its extreme); 1.5 is what issue 10 allows for 30 ms more latency. The candidate's score is the largest item plus a fifth
+draw against `DRAW_TARGET_FACTOR` (2) times them: the worst draw alone made the declared rig
+irrelevant. Measured at L 0.5 m, m_L 0.01 kg, 200 trials, 6 draws: counting every draw against
+the targets, the declared poke settled in 1.13 T_pend and the held-out worst in 2.72; with 1.5
+the same; with 2, 0.86 and 1.41; a tune of the declared rig alone, 0.72 and 1.95 with one
+unknown at its extreme (inner loop 0.7x). The candidate's score is the largest item plus a fifth
 of their mean (the binding target first, the rest as a tie-break). A candidate worse on the
 declared rig than the mission's own gains (by more than 5 % on any item) is ruled out: the
 worst draw alone would trade the rig the user declared for the draws around it (measured at
@@ -57,7 +58,7 @@ FAILED_SCORE = 1000.0
 SATURATION_LIMIT_S = 1.0
 MAX_WEIGHT, MEAN_WEIGHT = 1.0, 0.2
 NOT_WORSE_TOLERANCE = 0.05
-DRAW_TARGET_FACTOR = 1.5
+DRAW_TARGET_FACTOR = 2.0
 WORSE_SCORE = 500.0
 
 
@@ -96,20 +97,7 @@ def _watched_sim_class():
     class WatchedSim(LockstepSim):
         """The lockstep sim, also failing a flight whose setpoints sit at the tilt or thrust
         limit for more than SATURATION_LIMIT_S while the load is in the air (outside take-off
-        and land): the controller has no authority left there. The first mocap frame is
-        never dropped (the runner needs one to start; the lockstep sim can drop it with a
-        dropout draw and the first task then starts from NaN)."""
-
-        def _sample_mocap(self, t_s):
-            if self._frame_no == 0 and self.config.mocap_dropout > 0:
-                cfg = self.config
-                self.config = replace(cfg, mocap_dropout=0.0)
-                try:
-                    super()._sample_mocap(t_s)
-                finally:
-                    self.config = cfg
-                return
-            super()._sample_mocap(t_s)
+        and land): the controller has no authority left there."""
 
         def _apply(self, tick):
             super()._apply(tick)
