@@ -127,7 +127,7 @@ def check_specs(points: Optional[list] = None, extra_latency_s: float = 0.0,
             sim["mocap"] = mocap
             data = dict(data, sim=sim)
         specs.append(RunSpec(spec.run_id + suffix, "default", mission_data=data,
-                             labels=dict(spec.labels)))
+                             labels=dict(spec.labels), keep_trace=True))
         tuned = tuned_gains(spec.run_id + suffix, folder)
         if tuned:
             t = dict(data)
@@ -135,7 +135,7 @@ def check_specs(points: Optional[list] = None, extra_latency_s: float = 0.0,
                 if key in tuned:
                     t[key] = dict(t.get(key) or {}, **tuned[key])
             specs.append(RunSpec(spec.run_id + suffix + "-tuned", "tuned", mission_data=t,
-                                 labels=dict(spec.labels)))
+                                 labels=dict(spec.labels), keep_trace=True))
     return specs
 
 
@@ -147,21 +147,30 @@ def _settle_T(x: Optional[dict], t_pend: float) -> Optional[float]:
 
 def check_rows(results) -> list[dict]:
     """One row per grid point from `check_specs`' results (RunResult): settle times over the
-    pendulum period, default and tuned, and the targets met."""
-    from offboard.studies.tune.evaluate import POKE_TARGET_T, STEP_TARGET_T
+    pendulum period, default and tuned, and the targets met. Settle as `offboard sim` and the
+    tuner measure it (swing against the load's steady trail); `raw_*`: against the reference
+    direction, as `offboard paper`'s tables."""
+    import copy
+
+    from offboard.studies.tune.evaluate import POKE_TARGET_T, STEP_TARGET_T, trail_settles
 
     rows: dict[tuple, dict] = {}
     for r in results:
         lab = r.spec.labels
         key = (lab["vehicles"], lab["cable_m"], lab["load_kg"])
         t_pend = pendulum_period_s(float(lab["cable_m"]))
-        d = r.record.get("derived", {})
-        poke = (d.get("pokes") or [None])[0]
-        step = (d.get("steps") or [None])[0]
+        raw = r.record.get("derived", {})
+        d = copy.deepcopy(raw)
+        if r.trace is not None:
+            trail_settles(d, r.trace)
+        first = lambda dd, k: (dd.get(k) or [None])[0]  # noqa: E731
         row = rows.setdefault(key, {"run": r.spec.run_id, "t_pend_s": t_pend})
         row[r.spec.group] = {"ok": bool(r.record.get("ok")),
                              "failures": list(r.record.get("failures", [])),
-                             "poke_T": _settle_T(poke, t_pend), "step_T": _settle_T(step, t_pend)}
+                             "poke_T": _settle_T(first(d, "pokes"), t_pend),
+                             "step_T": _settle_T(first(d, "steps"), t_pend),
+                             "raw_poke_T": _settle_T(first(raw, "pokes"), t_pend),
+                             "raw_step_T": _settle_T(first(raw, "steps"), t_pend)}
     out = []
     for key, row in rows.items():
         for g in ("default", "tuned"):
@@ -199,6 +208,8 @@ def check_table(rows: list[dict], poke_target_T: Optional[float] = None) -> str:
                 else "MISS"
         lines.append(f"{r['run']:<28} {r['t_pend_s']:6.2f}  {f(r.get('default')):<24} "
                      f"{f(t):<24} {verdict}")
+    lines.append("settle: swing under 1 deg for good, against the load's steady trail (as "
+                 "offboard sim and the tuner measure it), over T_pend = 2 pi sqrt(L/g)")
     return "\n".join(lines)
 
 
