@@ -190,6 +190,10 @@ async def test_offboard_stream_survives_gc(vehicles, links):
     link = await connected(links, v)
     await link.send_attitude(AttitudeSetpoint(0.0, 0.0, 0.0, 0.5))
     gc.collect()
+    # the collection held the GIL, and with it the stand-in vehicle's receiver thread in this
+    # process: what MAVSDK sent meanwhile is still queued (a 0.3 s collection in a long xdist
+    # worker left 6 datagrams that landed in the window: 26). Let it be received first.
+    await asyncio.sleep(0.3)
     t0 = time.monotonic()
     await asyncio.sleep(1.0)
     # counted by receipt time over exactly 1 s: a sleep that overruns on a busy machine adds

@@ -3,6 +3,8 @@ worker."""
 
 from __future__ import annotations
 
+import math
+
 import copy
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,11 +44,15 @@ def _variant(base: dict, name: str, tasks: list, sim: dict, **sections) -> dict:
     return d
 
 
-def _geofence_for(base: dict, top_z_m: float) -> dict:
+def _geofence_for(base: dict, top_z_m: float, half_xy_m: float = 0.0) -> dict:
+    """The base mission's geofence, its ceiling raised to top_z_m and its sides pushed out to
+    at least half_xy_m from the origin."""
     fence = _resolved(base).control.geofence
-    hi = list(fence.max_m)
+    lo, hi = list(fence.min_m), list(fence.max_m)
     hi[2] = max(hi[2], top_z_m)
-    return {"min_m": list(fence.min_m), "max_m": hi}
+    for k in (0, 1):
+        lo[k], hi[k] = min(lo[k], -half_xy_m), max(hi[k], half_xy_m)
+    return {"min_m": lo, "max_m": hi}
 
 
 @dataclass(frozen=True)
@@ -115,9 +121,15 @@ def robust_specs(sw: Sweeps, missions_dir: Path = MISSIONS_DIR) -> list[RunSpec]
                        "disturbances": [{"at_s": 1.0, "body": "load", "swing_deg": 15,
                                          "direction_deg": 90 if n > 1 else 0}]}
                 run = f"robust-n{n}-L{_fmt_id(L)}-m{_fmt_id(m)}"
+                # room for the formation: the vehicles ride L above the load (1.5 m over
+                # them) and, two or more, L sin(30 deg) beside it (1 m beyond them); the base
+                # fence (+-2.5 m, 3 m) left 2 m cables 0.5 m from a side and 0.8 m below the
+                # ceiling, and the study failed there on the fence, not on the swing
+                half = float((base.get("load") or {}).get("formation_half_angle_deg", 30.0))
+                side = 1.0 + (L * math.sin(math.radians(half)) if n > 1 else 0.0) + 1.0
                 data = _variant(base, run, tasks, sim,
                                 load={"mass_kg": m, "cable_lengths_m": [L] * n},
-                                control={"geofence": _geofence_for(base, 1.0 + L + 0.8)})
+                                control={"geofence": _geofence_for(base, 1.0 + L + 1.5, side)})
                 specs.append(RunSpec(run, "robust", mission_data=data,
                                      labels={"vehicles": n, "cable_m": L, "load_kg": m}))
     return specs
