@@ -1,12 +1,12 @@
-# robustness grid point robust-n2-L0p5-m0p01: offboard tune --budget 30 --draws 3 (offboard.studies.tune.grid)
-# held-out check (12 draws the search never saw): score mission gains ruled out (failed a draw), tuned 7.634; search 30 trials, 334 s
-# trial 13, score 6.114
+# robustness grid point robust-n2-L0p5-m0p01: python -m offboard.studies.tune.grid --budget 200 --draws 6 (offboard tune, 200 trials, 6 draws)
+# offboard tune the grid point's tuning mission (mission robust-n2-L0p5-m0p01)
+# trial 194, score 3.742
 # tuned
 # Paste into the mission or pass with: offboard sim|fly MISSION --gains FILE
 gains:
-  kp: [3.287, 3.287, 4.926]
-  kd: [4.886, 4.886, 1.256]
-  ki: [0.8786, 0.8786, 0.3516]
-  kp_load: [5.723, 5.723]
-  kd_load: [0.7114, 0.7114]
-control: {feedforward_lead_s: 0.0005696}
+  kp: [3.086, 3.086, 9.828]
+  kd: [4.049, 4.049, 2.277]
+  ki: [1.354, 1.354, 1.283]
+  kp_load: [4.505, 4.505]
+  kd_load: [1.02, 1.02]
+control: {feedforward_lead_s: 0.02109}

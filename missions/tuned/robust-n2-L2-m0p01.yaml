@@ -1,12 +1,12 @@
-# robustness grid point robust-n2-L2-m0p01: offboard tune --budget 30 --draws 3 (offboard.studies.tune.grid)
-# held-out check (12 draws the search never saw): score mission gains ruled out (failed a draw), tuned ruled out (failed a draw); search 30 trials, 105 s
-# trial 11, score 8.463
+# robustness grid point robust-n2-L2-m0p01: python -m offboard.studies.tune.grid --budget 200 --draws 6 (offboard tune, 200 trials, 6 draws)
+# offboard tune the grid point's tuning mission (mission robust-n2-L2-m0p01)
+# trial 196, score 5.007
 # tuned
 # Paste into the mission or pass with: offboard sim|fly MISSION --gains FILE
 gains:
-  kp: [1.895, 1.895, 3.16]
-  kd: [4.305, 4.305, 2.381]
-  ki: [0.8254, 0.8254, 0.2546]
-  kp_load: [7.172, 7.172]
-  kd_load: [0.266, 0.266]
-control: {feedforward_lead_s: 0.06932}
+  kp: [2.114, 2.114, 7.622]
+  kd: [4.135, 4.135, 1.12]
+  ki: [0.8322, 0.8322, 1.002]
+  kp_load: [7.878, 7.878]
+  kd_load: [0.4526, 0.4526]
+control: {feedforward_lead_s: 0.04139}
