@@ -443,11 +443,12 @@ def test_the_soak_tells_the_machines_stalls_from_the_apps_own_overruns(tmp_path)
     tick_t = np.array([1.00, 2.00, 3.00, 4.00])
     late_ms = np.array([0.3, 45.0, 30.0, 25.0])  # three overruns (> 20 ms)
     stalls = [(t0 + 1.96, t0 + 2.01),   # covers tick 2's lateness: the machine's
-              (t0 + 3.50, t0 + 3.60)]   # nowhere near tick 3 or 4: those are the app's
-    assert bench.attribute_overruns(tick_t, late_ms, 0.02, t0, stalls) == (3, 1)
-    assert bench.attribute_overruns(tick_t, late_ms, 0.02, t0, []) == (3, 0)
+              (t0 + 2.93, t0 + 2.95),   # ended 20 ms before tick 3's deadline: its cluster
+              (t0 + 3.50, t0 + 3.60)]   # nowhere near tick 4: that one is the app's
+    assert bench.attribute_overruns(tick_t, late_ms, 0.02, t0, stalls) == (3, 1, 1)
+    assert bench.attribute_overruns(tick_t, late_ms, 0.02, t0, []) == (3, 0, 0)
     # the watcher writes "start end" lines of CLOCK_MONOTONIC seconds
     f = tmp_path / "stalls.txt"
-    f.write_text("1001.960000 1002.010000\n1003.500000 1003.600000\n")
+    f.write_text("1001.960000 1002.010000\n1002.930000 1002.950000\n1003.500000 1003.600000\n")
     assert bench.read_stalls(f) == stalls
     assert bench.read_stalls(tmp_path / "none.txt") == []
