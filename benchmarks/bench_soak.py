@@ -376,7 +376,8 @@ def table(rows: list[dict]) -> str:
         out.append(f"{r['t0_s'] / 60:5.1f}-{r['t1_s'] / 60:<5.1f} {r['app_rss_mb']:7.1f} "
                    f"{r['plant_rss_mb']:8.1f} {r['app_cpu_pct']:7.1f}% {r['plant_cpu_pct']:8.1f}% "
                    f"{r['jitter_p50_ms']:7.3f} / {r['jitter_p99_ms']:6.3f} {r['overruns']:7d} "
-                   f"{'%d/%d' % tuple(r.get('major_faults', (0, 0))):>11} {sp:>8} {r['log_mb_h']:8.1f} {r['truth_log_mb_h']:10.1f} "
+                   f"{'%d/%d' % tuple(r.get('major_faults', (0, 0))):>11} {sp:>8} "
+                   f"{r['log_mb_h']:8.1f} {r['truth_log_mb_h']:10.1f} "
                    f"{r['load1']:5.2f}")
     return "\n".join(out)
 

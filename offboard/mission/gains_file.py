@@ -20,7 +20,8 @@ from offboard.mission.loader import _issue_from_pydantic, parse_mission
 from offboard.mission.schema import Mission
 from offboard.mission.yaml_lines import LocatedData, YamlSyntaxError, load_located
 
-__all__ = ["GAINS_SECTIONS", "read_gains_file", "with_gains", "load_mission_with_gains"]
+__all__ = ["GAINS_SECTIONS", "read_gains_file", "lay_gains", "with_gains",
+           "load_mission_with_gains"]
 
 GAINS_SECTIONS = ("gains", "control")
 
@@ -91,12 +92,18 @@ def _depth(located: LocatedData, loc) -> int:
     return -1
 
 
+def lay_gains(mission_data: dict, overrides: dict) -> dict:
+    """The mission (plain data) with the `gains:` and `control:` entries of `overrides` laid
+    over its own (field by field; anything else in `overrides` is ignored). Not validated."""
+    return _merge(mission_data, {k: v for k, v in overrides.items() if k in GAINS_SECTIONS})
+
+
 def with_gains(mission_data: dict, overrides: dict, *, mission_file: str = "<mission>",
                mission_located: LocatedData | None = None, gains_file: str = "<gains>",
                gains_located: LocatedData | None = None) -> Mission:
     """The mission (plain data) with `overrides` ({"gains": {...}, "control": {...}}) laid over
     it, validated. Raises MissionError; each issue names the file its field is in."""
-    merged = _merge(mission_data, {k: v for k, v in overrides.items() if k in GAINS_SECTIONS})
+    merged = lay_gains(mission_data, overrides)
     try:
         return Mission.model_validate(merged)
     except ValidationError as exc:

@@ -144,18 +144,15 @@ def tuned_robust_specs(robust: Sequence[RunSpec], tuned_dir: Path = TUNED_DIR) -
     grid points without a file are not repeated."""
     import yaml
 
+    from offboard.mission.gains_file import lay_gains
+
     out = []
     for spec in robust:
         path = Path(tuned_dir) / f"{spec.run_id}.yaml"
         if not path.exists():
             continue
         gains = yaml.safe_load(path.read_text()) or {}
-        data = copy.deepcopy(spec.mission_data)
-        for key in ("gains", "control"):
-            if key in gains:
-                cur = dict(data.get(key) or {})
-                cur.update(gains[key])
-                data[key] = cur
+        data = lay_gains(copy.deepcopy(spec.mission_data), gains)
         out.append(RunSpec(f"{spec.run_id}-tuned", "robust-tuned", mission_data=data,
                            labels=dict(spec.labels, gains_file=str(path))))
     return out

@@ -7,7 +7,8 @@ plain numbers (picklable, small): the scored items, the failures, the sim and wa
 Scored items, each divided by its target so that 1.0 is "on target":
 - a poke with swing control on: settle time (swing under 1 deg for the rest of its window;
   on a draw with gusts 1 deg plus what the gust's drag holds the load off by,
-  `gust_allowance_deg`) over the pendulum period T_pend = 2 pi sqrt(L/g), target `POKE_TARGET_T` (1.0);
+  `gust_allowance_deg`) over the pendulum period T_pend = 2 pi sqrt(L/g), target
+  `POKE_TARGET_T` (1.0);
 - a step waypoint with swing control on: settle time after the step over T_pend, target
   `STEP_TARGET_T` (1.5); and its arrival (the load within 10 cm of the goal for good) against
   the mission's own gains on the declared rig: nothing while at most `ARRIVE_SLACK` (10 %)
@@ -18,9 +19,9 @@ Scored items, each divided by its target so that 1.0 is "on target":
   `CIRCLE_TARGET` (5 %).
 A window that ends still swinging counts as its length plus one pendulum period plus one
 period per halving the swing still needs from its amplitude in the window's last quarter down
-to the threshold (a lower bound made worse, and graded: a candidate that nearly settles scores better
-than one that keeps swinging, so the search has a slope to follow). Per item the draws are aggregated by their worst
-(`quantile` 1.0) or a high percentile, the declared rig against the targets and every other
+to the threshold (a lower bound made worse, and graded: a candidate that nearly settles scores
+better than one that keeps swinging, so the search has a slope to follow). Per item the draws
+are aggregated by their worst (`quantile` 1.0) or a high percentile, the declared rig against the targets and every other
 draw against `DRAW_TARGET_FACTOR` (2) times them: the worst draw alone made the declared rig
 irrelevant. Measured at L 0.5 m, m_L 0.01 kg, 200 trials, 6 draws: counting every draw against
 the targets, the declared poke settled in 1.13 T_pend and the held-out worst in 2.72; with 1.5

@@ -50,13 +50,23 @@ def grid_mission(n: int, L: float, m: float, extra_latency_s: float = 0.0) -> di
     spec = next(s for s in paper.robust_specs(sw) if s.labels["vehicles"] == n)
     data = spec.mission_data
     if extra_latency_s:
-        sim = dict(data.get("sim") or {})
-        mocap = dict(sim.get("mocap") or {})
-        mocap["latency_s"] = float(mocap.get("latency_s", 0.01)) + extra_latency_s
-        sim["mocap"] = mocap
-        data["sim"] = sim
-        data["name"] = f"{data['name']}-lat{round(1000 * extra_latency_s)}ms"
+        data = dict(with_extra_latency(data, extra_latency_s),
+                    name=f"{data['name']}{latency_suffix(extra_latency_s)}")
     return data
+
+
+def latency_suffix(extra_latency_s: float) -> str:
+    """What a grid run's name gets for extra latency: "-lat30ms" ("" for none)."""
+    return f"-lat{round(1000 * extra_latency_s)}ms" if extra_latency_s else ""
+
+
+def with_extra_latency(data: dict, extra_latency_s: float) -> dict:
+    """The mission (plain data) with that much more simulated mocap latency (s)."""
+    sim = dict(data.get("sim") or {})
+    mocap = dict(sim.get("mocap") or {})
+    mocap["latency_s"] = float(mocap.get("latency_s", 0.01)) + extra_latency_s
+    sim["mocap"] = mocap
+    return dict(data, sim=sim)
 
 
 def write_grid_mission(path: str | Path, n: int, L: float, m: float,
@@ -86,9 +96,7 @@ def tune_grid(out_root: str | Path, budget: int, draws: int, jobs: int,
 
     out = []
     for n, L, m in points or grid_points():
-        run = run_id(n, L, m)
-        if extra_latency_s:
-            run += f"-lat{round(1000 * extra_latency_s)}ms"
+        run = run_id(n, L, m) + latency_suffix(extra_latency_s)
         folder = Path(out_root) / run
         mission = write_grid_mission(folder / "mission.yaml", n, L, m, extra_latency_s)
         res = run_tune(TuneOptions(str(mission), out_dir=str(folder), budget=budget, jobs=jobs,
@@ -110,6 +118,7 @@ def check_specs(points: Optional[list] = None, extra_latency_s: float = 0.0,
     with the shipped gains and with the tuned ones of `folder` where a point has them; with
     extra_latency_s, that much more mocap latency and the gains tuned for it
     (`<run>-lat<ms>ms.yaml`)."""
+    from offboard.mission.gains_file import lay_gains
     from offboard.studies import paper
     from offboard.studies.runs import RunSpec
 
@@ -117,24 +126,15 @@ def check_specs(points: Optional[list] = None, extra_latency_s: float = 0.0,
     for n, L, m in points or grid_points():
         sw = replace(paper.FULL, lengths_m=(L,), masses_kg=(m,))
         spec = next(s for s in paper.robust_specs(sw) if s.labels["vehicles"] == n)
-        data = spec.mission_data
-        suffix = ""
-        if extra_latency_s:
-            suffix = f"-lat{round(1000 * extra_latency_s)}ms"
-            sim = dict(data.get("sim") or {})
-            mocap = dict(sim.get("mocap") or {})
-            mocap["latency_s"] = float(mocap.get("latency_s", 0.01)) + extra_latency_s
-            sim["mocap"] = mocap
-            data = dict(data, sim=sim)
+        suffix = latency_suffix(extra_latency_s)
+        data = with_extra_latency(spec.mission_data, extra_latency_s) if extra_latency_s \
+            else spec.mission_data
         specs.append(RunSpec(spec.run_id + suffix, "default", mission_data=data,
                              labels=dict(spec.labels), keep_trace=True))
         tuned = tuned_gains(spec.run_id + suffix, folder)
         if tuned:
-            t = dict(data)
-            for key in ("gains", "control"):
-                if key in tuned:
-                    t[key] = dict(t.get(key) or {}, **tuned[key])
-            specs.append(RunSpec(spec.run_id + suffix + "-tuned", "tuned", mission_data=t,
+            specs.append(RunSpec(spec.run_id + suffix + "-tuned", "tuned",
+                                 mission_data=lay_gains(data, tuned),
                                  labels=dict(spec.labels), keep_trace=True))
     return specs
 
