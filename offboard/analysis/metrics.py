@@ -9,15 +9,23 @@ rebuilds one from a flight log. Definitions (the report's contract):
   direction already carries the reference's acceleration; air drag on the load and a steady
   wind tilt the cable further, by a steady angle that no controller removes (a 1 m circle at
   1.25 rad/s: about 3 deg). Fitted over the airborne trace, per cable, as the part of
-  (u_i - u_des_i) (unit vectors; with two or more cables in the formation's frame, which
+  (u_i - u_hang_i) (unit vectors; with two or more cables in the formation's frame, which
   turns with it in a circle) that is a constant (bias; a steady wind on a load at rest)
   plus linear terms in the load reference's horizontal velocity through the air, v - w, and in
   |v - w| (v - w) (linear and quadratic drag), w a steady wind found with them: least
   squares, then again only on the samples that stay within 1 deg of the fit for 1 s around
   them (3 rounds), so that a swing (a poke, a step's residual) does not move the trail. Gusts are not steady: they swing.
+- hanging direction (`hanging_directions`): with two or more cables the trail is measured
+  from where the load would hang at rest under the vehicles where they actually are (the
+  lowest point the cables reach in the desired directions' gravity), not from the desired
+  direction: two vehicles 0.1-0.3 m apart in height (hover thrusts 0.03 off, which the z
+  integrators trim in seconds) turn the whole formation and its load by up to 40 deg, slowly,
+  and that is not a swing.
+  It depends only on where the vehicles are relative to each other, so a formation that
+  moves with its load does not hide the load's swing. One cable: the desired direction.
 - swing angle (`swing_about_trail_deg`, what the report's swing, peak and settle mean): the
   largest angle over cables between the actual cable direction and the trail's,
-  normalise(u_des_i + trail_i), deg. A circle that tracks within 2 cm has almost none; a
+  normalise(u_hang_i + trail_i), deg. A circle that tracks within 2 cm has almost none; a
   poke's swing is the same as the raw one where there is no drag or wind.
 - settle time: from an instant (a poke, or the waypoint reference's arrival) until the swing stays
   under `threshold_deg` (1 deg) for the rest of the segment; None if it never does.
@@ -224,9 +232,88 @@ def _rotate(x: np.ndarray, rot: np.ndarray | None, inverse: bool = False) -> np.
     return out
 
 
-def steady_trail(trace: Trace, use: np.ndarray | None = None) -> np.ndarray:
+TAUT_LENGTH_QUANTILE = 0.95  # a cable's length: this quantile of |rho| in the air (slack is shorter)
+
+
+def _lowest_reach(q: np.ndarray, lengths: np.ndarray, down: np.ndarray) -> np.ndarray:
+    """(T, 3): the point furthest along `down` (T, 3, unit) that every cable reaches,
+    |p - q_i| <= lengths_i for vehicles q (N, T, 3) (pure).
+
+    A linear objective over an intersection of balls: its optimum has one, two or three
+    cables taut. So the candidates are each vehicle's point straight `down`, the lowest point
+    of each pair's circle and each triple's two points; the answer is the lowest candidate
+    every cable reaches. NaN where none does (the vehicles too far apart)."""
+    from itertools import combinations
+
+    n, t_len = q.shape[0], q.shape[1]
+    best = np.full((t_len, 3), np.nan)
+    best_h = np.full(t_len, -np.inf)
+    tol = 1e-6 * np.max(lengths) + 1e-9
+
+    def consider(p):
+        ok = np.all(np.isfinite(p), axis=1)
+        for j in range(n):
+            ok &= np.linalg.norm(p - q[j], axis=1) <= lengths[j] + tol
+        h = np.where(ok, np.einsum("ij,ij->i", np.nan_to_num(p), down), -np.inf)
+        better = h > best_h
+        best[better], best_h[better] = p[better], h[better]
+
+    for i in range(n):
+        consider(q[i] + lengths[i] * down)
+    for i, j in combinations(range(n), 2):
+        d = q[j] - q[i]
+        dist = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+        a = d / dist[:, None]
+        x = (dist ** 2 + lengths[i] ** 2 - lengths[j] ** 2) / (2.0 * dist)
+        r2 = lengths[i] ** 2 - x ** 2
+        r = np.sqrt(np.where(r2 >= 0.0, r2, np.nan))
+        across = down - a * np.einsum("ij,ij->i", down, a)[:, None]
+        consider(q[i] + a * x[:, None] + _unit(across) * r[:, None])
+    for i, j, k in combinations(range(n), 3):
+        # three spheres: their radical lines meet in a line along the plane's normal
+        e1, e2 = q[j] - q[i], q[k] - q[i]
+        normal = np.cross(e1, e2)
+        nn = np.einsum("ij,ij->i", normal, normal)
+        b1 = 0.5 * (np.einsum("ij,ij->i", e1, e1) + lengths[i] ** 2 - lengths[j] ** 2)
+        b2 = 0.5 * (np.einsum("ij,ij->i", e2, e2) + lengths[i] ** 2 - lengths[k] ** 2)
+        # the point in the plane of the three with (p - q_i).e1 = b1, (p - q_i).e2 = b2
+        c = (b1[:, None] * np.cross(e2, normal) + b2[:, None] * np.cross(normal, e1)) \
+            / np.maximum(nn, 1e-24)[:, None]
+        h2 = lengths[i] ** 2 - np.einsum("ij,ij->i", c, c)
+        h = np.sqrt(np.where((h2 >= 0.0) & (nn > 1e-18), h2, np.nan))
+        un = _unit(normal)
+        side = np.sign(np.einsum("ij,ij->i", un, down))
+        side = np.where(side == 0.0, 1.0, side)
+        consider(q[i] + c + un * (side * h)[:, None])
+    return best
+
+
+def hanging_directions(trace: Trace) -> np.ndarray:
+    """(N, T, 3) unit vectors: per cable, the direction from its vehicle to where the load
+    would hang at rest under the vehicles where they are (see the module docstring). "Down"
+    is the desired directions' own (their sum: the reference's gravity and acceleration);
+    each cable's length its taut length in the trace. One cable, or where the vehicles
+    cannot all reach a point, the desired direction."""
+    u_ref = _unit(trace.rho_ref_m)
+    n = trace.rho_m.shape[0]
+    if n < 2 or len(trace.t_s) == 0:
+        return u_ref
+    air = ~trace.load_on_floor if trace.load_on_floor is not None \
+        else np.ones(len(trace.t_s), bool)
+    norms = np.linalg.norm(trace.rho_m, axis=-1)
+    sample = norms[:, air] if air.any() else norms
+    lengths = np.quantile(sample, TAUT_LENGTH_QUANTILE, axis=1)
+    down = _unit(u_ref.sum(axis=0))
+    p = _lowest_reach(trace.vehicle_m, lengths, down)
+    u = _unit(p[None] - trace.vehicle_m)
+    return np.where(np.all(np.isfinite(p), axis=1)[None, :, None], u, u_ref)
+
+
+def steady_trail(trace: Trace, use: np.ndarray | None = None,
+                 hang: np.ndarray | None = None) -> np.ndarray:
     """(N, T, 3): per cable, the steady trail as an offset of the unit cable direction from the
-    desired one (see the module docstring). `use`: samples to fit on (default: airborne)."""
+    hanging one (`hanging_directions`, or `hang` if given; one cable: the desired one; see
+    the module docstring). `use`: samples to fit on (default: airborne)."""
     n, t_len = trace.rho_m.shape[0], len(trace.t_s)
     out = np.zeros((n, t_len, 3))
     if t_len == 0:
@@ -238,8 +325,10 @@ def steady_trail(trace: Trace, use: np.ndarray | None = None) -> np.ndarray:
     min_samples = 20
     dt = float(np.median(np.diff(trace.t_s))) if t_len > 1 else 1.0
     width = max(1, int(round(TRAIL_CALM_S / dt)) | 1)  # odd, centred
+    if hang is None:
+        hang = hanging_directions(trace)
     for k in range(n):
-        u, u_ref = _unit(trace.rho_m[k]), _unit(trace.rho_ref_m[k])
+        u, u_ref = _unit(trace.rho_m[k]), hang[k]
         d = _rotate(u - u_ref, rot, inverse=True)  # in the formation's frame
         keep = use.copy()
         fit = np.zeros((t_len, 3))
@@ -257,15 +346,16 @@ def steady_trail(trace: Trace, use: np.ndarray | None = None) -> np.ndarray:
 def swing_about_trail_deg(trace: Trace, trail: np.ndarray | None = None
                           ) -> tuple[np.ndarray, np.ndarray]:
     """(swing, trail angle), deg, (T,) each: the largest angle over cables between the actual
-    cable direction and its steady trail, and the trail's own angle from the desired direction."""
+    cable direction and its steady trail, and the trail's own angle from the desired direction
+    (with two or more cables that includes how far the formation hangs turned)."""
     if len(trace.t_s) == 0:
         return np.zeros(0), np.zeros(0)
+    hang = hanging_directions(trace)
     if trail is None:
-        trail = steady_trail(trace)
-    u_ref = _unit(trace.rho_ref_m)
-    towards = u_ref + trail
+        trail = steady_trail(trace, hang=hang)
+    towards = hang + trail
     swing = _angle_deg(trace.rho_m, towards).max(axis=0)
-    return swing, _angle_deg(towards, u_ref).max(axis=0)
+    return swing, _angle_deg(towards, trace.rho_ref_m).max(axis=0)
 
 
 def settle_time_s(t_s: np.ndarray, swing_deg: np.ndarray, t_from_s: float, t_end_s: float,
