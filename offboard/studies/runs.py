@@ -15,7 +15,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from offboard.analysis.metrics import Trace, settle_time_s, swing_angle_deg
+from offboard.analysis.metrics import Trace, settle_time_s, swing_about_trail_deg, swing_angle_deg
 from offboard.analysis.report import SETTLE_THRESHOLD_DEG, build_report
 from offboard.studies.sweep import Executor, executor_for, run_sweep
 
@@ -112,24 +112,50 @@ def execute(spec: RunSpec) -> RunResult:
 
 
 def swing_series(trace: Trace) -> tuple[np.ndarray, np.ndarray]:
-    """(swing deg, swing with the load on the floor zeroed) over the trace."""
+    """(raw swing deg, the same with the load on the floor zeroed) over the trace: the angle
+    from the desired cable direction, as the paper plots it."""
     if not len(trace.t_s):
         return np.zeros(0), np.zeros(0)
     swing = swing_angle_deg(trace.rho_m, trace.rho_ref_m)
+    return swing, _airborne(trace, swing)
+
+
+def trail_swing_series(trace: Trace) -> np.ndarray:
+    """The swing the figures are measured on, with the load on the floor zeroed: against the
+    load's steady trail and, with two or more cables, from where it hangs under the vehicles
+    (`offboard.analysis.metrics.swing_about_trail_deg`, as `offboard sim` and the tuner)."""
+    if not len(trace.t_s):
+        return np.zeros(0)
+    return _airborne(trace, swing_about_trail_deg(trace)[0])
+
+
+def _airborne(trace: Trace, swing: np.ndarray) -> np.ndarray:
     air = ~trace.load_on_floor if trace.load_on_floor is not None else np.ones(len(swing), bool)
-    return swing, np.where(air, swing, 0.0)
+    return np.where(air, swing, 0.0)
 
 
 def _r(x, nd=4):
     return None if x is None else round(float(x), nd)
 
 
-def _window_metrics(t, swing_air, t0: float, t1: float) -> dict:
+def _window_metrics(t, swing_air, t0: float, t1: float, raw_air=None,
+                    threshold_deg: float = SETTLE_THRESHOLD_DEG) -> dict:
+    """Peak and settle (under `threshold_deg` for the rest of [t0, t1]) of the swing, its
+    largest value in the window's last quarter (``end_swing_deg``: how far from settled a
+    window that ends swinging is), and the raw angle's peak and settle beside them."""
     sel = (t >= t0) & (t <= t1)
     peak = float(swing_air[sel].max()) if sel.any() else 0.0
-    settle = settle_time_s(t, swing_air, t0, t1, SETTLE_THRESHOLD_DEG)
-    return {"t_s": _r(t0, 3), "window_s": _r(t1 - t0, 3), "peak_swing_deg": _r(peak, 3),
-            "settle_s": _r(settle, 3), "censored": settle is None}
+    settle = settle_time_s(t, swing_air, t0, t1, threshold_deg)
+    end = (t >= t0 + 0.75 * (t1 - t0)) & (t <= t1)
+    out = {"t_s": _r(t0, 3), "window_s": _r(t1 - t0, 3), "peak_swing_deg": _r(peak, 3),
+           "settle_s": _r(settle, 3), "censored": settle is None,
+           "settle_threshold_deg": _r(threshold_deg, 3),
+           "end_swing_deg": _r(swing_air[end].max(), 3) if end.any() else None}
+    if raw_air is not None:
+        raw_settle = settle_time_s(t, raw_air, t0, t1, SETTLE_THRESHOLD_DEG)
+        out.update(raw_settle_s=_r(raw_settle, 3),
+                   raw_peak_swing_deg=_r(raw_air[sel].max() if sel.any() else 0.0, 3))
+    return out
 
 
 def _swing_frequency_rad_s(trace: Trace, t0: float, t1: float) -> Optional[float]:
@@ -164,13 +190,17 @@ def _segment_at(report: dict, t_s: float) -> Optional[dict]:
     return next((s for s in report["segments"] if s["t_start_s"] <= t_s < s["t_end_s"]), None)
 
 
-def derive(report: dict, trace: Trace, mission) -> dict:
-    """The figures `report.md` quotes, from one run's report, trace and mission."""
+def derive(report: dict, trace: Trace, mission,
+           threshold_deg: float = SETTLE_THRESHOLD_DEG) -> dict:
+    """The figures `report.md` quotes, from one run's report, trace and mission. Swing, peak
+    and settle (under `threshold_deg`) against the load's steady trail (`trail_swing_series`);
+    ``raw_*`` against the desired direction, as the paper measures it."""
     t = trace.t_s
     out = {"pokes": [], "steps": [], "circles": [], "summary": {}}
     if not len(t):
         return out
-    _swing, swing_air = swing_series(trace)
+    _swing, raw_air = swing_series(trace)
+    swing_air = trail_swing_series(trace)
     changes = _state_changes(trace)
     t_end = float(t[-1])
     poke_times = sorted(d["t_s"] for d in report["disturbances"])
@@ -180,7 +210,7 @@ def derive(report: dict, trace: Trace, mission) -> dict:
         ends = [seg["t_end_s"] if seg else t_end]
         ends += [x for x in poke_times if x > t0 + 1e-6]
         ends += [float(x) for x in changes if x > t0 + 0.05]
-        m = _window_metrics(t, swing_air, t0, min(ends))
+        m = _window_metrics(t, swing_air, t0, min(ends), raw_air, threshold_deg)
         m.update(swing_on=_on_at(trace, t0 + 0.02), segment=seg["name"] if seg else None,
                  tension_share=seg["tension_share"] if seg else None)
         out["pokes"].append(m)
@@ -192,7 +222,7 @@ def derive(report: dict, trace: Trace, mission) -> dict:
             t0 = float(seg["t_start_s"])
             later = [float(x) for x in changes if x > t0 + 0.05]
             t1 = min([float(seg["t_end_s"])] + later)
-            m = _window_metrics(t, swing_air, t0, t1)
+            m = _window_metrics(t, swing_air, t0, t1, raw_air, threshold_deg)
             sel = (t >= t0 + RESIDUAL_AFTER_S) & (t <= t1)
             goal = np.asarray(tasks[i].to_m, float)
             herr = np.linalg.norm(trace.load_m[:, :2] - goal[:2], axis=1)

@@ -15,8 +15,12 @@ One invocation runs every mission it reports on and writes to the output folder:
 
 Definitions (``derived``):
 
-- swing: ``offboard.analysis.metrics.swing_angle_deg`` on the true state, only while the load
-  is off the floor; settled = under `SETTLE_THRESHOLD_DEG` (1 deg) for the rest of the window.
+- swing: ``offboard.analysis.metrics.swing_about_trail_deg`` on the true state (against the
+  load's own steady trail and, with two or more cables, from where it hangs under the vehicles:
+  as `offboard sim` and `offboard tune` measure it), only while the load is off the floor;
+  settled = under `SETTLE_THRESHOLD_DEG` (1 deg) for the rest of the window. ``raw_settle_s``
+  and ``raw_peak_swing_deg`` beside them: the angle from the desired cable direction
+  (``swing_angle_deg``), which the figures plot as the paper does.
 - ``pokes[]``: per disturbance, the window from the poke to the next poke, the next change of the
   applied swing control or the end of its segment (so a free swing is never credited with the
   damping of a later switch-on). ``settle_s`` None = still swinging at the window's end

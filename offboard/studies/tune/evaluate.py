@@ -150,12 +150,10 @@ def fly(job: Job) -> Flight:
     record = build_report(mission.name, mission.vehicle_names, result.trace, result.events,
                           result.disturbances, result.failures, result.sim_time_s,
                           result.wall_time_s)
-    record["derived"] = derive(record, result.trace, mission)
     load = params.load
-    trail_settles(record["derived"], result.trace,
-                  1.0 + gust_allowance_deg(params.wind.gust_m_s, load.mass_kg,
-                                           load.drag_quadratic_n_s2_m2, load.drag_linear_n_s_m,
-                                           params.gravity_m_s2))
+    record["derived"] = derive(record, result.trace, mission, 1.0 + gust_allowance_deg(
+        params.wind.gust_m_s, load.mass_kg, load.drag_quadratic_n_s2_m2,
+        load.drag_linear_n_s_m, params.gravity_m_s2))
     items, raw = scored_items(record["derived"], job.pendulum_period_s, job.ref_arrive_s)
     return Flight(job.tag, bool(record.get("ok", not result.failures)), list(result.failures),
                   items, raw, float(result.sim_time_s), time.perf_counter() - wall0,
@@ -176,33 +174,6 @@ def gust_allowance_deg(gust_m_s: float, load_mass_kg: float, drag_quadratic_n_s2
         return 0.0
     force = drag_quadratic_n_s2_m2 * gust_m_s * gust_m_s + drag_linear_n_s_m * gust_m_s
     return math.degrees(math.atan2(force, load_mass_kg * g))
-
-
-def trail_settles(derived: dict, trace, threshold_deg: float = 1.0) -> None:
-    """Each poke and step window's settle (swing under `threshold_deg`) and peak measured
-    against the load's own steady trail (`offboard.analysis.metrics.swing_about_trail_deg`,
-    as the mission report does: a load that hangs off its reference by drag, wind or unequal
-    cables is not swinging), and its largest swing in the window's last quarter
-    (``end_swing_deg``). In place."""
-    from offboard.analysis.metrics import settle_time_s, swing_about_trail_deg
-
-    if not len(trace.t_s):
-        return
-    sw, _trail = swing_about_trail_deg(trace)
-    if trace.load_on_floor is not None:
-        sw = np.where(trace.load_on_floor, 0.0, sw)
-    t = trace.t_s
-    for x in derived.get("pokes", []) + derived.get("steps", []):
-        t0, w = float(x["t_s"]), float(x["window_s"])
-        sel = (t >= t0) & (t <= t0 + w)
-        settle = settle_time_s(t, sw, t0, t0 + w, threshold_deg)
-        x["settle_threshold_deg"] = round(float(threshold_deg), 3)
-        x["raw_settle_s"], x["raw_peak_swing_deg"] = x.get("settle_s"), x.get("peak_swing_deg")
-        x["settle_s"] = None if settle is None else round(float(settle), 3)
-        x["censored"] = settle is None
-        x["peak_swing_deg"] = round(float(sw[sel].max()), 3) if sel.any() else 0.0
-        end = (t >= t0 + 0.75 * w) & (t <= t0 + w)
-        x["end_swing_deg"] = round(float(sw[end].max()), 3) if end.any() else None
 
 
 def _settle_value(x: dict, t_pend_s: float) -> tuple[float, bool]:

@@ -130,47 +130,43 @@ def check_specs(points: Optional[list] = None, extra_latency_s: float = 0.0,
         data = with_extra_latency(spec.mission_data, extra_latency_s) if extra_latency_s \
             else spec.mission_data
         specs.append(RunSpec(spec.run_id + suffix, "default", mission_data=data,
-                             labels=dict(spec.labels), keep_trace=True))
+                             labels=dict(spec.labels)))
         tuned = tuned_gains(spec.run_id + suffix, folder)
         if tuned:
             specs.append(RunSpec(spec.run_id + suffix + "-tuned", "tuned",
                                  mission_data=lay_gains(data, tuned),
-                                 labels=dict(spec.labels), keep_trace=True))
+                                 labels=dict(spec.labels)))
     return specs
 
 
-def _settle_T(x: Optional[dict], t_pend: float) -> Optional[float]:
-    if x is None or x.get("settle_s") is None:
+def _settle_T(x: Optional[dict], t_pend: float, key: str = "settle_s") -> Optional[float]:
+    if x is None or x.get(key) is None:
         return None
-    return float(x["settle_s"]) / t_pend
+    return float(x[key]) / t_pend
 
 
 def check_rows(results) -> list[dict]:
     """One row per grid point from `check_specs`' results (RunResult): settle times over the
     pendulum period, default and tuned, and the targets met. Settle as `offboard sim` and the
     tuner measure it (swing against the load's steady trail); `raw_*`: against the reference
-    direction, as `offboard paper`'s tables."""
-    import copy
-
-    from offboard.studies.tune.evaluate import POKE_TARGET_T, STEP_TARGET_T, trail_settles
+    direction, as the paper measures it."""
+    from offboard.studies.tune.evaluate import POKE_TARGET_T, STEP_TARGET_T
 
     rows: dict[tuple, dict] = {}
     for r in results:
         lab = r.spec.labels
         key = (lab["vehicles"], lab["cable_m"], lab["load_kg"])
         t_pend = pendulum_period_s(float(lab["cable_m"]))
-        raw = r.record.get("derived", {})
-        d = copy.deepcopy(raw)
-        if r.trace is not None:
-            trail_settles(d, r.trace)
+        d = r.record.get("derived", {})
         first = lambda dd, k: (dd.get(k) or [None])[0]  # noqa: E731
         row = rows.setdefault(key, {"run": r.spec.run_id, "t_pend_s": t_pend})
         row[r.spec.group] = {"ok": bool(r.record.get("ok")),
                              "failures": list(r.record.get("failures", [])),
                              "poke_T": _settle_T(first(d, "pokes"), t_pend),
                              "step_T": _settle_T(first(d, "steps"), t_pend),
-                             "raw_poke_T": _settle_T(first(raw, "pokes"), t_pend),
-                             "raw_step_T": _settle_T(first(raw, "steps"), t_pend)}
+                             "raw_poke_T": _settle_T(first(d, "pokes"), t_pend, "raw_settle_s"),
+                             "raw_step_T": _settle_T(first(d, "steps"), t_pend,
+                                                     "raw_settle_s")}
     out = []
     for key, row in rows.items():
         for g in ("default", "tuned"):

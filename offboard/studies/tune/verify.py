@@ -90,7 +90,6 @@ def verify_tuned(mission_path: str, data: dict, values: dict, out: Path,
     figures: list[str] = []
     rt = {"exit_code": proc.returncode, "wall_s": round(wall, 1)}
     from offboard.studies.runs import derive
-    from offboard.studies.tune.evaluate import trail_settles
 
     truth = Path(str(log) + ".truth.mcap")
     if log.exists():
@@ -101,7 +100,6 @@ def verify_tuned(mission_path: str, data: dict, values: dict, out: Path,
                            contents.events, contents.disturbances, failures, contents.t_end_s,
                            wall)
         rec["derived"] = derive(rec, contents.trace, mission)
-        trail_settles(rec["derived"], contents.trace)
         items, raw = scored_items(rec["derived"], t_pend)
         rt.update(ok=proc.returncode == 0 and not failures, failures=failures, raw=raw,
                   source=contents.source)
