@@ -164,7 +164,11 @@ def test_score_takes_the_worst_draw_and_a_failure_rules_the_candidate_out():
     bad = score(fl + [_flight((0, 0, 2), ok=False, poke1=0.1)], ["s"])
     assert not bad.ok and bad.value > FAILED_SCORE and "vehicle 0 hit the floor" in bad.failures
     # worse than the mission's gains on the declared rig (draw 0) by more than 5 %: out too
-    assert score(fl, ["s"], declared_refs={"s/poke1": 0.78}).ok  # 0.8 within 5 % of 0.78
+    within = score(fl, ["s"], declared_refs={"s/poke1": 0.78})
+    assert within.ok  # 0.8 within 5 % of 0.78 ...
+    assert within.declared_excess == pytest.approx(0.02)  # ... and how much worse, for the end
+    assert score(fl, ["s"], declared_refs={"s/poke1": 0.9}).declared_excess == \
+        pytest.approx(-0.1)
     worse = score(fl, ["s"], declared_refs={"s/poke1": 0.7})
     assert not worse.ok and WORSE_SCORE < worse.value < FAILED_SCORE
     assert worse.declared_penalty == pytest.approx(0.8 - 0.7 * 1.05)
@@ -498,3 +502,17 @@ def test_the_grid_check_flies_shipped_and_tuned_gains_and_names_the_targets(tmp_
     assert [s.group for s in lat] == ["default"]  # no <run>-lat30ms.yaml here
     assert lat[0].mission_data["sim"]["mocap"]["latency_s"] == pytest.approx(
         specs[0].mission_data.get("sim", {}).get("mocap", {}).get("latency_s", 0.01) + 0.03)
+
+
+def test_the_gains_handed_over_are_never_worse_on_the_declared_rig_where_they_can_be():
+    """The search lets a candidate 5 % worse on the declared rig through; the final choice
+    takes the best of those nowhere worse (the mission's own gains are one)."""
+    from offboard.studies.tune.search import rank
+
+    mission = rank(1.50, 0.0, 0)             # the mission's own gains
+    faster_but_worse = rank(1.20, 0.03, 7)   # a better score, 3 % slower on the declared rig
+    slower_not_worse = rank(1.40, -0.05, 9)
+    assert min([mission, faster_but_worse, slower_not_worse]) == slower_not_worse
+    assert min([mission, faster_but_worse]) == mission
+    assert min([faster_but_worse, rank(1.3, 0.01, 3)]) == faster_but_worse  # none: by score
+    assert rank(1.2, None, 4) < rank(1.3, 0.0, 2)   # a study from before: counted as not worse

@@ -242,6 +242,9 @@ class Score:
     failed_flights: int = 0
     flights: int = 0
     declared_penalty: float = 0.0
+    # the most a declared-rig item exceeds the mission's own value (normalised; <= 0: nowhere
+    # worse). The search allows NOT_WORSE_TOLERANCE; the final choice prefers none (search.py)
+    declared_excess: float = 0.0
 
 
 def aggregate(values: Sequence[float], quantile: float) -> float:
@@ -262,10 +265,12 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
     them. declared_refs: "scenario/item" -> the mission's own gains' value on the declared rig
     (draw index 0); a candidate worse than that on the declared rig by more than
     `NOT_WORSE_TOLERANCE` is ruled out (score `WORSE_SCORE` plus how much worse: between the
-    candidates that count and those that failed)."""
+    candidates that count and those that failed); `declared_excess` says by how much it is
+    worse anywhere at all, for the final choice (`search.best_trial`)."""
     failed = [f for f in flights if not f.ok]
     per: dict[str, list[float]] = {}
     penalty = 0.0
+    excess = -math.inf
     for f in flights:
         for key, v in f.items.items():
             k = f"{scenario_names[f.tag[1]]}/{key}"
@@ -274,6 +279,7 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
             ref = (declared_refs or {}).get(k)
             if f.tag[2] == 0 and ref is not None:
                 penalty += max(0.0, v - ref * (1 + NOT_WORSE_TOLERANCE) - 1e-9)
+                excess = max(excess, v - ref)
     per_item = {k: aggregate(v, quantile) for k, v in per.items()}
     if failed:
         reasons = []
@@ -286,10 +292,11 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
                      reasons, len(failed), len(flights))
     if not per_item:
         return Score(FAILED_SCORE, False, {}, ["nothing to score"], 0, len(flights))
+    excess = 0.0 if excess == -math.inf else excess
     if penalty > 0:
         return Score(WORSE_SCORE + penalty, False, per_item,
                      ["worse than the mission's gains on the declared rig"], 0, len(flights),
-                     round(penalty, 4))
+                     round(penalty, 4), excess)
     vals = list(per_item.values())
     value = MAX_WEIGHT * max(vals) + MEAN_WEIGHT * float(np.mean(vals))
-    return Score(value, True, per_item, [], 0, len(flights), 0.0)
+    return Score(value, True, per_item, [], 0, len(flights), 0.0, excess)

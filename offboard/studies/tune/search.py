@@ -91,6 +91,7 @@ class Progress:
     done_here: int = 0
     best_value: float = math.inf
     best_number: Optional[int] = None
+    best_rank: tuple = (True, math.inf, math.inf)
 
     def rate_per_min(self) -> float:
         dt = time.perf_counter() - self.t0
@@ -149,11 +150,26 @@ def complete_trials(study) -> list:
     return [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
 
 
+NOT_WORSE_EPS = 1e-9
+
+
+def rank(value: float, declared_excess: Optional[float], number: int) -> tuple:
+    """The order of candidates that no draw ruled out: first those nowhere worse than the
+    mission's own gains on the declared rig, then by score. The search lets a candidate up to
+    `evaluate.NOT_WORSE_TOLERANCE` worse through (so it can cross to better regions), but
+    the gains it hands over are never worse than the user's own where one such exists (the
+    mission's gains are one, unless a draw rules them out). A trial from before this was
+    recorded (no ``declared_excess``) counts as nowhere worse."""
+    worse = declared_excess is not None and declared_excess > NOT_WORSE_EPS
+    return (worse, value, number)
+
+
 def best_trial(study):
-    """The best trial that no draw ruled out, or None."""
+    """The best trial that no draw ruled out (in `rank` order), or None."""
     ok = [t for t in complete_trials(study) if t.user_attrs.get("ok") and t.value is not None
           and t.value < FAILED_SCORE]
-    return min(ok, key=lambda t: (t.value, t.number)) if ok else None
+    return min(ok, key=lambda t: rank(t.value, t.user_attrs.get("declared_excess"), t.number)) \
+        if ok else None
 
 
 def batch_size(workers: int, jobs_per_trial: int) -> int:
@@ -173,6 +189,7 @@ def optimise(study, setup: Setup, executor, budget: int,
     best = best_trial(study)
     if best is not None:
         prog.best_value, prog.best_number = best.value, best.number
+        prog.best_rank = rank(best.value, best.user_attrs.get("declared_excess"), best.number)
     per_trial = len(setup.scenarios) * len(setup.draws)
     workers = int(getattr(executor, "workers", 1) or 1)
     while done < budget:
@@ -199,13 +216,15 @@ def optimise(study, setup: Setup, executor, budget: int,
                 t.set_user_attr("per_item", {k2: round(v, 4) for k2, v in sc.per_item.items()})
                 t.set_user_attr("failures", sc.failures[:5])
                 t.set_user_attr("declared_penalty", sc.declared_penalty)
+                t.set_user_attr("declared_excess", round(sc.declared_excess, 6))
                 t.set_user_attr("sim_s", round(sum(x.sim_s for x in got[number]), 2))
                 study.tell(t, sc.value)
                 told.add(number)
                 done += 1
                 prog.done_here += 1
-                if sc.ok and sc.value < prog.best_value:
-                    prog.best_value, prog.best_number = sc.value, number
+                r = rank(sc.value, round(sc.declared_excess, 6), number)
+                if sc.ok and r < prog.best_rank:
+                    prog.best_value, prog.best_number, prog.best_rank = sc.value, number, r
                     if on_best is not None:
                         on_best(number, values, sc)
                 if progress is not None:
