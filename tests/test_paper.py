@@ -252,6 +252,9 @@ def test_quick_runs_and_writes_everything(quick):
     # and each grid point with tuned gains (missions/tuned/<run>.yaml) once more with them
     n_expected += sum((ROOT / "missions" / "tuned" / f"{s.run_id}.yaml").exists()
                       for s in paper.robust_specs(sw))
+    # and each paper mission with tuned gains (missions/tuned/<figNN>.yaml)
+    n_expected += sum((ROOT / "missions" / "tuned" / f"{n}.yaml").exists()
+                      for n in paper.PAPER_MISSIONS)
     assert len(runs) == n_expected
     for p in (out / "runs").glob("*.json"):
         assert p.stat().st_mtime >= t0 - 1  # written by this invocation
@@ -327,6 +330,31 @@ def test_main_table_numbers_come_from_the_run_json(quick):
             assert p["settle_s"] == pytest.approx(d["settle_s"], abs=0.011)
             compared += 1
     assert compared > 0, "no poke settled in both: the settle comparison checked nothing"
+
+
+def test_the_paper_rig_with_tuned_gains_beside_the_shipped(quick):
+    """missions/tuned/fig07.yaml (offboard tune on the paper's rig): its run, and the table
+    beside the main one, numbers from the two runs' JSON; tuned no slower than shipped."""
+    out = quick[0]
+    md = (out / "report.md").read_text()
+    runs = _runs(out)
+    tuned = [n for n in paper.PAPER_MISSIONS if (ROOT / "missions" / "tuned" / f"{n}.yaml")
+             .exists()]
+    assert "fig07" in tuned
+    [_main, table] = _tables(md, "## The paper's experiments")[:2]
+    assert table[0] == list(paper.TUNED_PAPER_HEAD)
+    col = {h: i for i, h in enumerate(table[0])}
+    claims = [c for c in paper.CLAIMS if c.kind == "settle" and c.figure in tuned]
+    assert len(table) - 1 == len(claims)
+    for claim, row in zip(claims, table[1:]):
+        shipped = runs[claim.figure]["derived"]["summary"][claim.group]
+        rec = runs[row[col["Tuned run"]].strip("`")]
+        assert rec["spec"]["labels"]["gains_file"].endswith(f"{claim.figure}.yaml")
+        got = rec["derived"]["summary"][claim.group]
+        _same(row[col["Shipped gains: settle [s]"]], shipped["settle_s"], shipped["censored"])
+        _same(row[col["Tuned gains: settle [s]"]], got["settle_s"], got["censored"])
+        if claim.group == "pokes_controlled":
+            assert got["settle_s"] <= shipped["settle_s"]
 
 
 def _check_row_parts(row, col, rec_part, spec):

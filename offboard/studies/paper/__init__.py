@@ -81,12 +81,14 @@ from offboard.studies.paper.specs import (
                                            paper_specs,
                                            robust_specs,
                                            shaper_specs,
+                                           tuned_paper_specs,
 )
 from offboard.studies.paper.tables import (
                                            MAIN_HEAD,
                                            MOCAP_HEAD,
                                            ROBUST_HEAD,
                                            SHAPER_HEAD,
+                                           TUNED_PAPER_HEAD,
                                            circle_table,
                                            claim_row,
                                            factor_value,
@@ -103,6 +105,7 @@ from offboard.studies.paper.tables import (
                                            shaper_table,
                                            shaper_winner_table,
                                            shaper_winners,
+                                           tuned_paper_table,
 )
 from offboard.studies.runs import RunResult, RunSpec, derive, execute, run_all
 
@@ -127,6 +130,7 @@ __all__ = [
     "ROBUST_HEAD",
     "SHAPER_CONFIGS",
     "SHAPER_HEAD",
+    "TUNED_PAPER_HEAD",
     "Sweeps",
     "annotations",
     "circle_table",
@@ -156,6 +160,8 @@ __all__ = [
     "robust_summary",
     "robust_table",
     "run_paper",
+    "tuned_paper_specs",
+    "tuned_paper_table",
     "settle_or_window",
     "shaper_frequency_note",
     "shaper_rows",

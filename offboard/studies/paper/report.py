@@ -31,6 +31,7 @@ from offboard.studies.paper.specs import (
     paper_specs,
     robust_specs,
     shaper_specs,
+    tuned_paper_specs,
     tuned_robust_specs,
 )
 from offboard.studies.paper.tables import (
@@ -43,6 +44,7 @@ from offboard.studies.paper.tables import (
     mocap_table,
     robust_rows,
     robust_table,
+    tuned_paper_table,
     settle_or_window,
     shaper_rows,
     shaper_table,
@@ -235,7 +237,9 @@ def run_paper(out_dir: str | os.PathLike, quick: bool = False, jobs: int = 1,
     keep = (1.0, max(sw.shaper_lengths_m), min(sw.shaper_lengths_m))
     specs = [] if paper_results is not None else paper_specs(missions_dir)
     robust = robust_specs(sw, missions_dir)
-    specs += robust + tuned_robust_specs(robust, tuned_dir or Path(missions_dir) / "tuned") + \
+    tuned_dir = tuned_dir or Path(missions_dir) / "tuned"
+    specs += tuned_paper_specs(missions_dir, tuned_dir)
+    specs += robust + tuned_robust_specs(robust, tuned_dir) + \
         shaper_specs(sw, missions_dir, keep) + mocap_specs(sw, missions_dir)
     if cluster:
         with executor_for(jobs, cluster) as ex:
@@ -250,6 +254,7 @@ def run_paper(out_dir: str | os.PathLike, quick: bool = False, jobs: int = 1,
         by_group.setdefault(r.spec.group, []).append(r)
     paper = {r.spec.run_id: r for r in by_group.get("paper", [])}
     records = {k: r.record for k, r in paper.items()}
+    tuned_records = {r.spec.labels["figure"]: r.record for r in by_group.get("paper-tuned", [])}
     figs = _paper_figures(out, paper) if progress is None else _timed(
         progress, "figures: paper experiments", lambda: _paper_figures(out, paper))
     rob = robust_rows([r.record for r in by_group.get("robust", [])],
@@ -271,7 +276,7 @@ def run_paper(out_dir: str | os.PathLike, quick: bool = False, jobs: int = 1,
     wall = time.perf_counter() - t_start
     text = render_report(records, rob, shp, moc, sw, quick=quick, runs=len(results), jobs=jobs,
                          wall_s=wall, figures=[Path(f).name for f in figs],
-                         realtime=paper_results is not None)
+                         realtime=paper_results is not None, tuned_records=tuned_records)
     report_path = out / "report.md"
     report_path.write_text(text)
     failed = [r.spec.run_id for r in results if not r.record.get("ok", False)]
@@ -337,7 +342,7 @@ def _only(record: dict, kind: str, on: bool) -> dict:
 
 def render_report(records: dict[str, dict], rob: list, shp: list, moc: list, sw: Sweeps, *,
                   quick: bool, runs: int, jobs: int, wall_s: float, figures: Sequence[str],
-                  realtime: bool = False) -> str:
+                  realtime: bool = False, tuned_records: Optional[dict] = None) -> str:
     main, _ = main_table(records)
     winners = shaper_winners(shp)
     nominal = shp[0]["nominal_cable_m"] if shp else float("nan")
@@ -369,6 +374,11 @@ def render_report(records: dict[str, dict], rob: list, shp: list, moc: list, sw:
     ]
     if failed:
         parts += [f"Runs that failed a mission check: {', '.join(failed)} (see their JSON).", ""]
+    if tuned_records:
+        tuned_md, _ = tuned_paper_table(records, tuned_records)
+        parts += ["The paper's rig with tuned gains: the same missions flown (lockstep) with "
+                  "the gains `offboard tune` found for them (`missions/tuned/<figNN>.yaml`, its "
+                  "header says how), beside the shipped gains above.", "", tuned_md, ""]
     parts += ["Circles in detail (after the first turn; theory: steady circle, eqs. 18-23 "
               "corrected, for the cable geometry of the mission):", "", circle_table(records), ""]
     parts += ["Figures: " + ", ".join(f"[{f}]({f})" for f in figures

@@ -158,6 +158,26 @@ def tuned_robust_specs(robust: Sequence[RunSpec], tuned_dir: Path = TUNED_DIR) -
     return out
 
 
+def tuned_paper_specs(missions_dir: Path = MISSIONS_DIR, tuned_dir: Path = TUNED_DIR
+                      ) -> list[RunSpec]:
+    """The paper's missions again with the gains `offboard tune` found for the paper's rig
+    (`tuned_dir/<figNN>.yaml`, a gains file laid over the mission); missions without a file
+    are not repeated."""
+    import yaml
+
+    from offboard.mission.gains_file import lay_gains
+
+    out = []
+    for name in PAPER_MISSIONS:
+        path = Path(tuned_dir) / f"{name}.yaml"
+        if not path.exists():
+            continue
+        data = lay_gains(mission_data(name, missions_dir), yaml.safe_load(path.read_text()) or {})
+        out.append(RunSpec(f"{name}-tuned", "paper-tuned", mission_data=data,
+                           labels={"figure": name, "gains_file": str(path)}))
+    return out
+
+
 SHAPER_CONFIGS = (  # (key, label, swing control, ZV shaper)
     ("free", "free (neither)", False, False),
     ("zv", "ZV shaper", False, True),

@@ -96,6 +96,32 @@ def main_table(records: dict[str, dict]) -> tuple[str, list[dict]]:
     return _md_table(MAIN_HEAD, rows), out
 
 
+TUNED_PAPER_HEAD = ("Experiment", "Paper reports", "Shipped gains: settle [s]",
+                    "Tuned gains: settle [s]", "Tuned / shipped", "Peak swing shipped / tuned "
+                    "[deg]", "Tuned run")
+
+
+def tuned_paper_table(records: dict[str, dict], tuned: dict[str, dict]) -> tuple[str, list]:
+    """The paper's settle claims flown with the shipped gains and with the tuned ones of
+    `missions/tuned/<figNN>.yaml` (`tuned`: figure -> that run's record); rows only for the
+    figures that have tuned gains."""
+    rows, out = [], []
+    for c in CLAIMS:
+        if c.kind != "settle" or c.figure not in tuned:
+            continue
+        a, b = claim_row(c, records.get(c.figure, {})), claim_row(c, tuned[c.figure])
+        ratio = None if a["settle_s"] in (None, 0) or b["settle_s"] is None \
+            else b["settle_s"] / a["settle_s"]
+        out.append({"claim": f"{c.figure} {c.label}", "shipped": a, "tuned": b, "ratio": ratio})
+        rows.append((f"{c.figure} {c.label}", c.facts_value,
+                     fmt(a["settle_s"], ".2f", a["censored"]),
+                     fmt(b["settle_s"], ".2f", b["censored"]),
+                     fmt(ratio, ".2f", a["censored"] or b["censored"]),
+                     f"{fmt(a['peak_swing_deg'], '.1f')} / {fmt(b['peak_swing_deg'], '.1f')}",
+                     f"`{c.figure}-tuned`"))
+    return _md_table(TUNED_PAPER_HEAD, rows), out
+
+
 def circle_table(records: dict[str, dict]) -> str:
     rows = []
     for name in PAPER_MISSIONS:
