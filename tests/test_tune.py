@@ -305,6 +305,12 @@ def test_a_tune_of_a_bad_rig_improves_its_score_and_writes_gains_and_report(tmp_
         assert (tmp_path / "out" / png).stat().st_size > 5000 and png in report
     assert "Headline: held-out draws" in report
     assert (tmp_path / "out" / "study.db").exists()
+    # per search draw, both gains measured, and what binds the tuned ones named
+    per = held["per_search_draw"]
+    assert {r["draw"] for r in per} == {d["name"] for d in results["search_draws"]}
+    binds = [r for r in per if r.get("binds")]
+    assert len(binds) == 1 and binds[0]["who"] == "tuned"
+    assert f"what binds the tuned gains: {binds[0]['item']} on {binds[0]['draw']}" in report
 
 
 def test_a_study_resumes_up_to_its_budget(tmp_path):
@@ -516,3 +522,20 @@ def test_the_gains_handed_over_are_never_worse_on_the_declared_rig_where_they_ca
     assert min([mission, faster_but_worse]) == mission
     assert min([faster_but_worse, rank(1.3, 0.01, 3)]) == faster_but_worse  # none: by score
     assert rank(1.2, None, 4) < rank(1.3, 0.0, 2)   # a study from before: counted as not worse
+
+
+def test_per_draw_rows_name_what_binds():
+    from offboard.studies.tune.report import per_draw_rows, per_draw_table
+
+    def fl(tag, poke):
+        f = _flight(tag, poke1=poke)
+        f.raw = {"poke1": {"settle_T": poke, "censored": False}}
+        return f
+
+    default = [fl((0, 0, 0), 1.5), fl((0, 0, 1), 2.6)]
+    tuned = [fl((0, 0, 0), 0.9), fl((0, 0, 1), 2.2)]   # counted: 0.9 declared, 1.1 the draw
+    rows = per_draw_rows(default, tuned, ["s"], ["declared", "search 1"])
+    [b] = [r for r in rows if r.get("binds")]
+    assert (b["draw"], b["who"], b["count"]) == ("search 1", "tuned", pytest.approx(1.1))
+    table = per_draw_table(rows)
+    assert "| declared | 1.50 / 0.90 |" in table and "| search 1 | 2.60 / **2.20** |" in table

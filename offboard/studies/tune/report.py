@@ -70,6 +70,52 @@ def settle_seconds(flights: Sequence[Flight], scenario_names: Sequence[str]) -> 
     return out
 
 
+def per_draw_rows(default: Sequence[Flight], tuned: Sequence[Flight],
+                  scenario_names: Sequence[str], draw_names: Sequence[str],
+                  declared_index: Optional[int] = 0) -> list[dict]:
+    """Per search draw and scored item: the mission's gains and the tuned ones, measured (in
+    the item's unit) and as the objective counts it (over the target; a draw other than the
+    declared rig against DRAW_TARGET_FACTOR times it), and which (draw, item) binds the tuned
+    gains (the largest count: what the search could not push further)."""
+    rows = []
+    for f_set, who in ((default, "default"), (tuned, "tuned")):
+        for f in f_set:
+            for key, raw in f.raw.items():
+                v = raw.get("settle_T", raw.get("rms_over_radius"))
+                count = f.items.get(key)
+                if count is not None and f.tag[2] != declared_index:
+                    count /= DRAW_TARGET_FACTOR
+                rows.append({"draw": draw_names[f.tag[2]], "draw_index": f.tag[2],
+                             "item": f"{scenario_names[f.tag[1]]}/{key}", "who": who,
+                             "value": v if f.ok else None, "censored": bool(raw.get("censored")),
+                             "count": count if f.ok else None, "ok": f.ok})
+    counted = [r for r in rows if r["who"] == "tuned" and r["count"] is not None]
+    if counted:
+        worst = max(counted, key=lambda r: r["count"])
+        worst["binds"] = True
+    return rows
+
+
+def per_draw_table(rows: Sequence[dict]) -> str:
+    """Draw x item: "mission / tuned" measured, the binding one in bold."""
+    items = sorted({r["item"] for r in rows})
+    draws = sorted({(r["draw_index"], r["draw"]) for r in rows})
+    cell = {(r["draw_index"], r["item"], r["who"]): r for r in rows}
+
+    def one(r):
+        if r is None:
+            return "-"
+        if not r["ok"]:
+            return "failed"
+        text = _fmt(r["value"], ".2f", r["censored"])
+        return f"**{text}**" if r.get("binds") else text
+
+    body = [(name, *(f"{one(cell.get((i, it, 'default')))} / {one(cell.get((i, it, 'tuned')))}"
+                     for it in items)) for i, name in draws]
+    return _md_table(("Draw", *(f"{it} [{item_unit(it)}] mission / tuned" for it in items)),
+                     body)
+
+
 def _fmt(x, spec=".2f", censored=False) -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "-"
@@ -286,11 +332,17 @@ def render(ctx: dict) -> str:
     L.append(_md_table(("Draw", "What the simulator flies"),
                        [(d.name, d.describe()) for d in ctx["search_draws"]]))
     L.append("")
-    if ctx.get("search_rows"):
+    if ctx.get("per_draw_rows"):
+        binds = next((r for r in ctx["per_draw_rows"] if r.get("binds")), None)
         L.append(f"On these draws (the objective's own view): score mission gains "
-                 f"{_fmt(ctx['default_score'], '.3f')}, tuned {_fmt(ctx['best_score'], '.3f')}.")
+                 f"{_fmt(ctx['default_score'], '.3f')}, tuned {_fmt(ctx['best_score'], '.3f')}. "
+                 f"Per draw, measured (the declared rig against the targets, the others "
+                 f"against {DRAW_TARGET_FACTOR:g} times them)"
+                 + (f"; in bold what binds the tuned gains: {binds['item']} on "
+                    f"{binds['draw']}, {binds['count']:.2f} of its target. Whatever would "
+                    f"be faster there costs more elsewhere." if binds else "."))
         L.append("")
-        L.append(comparison_table(ctx["search_rows"], ctx["agg_name"]))
+        L.append(per_draw_table(ctx["per_draw_rows"]))
         L.append("")
     L.append("## Scenarios, declared rig")
     L.append("")

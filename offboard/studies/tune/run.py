@@ -208,11 +208,14 @@ def _final_flights(executor, setup: Setup, values: dict, opts: TuneOptions, ctx:
     figures.append(rep.figure_held_out(str(out / "held_out.png"), fd, ft, names))
     ctx["fig_held_out"] = "held_out.png"
     # the search draws' own view, and the declared rig with traces for the scenario figures
-    res_s = fly_candidates(executor, setup.scenarios, setup.draws[:1],
+    res_s = fly_candidates(executor, setup.scenarios, setup.draws,
                            {"default": None, "tuned": values}, opts.quantile, keep_trace=True)
+    declared = 0 if setup.draws and setup.draws[0].name == "declared" else None
+    ctx["per_draw_rows"] = rep.per_draw_rows(res_s["default"][1], res_s["tuned"][1], names,
+                                             [d.name for d in setup.draws], declared)
     for si, s in enumerate(setup.scenarios):
-        d = next(f for f in res_s["default"][1] if f.tag[1] == si)
-        t = next(f for f in res_s["tuned"][1] if f.tag[1] == si)
+        d = next(f for f in res_s["default"][1] if f.tag[1] == si and f.tag[2] == 0)
+        t = next(f for f in res_s["tuned"][1] if f.tag[1] == si and f.tag[2] == 0)
         name = f"scenario_{s.name}.png"
         figures.append(rep.figure_scenario(str(out / name), f"{s.name}: {s.description} "
                                            f"(declared rig)", d, t))
@@ -221,7 +224,8 @@ def _final_flights(executor, setup: Setup, values: dict, opts: TuneOptions, ctx:
     return {"default_score": sd.value, "tuned_score": st.value, "default_ok": sd.ok,
             "tuned_ok": st.ok, "rows": ctx["held_rows"],
             "pids": sorted({f.pid for f in fd + ft}),
-            "draws": [d.as_dict() for d in held_draws]}
+            "draws": [d.as_dict() for d in held_draws],
+            "per_search_draw": ctx["per_draw_rows"]}
 
 
 def _verdict(rows, sd, st) -> str:
