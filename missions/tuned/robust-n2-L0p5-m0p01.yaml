@@ -1,4 +1,5 @@
 # robustness grid point robust-n2-L0p5-m0p01: python -m offboard.studies.tune.grid --budget 200 --draws 6 (offboard tune, 200 trials, 6 draws)
+# held-out check (12 draws the search never saw): score mission gains 1000.083 (ruled out: a failure), tuned 0.963.
 # offboard tune the grid point's tuning mission (mission robust-n2-L0p5-m0p01)
 # trial 108, score 0.885
 # tuned
