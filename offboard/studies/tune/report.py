@@ -339,8 +339,8 @@ def render(ctx: dict) -> str:
                  f"Per draw, measured (the declared rig against the targets, the others "
                  f"against {DRAW_TARGET_FACTOR:g} times them)"
                  + (f"; in bold what binds the tuned gains: {binds['item']} on "
-                    f"{binds['draw']}, {binds['count']:.2f} of its target. Whatever would "
-                    f"be faster there costs more elsewhere." if binds else "."))
+                    f"{binds['draw']}, {binds['count']:.2f} of its target (the largest item: "
+                    f"the score is it plus a fifth of the mean)." if binds else "."))
         L.append("")
         L.append(per_draw_table(ctx["per_draw_rows"]))
         L.append("")
