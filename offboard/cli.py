@@ -329,7 +329,7 @@ def cmd_tune(args) -> int:
                        jobs=args.jobs or os.cpu_count() or 1, cluster=args.cluster,
                        seed=args.seed, study=args.study, verify=args.verify,
                        search_draws=args.draws, held_out_draws=args.held_out,
-                       quantile=args.quantile, rig_path=args.rig)
+                       quantile=args.quantile, rig_path=args.rig, sampler=args.sampler)
     t0 = time.perf_counter()
 
     def progress(line: str) -> None:
@@ -528,7 +528,8 @@ def build_parser() -> argparse.ArgumentParser:
         "tune", help="tune the gains for the rig a mission describes, robust to what is not "
         "known exactly",
         description="Search gains.kp, kd, ki (x/y and z), kp_load, kd_load and "
-        "control.feedforward_lead_s for MISSION's rig with Optuna (TPE). Each candidate flies "
+        "control.feedforward_lead_s for MISSION's rig with Optuna (TPE or CMA-ES). Each "
+        "candidate flies "
         "the mission's own pokes, steps and circles (else a standard battery: two pokes, a 1 m "
         "step, a circle) in lockstep on draws of what is not known exactly (load mass +-30 %, "
         "cables +-5 %, hover thrust +-0.05, inner loop 0.7-1.5x, mocap latency +20 ms, noise "
@@ -568,6 +569,10 @@ def build_parser() -> argparse.ArgumentParser:
                       "mission's declared values")
     tune.add_argument("--quantile", type=float, default=1.0, metavar="Q",
                       help="score this quantile over the draws (default 1.0: the worst)")
+    tune.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe",
+                      help="Optuna's sampler: tpe (default; looks wide) or cmaes (CMA-ES from "
+                      "the mission's own gains; follows the slope near them, e.g. to go on "
+                      "from a TPE study with --study)")
     tune.set_defaults(func=cmd_tune)
     return ap
 

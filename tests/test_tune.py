@@ -539,3 +539,37 @@ def test_per_draw_rows_name_what_binds():
     assert (b["draw"], b["who"], b["count"]) == ("search 1", "tuned", pytest.approx(1.1))
     table = per_draw_table(rows)
     assert "| declared | 1.50 / 0.90 |" in table and "| search 1 | 2.60 / **2.20** |" in table
+
+
+def test_cmaes_starts_at_the_mission_gains_and_a_resumed_study_at_its_best(tmp_path,
+                                                                           monkeypatch):
+    """--sampler cmaes: CMA-ES from the mission's own gains; on a resumed study (say a TPE
+    one) from its best trial so far; its trials are CMA-ES's (one generation in flight)."""
+    import optuna
+
+    from offboard.studies.tune import search
+    from offboard.studies.tune.run import TuneOptions, run_tune
+
+    made = []
+    real = search.make_sampler
+    monkeypatch.setattr(search, "make_sampler",
+                        lambda name, seed, start: made.append((name, dict(start))) or
+                        real(name, seed, start))
+    assert isinstance(real("cmaes", 0, {"kp_xy": 1.6}), optuna.samplers.CmaEsSampler)
+    with pytest.raises(ValueError, match="sampler: expected one of tpe, cmaes"):
+        real("random", 0, {})
+    mpath = tmp_path / "bad.yaml"
+    mpath.write_text(BAD_RIG)
+    opts = TuneOptions(str(mpath), out_dir=str(tmp_path / "out"), budget=6, jobs=1,
+                       search_draws=1, held_out_draws=1, seed=0)
+    run_tune(opts)
+    assert made == [("tpe", space.mission_values(Mission.model_validate(_data())))]
+    url = f"sqlite:///{tmp_path / 'out' / 'study.db'}"
+    study = optuna.load_study(study_name=None, storage=url)
+    best = min((t for t in study.trials if t.user_attrs.get("ok")), key=lambda t: t.value)
+    again = run_tune(replace(opts, budget=10, study=url, sampler="cmaes"))
+    assert again.trials_here == 4 and again.trials_total == 10
+    assert made[-1] == ("cmaes", {**made[0][1], **best.params})
+    study = optuna.load_study(study_name=None, storage=url)
+    assert all(any(k.startswith("cma:") for k in t.system_attrs)
+               for t in study.trials if t.number >= 7)

@@ -89,7 +89,7 @@ def tuned_gains(run: str, folder: Path = TUNED_DIR) -> Optional[dict]:
 
 def tune_grid(out_root: str | Path, budget: int, draws: int, jobs: int,
               points: Optional[list] = None, extra_latency_s: float = 0.0,
-              write_tuned: bool = False, progress=None) -> list[dict]:
+              write_tuned: bool = False, progress=None, sampler: str = "tpe") -> list[dict]:
     """`offboard tune` on every grid point (or `points`): DIR/<run>/ per point; with
     write_tuned, the gains go to missions/tuned/<run>.yaml too. Returns one summary per point."""
     from offboard.studies.tune.run import TuneOptions, run_tune
@@ -100,7 +100,7 @@ def tune_grid(out_root: str | Path, budget: int, draws: int, jobs: int,
         folder = Path(out_root) / run
         mission = write_grid_mission(folder / "mission.yaml", n, L, m, extra_latency_s)
         res = run_tune(TuneOptions(str(mission), out_dir=str(folder), budget=budget, jobs=jobs,
-                                   search_draws=draws), progress=progress)
+                                   search_draws=draws, sampler=sampler), progress=progress)
         if write_tuned and res.tuned:
             TUNED_DIR.mkdir(parents=True, exist_ok=True)
             text = res.gains_path.read_text()
@@ -224,6 +224,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/tune-grid")
     ap.add_argument("--points", nargs="*", help="n,L,m (default: all eight)")
     ap.add_argument("--extra-latency-ms", type=float, default=0.0)
+    ap.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe")
     ap.add_argument("--write-tuned", action="store_true",
                     help="write the tuned gains to missions/tuned/<run>.yaml")
     ap.add_argument("--check", action="store_true",
@@ -245,7 +246,8 @@ def main(argv=None) -> int:
         return 0
     for s in tune_grid(args.out, args.budget, args.draws, args.jobs, points,
                        args.extra_latency_ms / 1000.0, args.write_tuned,
-                       progress=lambda line: print(line, file=sys.stderr, flush=True)):
+                       progress=lambda line: print(line, file=sys.stderr, flush=True),
+                       sampler=args.sampler):
         h = s["held_out"] or {}
         print(f"{s['run']}: tuned={s['tuned']} held-out score default "
               f"{h.get('default_score', float('nan')):.3f} tuned "

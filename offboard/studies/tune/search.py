@@ -1,7 +1,7 @@
 """The search: Optuna asks for candidates, the sweep engine flies them, the objective answers.
 
-Optuna's TPE sampler (multivariate, seeded, a constant liar while trials run in parallel)
-proposes the nine numbers of `space.PARAMS`; trial 0 is the mission's own gains. Every
+Optuna's TPE sampler (multivariate, seeded, a constant liar while trials run in parallel), or
+CMA-ES from the mission's own gains (`make_sampler`), proposes the nine numbers of `space.PARAMS`; trial 0 is the mission's own gains. Every
 candidate is flown on every scenario and every search draw through the sweep engine's
 executor (this process, a local process pool or a Dask cluster: the same code path); the
 trial's value is `evaluate.score`. Trials are asked in small batches so that a batch's flights
@@ -110,14 +110,44 @@ class Progress:
                 f"{self.rate_per_min():.1f} trials/min")
 
 
-def make_study(storage: str, name: str, setup: Setup, seed: int, resume: bool):
+SAMPLERS = ("tpe", "cmaes")
+
+
+def make_sampler(name: str, seed: int, start: dict):
+    """TPE (multivariate, a constant liar for the trials in flight; 10 random trials first),
+    or CMA-ES started at the mission's own gains (`cmaes` package; its step a sixth of each
+    range; the trials in flight are one generation). CMA-ES follows the slope near the start;
+    TPE looks wider. The search space is the same either way."""
+    import optuna
+
+    if name == "tpe":
+        return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
+                                          n_startup_trials=10)
+    if name == "cmaes":
+        import warnings
+
+        with warnings.catch_warnings():
+            # x0 is deprecated from Optuna 4.9 (to be removed in 6) with nothing in its place
+            warnings.simplefilter("ignore", FutureWarning)
+            try:
+                return optuna.samplers.CmaEsSampler(x0=dict(start), seed=seed,
+                                                    n_startup_trials=1,
+                                                    warn_independent_sampling=False)
+            except TypeError:  # an Optuna without x0: CMA-ES from the ranges' centre
+                return optuna.samplers.CmaEsSampler(seed=seed, n_startup_trials=1,
+                                                    warn_independent_sampling=False)
+    raise ValueError(f"sampler: expected one of {', '.join(SAMPLERS)}, got {name!r}")
+
+
+def make_study(storage: str, name: str, setup: Setup, seed: int, resume: bool,
+               sampler: str = "tpe"):
     """Create (or, resume=True, load) the study; a resumed study must have the same
-    fingerprint. A fresh study replaces one of the same name in that storage."""
+    fingerprint (a resumed study may change its sampler). A fresh study replaces one of the
+    same name in that storage. CMA-ES on a resumed study starts from its best trial."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
-                                         n_startup_trials=10)
+    sampler_name, sampler = sampler, make_sampler(sampler, seed, setup.start)
     fp = setup.fingerprint()
     if resume:
         try:
@@ -130,6 +160,11 @@ def make_study(storage: str, name: str, setup: Setup, seed: int, resume: bool):
                 raise ValueError(f"the study {name!r} in {storage} was made for another mission "
                                  f"or set-up (fingerprint {old}, this one {fp}); use another "
                                  f"--study or --out")
+            best = best_trial(study)
+            if sampler_name == "cmaes" and best is not None:
+                # CMA-ES goes on from the best trial so far (it cannot learn from another
+                # sampler's trials, but it can start where they got to)
+                study.sampler = make_sampler("cmaes", seed, {**setup.start, **best.params})
             return study
     else:
         try:
