@@ -539,6 +539,14 @@ def test_per_draw_rows_name_what_binds():
     assert (b["draw"], b["who"], b["count"]) == ("search 1", "tuned", pytest.approx(1.1))
     table = per_draw_table(rows)
     assert "| declared | 1.50 / 0.90 |" in table and "| search 1 | 2.60 / **2.20** |" in table
+    # a step's arrival is an item too, shown as its time: here it binds
+    late = _flight((0, 0, 1), step1=0.5, step1_arrive=3.0)
+    late.raw = {"step1": {"settle_T": 0.7, "censored": False, "arrive_s": None}}
+    rows = per_draw_rows([], [fl((0, 0, 0), 0.9), late], ["s"], ["declared", "search 1"])
+    [b] = [r for r in rows if r.get("binds")]
+    assert (b["item"], b["count"]) == ("s/step1_arrive", pytest.approx(1.5))
+    assert "s/step1_arrive [arrival [s]] mission / tuned" in per_draw_table(rows)
+    assert "- / **never**" in per_draw_table(rows)
 
 
 def test_cmaes_starts_at_the_mission_gains_and_a_resumed_study_at_its_best(tmp_path,

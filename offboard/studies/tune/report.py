@@ -80,14 +80,20 @@ def per_draw_rows(default: Sequence[Flight], tuned: Sequence[Flight],
     rows = []
     for f_set, who in ((default, "default"), (tuned, "tuned")):
         for f in f_set:
-            for key, raw in f.raw.items():
-                v = raw.get("settle_T", raw.get("rms_over_radius"))
+            for key in sorted(f.raw.keys() | f.items.keys()):
+                if key.endswith("_arrive"):  # shown as the arrival time, in s
+                    raw = f.raw.get(key[:-len("_arrive")], {})
+                    v, cens = raw.get("arrive_s"), raw.get("arrive_s") is None
+                else:
+                    raw = f.raw.get(key, {})
+                    v = raw.get("settle_T", raw.get("rms_over_radius"))
+                    cens = bool(raw.get("censored"))
                 count = f.items.get(key)
                 if count is not None and f.tag[2] != declared_index:
                     count /= DRAW_TARGET_FACTOR
                 rows.append({"draw": draw_names[f.tag[2]], "draw_index": f.tag[2],
                              "item": f"{scenario_names[f.tag[1]]}/{key}", "who": who,
-                             "value": v if f.ok else None, "censored": bool(raw.get("censored")),
+                             "value": v if f.ok else None, "censored": cens,
                              "count": count if f.ok else None, "ok": f.ok})
     counted = [r for r in rows if r["who"] == "tuned" and r["count"] is not None]
     if counted:
@@ -107,13 +113,18 @@ def per_draw_table(rows: Sequence[dict]) -> str:
             return "-"
         if not r["ok"]:
             return "failed"
-        text = _fmt(r["value"], ".2f", r["censored"])
+        if r["item"].endswith("_arrive"):
+            text = "never" if r["value"] is None else _fmt(r["value"], ".2f")
+        else:
+            text = _fmt(r["value"], ".2f", r["censored"])
         return f"**{text}**" if r.get("binds") else text
+
+    def unit(it):
+        return "arrival [s]" if it.endswith("_arrive") else item_unit(it)
 
     body = [(name, *(f"{one(cell.get((i, it, 'default')))} / {one(cell.get((i, it, 'tuned')))}"
                      for it in items)) for i, name in draws]
-    return _md_table(("Draw", *(f"{it} [{item_unit(it)}] mission / tuned" for it in items)),
-                     body)
+    return _md_table(("Draw", *(f"{it} [{unit(it)}] mission / tuned" for it in items)), body)
 
 
 def _fmt(x, spec=".2f", censored=False) -> str:
@@ -340,7 +351,9 @@ def render(ctx: dict) -> str:
                  f"against {DRAW_TARGET_FACTOR:g} times them)"
                  + (f"; in bold what binds the tuned gains: {binds['item']} on "
                     f"{binds['draw']}, {binds['count']:.2f} of its target (the largest item: "
-                    f"the score is it plus a fifth of the mean)." if binds else "."))
+                    f"the score is it plus a fifth of the mean). An arrival counts nothing "
+                    f"while at most 10 % slower than the mission's gains on the declared rig, "
+                    f"then 1 per 10 % more." if binds else "."))
         L.append("")
         L.append(per_draw_table(ctx["per_draw_rows"]))
         L.append("")
