@@ -260,12 +260,21 @@ def fly_full_mission(tmp_path, n: int) -> dict:
         ticks = read_topics(rig.log_path)["/tick"]
         tick_t = np.array([x for x, _ in ticks])
         swing_on = np.array([bool(m["swing_on"]) for _, m in ticks])
+        requested = np.array([bool(m["swing_requested"]) for _, m in ticks])
+        stale = np.array([bool(m["load_stale"]) for _, m in ticks])
 
-        # swing control off from the poke to the switch, on after it until the hold ends
+        # swing control off from the poke to the switch, on after it until the hold ends:
+        # asked for throughout, applied wherever the load was seen (a machine stall of 100 ms
+        # ages the mocap past mocap.stale_after_s, 0.1 s, and the defined action is swing
+        # control off until the load is seen again: the log says so)
         off = (tick_t > poke_t) & (tick_t < switch["t_s"])
         on = (tick_t > switch["t_s"] + 0.05) & (tick_t < t_wp)
         assert off.any() and not swing_on[off].any()
-        assert on.any() and swing_on[on].all()
+        assert on.any() and requested[on].all()
+        assert (swing_on[on] | stale[on]).all()
+        assert stale[on].mean() < 0.05, stale[on].mean()
+        if stale[on].any():
+            assert any(e["kind"] == "mocap" and e.get("load_stale") for e in evs)
         after_poke = (t >= poke_t) & (t < switch["t_s"])
         peak_off = float(swing[after_poke].max())
         before_switch = (t >= switch["t_s"] - 1.0) & (t < switch["t_s"])

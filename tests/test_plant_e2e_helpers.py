@@ -22,11 +22,35 @@ log = logging.getLogger("plant_e2e")
 _rng = random.Random(os.getpid() ^ int(time.time()))
 
 
+def _ephemeral_low(default: int = 32768) -> int:
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return default
+
+
+def port_range() -> tuple[int, int]:
+    """[lo, hi) this test process picks its ports from: below the kernel's ephemeral range
+    (where every socket bound to port 0, a test's or MAVSDK's, takes its port: a port checked
+    free could be taken before the flight binds it), and a share of that of its own per xdist
+    worker (two workers never pick the same port). Seen before this: a flight that found its
+    vehicle port taken a second after the pick (a clean-clone run, test_fly_linkloss_e2e)."""
+    lo, hi = 20000, _ephemeral_low()
+    if hi - lo < 2000:           # an unusual kernel setting: the old wide range
+        lo, hi = 20000, 60000
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
+    k = int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else 0
+    span = (hi - lo) // max(1, count)
+    return lo + (k % max(1, count)) * span, lo + (k % max(1, count) + 1) * span
+
+
 def free_udp_ports(n: int, tries: int = 200) -> int:
-    """Base of n consecutive UDP ports free on 127.0.0.1 right now (random start, so parallel
-    runs and tests in any order do not collide)."""
+    """Base of n consecutive UDP ports free on 127.0.0.1 right now (random start inside this
+    worker's `port_range`, so tests in any order and parallel workers do not collide)."""
+    lo, hi = port_range()
     for _ in range(tries):
-        base = _rng.randrange(20000, 60000 - n)
+        base = _rng.randrange(lo, hi - n)
         socks = []
         try:
             for k in range(n):
