@@ -328,6 +328,16 @@ def test_a_study_resumes_up_to_its_budget(tmp_path):
     assert again.trials_here == 2 and again.trials_total == 4
     with pytest.raises(ValueError, match="another mission"):
         run_tune(replace(opts, budget=5, study=url, search_draws=2))  # another objective
+    # a study scored by an older version of the objective (the metrics changed since)
+    import optuna
+
+    from offboard.studies.tune.search import OBJECTIVE_VERSION
+
+    study = optuna.load_study(study_name=None, storage=url)
+    assert study.user_attrs["objective"] == OBJECTIVE_VERSION
+    study.set_user_attr("objective", OBJECTIVE_VERSION - 1)
+    with pytest.raises(ValueError, match="scored by another version of the objective"):
+        run_tune(replace(opts, budget=5, study=url))
 
 
 def test_ctrl_c_stops_cleanly_with_the_best_gains_written(tmp_path):

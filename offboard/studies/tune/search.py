@@ -25,6 +25,13 @@ from offboard.studies.tune.evaluate import FAILED_SCORE, Flight, Job, Score, fly
 from offboard.studies.tune.scenarios import Scenario
 
 
+# Bumped whenever a trial's score would come out differently for the same candidate (the
+# metrics or the scoring changed), so that a study is never resumed across the change: its old
+# trials' values would not compare with the new ones. 2: swing from the hanging point with two
+# or more cables, and the final choice nowhere worse than the mission's gains.
+OBJECTIVE_VERSION = 2
+
+
 @dataclass(frozen=True)
 class Setup:
     """Everything that defines the objective of one study."""
@@ -49,7 +56,8 @@ class Setup:
     def fingerprint(self) -> str:
         blob = json.dumps({"scenarios": [(s.name, s.mission_data) for s in self.scenarios],
                            "draws": [d.as_dict() for d in self.draws], "q": self.quantile,
-                           "ranges": self.ranges}, sort_keys=True, default=str)
+                           "ranges": self.ranges, "objective": OBJECTIVE_VERSION},
+                          sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -156,6 +164,12 @@ def make_study(storage: str, name: str, setup: Setup, seed: int, resume: bool,
             study = None
         if study is not None:
             old = study.user_attrs.get("fingerprint")
+            version = study.user_attrs.get("objective", 1)
+            if version != OBJECTIVE_VERSION:
+                raise ValueError(f"the study {name!r} in {storage} was scored by another version "
+                                 f"of the objective ({version}, this one {OBJECTIVE_VERSION}): "
+                                 f"its trials' values do not compare with new ones; start a new "
+                                 f"study (another --study or --out)")
             if old != fp:
                 raise ValueError(f"the study {name!r} in {storage} was made for another mission "
                                  f"or set-up (fingerprint {old}, this one {fp}); use another "
@@ -174,6 +188,7 @@ def make_study(storage: str, name: str, setup: Setup, seed: int, resume: bool,
     study = optuna.create_study(storage=storage, study_name=name, direction="minimize",
                                 sampler=sampler)
     study.set_user_attr("fingerprint", fp)
+    study.set_user_attr("objective", OBJECTIVE_VERSION)
     study.set_user_attr("mission", setup.mission_name)
     study.enqueue_trial(setup.start, user_attrs={"source": "mission gains"})
     return study
