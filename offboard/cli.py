@@ -14,6 +14,8 @@ import argparse
 import json
 import sys
 
+from offboard.studies.tune import SAMPLERS
+
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
@@ -569,7 +571,7 @@ def build_parser() -> argparse.ArgumentParser:
                       "mission's declared values")
     tune.add_argument("--quantile", type=float, default=1.0, metavar="Q",
                       help="score this quantile over the draws (default 1.0: the worst)")
-    tune.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe",
+    tune.add_argument("--sampler", choices=SAMPLERS, default="tpe",
                       help="Optuna's sampler: tpe (default; looks wide) or cmaes (CMA-ES from "
                       "the mission's own gains; follows the slope near them, e.g. to go on "
                       "from a TPE study with --study)")

@@ -232,7 +232,8 @@ def _rotate(x: np.ndarray, rot: np.ndarray | None, inverse: bool = False) -> np.
     return out
 
 
-TAUT_LENGTH_QUANTILE = 0.95  # a cable's length: this quantile of |rho| in the air (slack is shorter)
+# a cable's length: this quantile of |rho| while the load is in the air (slack is shorter)
+TAUT_LENGTH_QUANTILE = 0.95
 
 
 def _lowest_reach(q: np.ndarray, lengths: np.ndarray, down: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ import math
 import copy
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Optional, Sequence
 
 from offboard.studies.paper.claims import MISSIONS_DIR, PAPER_MISSIONS
 from offboard.studies.runs import RunSpec
@@ -138,44 +138,38 @@ def robust_specs(sw: Sweeps, missions_dir: Path = MISSIONS_DIR) -> list[RunSpec]
 TUNED_DIR = MISSIONS_DIR / "tuned"
 
 
-def tuned_robust_specs(robust: Sequence[RunSpec], tuned_dir: Path = TUNED_DIR) -> list[RunSpec]:
-    """The robustness runs again with the gains `offboard tune` found for that grid point
-    (`tuned_dir/<run>.yaml`, a gains file: `gains:` and `control:` laid over the mission);
-    grid points without a file are not repeated."""
+def tuned_spec(run_id: str, group: str, data: dict, labels: dict,
+               tuned_dir: Path = TUNED_DIR) -> Optional[RunSpec]:
+    """Run `run_id` again as `<run_id>-tuned` with the gains `offboard tune` found for it
+    (`tuned_dir/<run_id>.yaml`, a gains file: `gains:` and `control:` laid over the mission
+    data); None if there is no such file."""
     import yaml
 
     from offboard.mission.gains_file import lay_gains
 
-    out = []
-    for spec in robust:
-        path = Path(tuned_dir) / f"{spec.run_id}.yaml"
-        if not path.exists():
-            continue
-        gains = yaml.safe_load(path.read_text()) or {}
-        data = lay_gains(copy.deepcopy(spec.mission_data), gains)
-        out.append(RunSpec(f"{spec.run_id}-tuned", "robust-tuned", mission_data=data,
-                           labels=dict(spec.labels, gains_file=str(path))))
-    return out
+    path = Path(tuned_dir) / f"{run_id}.yaml"
+    if not path.exists():
+        return None
+    gains = yaml.safe_load(path.read_text()) or {}
+    return RunSpec(f"{run_id}-tuned", group, mission_data=lay_gains(copy.deepcopy(data), gains),
+                   labels=dict(labels, gains_file=str(path)))
+
+
+def tuned_robust_specs(robust: Sequence[RunSpec], tuned_dir: Path = TUNED_DIR) -> list[RunSpec]:
+    """The robustness runs again with the gains tuned for that grid point (`tuned_spec`);
+    grid points without a file are not repeated."""
+    specs = (tuned_spec(s.run_id, "robust-tuned", s.mission_data, s.labels, tuned_dir)
+             for s in robust)
+    return [s for s in specs if s is not None]
 
 
 def tuned_paper_specs(missions_dir: Path = MISSIONS_DIR, tuned_dir: Path = TUNED_DIR
                       ) -> list[RunSpec]:
-    """The paper's missions again with the gains `offboard tune` found for the paper's rig
-    (`tuned_dir/<figNN>.yaml`, a gains file laid over the mission); missions without a file
-    are not repeated."""
-    import yaml
-
-    from offboard.mission.gains_file import lay_gains
-
-    out = []
-    for name in PAPER_MISSIONS:
-        path = Path(tuned_dir) / f"{name}.yaml"
-        if not path.exists():
-            continue
-        data = lay_gains(mission_data(name, missions_dir), yaml.safe_load(path.read_text()) or {})
-        out.append(RunSpec(f"{name}-tuned", "paper-tuned", mission_data=data,
-                           labels={"figure": name, "gains_file": str(path)}))
-    return out
+    """The paper's missions again with the gains tuned for the paper's rig (`tuned_spec`,
+    `tuned_dir/<figNN>.yaml`); missions without a file are not repeated."""
+    specs = (tuned_spec(name, "paper-tuned", mission_data(name, missions_dir),
+                        {"figure": name}, tuned_dir) for name in PAPER_MISSIONS)
+    return [s for s in specs if s is not None]
 
 
 SHAPER_CONFIGS = (  # (key, label, swing control, ZV shaper)

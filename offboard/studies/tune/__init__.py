@@ -6,9 +6,11 @@ draws      what is not known exactly (load mass, cables, hover thrust, inner loo
 space      the nine searched numbers, their ranges, gains.yaml
 scenarios  the flights a candidate is scored on (the mission's own, else a standard battery)
 evaluate   one lockstep flight (`fly`, the worker function) and the objective (`score`)
-search     Optuna (TPE) ask/tell over the sweep engine's executors, the study's storage
+search     Optuna (TPE or CMA-ES) ask/tell over the sweep engine's executors, the study's storage
 run        `run_tune`: search, held-out check, gains.yaml, report.md (the CLI's entry)
 report     report.md and its figures
 verify     --verify: the tuned mission through `offboard fly --sitl` in real time
 grid       the project's robustness grid as tuning missions; missions/tuned/
 """
+
+SAMPLERS = ("tpe", "cmaes")  # Optuna's samplers `offboard tune --sampler` offers (search.py)

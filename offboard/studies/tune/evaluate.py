@@ -7,9 +7,9 @@ plain numbers (picklable, small): the scored items, the failures, the sim and wa
 Scored items, each divided by its target so that 1.0 is "on target":
 - a poke with swing control on: settle time (swing, as `runs.derive` measures it: against the
   load's steady trail and, with two or more cables, from where it hangs under the vehicles;
-  under 1 deg for the rest of its window; on a draw with gusts 1 deg plus what the gust's drag holds the load off by,
-  `gust_allowance_deg`) over the pendulum period T_pend = 2 pi sqrt(L/g), target
-  `POKE_TARGET_T` (1.0);
+  under 1 deg for the rest of its window; on a draw with gusts 1 deg plus what the gust's
+  drag holds the load off by, `gust_allowance_deg`) over the pendulum period
+  T_pend = 2 pi sqrt(L/g), target `POKE_TARGET_T` (1.0);
 - a step waypoint with swing control on: settle time after the step over T_pend, target
   `STEP_TARGET_T` (1.5); and its arrival (the load within 10 cm of the goal for good) against
   the mission's own gains on the declared rig: nothing while at most `ARRIVE_SLACK` (10 %)

@@ -20,6 +20,7 @@ from typing import Optional
 
 import yaml
 
+from offboard.studies.tune import SAMPLERS
 from offboard.studies.tune.draws import pendulum_period_s
 from offboard.studies.tune.scenarios import window_s
 
@@ -61,7 +62,10 @@ def latency_suffix(extra_latency_s: float) -> str:
 
 
 def with_extra_latency(data: dict, extra_latency_s: float) -> dict:
-    """The mission (plain data) with that much more simulated mocap latency (s)."""
+    """The mission (plain data) with that much more simulated mocap latency (s; 0: the
+    mission itself)."""
+    if not extra_latency_s:
+        return data
     sim = dict(data.get("sim") or {})
     mocap = dict(sim.get("mocap") or {})
     mocap["latency_s"] = float(mocap.get("latency_s", 0.01)) + extra_latency_s
@@ -77,14 +81,6 @@ def write_grid_mission(path: str | Path, n: int, L: float, m: float,
     p.write_text(f"# robustness grid point n={n} L={L:g} m m_L={m:g} kg, tuning windows "
                  f"(offboard.studies.tune.grid)\n" + yaml.safe_dump(data, sort_keys=False))
     return p
-
-
-def tuned_gains(run: str, folder: Path = TUNED_DIR) -> Optional[dict]:
-    """The shipped tuned `gains:` / `control:` sections for grid run `run`, or None."""
-    p = Path(folder) / f"{run}.yaml"
-    if not p.exists():
-        return None
-    return yaml.safe_load(p.read_text())
 
 
 def tune_grid(out_root: str | Path, budget: int, draws: int, jobs: int,
@@ -118,8 +114,8 @@ def check_specs(points: Optional[list] = None, extra_latency_s: float = 0.0,
     with the shipped gains and with the tuned ones of `folder` where a point has them; with
     extra_latency_s, that much more mocap latency and the gains tuned for it
     (`<run>-lat<ms>ms.yaml`)."""
-    from offboard.mission.gains_file import lay_gains
     from offboard.studies import paper
+    from offboard.studies.paper.specs import tuned_spec
     from offboard.studies.runs import RunSpec
 
     specs = []
@@ -127,29 +123,25 @@ def check_specs(points: Optional[list] = None, extra_latency_s: float = 0.0,
         sw = replace(paper.FULL, lengths_m=(L,), masses_kg=(m,))
         spec = next(s for s in paper.robust_specs(sw) if s.labels["vehicles"] == n)
         suffix = latency_suffix(extra_latency_s)
-        data = with_extra_latency(spec.mission_data, extra_latency_s) if extra_latency_s \
-            else spec.mission_data
+        data = with_extra_latency(spec.mission_data, extra_latency_s)
         specs.append(RunSpec(spec.run_id + suffix, "default", mission_data=data,
                              labels=dict(spec.labels)))
-        tuned = tuned_gains(spec.run_id + suffix, folder)
-        if tuned:
-            specs.append(RunSpec(spec.run_id + suffix + "-tuned", "tuned",
-                                 mission_data=lay_gains(data, tuned),
-                                 labels=dict(spec.labels)))
+        tuned = tuned_spec(spec.run_id + suffix, "tuned", data, spec.labels, folder)
+        if tuned is not None:
+            specs.append(tuned)
     return specs
 
 
-def _settle_T(x: Optional[dict], t_pend: float, key: str = "settle_s") -> Optional[float]:
-    if x is None or x.get(key) is None:
+def _settle_T(x: Optional[dict], t_pend: float) -> Optional[float]:
+    if x is None or x.get("settle_s") is None:
         return None
-    return float(x[key]) / t_pend
+    return float(x["settle_s"]) / t_pend
 
 
 def check_rows(results) -> list[dict]:
     """One row per grid point from `check_specs`' results (RunResult): settle times over the
     pendulum period, default and tuned, and the targets met. Settle as `offboard sim` and the
-    tuner measure it (swing against the load's steady trail); `raw_*`: against the reference
-    direction, as the paper measures it."""
+    tuner measure it (`runs.derive`: swing against the load's steady trail)."""
     from offboard.studies.tune.evaluate import POKE_TARGET_T, STEP_TARGET_T
 
     rows: dict[tuple, dict] = {}
@@ -163,10 +155,7 @@ def check_rows(results) -> list[dict]:
         row[r.spec.group] = {"ok": bool(r.record.get("ok")),
                              "failures": list(r.record.get("failures", [])),
                              "poke_T": _settle_T(first(d, "pokes"), t_pend),
-                             "step_T": _settle_T(first(d, "steps"), t_pend),
-                             "raw_poke_T": _settle_T(first(d, "pokes"), t_pend, "raw_settle_s"),
-                             "raw_step_T": _settle_T(first(d, "steps"), t_pend,
-                                                     "raw_settle_s")}
+                             "step_T": _settle_T(first(d, "steps"), t_pend)}
     out = []
     for key, row in rows.items():
         for g in ("default", "tuned"):
@@ -224,7 +213,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/tune-grid")
     ap.add_argument("--points", nargs="*", help="n,L,m (default: all eight)")
     ap.add_argument("--extra-latency-ms", type=float, default=0.0)
-    ap.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe")
+    ap.add_argument("--sampler", choices=SAMPLERS, default="tpe")
     ap.add_argument("--write-tuned", action="store_true",
                     help="write the tuned gains to missions/tuned/<run>.yaml")
     ap.add_argument("--check", action="store_true",

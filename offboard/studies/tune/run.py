@@ -38,7 +38,7 @@ class TuneOptions:
     held_out_draws: int = 12
     quantile: float = 1.0
     rig_path: Optional[str] = None  # --rig RIG.yaml: offboard identify's estimates as sim.truth
-    sampler: str = "tpe"            # "tpe" or "cmaes" (search.SAMPLERS)
+    sampler: str = "tpe"            # one of offboard.studies.tune.SAMPLERS
 
 
 @dataclass
@@ -111,7 +111,7 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
     setup = Setup(mission.name, scenarios, draws, opts.quantile, ranges, start)
     storage = opts.study or f"sqlite:///{(out / 'study.db').resolve()}"
     study = make_study(storage, _study_name(mission.name), setup, opts.seed,
-                       resume=opts.study is not None, sampler=opts.sampler)
+                       resume=opts.study is not None, sampler_name=opts.sampler)
     gains_path = out / "gains.yaml"
 
     def write_gains(values: dict, trial, sc_value, note: str) -> None:

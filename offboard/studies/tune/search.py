@@ -1,13 +1,14 @@
 """The search: Optuna asks for candidates, the sweep engine flies them, the objective answers.
 
 Optuna's TPE sampler (multivariate, seeded, a constant liar while trials run in parallel), or
-CMA-ES from the mission's own gains (`make_sampler`), proposes the nine numbers of `space.PARAMS`; trial 0 is the mission's own gains. Every
-candidate is flown on every scenario and every search draw through the sweep engine's
-executor (this process, a local process pool or a Dask cluster: the same code path); the
-trial's value is `evaluate.score`. Trials are asked in small batches so that a batch's flights
-fill the executor's workers. A progress line per trial: its score, the best so far, trials
-per minute. The study lives in an Optuna storage (SQLite by default), so a stopped search
-resumes where it stopped; its fingerprint (scenarios, draws, objective, ranges) must match.
+CMA-ES from the mission's own gains (`make_sampler`), proposes the nine numbers of
+`space.PARAMS`; trial 0 is the mission's own gains. Every candidate is flown on every scenario
+and every search draw through the sweep engine's executor (this process, a local process pool
+or a Dask cluster: the same code path); the trial's value is `evaluate.score`. Trials are
+asked in small batches so that a batch's flights fill the executor's workers. A progress line
+per trial: its score, the best so far, trials per minute. The study lives in an Optuna storage
+(SQLite by default), so a stopped search resumes where it stopped; its fingerprint (scenarios,
+draws, objective, ranges) must match.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
-from offboard.studies.tune import space
+from offboard.studies.tune import SAMPLERS, space
 from offboard.studies.tune.draws import Draw
 from offboard.studies.tune.evaluate import FAILED_SCORE, Flight, Job, Score, fly, score
 from offboard.studies.tune.scenarios import Scenario
@@ -97,9 +98,15 @@ class Progress:
     budget: int
     t0: float = field(default_factory=time.perf_counter)
     done_here: int = 0
-    best_value: float = math.inf
-    best_number: Optional[int] = None
-    best_rank: tuple = (True, math.inf, math.inf)
+    best_rank: Optional[tuple] = None  # `rank` of the best trial so far
+
+    @property
+    def best_value(self) -> float:
+        return math.inf if self.best_rank is None else self.best_rank[1]
+
+    @property
+    def best_number(self) -> Optional[int]:
+        return None if self.best_rank is None else self.best_rank[2]
 
     def rate_per_min(self) -> float:
         dt = time.perf_counter() - self.t0
@@ -116,9 +123,6 @@ class Progress:
         best = "-" if self.best_number is None else f"{self.best_value:.3f} (#{self.best_number})"
         return (f"trial {number:4d} [{done:4d}/{self.budget}] {what} | best {best} | "
                 f"{self.rate_per_min():.1f} trials/min")
-
-
-SAMPLERS = ("tpe", "cmaes")
 
 
 def make_sampler(name: str, seed: int, start: dict):
@@ -148,14 +152,14 @@ def make_sampler(name: str, seed: int, start: dict):
 
 
 def make_study(storage: str, name: str, setup: Setup, seed: int, resume: bool,
-               sampler: str = "tpe"):
+               sampler_name: str = "tpe"):
     """Create (or, resume=True, load) the study; a resumed study must have the same
     fingerprint (a resumed study may change its sampler). A fresh study replaces one of the
     same name in that storage. CMA-ES on a resumed study starts from its best trial."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    sampler_name, sampler = sampler, make_sampler(sampler, seed, setup.start)
+    sampler = make_sampler(sampler_name, seed, setup.start)
     fp = setup.fingerprint()
     if resume:
         try:
@@ -208,8 +212,8 @@ def rank(value: float, declared_excess: Optional[float], number: int) -> tuple:
     mission's own gains on the declared rig, then by score. The search lets a candidate up to
     `evaluate.NOT_WORSE_TOLERANCE` worse through (so it can cross to better regions), but
     the gains it hands over are never worse than the user's own where one such exists (the
-    mission's gains are one, unless a draw rules them out). A trial from before this was
-    recorded (no ``declared_excess``) counts as nowhere worse."""
+    mission's gains are one, unless a draw rules them out). No ``declared_excess`` counts as
+    nowhere worse."""
     worse = declared_excess is not None and declared_excess > NOT_WORSE_EPS
     return (worse, value, number)
 
@@ -238,7 +242,6 @@ def optimise(study, setup: Setup, executor, budget: int,
     prog = Progress(budget)
     best = best_trial(study)
     if best is not None:
-        prog.best_value, prog.best_number = best.value, best.number
         prog.best_rank = rank(best.value, best.user_attrs.get("declared_excess"), best.number)
     per_trial = len(setup.scenarios) * len(setup.draws)
     workers = int(getattr(executor, "workers", 1) or 1)
@@ -273,8 +276,8 @@ def optimise(study, setup: Setup, executor, budget: int,
                 done += 1
                 prog.done_here += 1
                 r = rank(sc.value, round(sc.declared_excess, 6), number)
-                if sc.ok and r < prog.best_rank:
-                    prog.best_value, prog.best_number, prog.best_rank = sc.value, number, r
+                if sc.ok and (prog.best_rank is None or r < prog.best_rank):
+                    prog.best_rank = r
                     if on_best is not None:
                         on_best(number, values, sc)
                 if progress is not None:
