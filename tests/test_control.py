@@ -563,3 +563,41 @@ def test_switch_step_bound_in_constant_state():
         ctl.update(DT, est, ref, True)
     assert ctl.swing_weight == pytest.approx(1.0)
     assert np.array(ctl.last_acceleration_m_s2) - a0 == pytest.approx(full, abs=1e-9)
+
+
+def _pull_setpoint(feedback, rho, swing=True):
+    """One tick at the reference, the load hanging at rho (reference: straight below, 1 m),
+    no swing PD: what eq. 14's pull compensation alone makes of the measured cable."""
+    model = ThrustModel(0.5, 0.2, 0.5)
+    ctl = LoadController(swing=SwingPdGains(kp_load=0.0, kd_load=0.0, lag_adapt_s=0.0,
+                                            cable_pull_feedback=feedback), model=model)
+    ctl.update(DT, hover_estimate(rho=rho), VehicleReference((0.0, 0.0, 1.5)), swing)
+    sp = ctl.last_setpoint
+    return body_z(sp) * sp.thrust * model.max_thrust_n, ctl.last_terms, model
+
+
+@pytest.mark.parametrize("feedback, angle_deg", [(1.0, 20.0), (0.5, 10.0), (0.0, 0.0)])
+def test_cable_pull_feedback_cancels_the_measured_pull(feedback, angle_deg):
+    """A heavy load (0.2 kg on 0.5 kg) swung 20 deg towards +x pulls its vehicle that way by
+    m_L g tan 20 deg. With full pull feedback the vehicle leans against exactly that (its own
+    acceleration stays what eq. 17 asked: none); half of it takes the cable halfway between
+    reference and measurement (10 deg); none leaves eq. 14 with the reference (vertical)."""
+    a = math.radians(20.0)
+    force, terms, model = _pull_setpoint(feedback, (math.sin(a), 0.0, -math.cos(a)))
+    lean = 0.2 * G * math.tan(math.radians(angle_deg))
+    assert force == pytest.approx([-lean, 0.0, model.total_mass_kg * G], abs=1e-9)
+    assert terms.applied_m_s2 == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+
+
+def test_cable_pull_feedback_only_with_swing_control_and_a_taut_cable():
+    a = math.radians(20.0)
+    swung = (math.sin(a), 0.0, -math.cos(a))
+    level = [0.0, 0.0, 0.7 * G]
+    off, _, _ = _pull_setpoint(1.0, swung, swing=False)          # swing control off
+    assert off == pytest.approx(level, abs=1e-9)
+    slack, _, _ = _pull_setpoint(1.0, tuple(0.5 * c for c in swung))   # half the length
+    assert slack == pytest.approx(level, abs=1e-9)
+    unseen, _, _ = _pull_setpoint(1.0, None)
+    assert unseen == pytest.approx(level, abs=1e-9)
+    with pytest.raises(ValueError, match="cable_pull_feedback"):
+        SwingPdGains(cable_pull_feedback=1.5)

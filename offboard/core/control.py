@@ -28,7 +28,9 @@ The law, per vehicle and per tick (paper section III, eq. 13, 16, 17, 14):
   the cable's expected pull is compensated. For a vertical cable that is ``m_Q a_h``; for two
   vehicles at 30 deg it removes the 0.062 N inward pull per vehicle that the printed eq. 14
   leaves to the integrator (a 1 cm position error and a 0.9 deg cable-angle error at hover);
-  on a circle it is the load's centripetal force.
+  on a circle it is the load's centripetal force. With ``SwingPdGains.cable_pull_feedback``
+  > 0, ``c`` moves towards the cable as measured (rho): the pull of a swinging load is then
+  cancelled where the cable actually hangs (heavy loads).
 
 Two additions that the paper does not have, both physically motivated and both inert at a hold
 and on a step reference:
@@ -75,6 +77,7 @@ GRAVITY_M_S2 = 9.81
 _LAG_MIN_SPEED_M_S = 0.3   # cable-lag estimate only while the load's reference is this fast
 _JERK_CAP_M_S3 = 5.0       # clamp of the differenced reference jerk (cable-lag shift only)
 _JERK_FILTER_S = 0.1       # its low-pass time constant
+_TAUT_FRACTION = 0.9       # measured cable this long against rho_des: taut (pull feedback)
 
 Vec3 = tuple[float, float, float]
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
@@ -199,6 +202,16 @@ class SwingPdGains:
         the drag offset as an error). At a hold or on a step reference (v_L = 0) it does
         nothing.
     lag_max_s: bound on kappa, s, in [0, 0.5]. Default 0.2.
+    cable_pull_feedback: how much of eq. 14's cable-pull compensation comes from the cable as
+        measured (rho) instead of as desired (rho_des), in [0, 1]. Default 0 (rho_des only).
+        With 1 the vehicle cancels the pull of the cable where it actually hangs, so a swinging
+        load no longer drags the vehicle about and the vehicle accelerates as commanded (the
+        premise of eq. 16's linearised analysis). Weighted by the swing switch (swing control
+        off is eq. 13 alone); used only while the measured cable is taut (at least 90 % of
+        |rho_des|) and points clearly down. Measured in the lockstep sim, one vehicle, L 0.5 m,
+        m_L 0.2 kg on 0.5 kg, the shipped gains: a 15 deg poke settles in 0.86 T_pend with 1
+        against 1.79 with 0; with L 2 m, 0.94 against 0.60 (the vehicle's pull on a long
+        heavy pendulum damps it), so it is a gain to tune (`offboard tune` searches it).
 
     kp_load/kd_load defaults here are the library's; missions fly ``mission_schema.Gains``.
     The mission-to-plan mapping sets neither lag field, so their defaults are the shipped ones.
@@ -209,6 +222,7 @@ class SwingPdGains:
     switch_ramp_s: float = 0.3
     lag_adapt_s: float = 2.0
     lag_max_s: float = 0.2
+    cable_pull_feedback: float = 0.0
 
     def __post_init__(self) -> None:
         # one number for x and y alike, or (x, y); stored as (x, y)
@@ -223,6 +237,7 @@ class SwingPdGains:
         _check("switch_ramp_s", self.switch_ramp_s, 0.0, 2.0)
         _check("lag_adapt_s", self.lag_adapt_s, 0.0, 30.0)
         _check("lag_max_s", self.lag_max_s, 0.0, 0.5)
+        _check("cable_pull_feedback", self.cable_pull_feedback, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -654,8 +669,8 @@ class LoadController:
 
         # Eq. 17 and eq. 14.
         a_cmd = (a_q[0] + a_l[0], a_q[1] + a_l[1], a_q[2] + a_l[2])
-        out = acceleration_to_attitude(a_cmd, yaw, self.model, self.limits,
-                                       rho_ref if refs_ok else None)
+        cable = self._cable_for_pull(w, estimate, rho_ref) if refs_ok else None
+        out = acceleration_to_attitude(a_cmd, yaw, self.model, self.limits, cable)
 
         self._adapt_lag(dt_s, estimate, reference, v_l_ref)
         self._integrate(dt_s, e_p, a_cmd, out.applied_acceleration_m_s2)
@@ -664,6 +679,24 @@ class LoadController:
                                        out.applied_acceleration_m_s2, out.limited)
         self.last_setpoint = out.setpoint
         return out.setpoint
+
+    def _cable_for_pull(self, w: float, estimate: VehicleEstimate, rho_ref: Vec3) -> Vec3:
+        """The cable direction eq. 14's pull compensation uses: rho_des moved towards the
+        measured rho by ``w * cable_pull_feedback`` while the measured cable is taut."""
+        f = w * self.swing.cable_pull_feedback
+        if f <= 0.0 or estimate.rho_m is None:
+            return rho_ref
+        rho = _vec3(estimate.rho_m)
+        if not _finite(rho):
+            return rho_ref
+        n_ref = math.sqrt(rho_ref[0] ** 2 + rho_ref[1] ** 2 + rho_ref[2] ** 2)
+        n = math.sqrt(rho[0] ** 2 + rho[1] ** 2 + rho[2] ** 2)
+        if not (n >= _TAUT_FRACTION * n_ref) or rho[2] > -0.5 * n:
+            return rho_ref       # slack (or not seen hanging): no pull to measure
+        k = n_ref / n            # the measured direction at the reference's length
+        return (rho_ref[0] + f * (k * rho[0] - rho_ref[0]),
+                rho_ref[1] + f * (k * rho[1] - rho_ref[1]),
+                rho_ref[2] + f * (k * rho[2] - rho_ref[2]))
 
     def _jerk_estimate(self, dt_s: float, a_ref: Vec3) -> tuple[float, float]:
         """Horizontal jerk of the reference (m/s^3): a_ref differenced, clamped, low-passed.

@@ -187,6 +187,14 @@ class Gains(_Model):
         "kp_load). With the vehicle following exactly it adds K_dL to the pendulum's "
         "2 zeta omega_n; with the vehicle's lag more is not faster.",
         unit="1/s", type_="number or [x, y]", range_="0 < x <= 20"))
+    cable_pull_feedback: Number = Field(0.0, ge=0, le=1, **_doc(
+        "How much of eq. 14's compensation of the cable's pull on the vehicle comes from the "
+        "cable as measured instead of as desired (rho instead of rho_des): 0 as desired, 1 as "
+        "measured, so a swinging load does not drag the vehicle about. For heavy loads: one "
+        "vehicle, L 0.5 m, 0.2 kg on 0.5 kg, the shipped gains settle a 15 deg poke in "
+        "0.86 T_pend with 1 against 1.79 with 0 (lockstep sim); on 2 m cables it is slower "
+        "(0.94 against 0.60), so `offboard tune` searches it. Only with swing control on and "
+        "the cable taut.", unit="-", range_="0..1"))
 
 
 # --------------------------------------------------------------------------------------------

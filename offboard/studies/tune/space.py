@@ -1,10 +1,14 @@
 """What `offboard tune` searches: the outer loop's gains and the feed-forward lead.
 
-Nine numbers (x and y share a value; the controller treats the two axes alike): `gains.kp`,
-`kd`, `ki` for x/y and for z, `kp_load`, `kd_load`, and `control.feedforward_lead_s`. Each has
-a search range inside the mission schema's (gains > 0 or >= 0 as the schema says, the lead
-0..0.3 s) and the controller's own bounds (`offboard.core.control`: kp, kd, kp_load, kd_load
-<= 20, ki <= 10); the positive gains are searched on a log scale. A mission whose own value lies
+Ten numbers (x and y share a value; the controller treats the two axes alike): `gains.kp`,
+`kd`, `ki` for x/y and for z, `kp_load`, `kd_load`, `cable_pull_feedback` and
+`control.feedforward_lead_s`. Each has a search range inside the mission schema's (gains > 0
+or >= 0 as the schema says, the pull feedback 0..1, the lead 0..0.3 s) and the controller's
+own bounds (`offboard.core.control`: kp, kd, kp_load, kd_load <= 20, ki <= 10); the positive
+gains are searched on a log scale. The pull feedback is the one structural choice among them:
+with heavy loads on short cables it decides more than any gain (at L 0.5 m, m_L 0.2 kg on
+0.5 kg, a tune of the declared rig reached a step settle of 1.68 T_pend without it and 1.50
+with it), on long cables it is slower, so it is searched rather than fixed. A mission whose own value lies
 outside a range widens that range to include it, so the mission's gains are always a point
 of the search (trial 0).
 """
@@ -40,6 +44,7 @@ PARAMS: tuple[Param, ...] = (
     Param("ki_z", "gains", "ki", "z", 0.0, 1.5, False, "1/s^3"),
     Param("kp_load", "gains", "kp_load", "xy2", 0.0, 20.0, False, "1/s^2"),
     Param("kd_load", "gains", "kd_load", "xy2", 0.05, 6.0, True, "1/s"),
+    Param("cable_pull_feedback", "gains", "cable_pull_feedback", "", 0.0, 1.0, False, "-"),
     Param("feedforward_lead_s", "control", "feedforward_lead_s", "", 0.0, 0.3, False, "s"),
 )
 BY_NAME = {p.name: p for p in PARAMS}
@@ -51,6 +56,7 @@ def mission_values(mission) -> dict[str, float]:
     return {"kp_xy": float(g.kp[0]), "kd_xy": float(g.kd[0]), "ki_xy": float(g.ki[0]),
             "kp_z": float(g.kp[2]), "kd_z": float(g.kd[2]), "ki_z": float(g.ki[2]),
             "kp_load": float(g.kp_load[0]), "kd_load": float(g.kd_load[0]),
+            "cable_pull_feedback": float(g.cable_pull_feedback),
             "feedforward_lead_s": float(c.feedforward_lead_s)}
 
 
@@ -79,7 +85,8 @@ def sections(values: dict[str, float]) -> dict[str, dict]:
              "kd": [v["kd_xy"], v["kd_xy"], v["kd_z"]],
              "ki": [v["ki_xy"], v["ki_xy"], v["ki_z"]],
              "kp_load": [v["kp_load"], v["kp_load"]],
-             "kd_load": [v["kd_load"], v["kd_load"]]}
+             "kd_load": [v["kd_load"], v["kd_load"]],
+             "cable_pull_feedback": v["cable_pull_feedback"]}
     return {"gains": gains, "control": {"feedforward_lead_s": v["feedforward_lead_s"]}}
 
 
