@@ -513,6 +513,7 @@ def test_the_grid_check_flies_shipped_and_tuned_gains_and_names_the_targets(tmp_
     assert t["poke_T"] is None or t["poke_T"] > d["poke_T"]  # swing control off: slower
     text = grid.check_table(rows)
     assert run in text and ("MISS" in text) and "poke <= 1 T" in text
+    assert d["arrive_s"] is not None and f"{d['arrive_s']:.2f} / " in text  # the step's arrival
     # with more latency: the mission flown has it, and gains tuned for it are looked up
     lat = grid.check_specs([point], extra_latency_s=0.03, folder=tmp_path)
     assert [s.group for s in lat] == ["default"]  # no <run>-lat30ms.yaml here

@@ -155,7 +155,8 @@ def check_rows(results) -> list[dict]:
         row[r.spec.group] = {"ok": bool(r.record.get("ok")),
                              "failures": list(r.record.get("failures", [])),
                              "poke_T": _settle_T(first(d, "pokes"), t_pend),
-                             "step_T": _settle_T(first(d, "steps"), t_pend)}
+                             "step_T": _settle_T(first(d, "steps"), t_pend),
+                             "arrive_s": (first(d, "steps") or {}).get("arrive_s")}
     out = []
     for key, row in rows.items():
         for g in ("default", "tuned"):
@@ -168,7 +169,9 @@ def check_rows(results) -> list[dict]:
 
 
 def check_table(rows: list[dict], poke_target_T: Optional[float] = None) -> str:
-    """Plain text: per point, default and tuned poke / step settle in T_pend, and status."""
+    """Plain text: per point, default and tuned poke / step settle in T_pend, the step's
+    arrival (the load within 10 cm of the goal for good, s: a step can settle its swing while
+    the load still creeps towards the goal), and status."""
     from offboard.studies.tune.evaluate import POKE_TARGET_T, STEP_TARGET_T
 
     pt = POKE_TARGET_T if poke_target_T is None else poke_target_T
@@ -180,9 +183,14 @@ def check_table(rows: list[dict], poke_target_T: Optional[float] = None) -> str:
             ("never" if x.get("step_T") is None else f"{x['step_T']:5.2f}") + \
             ("" if x["ok"] else " FAILED")
 
+    def arrive(x):
+        if x is None:
+            return "-"
+        return "never" if x.get("arrive_s") is None else f"{x['arrive_s']:.2f}"
+
     lines = [f"{'point':<28} {'T_pend':>6}  {'default poke / step [T]':<24} "
-             f"{'tuned poke / step [T]':<24} targets (poke <= {pt:g} T, step <= "
-             f"{STEP_TARGET_T:g} T)"]
+             f"{'tuned poke / step [T]':<24} {'arrival [s]':<14} targets (poke <= {pt:g} T, "
+             f"step <= {STEP_TARGET_T:g} T)"]
     for r in rows:
         t = r.get("tuned")
         if t is None:
@@ -191,10 +199,12 @@ def check_table(rows: list[dict], poke_target_T: Optional[float] = None) -> str:
             poke_ok = t["poke_T"] is not None and t["poke_T"] <= pt
             verdict = "PASS" if (t["ok"] and poke_ok and (t["step_ok"] or poke_target_T)) \
                 else "MISS"
+        both = f"{arrive(r.get('default'))} / {arrive(t)}"
         lines.append(f"{r['run']:<28} {r['t_pend_s']:6.2f}  {f(r.get('default')):<24} "
-                     f"{f(t):<24} {verdict}")
+                     f"{f(t):<24} {both:<14} {verdict}")
     lines.append("settle: swing under 1 deg for good, against the load's steady trail (as "
-                 "offboard sim and the tuner measure it), over T_pend = 2 pi sqrt(L/g)")
+                 "offboard sim and the tuner measure it), over T_pend = 2 pi sqrt(L/g); "
+                 "arrival: default / tuned, the load within 10 cm of the goal for good")
     return "\n".join(lines)
 
 
