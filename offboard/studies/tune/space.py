@@ -6,9 +6,10 @@ Ten numbers (x and y share a value; the controller treats the two axes alike): `
 or >= 0 as the schema says, the pull feedback 0..1, the lead 0..0.3 s) and the controller's
 own bounds (`offboard.core.control`: kp, kd, kp_load, kd_load <= 20, ki <= 10); the positive
 gains are searched on a log scale. The pull feedback is the one structural choice among them:
-with heavy loads on short cables it decides more than any gain (at L 0.5 m, m_L 0.2 kg on
-0.5 kg, a tune of the declared rig reached a step settle of 1.68 T_pend without it and 1.50
-with it), on long cables it is slower, so it is searched rather than fixed. A mission whose own value lies
+with heavy loads on short cables it decides more than any gain (one vehicle, L 0.5 m, m_L
+0.2 kg on 0.5 kg, tunes of the declared rig alone: step settle 1.68 T_pend without it in 400
+trials, 1.50 with it fixed at 1 in 150; the robust tune's declared poke / step 1.31 / 2.14 ->
+1.11 / 1.65 T_pend), on long cables it is slower, so it is searched rather than fixed. A mission whose own value lies
 outside a range widens that range to include it, so the mission's gains are always a point
 of the search (trial 0).
 """
