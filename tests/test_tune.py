@@ -207,7 +207,7 @@ def test_a_gusty_draw_settles_against_its_gusts_drag():
                 pendulum_period_s(0.5), keep_trace=True))
     thresholds = {x["settle_threshold_deg"] for x in f.record["derived"]["pokes"]}
     load = data["load"]["mass_kg"]
-    assert thresholds == {round(1.0 + gust_allowance_deg(0.5, load, 0.006, 0.003), 3)}
+    assert thresholds == {round(0.9 * (1.0 + gust_allowance_deg(0.5, load, 0.006, 0.003)), 3)}
 
 
 def test_a_flight_held_at_its_tilt_limit_fails_and_a_dropped_first_frame_does_not():

@@ -7,9 +7,13 @@ plain numbers (picklable, small): the scored items, the failures, the sim and wa
 Scored items, each divided by its target so that 1.0 is "on target":
 - a poke with swing control on: settle time (swing, as `runs.derive` measures it: against the
   load's steady trail and, with two or more cables, from where it hangs under the vehicles;
-  under 1 deg for the rest of its window; on a draw with gusts 1 deg plus what the gust's
-  drag holds the load off by, `gust_allowance_deg`) over the pendulum period
-  T_pend = 2 pi sqrt(L/g), target `POKE_TARGET_T` (1.0);
+  under `SETTLE_MARGIN` (0.9) of 1 deg for the rest of its window; on a draw with gusts 0.9
+  of 1 deg plus what the gust's drag holds the load off by, `gust_allowance_deg`) over the
+  pendulum period T_pend = 2 pi sqrt(L/g), target `POKE_TARGET_T` (1.0). The margin under
+  the 1 deg the targets name is there because a search finds gains that park the swing just
+  under the threshold, and a settle time is a cliff there: measured at L 0.5 m, m_L 0.2 kg, a
+  tuned step "settled" in 1.50 T_pend in the tuner's flight and in 2.04 in the robustness
+  study's (its swing 1.00 against 1.06 deg 2.8 s after the step);
 - a step waypoint with swing control on: settle time after the step over T_pend, target
   `STEP_TARGET_T` (1.5); and its arrival (the load within 10 cm of the goal for good) against
   the mission's own gains on the declared rig: nothing while at most `ARRIVE_SLACK` (10 %)
@@ -62,6 +66,7 @@ MAX_WEIGHT, MEAN_WEIGHT = 1.0, 0.2
 NOT_WORSE_TOLERANCE = 0.05
 DRAW_TARGET_FACTOR = 2.0
 WORSE_SCORE = 500.0
+SETTLE_MARGIN = 0.9
 
 
 @dataclass(frozen=True)
@@ -76,6 +81,7 @@ class Job:
     pendulum_period_s: float
     ref_arrive_s: Optional[dict] = None   # step key -> arrival with the mission's gains
     keep_trace: bool = False
+    settle_margin: float = SETTLE_MARGIN  # the settle threshold's fraction (1.0: as reported)
 
 
 @dataclass
@@ -152,9 +158,10 @@ def fly(job: Job) -> Flight:
                           result.disturbances, result.failures, result.sim_time_s,
                           result.wall_time_s)
     load = params.load
-    record["derived"] = derive(record, result.trace, mission, 1.0 + gust_allowance_deg(
-        params.wind.gust_m_s, load.mass_kg, load.drag_quadratic_n_s2_m2,
-        load.drag_linear_n_s_m, params.gravity_m_s2))
+    record["derived"] = derive(record, result.trace, mission, job.settle_margin * (
+        1.0 + gust_allowance_deg(params.wind.gust_m_s, load.mass_kg,
+                                 load.drag_quadratic_n_s2_m2, load.drag_linear_n_s_m,
+                                 params.gravity_m_s2)))
     items, raw = scored_items(record["derived"], job.pendulum_period_s, job.ref_arrive_s)
     return Flight(job.tag, bool(record.get("ok", not result.failures)), list(result.failures),
                   items, raw, float(result.sim_time_s), time.perf_counter() - wall0,
@@ -170,7 +177,8 @@ def gust_allowance_deg(gust_m_s: float, load_mass_kg: float, drag_quadratic_n_s2
     The steady trail follows steady wind, not gusts (periods of seconds, like the pendulum's);
     measured at L 0.5 m, m_L 0.01 kg with 0.5 m/s gusts: 1.2 deg off the trail with no poke at
     all (this gives 1.75), so a 1 deg settle never comes whatever the gains, and the worst
-    draw scored nothing but the gusts. The settle threshold on a draw is 1 deg plus this."""
+    draw scored nothing but the gusts. The settle threshold on a draw is 1 deg plus this
+    (times `SETTLE_MARGIN`)."""
     if gust_m_s <= 0.0:
         return 0.0
     force = drag_quadratic_n_s2_m2 * gust_m_s * gust_m_s + drag_linear_n_s_m * gust_m_s

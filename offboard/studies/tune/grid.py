@@ -203,7 +203,8 @@ def check_table(rows: list[dict], poke_target_T: Optional[float] = None) -> str:
         lines.append(f"{r['run']:<28} {r['t_pend_s']:6.2f}  {f(r.get('default')):<24} "
                      f"{f(t):<24} {both:<14} {verdict}")
     lines.append("settle: swing under 1 deg for good, against the load's steady trail (as "
-                 "offboard sim and the tuner measure it), over T_pend = 2 pi sqrt(L/g); "
+                 "offboard sim measures it; the tuner's search asks for 0.9 deg), over "
+                 "T_pend = 2 pi sqrt(L/g); "
                  "arrival: default / tuned, the load within 10 cm of the goal for good")
     return "\n".join(lines)
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from offboard.studies.tune import space
 from offboard.studies.tune.evaluate import (CIRCLE_TARGET, DRAW_TARGET_FACTOR, POKE_TARGET_T,
-                                            STEP_TARGET_T, Flight, aggregate)
+                                            SETTLE_MARGIN, STEP_TARGET_T, Flight, aggregate)
 
 DEFAULT_COLOUR, TUNED_COLOUR = "tab:gray", "tab:red"
 
@@ -379,6 +379,7 @@ def render(ctx: dict) -> str:
              "10 % slower than the mission's gains), the worst over the draws, the declared rig "
              f"against the targets and the other draws against {DRAW_TARGET_FACTOR:g} times "
              "them (a settle "
-             "threshold of 1 deg plus what a draw's gusts hold the load off by); the largest "
+             f"threshold of {SETTLE_MARGIN:g} times 1 deg plus what a draw's gusts hold the "
+             "load off by: a margin under the targets' 1 deg); the largest "
              "item plus a fifth of their mean. A failure on any draw rules a candidate out.")
     return "\n".join(L) + "\n"

@@ -29,8 +29,9 @@ from offboard.studies.tune.scenarios import Scenario
 # Bumped whenever a trial's score would come out differently for the same candidate (the
 # metrics or the scoring changed), so that a study is never resumed across the change: its old
 # trials' values would not compare with the new ones. 2: swing from the hanging point with two
-# or more cables, and the final choice nowhere worse than the mission's gains.
-OBJECTIVE_VERSION = 2
+# or more cables, and the final choice nowhere worse than the mission's gains. 3: settle under
+# 0.9 deg (evaluate.SETTLE_MARGIN).
+OBJECTIVE_VERSION = 3
 
 
 @dataclass(frozen=True)

@@ -111,7 +111,9 @@ def verify_tuned(mission_path: str, data: dict, values: dict, out: Path,
     n = len(mission.vehicles)
     declared = Draw(cable_factor=(1.0,) * n, hover_thrust_offset=(0.0,) * n,
                     inner_loop_speed=(1.0,) * n)
-    ls = fly(Job(("verify", 0, 0), d, declared.as_dict(), t_pend, keep_trace=True))
+    # measured as the real-time flight is (1 deg), not with the search's margin
+    ls = fly(Job(("verify", 0, 0), d, declared.as_dict(), t_pend, keep_trace=True,
+                 settle_margin=1.0))
     figures += _figures(ls.trace, mission.name, folder, "lockstep", mission.vehicle_names)
     lock = {"ok": ls.ok, "failures": ls.failures, "raw": ls.raw}
     say(f"verify: offboard fly exited {proc.returncode} after {wall:.0f} s")
