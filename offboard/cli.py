@@ -530,8 +530,8 @@ def build_parser() -> argparse.ArgumentParser:
         "tune", help="tune the gains for the rig a mission describes, robust to what is not "
         "known exactly",
         description="Search gains.kp, kd, ki (x/y and z), kp_load, kd_load, "
-        "cable_pull_feedback and control.feedforward_lead_s for MISSION's rig with Optuna (TPE "
-        "or CMA-ES). Each "
+        "cable_pull_feedback, load_offset_adapt_s and control.feedforward_lead_s for MISSION's "
+        "rig with Optuna (TPE or CMA-ES). Each "
         "candidate flies "
         "the mission's own pokes, steps and circles (else a standard battery: two pokes, a 1 m "
         "step, a circle) in lockstep on draws of what is not known exactly (load mass +-30 %, "

@@ -601,3 +601,44 @@ def test_cable_pull_feedback_only_with_swing_control_and_a_taut_cable():
     assert unseen == pytest.approx(level, abs=1e-9)
     with pytest.raises(ValueError, match="cable_pull_feedback"):
         SwingPdGains(cable_pull_feedback=1.5)
+
+
+def _resting_offset(ctl, seconds, offset_m=0.05, v_ref=(0.0, 0.0, 0.0), swing=True):
+    """The vehicle on its reference, the load resting 5 cm off its reference in x (a cable not
+    as declared); returns the last terms."""
+    for _ in range(round(seconds / DT)):
+        est = VehicleEstimate((0.0, 0.0, 2.0), v_ref, (offset_m, 0.0, -1.0), (0.0, 0.0, 0.0))
+        ctl.update(DT, est, VehicleReference((0.0, 0.0, 2.0), velocity_m_s=v_ref), swing)
+    return ctl.last_terms
+
+
+def test_load_offset_is_learnt_at_rest_and_both_references_move():
+    no_i = PositionPidGains(ki=(0.0, 0.0, 0.0))
+    ctl = LoadController(pid=no_i, swing=SwingPdGains(load_offset_adapt_s=2.0))
+    terms = _resting_offset(ctl, 20.0)
+    assert ctl.load_offset_m == pytest.approx((0.05, 0.0), abs=1e-4)
+    # rho_des moved with it: eq. 16 sees no offset; the vehicle's reference moved opposite:
+    # eq. 13 takes it 5 cm towards -x, which puts the load on its goal
+    assert terms.swing_term_m_s2 == pytest.approx((0.0, 0.0, 0.0), abs=1e-3)
+    assert terms.position_term_m_s2[0] == pytest.approx(-1.0 * 0.05, rel=1e-2)
+    # off (the default): eq. 16 pushes against the offset, the reference stays
+    off = LoadController(pid=no_i)
+    terms = _resting_offset(off, 20.0)
+    assert off.load_offset_m == (0.0, 0.0)
+    assert terms.swing_term_m_s2[0] == pytest.approx(4.0 * 0.05)
+    assert terms.position_term_m_s2[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_load_offset_not_learnt_while_moving_or_swing_control_off():
+    gains = SwingPdGains(load_offset_adapt_s=2.0)
+    moving = LoadController(swing=gains)
+    _resting_offset(moving, 10.0, v_ref=(0.5, 0.0, 0.0))     # a moving reference: not at rest
+    assert moving.load_offset_m == (0.0, 0.0)
+    free = LoadController(swing=gains)
+    _resting_offset(free, 10.0, swing=False)
+    assert free.load_offset_m == (0.0, 0.0)
+    far = LoadController(swing=gains)
+    _resting_offset(far, 10.0, offset_m=0.6)                 # bounded by 0.3 m
+    assert far.load_offset_m[0] == pytest.approx(0.3)
+    with pytest.raises(ValueError, match="load_offset_adapt_s"):
+        SwingPdGains(load_offset_adapt_s=-1.0)

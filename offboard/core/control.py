@@ -41,6 +41,11 @@ and on a step reference:
   along its velocity; the lag is estimated from rho and both references are shifted by it, so
   the load stays on its path and eq. 16 does not fight a steady offset that is not a swing.
 
+And, off unless a mission sets it, the same at rest: the load-offset estimate
+(``SwingPdGains.load_offset_adapt_s``) learns a steady offset of the cable from its reference
+while the load rests (cables not as declared, a steady wind) and moves both references by it,
+so the load hangs on its goal.
+
 Limits are applied in this order: horizontal acceleration (norm), vertical acceleration, tilt
 (vertical component kept, horizontal shrunk), normalised thrust. The attitude and thrust that
 come out are finite by construction (see :class:`LoadController` for non-finite inputs).
@@ -78,6 +83,9 @@ _LAG_MIN_SPEED_M_S = 0.3   # cable-lag estimate only while the load's reference 
 _JERK_CAP_M_S3 = 5.0       # clamp of the differenced reference jerk (cable-lag shift only)
 _JERK_FILTER_S = 0.1       # its low-pass time constant
 _TAUT_FRACTION = 0.9       # measured cable this long against rho_des: taut (pull feedback)
+_OFFSET_REF_SPEED_M_S = 0.1   # load-offset estimate: the load's reference at most this fast,
+_OFFSET_LOAD_SPEED_M_S = 0.3  # the load itself at most this fast,
+_OFFSET_MAX_M = 0.3           # and the estimate bounded by this
 
 Vec3 = tuple[float, float, float]
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
@@ -212,6 +220,20 @@ class SwingPdGains:
         m_L 0.2 kg on 0.5 kg, the shipped gains: a 15 deg poke settles in 0.86 T_pend with 1
         against 1.79 with 0; with L 2 m, 0.94 against 0.60 (the vehicle's pull on a long
         heavy pendulum damps it), so it is a gain to tune (`offboard tune` searches it).
+    load_offset_adapt_s: time constant of the load-offset estimate, s, in [0, 30]; 0 (the
+        default) switches it off. At rest the cable may hang steadily off its reference:
+        cables not quite the declared length (two vehicles: the load sits off the point the
+        formation was built for), a steady wind at a hold. Eq. 16 then pushes against an offset
+        that is not a swing, the vehicles' integrators push back, and the load stays off its
+        goal for long: with cables 4 % long and 4 % short under two vehicles at L 1 m, 9 cm off
+        20 s after a step. The offset ``rho - rho_des`` is low-passed over this time while the
+        load is nearly at rest at a resting reference (load reference slower than 0.1 m/s, the
+        load slower than 0.3 m/s, the vehicle within ``integral_zone_m`` of its reference, swing
+        control on), bounded by 0.3 m, and both references move by it: the vehicle by its
+        opposite (the load hangs on its goal), rho_des with it (eq. 16 sees no steady offset).
+        Measured in the lockstep sim, fig13 with those cables and 3 s: 0.6 cm off 20 s after
+        the step, within 10 cm after 9.1 s instead of 17.5. Much shorter than the swing period it follows the swing itself and becomes
+        another swing feedback (fig07's pokes settle in 0.88 s with 1 s against 1.38 with 3).
 
     kp_load/kd_load defaults here are the library's; missions fly ``mission_schema.Gains``.
     The mission-to-plan mapping sets neither lag field, so their defaults are the shipped ones.
@@ -223,6 +245,7 @@ class SwingPdGains:
     lag_adapt_s: float = 2.0
     lag_max_s: float = 0.2
     cable_pull_feedback: float = 0.0
+    load_offset_adapt_s: float = 0.0
 
     def __post_init__(self) -> None:
         # one number for x and y alike, or (x, y); stored as (x, y)
@@ -238,6 +261,7 @@ class SwingPdGains:
         _check("lag_adapt_s", self.lag_adapt_s, 0.0, 30.0)
         _check("lag_max_s", self.lag_max_s, 0.0, 0.5)
         _check("cable_pull_feedback", self.cable_pull_feedback, 0.0, 1.0)
+        _check("load_offset_adapt_s", self.load_offset_adapt_s, 0.0, 30.0)
 
 
 @dataclass(frozen=True)
@@ -551,6 +575,7 @@ class LoadController:
         """Forget the integrator, the switch ramp and the last outputs (not the counters)."""
         self._integral_m_s: list[float] = [0.0, 0.0, 0.0]
         self._kappa_s = 0.0
+        self._offset_m = (0.0, 0.0)
         self._prev_a_ref = None
         self._jerk = (0.0, 0.0)
         self._swing_weight: Optional[float] = None
@@ -648,6 +673,14 @@ class LoadController:
             rho_ref = (rho_ref[0] - sx, rho_ref[1] - sy, rho_ref[2])
             rho_dot_ref = (rho_dot_ref[0] - dx, rho_dot_ref[1] - dy, rho_dot_ref[2])
 
+        # Load offset at rest (SwingPdGains.load_offset_adapt_s): learnt against the references
+        # as given, then both moved by it (the vehicle opposite, rho_des with it).
+        if refs_ok and self.swing.load_offset_adapt_s > 0.0:
+            self._adapt_offset(dt_s, w, estimate, p, p_ref, rho_ref, v_l_ref)
+            ox, oy = self._offset_m
+            p_ref = (p_ref[0] - ox, p_ref[1] - oy, p_ref[2])
+            rho_ref = (rho_ref[0] + ox, rho_ref[1] + oy, rho_ref[2])
+
         # Eq. 13 with the integrator as it stands (updated after the output is known).
         e_p = (p[0] - p_ref[0], p[1] - p_ref[1], p[2] - p_ref[2])
         e_v = (v[0] - v_ref[0], v[1] - v_ref[1], v[2] - v_ref[2])
@@ -731,6 +764,34 @@ class LoadController:
         inst = -((rho[0] - rho_ref[0]) * v_l_ref[0] + (rho[1] - rho_ref[1]) * v_l_ref[1]) / u2
         k = self._kappa_s + min(dt_s / tau, 1.0) * (inst - self._kappa_s)
         self._kappa_s = min(max(k, 0.0), self.swing.lag_max_s)
+
+    def _adapt_offset(self, dt_s: float, w: float, estimate: VehicleEstimate, p: Vec3,
+                      p_ref: Vec3, rho_ref: Vec3, v_l_ref: tuple[float, float]) -> None:
+        """Update the load-offset estimate (m) while the load rests at a resting reference."""
+        if dt_s <= 0.0 or w < 1.0 or estimate.rho_m is None or estimate.rho_rate_m_s is None:
+            return
+        rho, rho_dot = _vec3(estimate.rho_m), _vec3(estimate.rho_rate_m_s)
+        v = _vec3(estimate.velocity_m_s)
+        if not _finite(rho, rho_dot):
+            return
+        ox, oy = self._offset_m
+        load_speed = math.hypot(v[0] + rho_dot[0], v[1] + rho_dot[1])
+        # the vehicle against the reference it is actually flying to (moved by the offset)
+        off_ref = math.hypot(p[0] - p_ref[0] + ox, p[1] - p_ref[1] + oy)
+        if not (math.hypot(v_l_ref[0], v_l_ref[1]) <= _OFFSET_REF_SPEED_M_S
+                and load_speed <= _OFFSET_LOAD_SPEED_M_S
+                and off_ref <= self.pid.integral_zone_m):
+            return
+        f = min(dt_s / self.swing.load_offset_adapt_s, 1.0)
+        lim = _OFFSET_MAX_M
+        ox += f * (rho[0] - rho_ref[0] - ox)
+        oy += f * (rho[1] - rho_ref[1] - oy)
+        self._offset_m = (min(max(ox, -lim), lim), min(max(oy, -lim), lim))
+
+    @property
+    def load_offset_m(self) -> tuple[float, float]:
+        """Current load-offset estimate (x, y), m (see SwingPdGains.load_offset_adapt_s)."""
+        return self._offset_m
 
     @property
     def cable_lag_s(self) -> float:

@@ -46,7 +46,8 @@ def flight_plan(mission) -> FlightPlan:
     pid = PositionPidGains(kp=tuple(g.kp), ki=tuple(g.ki), kd=tuple(g.kd),
                            integral_limit_m_s2=g.integral_limit_m_s2)
     swing = SwingPdGains(kp_load=tuple(g.kp_load), kd_load=tuple(g.kd_load),
-                         cable_pull_feedback=float(g.cable_pull_feedback))
+                         cable_pull_feedback=float(g.cable_pull_feedback),
+                         load_offset_adapt_s=float(g.load_offset_adapt_s))
     tasks = []
     for i, t in enumerate(mission.tasks):
         params = {k: _plain(getattr(t, k)) for k in _TASK_FIELDS[t.kind] if hasattr(t, k)}

@@ -1,15 +1,18 @@
 """What `offboard tune` searches: the outer loop's gains and the feed-forward lead.
 
-Ten numbers (x and y share a value; the controller treats the two axes alike): `gains.kp`,
-`kd`, `ki` for x/y and for z, `kp_load`, `kd_load`, `cable_pull_feedback` and
-`control.feedforward_lead_s`. Each has a search range inside the mission schema's (gains > 0
-or >= 0 as the schema says, the pull feedback 0..1, the lead 0..0.3 s) and the controller's
+Eleven numbers (x and y share a value; the controller treats the two axes alike): `gains.kp`,
+`kd`, `ki` for x/y and for z, `kp_load`, `kd_load`, `cable_pull_feedback`,
+`load_offset_adapt_s` and `control.feedforward_lead_s`. Each has a search range inside the
+mission schema's (gains > 0 or >= 0 as the schema says, the pull feedback 0..1, the offset
+estimate 0..10 s with 0 off, the lead 0..0.3 s) and the controller's
 own bounds (`offboard.core.control`: kp, kd, kp_load, kd_load <= 20, ki <= 10); the positive
 gains are searched on a log scale. The pull feedback is the one structural choice among them:
 with heavy loads on short cables it decides more than any gain (one vehicle, L 0.5 m, m_L
 0.2 kg on 0.5 kg, tunes of the declared rig alone: step settle 1.68 T_pend without it in 400
 trials, 1.50 with it fixed at 1 in 150; the robust tune's declared poke / step 1.31 / 2.14 ->
-1.11 / 1.65 T_pend), on long cables it is slower, so it is searched rather than fixed. A mission whose own value lies
+1.11 / 1.65 T_pend), on long cables it is slower, so it is searched rather than fixed. The
+offset estimate brings the load onto its goal where the draws' cables are not as declared
+(two vehicles); short, it is one more swing feedback, which the search may also use. A mission whose own value lies
 outside a range widens that range to include it, so the mission's gains are always a point
 of the search (trial 0).
 """
@@ -46,6 +49,7 @@ PARAMS: tuple[Param, ...] = (
     Param("kp_load", "gains", "kp_load", "xy2", 0.0, 20.0, False, "1/s^2"),
     Param("kd_load", "gains", "kd_load", "xy2", 0.05, 6.0, True, "1/s"),
     Param("cable_pull_feedback", "gains", "cable_pull_feedback", "", 0.0, 1.0, False, "-"),
+    Param("load_offset_adapt_s", "gains", "load_offset_adapt_s", "", 0.0, 10.0, False, "s"),
     Param("feedforward_lead_s", "control", "feedforward_lead_s", "", 0.0, 0.3, False, "s"),
 )
 BY_NAME = {p.name: p for p in PARAMS}
@@ -58,6 +62,7 @@ def mission_values(mission) -> dict[str, float]:
             "kp_z": float(g.kp[2]), "kd_z": float(g.kd[2]), "ki_z": float(g.ki[2]),
             "kp_load": float(g.kp_load[0]), "kd_load": float(g.kd_load[0]),
             "cable_pull_feedback": float(g.cable_pull_feedback),
+            "load_offset_adapt_s": float(g.load_offset_adapt_s),
             "feedforward_lead_s": float(c.feedforward_lead_s)}
 
 
@@ -87,7 +92,8 @@ def sections(values: dict[str, float]) -> dict[str, dict]:
              "ki": [v["ki_xy"], v["ki_xy"], v["ki_z"]],
              "kp_load": [v["kp_load"], v["kp_load"]],
              "kd_load": [v["kd_load"], v["kd_load"]],
-             "cable_pull_feedback": v["cable_pull_feedback"]}
+             "cable_pull_feedback": v["cable_pull_feedback"],
+             "load_offset_adapt_s": v["load_offset_adapt_s"]}
     return {"gains": gains, "control": {"feedforward_lead_s": v["feedforward_lead_s"]}}
 
 
