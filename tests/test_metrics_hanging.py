@@ -24,7 +24,7 @@ import pytest
 from offboard.analysis.metrics import (Trace, _lowest_reach, hanging_directions, settle_time_s,
                                        swing_about_trail_deg, swing_angle_deg)
 from offboard.studies.tune.draws import Draw, pendulum_period_s
-from offboard.studies.tune.evaluate import Job, fly
+from offboard.studies.tune.evaluate import SETTLE_MARGIN, Job, fly
 from offboard.studies.tune.grid import grid_mission
 
 DOWN = np.array([[0.0, 0.0, -1.0]])
@@ -147,4 +147,6 @@ def test_a_poke_under_vehicles_at_odds_still_swings_and_settles():
     print(f"poke: peak {peak:.1f} deg, settle {settle} s; scored {f.items}")
     assert peak > 8.0
     assert settle is not None and 0.5 < settle < 4.0
-    assert f.raw["poke1"]["settle_s"] == pytest.approx(settle, abs=0.05)
+    # the tuner scores the same swing, against its margin under 1 deg
+    tuner = settle_time_s(tr.t_s, swing, t0, t1, SETTLE_MARGIN)
+    assert f.raw["poke1"]["settle_s"] == pytest.approx(tuner, abs=0.05)
