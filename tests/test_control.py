@@ -640,5 +640,10 @@ def test_load_offset_not_learnt_while_moving_or_swing_control_off():
     far = LoadController(swing=gains)
     _resting_offset(far, 10.0, offset_m=0.6)                 # bounded by 0.3 m
     assert far.load_offset_m[0] == pytest.approx(0.3)
+    floor = LoadController(swing=gains)                      # slack: the load on the floor
+    for _ in range(200):
+        est = VehicleEstimate((0.0, 0.0, 0.5), (0.0, 0.0, 0.0), (0.1, 0.0, -0.5), (0, 0, 0))
+        floor.update(DT, est, VehicleReference((0.0, 0.0, 0.5)), True)
+    assert floor.load_offset_m == (0.0, 0.0)
     with pytest.raises(ValueError, match="load_offset_adapt_s"):
         SwingPdGains(load_offset_adapt_s=-1.0)

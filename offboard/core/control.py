@@ -82,7 +82,7 @@ GRAVITY_M_S2 = 9.81
 _LAG_MIN_SPEED_M_S = 0.3   # cable-lag estimate only while the load's reference is this fast
 _JERK_CAP_M_S3 = 5.0       # clamp of the differenced reference jerk (cable-lag shift only)
 _JERK_FILTER_S = 0.1       # its low-pass time constant
-_TAUT_FRACTION = 0.9       # measured cable this long against rho_des: taut (pull feedback)
+_TAUT_FRACTION = 0.9       # measured cable this long against rho_des: taut
 _OFFSET_REF_SPEED_M_S = 0.1   # load-offset estimate: the load's reference at most this fast,
 _OFFSET_LOAD_SPEED_M_S = 0.3  # the load itself at most this fast,
 _OFFSET_MAX_M = 0.3           # and the estimate bounded by this
@@ -232,8 +232,10 @@ class SwingPdGains:
         control on), bounded by 0.3 m, and both references move by it: the vehicle by its
         opposite (the load hangs on its goal), rho_des with it (eq. 16 sees no steady offset).
         Measured in the lockstep sim, fig13 with those cables and 3 s: 0.6 cm off 20 s after
-        the step, within 10 cm after 9.1 s instead of 17.5. Much shorter than the swing period it follows the swing itself and becomes
-        another swing feedback (fig07's pokes settle in 0.88 s with 1 s against 1.38 with 3).
+        the step, within 10 cm after 9.1 s instead of 17.5. Much shorter than the swing period
+        it follows the swing itself and becomes another swing feedback (fig07's pokes settle
+        in 0.88 s with 1 s against 1.38 with 3). Not learnt while the cable is slack (the load
+        on the floor at take-off and landing).
 
     kp_load/kd_load defaults here are the library's; missions fly ``mission_schema.Gains``.
     The mission-to-plan mapping sets neither lag field, so their defaults are the shipped ones.
@@ -774,6 +776,9 @@ class LoadController:
         v = _vec3(estimate.velocity_m_s)
         if not _finite(rho, rho_dot):
             return
+        n_ref = math.sqrt(rho_ref[0] ** 2 + rho_ref[1] ** 2 + rho_ref[2] ** 2)
+        if not (math.sqrt(rho[0] ** 2 + rho[1] ** 2 + rho[2] ** 2) >= _TAUT_FRACTION * n_ref):
+            return               # slack: the load on the floor, nothing hangs to measure
         ox, oy = self._offset_m
         load_speed = math.hypot(v[0] + rho_dot[0], v[1] + rho_dot[1])
         # the vehicle against the reference it is actually flying to (moved by the offset)
