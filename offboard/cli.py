@@ -539,7 +539,9 @@ def build_parser() -> argparse.ArgumentParser:
         "x2, 5 % dropout, 0.5 m/s gusts) and scores the worst; a failure on any draw rules it "
         "out. Writes DIR/gains.yaml (kept current while searching; paste into the mission or "
         "pass with --gains), DIR/report.md with figures (mission gains against tuned per "
-        "scenario, the optimisation history, a check on held-out draws) and DIR/study.db. "
+        "scenario, the optimisation history, a check on held-out draws) and DIR/study.db; "
+        "DIR/gains-passed-over.yaml when a better-scoring candidate was passed over for being "
+        "worse than the mission's gains on the declared rig. "
         "One progress line per trial on stderr. Ctrl-C (or SIGTERM) stops with the best gains "
         "written (exit 130); --study resumes. Exits 0 when the tuned gains flew every held-out draw (and "
         "--verify) without failure, 1 otherwise, 2 on bad input.")

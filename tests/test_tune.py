@@ -535,6 +535,35 @@ def test_the_gains_handed_over_are_never_worse_on_the_declared_rig_where_they_ca
     assert rank(1.2, None, 4) < rank(1.3, 0.0, 2)   # a study from before: counted as not worse
 
 
+def test_a_better_score_passed_over_for_the_declared_rig_is_named():
+    """The final choice keeps the mission's gains over a better-scoring candidate that is
+    slower somewhere on the declared rig; passed_over names that candidate for the user."""
+    import optuna
+    from optuna.distributions import FloatDistribution
+    from offboard.studies.tune.search import best_trial, passed_over
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study()
+    dist = {"x": FloatDistribution(0.0, 1.0)}
+
+    def add(value, excess, ok=True):
+        study.add_trial(optuna.trial.create_trial(
+            params={"x": 0.5}, distributions=dist, value=value,
+            user_attrs={"ok": ok, "declared_excess": excess}))
+
+    add(1.15, 0.0)      # trial 0: the mission's gains
+    add(1.07, 0.028)    # better score, 0.028 worse on a declared item
+    add(1.10, 0.010)
+    add(0.90, 0.0, ok=False)  # a draw ruled it out: never offered
+    chosen = best_trial(study)
+    assert chosen.number == 0
+    over = passed_over(study, chosen)
+    assert over is not None and over.number == 1
+    add(1.00, -0.01)    # now a better one that is nowhere worse exists: nothing passed over
+    chosen = best_trial(study)
+    assert chosen.number == 4 and passed_over(study, chosen) is None
+
+
 def test_per_draw_rows_name_what_binds():
     from offboard.studies.tune.report import per_draw_rows, per_draw_table
 

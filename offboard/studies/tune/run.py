@@ -21,7 +21,7 @@ from offboard.studies.tune.draws import held_out_draws, search_draws
 from offboard.studies.tune.evaluate import FAILED_SCORE
 from offboard.studies.tune.scenarios import scenarios_for
 from offboard.studies.tune.search import (Setup, best_trial, complete_trials, fly_candidates,
-                                          make_study, optimise)
+                                          make_study, optimise, passed_over)
 
 
 @dataclass
@@ -146,8 +146,25 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
         values = space.rounded(best.params) if best is not None else dict(start)
         tuned = best is not None and best.number != 0 and \
             space.distance(best.params, start, ranges) > 1e-9
-        note = ("tuned" if tuned else "the mission's own gains: no candidate did better") + \
-            ("; search stopped early" if interrupted else "")
+        over = passed_over(study, best)
+        note = "tuned" if tuned else ("the mission's own gains: no candidate did better" +
+                                      ("" if over is None else " without being worse on the "
+                                       "declared rig"))
+        if over is not None:
+            alt = out / "gains-passed-over.yaml"
+            alt.write_text(space.gains_yaml(space.rounded(over.params), _header(
+                mission.name, opts.mission_path, over.number, over.value,
+                f"passed over: worse than the mission's gains on an item of the declared rig, by "
+                f"{over.user_attrs.get('declared_excess', 0.0):.3f} of its target")))
+            say(f"passed over: trial {over.number} (score {over.value:.3f}) is worse than the "
+                f"mission's gains on the declared rig; its gains are in {alt}")
+            note += (f"; trial {over.number} scored {over.value:.3f} but was passed over: worse "
+                     f"than the mission's gains on an item of the declared rig, by "
+                     f"{over.user_attrs.get('declared_excess', 0.0):.3f} of its target "
+                     f"(gains-passed-over.yaml)")
+        else:  # none now: a file from an earlier run in this folder would mislead
+            (out / "gains-passed-over.yaml").unlink(missing_ok=True)
+        note += "; search stopped early" if interrupted else ""
         write_gains(values, best.number if best else None, best.value if best else None, note)
         trials = complete_trials(study)
         history = [{"number": t.number, "value": t.value, "ok": bool(t.user_attrs.get("ok"))}

@@ -227,6 +227,19 @@ def best_trial(study):
         if ok else None
 
 
+def passed_over(study, chosen):
+    """The best-scoring trial that no draw ruled out but the final choice passed over because it
+    is worse somewhere on the declared rig than the mission's own gains (`rank`), if it scores
+    better than `chosen`; else None. The user is told of it: a better score was on offer."""
+    ok = [t for t in complete_trials(study) if t.user_attrs.get("ok") and t.value is not None
+          and t.value < FAILED_SCORE and rank(t.value, t.user_attrs.get("declared_excess"),
+                                              t.number)[0]]
+    best = min(ok, key=lambda t: (t.value, t.number)) if ok else None
+    if best is None or (chosen is not None and best.value >= chosen.value):
+        return None
+    return best
+
+
 def batch_size(workers: int, jobs_per_trial: int) -> int:
     """Trials per batch: enough flights for every worker twice over, at least one trial."""
     return max(1, math.ceil(2 * max(1, workers) / max(1, jobs_per_trial)))
