@@ -629,6 +629,19 @@ def test_load_offset_is_learnt_at_rest_and_both_references_move():
     assert terms.position_term_m_s2[0] == pytest.approx(0.0, abs=1e-12)
 
 
+def test_load_offset_is_learnt_while_the_offset_itself_holds_the_vehicle_off_its_reference():
+    """Eq. 16 pushing against a cable offset holds the vehicles off their references (two
+    vehicles, cables 5 % unequal at 1.4 m: a metre): at rest there, the estimate must still be
+    learnt, or it never is where it is needed."""
+    ctl = LoadController(pid=PositionPidGains(ki=(0.0, 0.0, 0.0)),
+                         swing=SwingPdGains(load_offset_adapt_s=2.0))
+    for _ in range(round(20.0 / DT)):      # the vehicle resting 0.8 m off its reference
+        est = VehicleEstimate((0.8, 0.0, 2.0), (0.0, 0.0, 0.0), (0.1, 0.0, -1.0), (0, 0, 0))
+        ctl.update(DT, est, VehicleReference((0.0, 0.0, 2.0)), True)
+    assert ctl.load_offset_m == pytest.approx((0.1, 0.0), abs=1e-3)
+    assert ctl.last_terms.swing_term_m_s2[0] == pytest.approx(0.0, abs=1e-3)
+
+
 def test_load_offset_not_learnt_while_moving_or_swing_control_off():
     gains = SwingPdGains(load_offset_adapt_s=2.0)
     moving = LoadController(swing=gains)
@@ -640,6 +653,17 @@ def test_load_offset_not_learnt_while_moving_or_swing_control_off():
     far = LoadController(swing=gains)
     _resting_offset(far, 10.0, offset_m=0.6)                 # bounded by 0.3 m
     assert far.load_offset_m[0] == pytest.approx(0.3)
+    long = LoadController(swing=gains)                       # a 4 m cable: 15 % of it, 0.6 m
+    for _ in range(round(10.0 / DT)):
+        est = VehicleEstimate((0.0, 0.0, 5.0), (0.0, 0.0, 0.0), (0.9, 0.0, -3.9), (0, 0, 0))
+        long.update(DT, est, VehicleReference((0.0, 0.0, 5.0), rho_m=(0.0, 0.0, -4.0)), True)
+    assert long.load_offset_m[0] == pytest.approx(0.6)
+    creeping = LoadController(swing=gains)                   # the reference at rest, the
+    for _ in range(round(10.0 / DT)):                        # vehicle (and load) still moving
+        est = VehicleEstimate((0.0, 0.0, 2.0), (0.5, 0.0, 0.0), (0.05, 0.0, -1.0),
+                              (-0.5, 0.0, 0.0))
+        creeping.update(DT, est, VehicleReference((0.0, 0.0, 2.0)), True)
+    assert creeping.load_offset_m == (0.0, 0.0)
     floor = LoadController(swing=gains)                      # slack: the load on the floor
     for _ in range(200):
         est = VehicleEstimate((0.0, 0.0, 0.5), (0.0, 0.0, 0.0), (0.1, 0.0, -0.5), (0, 0, 0))

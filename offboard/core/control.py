@@ -85,7 +85,9 @@ _JERK_FILTER_S = 0.1       # its low-pass time constant
 _TAUT_FRACTION = 0.9       # measured cable this long against rho_des: taut
 _OFFSET_REF_SPEED_M_S = 0.1   # load-offset estimate: the load's reference at most this fast,
 _OFFSET_LOAD_SPEED_M_S = 0.3  # the load itself at most this fast,
-_OFFSET_MAX_M = 0.3           # and the estimate bounded by this
+_OFFSET_VEHICLE_SPEED_M_S = 0.1  # the vehicle at most this fast,
+_OFFSET_MAX_M = 0.3           # and the estimate bounded by this,
+_OFFSET_MAX_FRACTION = 0.15   # or by this fraction of the cable where that is more
 
 Vec3 = tuple[float, float, float]
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
@@ -228,14 +230,17 @@ class SwingPdGains:
         goal for long: with cables 4 % long and 4 % short under two vehicles at L 1 m, 9 cm off
         20 s after a step. The offset ``rho - rho_des`` is low-passed over this time while the
         load is nearly at rest at a resting reference (load reference slower than 0.1 m/s, the
-        load slower than 0.3 m/s, the vehicle within ``integral_zone_m`` of its reference, swing
-        control on), bounded by 0.3 m, and both references move by it: the vehicle by its
-        opposite (the load hangs on its goal), rho_des with it (eq. 16 sees no steady offset).
-        Measured in the lockstep sim, fig13 with those cables and 3 s: 0.6 cm off 20 s after
-        the step, within 10 cm after 9.1 s instead of 17.5. Much shorter than the swing period
-        it follows the swing itself and becomes another swing feedback (fig07's pokes settle
-        in 0.88 s with 1 s against 1.38 with 3). Not learnt while the cable is slack (the load
-        on the floor at take-off and landing).
+        load slower than 0.3 m/s, the vehicle slower than 0.1 m/s, swing control on), bounded
+        by 0.3 m or 15 % of the cable, whichever is more, and both references move by it: the
+        vehicle by its opposite (the load hangs on its goal), rho_des with it (eq. 16 sees no
+        steady offset). At rest, not near its reference: eq. 16 pushing against the offset
+        holds the vehicles off their references (two vehicles 0.9 kg, 0.12 kg on cables of 1.39
+        and 1.47 m for a declared 1.4: a metre), where a gate on the position error would never
+        open. Measured in the lockstep sim, fig13 with those cables and 3 s: 0.7 cm off 20 s
+        after the step, within 10 cm after 9.5 s instead of 17.5. The vehicle's speed gate
+        keeps a swing being damped out of it (fig07's pokes settle in 1.46 s with 1 s, 3 s or
+        none; with a gate on the load's speed alone it became one more swing feedback). Not
+        learnt while the cable is slack (the load on the floor at take-off and landing).
 
     kp_load/kd_load defaults here are the library's; missions fly ``mission_schema.Gains``.
     The mission-to-plan mapping sets neither lag field, so their defaults are the shipped ones.
@@ -781,14 +786,16 @@ class LoadController:
             return               # slack: the load on the floor, nothing hangs to measure
         ox, oy = self._offset_m
         load_speed = math.hypot(v[0] + rho_dot[0], v[1] + rho_dot[1])
-        # the vehicle against the reference it is actually flying to (moved by the offset)
-        off_ref = math.hypot(p[0] - p_ref[0] + ox, p[1] - p_ref[1] + oy)
+        # At rest, not "near the reference": eq. 16 pushing against the very offset to be
+        # learnt holds the vehicles off their references (two vehicles, cables 5 % unequal at
+        # L 1.4 m: a metre, out of the geofence), so a gate on the vehicle's position error
+        # would never open where the estimate is needed most.
         if not (math.hypot(v_l_ref[0], v_l_ref[1]) <= _OFFSET_REF_SPEED_M_S
                 and load_speed <= _OFFSET_LOAD_SPEED_M_S
-                and off_ref <= self.pid.integral_zone_m):
+                and math.hypot(v[0], v[1]) <= _OFFSET_VEHICLE_SPEED_M_S):
             return
         f = min(dt_s / self.swing.load_offset_adapt_s, 1.0)
-        lim = _OFFSET_MAX_M
+        lim = max(_OFFSET_MAX_M, _OFFSET_MAX_FRACTION * n_ref)
         ox += f * (rho[0] - rho_ref[0] - ox)
         oy += f * (rho[1] - rho_ref[1] - oy)
         self._offset_m = (min(max(ox, -lim), lim), min(max(oy, -lim), lim))

@@ -201,8 +201,9 @@ class Gains(_Model):
         "the declared length, a steady wind at a hold) is learnt over this time and both "
         "references move by it, so the load hangs on its goal and eq. 16 does not push "
         "against an offset that is not a swing. Two vehicles, cables 4 % long and 4 % short "
-        "at L 1 m: the load 9 cm off 20 s after a step without it, 0.6 cm with 3 s. Several "
-        "swing periods long, or it becomes another swing feedback.",
+        "at L 1 m: the load 9 cm off 20 s after a step without it, 0.7 cm with 3 s. Learnt only "
+        "while the vehicle is nearly still (under 0.1 m/s), so a swing being damped does not "
+        "feed it.",
         unit="s", range_="0..30"))
 
 

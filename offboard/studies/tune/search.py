@@ -30,8 +30,9 @@ from offboard.studies.tune.scenarios import Scenario
 # metrics or the scoring changed), so that a study is never resumed across the change: its old
 # trials' values would not compare with the new ones. 2: swing from the hanging point with two
 # or more cables, and the final choice nowhere worse than the mission's gains. 3: settle under
-# 0.9 deg (evaluate.SETTLE_MARGIN).
-OBJECTIVE_VERSION = 3
+# 0.9 deg (evaluate.SETTLE_MARGIN). 4: the load-offset estimate gated on rest, not on the
+# vehicle's position error (a candidate with load_offset_adapt_s > 0 flies differently).
+OBJECTIVE_VERSION = 4
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ with heavy loads on short cables it decides more than any gain (one vehicle, L 0
 trials, 1.50 with it fixed at 1 in 150; the robust tune's declared poke / step 1.31 / 2.14 ->
 1.11 / 1.65 T_pend), on long cables it is slower, so it is searched rather than fixed. The
 offset estimate brings the load onto its goal where the draws' cables are not as declared
-(two vehicles); short, it is one more swing feedback, which the search may also use. A mission whose own value lies
+(two vehicles). A mission whose own value lies
 outside a range widens that range to include it, so the mission's gains are always a point
 of the search (trial 0).
 """
