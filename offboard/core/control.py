@@ -41,10 +41,10 @@ and on a step reference:
   along its velocity; the lag is estimated from rho and both references are shifted by it, so
   the load stays on its path and eq. 16 does not fight a steady offset that is not a swing.
 
-And, off unless a mission sets it, the same at rest: the load-offset estimate
-(``SwingPdGains.load_offset_adapt_s``) learns a steady offset of the cable from its reference
-while the load rests (cables not as declared, a steady wind) and moves both references by it,
-so the load hangs on its goal.
+And the same at rest (on in missions by default, off in this module's defaults): the
+load-offset estimate (``SwingPdGains.load_offset_adapt_s``) learns a steady offset of the
+cable from its reference while the load rests (cables not as declared, a steady wind) and
+moves both references by it, so the load hangs on its goal.
 
 Limits are applied in this order: horizontal acceleration (norm), vertical acceleration, tilt
 (vertical component kept, horizontal shrunk), normalised thrust. The attitude and thrust that
@@ -222,10 +222,11 @@ class SwingPdGains:
         m_L 0.2 kg on 0.5 kg, the shipped gains: a 15 deg poke settles in 0.86 T_pend with 1
         against 1.79 with 0; with L 2 m, 0.94 against 0.60 (the vehicle's pull on a long
         heavy pendulum damps it), so it is a gain to tune (`offboard tune` searches it).
-    load_offset_adapt_s: time constant of the load-offset estimate, s, in [0, 30]; 0 (the
-        default) switches it off. At rest the cable may hang steadily off its reference:
-        cables not quite the declared length (two vehicles: the load sits off the point the
-        formation was built for), a steady wind at a hold. Eq. 16 then pushes against an offset
+    load_offset_adapt_s: time constant of the load-offset estimate, s, in [0, 30]; 0 (this
+        class's default) switches it off; missions fly 3 s unless they say otherwise. At rest
+        the cable may hang steadily off its reference: cables not quite the declared length
+        (two vehicles: the load sits off the point the formation was built for), a steady
+        wind at a hold. Eq. 16 then pushes against an offset
         that is not a swing, the vehicles' integrators push back, and the load stays off its
         goal for long: with cables 4 % long and 4 % short under two vehicles at L 1 m, 9 cm off
         20 s after a step. The offset ``rho - rho_des`` is low-passed over this time while the

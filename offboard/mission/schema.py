@@ -195,13 +195,15 @@ class Gains(_Model):
         "0.86 T_pend with 1 against 1.79 with 0 (lockstep sim); on 2 m cables it is slower "
         "(0.94 against 0.60), so `offboard tune` searches it. Only with swing control on and "
         "the cable taut.", unit="-", range_="0..1"))
-    load_offset_adapt_s: Number = Field(0.0, ge=0, le=30, **_doc(
+    load_offset_adapt_s: Number = Field(3.0, ge=0, le=30, **_doc(
         "Time constant of the load-offset estimate; 0 switches it off. While the load rests at "
         "a resting reference, the steady offset of the cable from rho_des (cables not quite "
         "the declared length, a steady wind at a hold) is learnt over this time and both "
         "references move by it, so the load hangs on its goal and eq. 16 does not push "
         "against an offset that is not a swing. Two vehicles, cables 4 % long and 4 % short "
-        "at L 1 m: the load 9 cm off 20 s after a step without it, 0.7 cm with 3 s. Learnt only "
+        "at L 1 m: the load 9 cm off 20 s after a step without it, 0.7 cm with 3 s; 5 % short "
+        "and long at 1.4 m: 0.7 m off for the whole mission without it (eq. 16 holds the "
+        "vehicles half a metre off their references), under 4 cm with it. Learnt only "
         "while the vehicle is nearly still (under 0.1 m/s), so a swing being damped does not "
         "feed it.",
         unit="s", range_="0..30"))
