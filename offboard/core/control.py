@@ -126,6 +126,11 @@ class AttitudeSetpoint:
 
 # --------------------------------------------------------------------------- parameters
 
+def _taut(rho: Vec3, rho_ref: Vec3) -> bool:
+    """The measured cable at least `_TAUT_FRACTION` of the desired one's length."""
+    return math.hypot(*rho) >= _TAUT_FRACTION * math.hypot(*rho_ref)
+
+
 def _check(name: str, value: float, lo: float, hi: float) -> None:
     if not (math.isfinite(value) and lo <= value <= hi):
         raise ValueError(f"{name} = {value!r} outside [{lo}, {hi}]")
@@ -684,7 +689,7 @@ class LoadController:
         # Load offset at rest (SwingPdGains.load_offset_adapt_s): learnt against the references
         # as given, then both moved by it (the vehicle opposite, rho_des with it).
         if refs_ok and self.swing.load_offset_adapt_s > 0.0:
-            self._adapt_offset(dt_s, w, estimate, p, p_ref, rho_ref, v_l_ref)
+            self._adapt_offset(dt_s, w, estimate, rho_ref, v_l_ref)
             ox, oy = self._offset_m
             p_ref = (p_ref[0] - ox, p_ref[1] - oy, p_ref[2])
             rho_ref = (rho_ref[0] + ox, rho_ref[1] + oy, rho_ref[2])
@@ -730,11 +735,9 @@ class LoadController:
         rho = _vec3(estimate.rho_m)
         if not _finite(rho):
             return rho_ref
-        n_ref = math.sqrt(rho_ref[0] ** 2 + rho_ref[1] ** 2 + rho_ref[2] ** 2)
-        n = math.sqrt(rho[0] ** 2 + rho[1] ** 2 + rho[2] ** 2)
-        if not (n >= _TAUT_FRACTION * n_ref) or rho[2] > -0.5 * n:
+        if not _taut(rho, rho_ref) or rho[2] > -0.5 * math.hypot(*rho):
             return rho_ref       # slack (or not seen hanging): no pull to measure
-        k = n_ref / n            # the measured direction at the reference's length
+        k = math.hypot(*rho_ref) / math.hypot(*rho)  # the measured direction, rho_des long
         return (rho_ref[0] + f * (k * rho[0] - rho_ref[0]),
                 rho_ref[1] + f * (k * rho[1] - rho_ref[1]),
                 rho_ref[2] + f * (k * rho[2] - rho_ref[2]))
@@ -773,8 +776,8 @@ class LoadController:
         k = self._kappa_s + min(dt_s / tau, 1.0) * (inst - self._kappa_s)
         self._kappa_s = min(max(k, 0.0), self.swing.lag_max_s)
 
-    def _adapt_offset(self, dt_s: float, w: float, estimate: VehicleEstimate, p: Vec3,
-                      p_ref: Vec3, rho_ref: Vec3, v_l_ref: tuple[float, float]) -> None:
+    def _adapt_offset(self, dt_s: float, w: float, estimate: VehicleEstimate, rho_ref: Vec3,
+                      v_l_ref: tuple[float, float]) -> None:
         """Update the load-offset estimate (m) while the load rests at a resting reference."""
         if dt_s <= 0.0 or w < 1.0 or estimate.rho_m is None or estimate.rho_rate_m_s is None:
             return
@@ -782,8 +785,7 @@ class LoadController:
         v = _vec3(estimate.velocity_m_s)
         if not _finite(rho, rho_dot):
             return
-        n_ref = math.sqrt(rho_ref[0] ** 2 + rho_ref[1] ** 2 + rho_ref[2] ** 2)
-        if not (math.sqrt(rho[0] ** 2 + rho[1] ** 2 + rho[2] ** 2) >= _TAUT_FRACTION * n_ref):
+        if not _taut(rho, rho_ref):
             return               # slack: the load on the floor, nothing hangs to measure
         ox, oy = self._offset_m
         load_speed = math.hypot(v[0] + rho_dot[0], v[1] + rho_dot[1])
@@ -796,7 +798,7 @@ class LoadController:
                 and math.hypot(v[0], v[1]) <= _OFFSET_VEHICLE_SPEED_M_S):
             return
         f = min(dt_s / self.swing.load_offset_adapt_s, 1.0)
-        lim = max(_OFFSET_MAX_M, _OFFSET_MAX_FRACTION * n_ref)
+        lim = max(_OFFSET_MAX_M, _OFFSET_MAX_FRACTION * math.hypot(*rho_ref))
         ox += f * (rho[0] - rho_ref[0] - ox)
         oy += f * (rho[1] - rho_ref[1] - oy)
         self._offset_m = (min(max(ox, -lim), lim), min(max(oy, -lim), lim))

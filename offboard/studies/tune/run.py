@@ -150,20 +150,18 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
         note = "tuned" if tuned else ("the mission's own gains: no candidate did better" +
                                       ("" if over is None else " without being worse on the "
                                        "declared rig"))
+        alt = out / "gains-passed-over.yaml"
         if over is not None:
-            alt = out / "gains-passed-over.yaml"
+            why = (f"worse than the mission's gains on an item of the declared rig, by "
+                   f"{over.user_attrs.get('declared_excess', 0.0):.3f} of its target")
             alt.write_text(space.gains_yaml(space.rounded(over.params), _header(
-                mission.name, opts.mission_path, over.number, over.value,
-                f"passed over: worse than the mission's gains on an item of the declared rig, by "
-                f"{over.user_attrs.get('declared_excess', 0.0):.3f} of its target")))
-            say(f"passed over: trial {over.number} (score {over.value:.3f}) is worse than the "
-                f"mission's gains on the declared rig; its gains are in {alt}")
-            note += (f"; trial {over.number} scored {over.value:.3f} but was passed over: worse "
-                     f"than the mission's gains on an item of the declared rig, by "
-                     f"{over.user_attrs.get('declared_excess', 0.0):.3f} of its target "
-                     f"(gains-passed-over.yaml)")
+                mission.name, opts.mission_path, over.number, over.value, f"passed over: {why}")))
+            say(f"passed over: trial {over.number} (score {over.value:.3f}), {why}; its gains "
+                f"are in {alt}")
+            note += (f"; trial {over.number} scored {over.value:.3f} but was passed over: {why} "
+                     f"({alt.name})")
         else:  # none now: a file from an earlier run in this folder would mislead
-            (out / "gains-passed-over.yaml").unlink(missing_ok=True)
+            alt.unlink(missing_ok=True)
         note += "; search stopped early" if interrupted else ""
         write_gains(values, best.number if best else None, best.value if best else None, note)
         trials = complete_trials(study)

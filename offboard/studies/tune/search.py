@@ -222,20 +222,25 @@ def rank(value: float, declared_excess: Optional[float], number: int) -> tuple:
 
 def best_trial(study):
     """The best trial that no draw ruled out (in `rank` order), or None."""
-    ok = [t for t in complete_trials(study) if t.user_attrs.get("ok") and t.value is not None
-          and t.value < FAILED_SCORE]
-    return min(ok, key=lambda t: rank(t.value, t.user_attrs.get("declared_excess"), t.number)) \
-        if ok else None
+    return min(_counted(study), key=_trial_rank, default=None)
+
+
+def _counted(study) -> list:
+    """The complete trials that no draw ruled out."""
+    return [t for t in complete_trials(study) if t.user_attrs.get("ok") and t.value is not None
+            and t.value < FAILED_SCORE]
+
+
+def _trial_rank(t) -> tuple:
+    return rank(t.value, t.user_attrs.get("declared_excess"), t.number)
 
 
 def passed_over(study, chosen):
     """The best-scoring trial that no draw ruled out but the final choice passed over because it
     is worse somewhere on the declared rig than the mission's own gains (`rank`), if it scores
     better than `chosen`; else None. The user is told of it: a better score was on offer."""
-    ok = [t for t in complete_trials(study) if t.user_attrs.get("ok") and t.value is not None
-          and t.value < FAILED_SCORE and rank(t.value, t.user_attrs.get("declared_excess"),
-                                              t.number)[0]]
-    best = min(ok, key=lambda t: (t.value, t.number)) if ok else None
+    worse = [t for t in _counted(study) if _trial_rank(t)[0]]
+    best = min(worse, key=lambda t: (t.value, t.number), default=None)
     if best is None or (chosen is not None and best.value >= chosen.value):
         return None
     return best
