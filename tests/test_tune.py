@@ -621,3 +621,54 @@ def test_cmaes_starts_at_the_mission_gains_and_a_resumed_study_at_its_best(tmp_p
     study = optuna.load_study(study_name=None, storage=url)
     assert all(any(k.startswith("cma:") for k in t.system_attrs)
                for t in study.trials if t.number >= 7)
+
+
+class _RecordingExecutor:
+    """Flies nothing: a flight's poke settles in kd_load (a stand-in for a real flight), and
+    every job asked for is recorded."""
+
+    workers = 2
+
+    def __init__(self):
+        self.flown = []
+
+    def map_unordered(self, fn, jobs):
+        for k, job in enumerate(jobs):
+            self.flown.append(job.tag)
+            kd = float(np.ravel(job.mission_data["gains"]["kd_load"])[0])
+            yield k, _flight(job.tag, poke1=kd * (1.0 + 0.1 * job.tag[2]))
+
+
+def test_a_trial_ruled_out_on_the_declared_rig_flies_no_other_draw():
+    """Worse than the mission's gains on the declared rig rules a candidate out whatever its
+    other draws do: its other draws are never flown, and the survivors are scored on all."""
+    import optuna
+
+    from offboard.studies.tune.scenarios import Scenario
+    from offboard.studies.tune.search import Setup, make_study, optimise
+
+    data = _data()
+    start = space.mission_values(Mission.model_validate(data))
+    ranges = space.ranges_for(start)
+    draws = tuple(search_draws(3, 1, 0))
+    scen = Scenario("s", data, 1.0, "", ref_items={"poke1": start["kd_load"]})
+    setup = Setup("bad-rig", (scen,), draws, 1.0, ranges, start)
+    study = make_study("sqlite:///:memory:", "t", setup, seed=1, resume=False)
+    ex = _RecordingExecutor()
+    lines = []
+    assert optimise(study, setup, ex, budget=12, progress=lines.append) == 12
+    trials = study.trials
+    assert len(trials) == 12 and all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+    for t in trials:
+        flown = sorted(tag[1:] for tag in ex.flown if tag[0] == t.number)
+        worse = t.params["kd_load"] > start["kd_load"] * 1.05 + 1e-9
+        assert t.user_attrs["declared_only"] == worse
+        assert flown == ([(0, 0)] if worse else [(0, 0), (0, 1), (0, 2)])
+        assert t.user_attrs["ok"] == (not worse)
+        if not worse:  # the worst draw, the others against twice the target
+            kd = t.params["kd_load"]
+            assert t.value == pytest.approx(1.2 * max(kd, kd * 1.2 / 2.0))
+    assert any(t.user_attrs["declared_only"] for t in trials)
+    assert any(not t.user_attrs["declared_only"] for t in trials)
+    assert sum("other draws not flown" in x for x in lines) == \
+        sum(t.user_attrs["declared_only"] for t in trials)
