@@ -33,7 +33,9 @@ def flight_plan(mission) -> FlightPlan:
     for v in mission.vehicles:
         lim = v.limits
         limits = VehicleLimits(tilt_max_deg=lim.tilt_max_deg, thrust_min=lim.thrust_min,
-                               thrust_max=lim.thrust_max)
+                               thrust_max=lim.thrust_max,
+                               max_horizontal_accel_m_s2=lim.max_horizontal_accel_m_s2,
+                               max_vertical_accel_m_s2=lim.max_vertical_accel_m_s2)
         yaw = math.radians(v.yaw_deg) if v.yaw_deg is not None else 0.0
         vehicles.append(VehicleSpec(v.name, v.mass_kg, v.hover_thrust, limits, yaw))
     n = len(vehicles)
