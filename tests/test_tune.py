@@ -672,3 +672,61 @@ def test_a_trial_ruled_out_on_the_declared_rig_flies_no_other_draw():
     assert any(not t.user_attrs["declared_only"] for t in trials)
     assert sum("other draws not flown" in x for x in lines) == \
         sum(t.user_attrs["declared_only"] for t in trials)
+
+
+def test_a_search_flight_skips_the_final_land_and_scores_the_same():
+    """Nothing in the final land is scored: the search's flights end where it starts, with
+    no "did not finish" and the same items but for the steady trail fitted over less flight
+    (measured: 7.60 against 7.57 T_pend, a poke that never settles); a poke still to come
+    keeps the land. The scenarios' references are flown the same way, so the mission's own
+    gains score exactly their references."""
+    data = _data()
+    full = fly(Job((0, 0, 0), data, _declared().as_dict(), pendulum_period_s(0.5)))
+    short = fly(Job((0, 0, 0), data, _declared().as_dict(), pendulum_period_s(0.5),
+                    skip_final_land=True))
+    assert full.ok and short.ok, (full.failures, short.failures)
+    assert short.items == pytest.approx(full.items, rel=0.01) and short.items
+    (scen,) = scenarios_for(data)
+    assert scen.ref_items == short.items
+    assert short.sim_s == pytest.approx(full.sim_s - 4.0, abs=0.1)   # the 4 s land
+    late = _data()
+    late["sim"]["disturbances"].append({"at_s": 8.0, "body": "load", "swing_deg": 5})
+    f = fly(Job((0, 0, 0), late, _declared().as_dict(), pendulum_period_s(0.5),
+                skip_final_land=True))
+    assert f.sim_s == pytest.approx(full.sim_s, abs=0.1)  # a poke in the land: flown in full
+
+
+THREE_RIG = """\
+name: tri-rig
+vehicles:
+  - {name: q1, mocap_body: quad1, connection: "udpin://0.0.0.0:14540", mass_kg: 0.6,
+     hover_thrust: 0.45}
+  - {name: q2, mocap_body: quad2, connection: "udpin://0.0.0.0:14541", mass_kg: 0.6,
+     hover_thrust: 0.45}
+  - {name: q3, mocap_body: quad3, connection: "udpin://0.0.0.0:14542", mass_kg: 0.6,
+     hover_thrust: 0.45}
+load: {mocap_body: load, mass_kg: 0.15, cable_lengths_m: [1.2, 1.2, 1.2],
+       formation_half_angle_deg: 25}
+tasks:
+  - {kind: takeoff, height_m: 1.2, duration_s: 6}
+  - {kind: land, duration_s: 6, swing_control: on}
+"""
+
+
+def test_three_vehicles_get_pokes_their_cables_take():
+    """Three cables hold the load with no free pendulum mode: the battery's 15 deg poke slackens
+    one for good (every candidate would fail), so the battery pokes smaller, says so, and the
+    mission's gains fly it with no slack near a failure."""
+    from offboard.studies.tune.scenarios import POKE_DEG, SLACK_MARGIN
+
+    data = _data(THREE_RIG)
+    pokes = scenarios_for(data)[0]
+    assert pokes.name == "pokes" and f"{POKE_DEG:g} deg pokes slacken a cable" in \
+        pokes.description
+    deg = pokes.mission_data["sim"]["disturbances"][0]["swing_deg"]
+    assert deg < POKE_DEG   # measured: 3 deg (15 deg: a cable slack for 0.34 s)
+    f = fly(Job((0, 0, 0), pokes.mission_data, _declared(3).as_dict(),
+                pokes.pendulum_period_s, keep_trace=True))
+    assert f.ok, f.failures
+    assert max((e["duration_s"] for e in f.record["slack"]), default=0.0) <= SLACK_MARGIN * 0.2
+    assert set(f.items) == {"poke1", "poke2"}

@@ -92,7 +92,8 @@ class Limits(_Model):
         "checked against it."))
     max_horizontal_accel_m_s2: Number = Field(5.0, ge=0.1, le=20, **_doc(
         "Largest horizontal acceleration the outer loop commands (eq. 13 plus eq. 16, before "
-        "eq. 14 adds the cable's pull and clamps the tilt), m/s^2; PX4's MPC_ACC_HOR_MAX. "
+        "eq. 14 adds the cable's pull and clamps the tilt), m/s^2 (PX4 bounds its setpoints "
+        "with MPC_ACC_HOR_MAX; here it bounds the controller's output). "
         "With a heavy load this, not tilt_max_deg, can bound a step: one vehicle, 0.5 m "
         "cable, 0.2 kg load, the best gains of a 600-trial tune: the paper's step settles in "
         "1.55 T_pend at 5, 1.51 at 6, 1.48 at 7 (where the 35 deg tilt takes over)."))

@@ -66,6 +66,9 @@ class LockstepSim:
         self.progress = progress
         self.observer = observer
         self.abort_reason: Optional[str] = None
+        # end the run, as finished, when this task (an index into the mission's tasks) starts
+        # and no poke is still to come: a tuner's flight skips the landing it does not score
+        self.stop_at_task: Optional[int] = None
         n = len(plan.vehicles)
         if len(config.body_names) != n + 1:
             raise ValueError("body_names: one per vehicle, then the load")
@@ -183,6 +186,7 @@ class LockstepSim:
         failed = set()
         pokes = sorted(cfg.disturbances, key=lambda d: d.t_s)
         pending = self._pending
+        stopped = False
         while step < total_steps:
             t = step * dt
             while pokes and pokes[0].t_s <= t + 0.5 * dt:
@@ -198,6 +202,11 @@ class LockstepSim:
                     self.runner.set_swing_control(on, t, source="operator")
                 estimate = self._estimate(t)
                 tick = self.runner.update(t, estimate)
+                if self.stop_at_task is not None and tick.task_index >= self.stop_at_task:
+                    if not pokes:
+                        stopped = True
+                        break
+                    self.stop_at_task = None  # a poke there: fly the task in full
                 self._apply(tick)
                 self._log_tick(tick, estimate)
                 if tick.finished:
@@ -231,7 +240,7 @@ class LockstepSim:
         if self.progress is not None:
             self.progress(1.0, "done")
         wall = time.perf_counter() - wall0
-        if tick is None or not tick.finished:
+        if not stopped and (tick is None or not tick.finished):
             self.failures.append(f"mission did not finish within {cfg.max_duration_s:.0f} s")
         return SimResult(rec.trace(), self.events, self.failures, plant.t_s, wall,
                          cfg.disturbances)

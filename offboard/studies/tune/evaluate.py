@@ -82,6 +82,9 @@ class Job:
     ref_arrive_s: Optional[dict] = None   # step key -> arrival with the mission's gains
     keep_trace: bool = False
     settle_margin: float = SETTLE_MARGIN  # the settle threshold's fraction (1.0: as reported)
+    # end the flight where the mission's final land starts (nothing there is scored; the
+    # search's flights skip it, the held-out check and the report fly it)
+    skip_final_land: bool = False
 
 
 @dataclass
@@ -150,7 +153,10 @@ def fly(job: Job) -> Flight:
                       time.perf_counter() - wall0, invalid=str(exc), pid=os.getpid())
     plan, params, config = flight_plan(mission), plant_params(mission), sim_config(mission)
     try:
-        result = _watched_sim_class()(plan, params, config).run()
+        sim = _watched_sim_class()(plan, params, config)
+        if job.skip_final_land and mission.tasks[-1].kind == "land":
+            sim.stop_at_task = len(mission.tasks) - 1
+        result = sim.run()
     except Exception as exc:  # a crash of the stack is a failed flight, not a failed search
         return Flight(job.tag, False, [f"the flight raised {type(exc).__name__}: {exc}"], {}, {},
                       0.0, time.perf_counter() - wall0, pid=os.getpid())

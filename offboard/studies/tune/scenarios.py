@@ -8,7 +8,15 @@ each starting hovering at the mission's working height:
 
 - ``pokes``: a hold with swing control on and a 15 deg poke of the load in two directions,
   `window_s` after each: one vehicle along x and y; more vehicles across the formation's axis
-  one way and the other (the pendulum mode; 15 deg along the axis slackens a cable);
+  one way and the other (the pendulum mode; 15 deg along the axis slackens a cable). Where the
+  mission's own gains, on the declared rig, leave a cable slack for more than half of
+  `control.slack_fail_after_s` (so that a draw would fail it), the largest of
+  `SMALLER_POKES_DEG` that does not is used, and said in the scenario's description; with
+  none, no pokes. That is for three or more vehicles: their cables hold the load with no free
+  pendulum mode, so a poke only bumps them (three 0.6 kg vehicles, a 0.15 kg load on 1.2 m
+  cables 25 deg from the vertical, the shipped gains: the longest slack 0.34 / 0.22 / 0.16 /
+  0.12 / 0.06 s after 15 / 10 / 7 / 5 / 3 deg pokes, failing at 15 and 10; one and two
+  vehicles fly 15 deg with none);
 - ``step``: a 1 m step waypoint along x with swing control on, `window_s` to settle;
 - ``circle``: the mission's first circle task (two revolutions at most), else a 1 m circle at
   1.25 rad/s (one vehicle) or 0.75 rad/s (more), the paper's, around the geofence's centre.
@@ -26,6 +34,9 @@ from typing import Optional
 from offboard.studies.tune.draws import pendulum_period_s
 
 LAND_S = 6.0
+POKE_DEG = 15.0
+SMALLER_POKES_DEG = (10.0, 7.0, 5.0, 3.0)
+SLACK_MARGIN = 0.5
 
 
 @dataclass(frozen=True)
@@ -71,22 +82,33 @@ def _variant(base: dict, name: str, tasks: list, start_m, disturbances=()) -> di
     return d
 
 
+def pokes_scenario(data: dict, swing_deg: float = POKE_DEG) -> Scenario:
+    """The battery's hold with two pokes of `swing_deg` (see the module docstring)."""
+    n = len(data["vehicles"])
+    t_pend = pendulum_period_s(_mean_length(data))
+    w = window_s(t_pend)
+    axis = float((data.get("load") or {}).get("formation_axis_deg", 0.0))
+    land = {"kind": "land", "duration_s": LAND_S, "swing_control": True}
+    pokes = _variant(data, f"{data.get('name', 'mission')}-tune-pokes", [
+        {"kind": "hold", "name": "pokes", "duration_s": 1.0 + 2 * w, "swing_control": True},
+        land], [0.0, 0.0, _working_height(data)], [
+        {"at_s": 1.0, "body": "load", "swing_deg": swing_deg, "direction_deg": axis + 90.0},
+        {"at_s": 1.0 + w, "body": "load", "swing_deg": swing_deg,
+         "direction_deg": axis if n == 1 else axis - 90.0}])
+    return Scenario("pokes", pokes, t_pend, f"hold, two {swing_deg:g} deg pokes, {w:.1f} s "
+                                           f"windows, swing control on")
+
+
 def battery(data: dict) -> list[Scenario]:
-    """The standard battery on the mission's rig (see the module docstring)."""
+    """The standard battery on the mission's rig (see the module docstring), pokes of
+    POKE_DEG (`scenarios_for` makes them smaller where they slacken a cable)."""
     n = len(data["vehicles"])
     t_pend = pendulum_period_s(_mean_length(data))
     w = window_s(t_pend)
     h = _working_height(data)
-    axis = float((data.get("load") or {}).get("formation_axis_deg", 0.0))
     p0 = [0.0, 0.0, h]
     land = {"kind": "land", "duration_s": LAND_S, "swing_control": True}
     base = data.get("name", "mission")
-    pokes = _variant(data, f"{base}-tune-pokes", [
-        {"kind": "hold", "name": "pokes", "duration_s": 1.0 + 2 * w, "swing_control": True},
-        land], p0, [
-        {"at_s": 1.0, "body": "load", "swing_deg": 15, "direction_deg": axis + 90.0},
-        {"at_s": 1.0 + w, "body": "load", "swing_deg": 15,
-         "direction_deg": axis if n == 1 else axis - 90.0}])
     step = _variant(data, f"{base}-tune-step", [
         {"kind": "waypoint", "name": "step", "to_m": [p0[0] + 1.0, p0[1], h], "profile": "step",
          "hold_s": w, "swing_control": True}, land], p0)
@@ -108,8 +130,7 @@ def battery(data: dict) -> list[Scenario]:
          "omega_rad_s": om, "revolutions": revs, "spin_up_s": spin, "swing_control": True},
         land], [centre[0] + r, centre[1], ch])
     return [
-        Scenario("pokes", pokes, t_pend, f"hold, two 15 deg pokes, {w:.1f} s windows, swing "
-                                         f"control on"),
+        pokes_scenario(data),
         Scenario("step", step, t_pend, f"1 m step waypoint along x, {w:.1f} s to settle, "
                                        f"swing control on"),
         Scenario("circle", circle, t_pend, what),
@@ -123,7 +144,12 @@ def _probe(s: Scenario, seed: int):
     from offboard.studies.tune.evaluate import Job, fly
 
     declared = search_draws(1, len(s.mission_data["vehicles"]), seed)[0]
-    f = fly(Job((0, 0, 0), s.mission_data, declared.as_dict(), s.pendulum_period_s))
+    # flown as the search flies it (without the final land): the references must be the
+    # mission's gains' own values there, to the last digit (the steady trail a swing is
+    # measured against is fitted over the flight)
+    f = fly(Job((0, 0, 0), s.mission_data, declared.as_dict(), s.pendulum_period_s,
+                keep_trace=True, skip_final_land=True))
+    f.trace = None  # the record (its slack events) is kept, not the trace
     if f.invalid:
         raise ValueError(f"scenario {s.name}: {f.invalid}")
     return f
@@ -154,4 +180,44 @@ def scenarios_for(data: dict, name: Optional[str] = None, seed: int = 0) -> list
         kinds = sorted({k.rstrip("0123456789") for k in probe.items})
         return [_with_refs(replace(mission, description="the mission's own tasks and pokes "
                                    f"(scored: {', '.join(kinds)})"), probe)]
-    return [_with_refs(s, _probe(s, seed)) for s in battery(data)]
+    out = []
+    for s in battery(data):
+        probe = _probe(s, seed)
+        if s.name == "pokes":
+            s, probe = _pokes_that_fly(data, s, probe, seed)
+            if s is None:
+                continue
+        out.append(_with_refs(s, probe))
+    return out
+
+
+def _slackens(data: dict, probe) -> Optional[str]:
+    """Why these pokes slacken a cable too long for a tune (None if they do not): a slack
+    failure, or a slack event longer than SLACK_MARGIN of the mission's slack_fail_after_s
+    (the search draws, heavier or with other cables, would make it one)."""
+    failed = next((f for f in probe.failures if "slack in flight" in f), None)
+    if failed is not None:
+        return failed.split(": ", 1)[-1]
+    limit = float((data.get("control") or {}).get("slack_fail_after_s", 0.2))
+    longest = max((float(e["duration_s"]) for e in probe.record.get("slack", [])), default=0.0)
+    if longest > SLACK_MARGIN * limit:
+        return f"a cable slack for {longest:.2f} s, over {SLACK_MARGIN:g} of " \
+               f"control.slack_fail_after_s ({limit:g} s)"
+    return None
+
+
+def _pokes_that_fly(data: dict, s: Scenario, probe, seed: int):
+    """(scenario, probe) with the largest poke the mission's own gains fly on the declared rig
+    without slackening a cable too long (`_slackens`): POKE_DEG, else the largest of
+    SMALLER_POKES_DEG; (None, None) if even the smallest does. Other failures stay (the search
+    may find gains that do not fail; a slack cable is the rig's, not the gains')."""
+    why = _slackens(data, probe)
+    if why is None:
+        return s, probe
+    for deg in SMALLER_POKES_DEG:
+        smaller = pokes_scenario(data, deg)
+        p = _probe(smaller, seed)
+        if _slackens(data, p) is None:
+            return replace(smaller, description=f"{smaller.description} ({POKE_DEG:g} deg "
+                                                f"pokes slacken a cable of this rig: {why})"), p
+    return None, None

@@ -66,14 +66,15 @@ class Setup:
 
 
 def jobs_for(setup_scenarios: Sequence[Scenario], draws: Sequence[Draw],
-             values: Optional[dict], tag: object, keep_trace: bool = False) -> list[Job]:
+             values: Optional[dict], tag: object, keep_trace: bool = False,
+             skip_final_land: bool = False) -> list[Job]:
     """One job per (scenario, draw) for a candidate (values None: the mission's gains)."""
     jobs = []
     for si, s in enumerate(setup_scenarios):
         data = space.with_values(s.mission_data, values)
         for di, d in enumerate(draws):
             jobs.append(Job((tag, si, di), data, d.as_dict(), s.pendulum_period_s,
-                            s.ref_arrive_s, keep_trace))
+                            s.ref_arrive_s, keep_trace, skip_final_land=skip_final_land))
     return jobs
 
 
@@ -263,7 +264,9 @@ def optimise(study, setup: Setup, executor, budget: int,
     the mission's gains there: `evaluate.score` rules it out whatever its other draws do) is
     told then, its other draws never flown (``user_attrs["declared_only"]``); the others fly
     the rest. Most of a search's candidates are ruled out there (147 of 200 in a tune of
-    L 0.5 m, m_L 0.01 kg), so a trial costs about a draw instead of all of them."""
+    L 0.5 m, m_L 0.01 kg), so a trial costs about a draw instead of all of them. The search's
+    flights end where the mission's final land starts (`Job.skip_final_land`: nothing there is
+    scored; the held-out check flies it)."""
     from optuna.trial import TrialState
 
     done = len(complete_trials(study))
@@ -283,7 +286,8 @@ def optimise(study, setup: Setup, executor, budget: int,
             trials[t.number] = (t, space.suggest(t, setup.ranges))
         first, rest = [], []
         for number, (t, values) in trials.items():
-            for job in jobs_for(setup.scenarios, setup.draws, values, number):
+            for job in jobs_for(setup.scenarios, setup.draws, values, number,
+                                skip_final_land=True):
                 (first if not staged or job.tag[2] == 0 else rest).append(job)
         got: dict[int, list[Flight]] = {n: [] for n in trials}
         told = set()
