@@ -3,9 +3,11 @@ cables are not the declared length (4 % long, 4 % short: sim.truth) carry the pa
 through its steps (fig13). Without it the load stays off the goal; with it the load hangs on it."""
 
 import copy
+import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
 from offboard.studies.runs import RunSpec, execute
@@ -72,3 +74,35 @@ def test_load_offset_is_learnt_where_it_holds_the_vehicles_off_their_references(
     for task in ("out", "back", "home"):
         assert off[task][0] > 0.5 and off[task][1] > 0.4     # measured 0.70-0.72 m, 0.55 m
         assert on[task][0] < 0.06                             # measured 0.4-3.3 cm
+
+
+def test_with_several_vehicles_the_offset_turns_with_the_formation():
+    """Unequal cables hold the load off in the formation's frame: the estimate is kept along
+    and across the axis, so when a radial circle turns the formation it turns with it; one
+    vehicle (no axis) keeps the world's frame."""
+    from offboard.core.control import (LoadController, SwingPdGains, VehicleEstimate,
+                                       VehicleReference)
+
+    def learn(axis_rad):
+        ctl = LoadController(swing=SwingPdGains(load_offset_adapt_s=1.0))
+        rest = VehicleEstimate((0.5, 0.0, 1.9), (0.0, 0.0, 0.0), (-0.4, 0.0, -0.87),
+                               (0.0, 0.0, 0.0))  # the load 0.1 m short of rho_des along x
+        ref = VehicleReference((0.5, 0.0, 1.9), rho_m=(-0.5, 0.0, -0.87), axis_rad=axis_rad)
+        for _ in range(500):   # 10 s at 50 Hz: ten time constants
+            ctl.update(0.02, rest, ref, swing_control=True)
+        return ctl
+
+    for axis in (None, 0.0):
+        ctl = learn(axis)
+        assert ctl.load_offset_m == pytest.approx((0.1, 0.0), abs=1e-4)
+    ctl = learn(0.0)
+    turned = VehicleReference((0.0, 0.5, 1.9), velocity_m_s=(-1.0, 0.0, 0.0),
+                              rho_m=(0.0, -0.5, -0.87), axis_rad=math.pi / 2)
+    moving = VehicleEstimate((0.0, 0.5, 1.9), (-1.0, 0.0, 0.0), (0.0, -0.4, -0.87),
+                             (0.0, 0.0, 0.0))   # moving: nothing learnt, only turned
+    ctl.update(0.02, moving, turned, swing_control=True)
+    assert ctl.load_offset_m == pytest.approx((0.0, 0.1), abs=1e-4)
+    ctl = learn(None)                            # one vehicle: the world's frame stays
+    ctl.update(0.02, moving, VehicleReference((0.0, 0.5, 1.9), velocity_m_s=(-1.0, 0.0, 0.0),
+                                              rho_m=(0.0, -0.5, -0.87)), swing_control=True)
+    assert ctl.load_offset_m == pytest.approx((0.1, 0.0), abs=1e-4)

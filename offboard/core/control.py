@@ -247,6 +247,11 @@ class SwingPdGains:
         keeps a swing being damped out of it (fig07's pokes settle in 1.46 s with 1 s, 3 s or
         none; with a gate on the load's speed alone it became one more swing feedback). Not
         learnt while the cable is slack (the load on the floor at take-off and landing).
+        With several vehicles it is kept along and across the formation axis
+        (``VehicleReference.axis_rad``): unequal cables hold the load off in the formation's
+        frame, and a radial circle turns the formation (fig13's rig, a 1 m circle after a
+        10 s hold, 12 held-out draws: the worst RMS error 0.68 -> 0.21 of the radius; what
+        is left is mostly the xy integrators, which hold their share in the world's frame).
 
     kp_load/kd_load defaults here are the library's; missions fly ``mission_schema.Gains``.
     The mission-to-plan mapping sets neither lag field, so their defaults are the shipped ones.
@@ -374,6 +379,10 @@ class VehicleReference:
     rho_m: desired load position relative to the vehicle (m); only x, y are used. Default
         straight below. For several vehicles sharing a load it is the inward cable offset.
     rho_rate_m_s: desired rate of rho (m/s); only x, y are used.
+    axis_rad: azimuth of the formation axis the references were built for (rad, ENU), None
+        for one vehicle: the load-offset estimate of several vehicles is kept in the
+        formation's frame (cables of unequal length hold the load off in that frame, and a
+        radial circle turns it).
     """
 
     position_m: Sequence[float]
@@ -382,6 +391,7 @@ class VehicleReference:
     yaw_rad: float = 0.0
     rho_m: Sequence[float] = (0.0, 0.0, -1.0)
     rho_rate_m_s: Sequence[float] = _ZERO3
+    axis_rad: Optional[float] = None
 
 
 # --------------------------------------------------------------------------- laws
@@ -588,7 +598,8 @@ class LoadController:
         """Forget the integrator, the switch ramp and the last outputs (not the counters)."""
         self._integral_m_s: list[float] = [0.0, 0.0, 0.0]
         self._kappa_s = 0.0
-        self._offset_m = (0.0, 0.0)
+        self._offset_m = (0.0, 0.0)      # along / across the formation axis
+        self._offset_axis_rad = 0.0
         self._prev_a_ref = None
         self._jerk = (0.0, 0.0)
         self._swing_weight: Optional[float] = None
@@ -689,8 +700,11 @@ class LoadController:
         # Load offset at rest (SwingPdGains.load_offset_adapt_s): learnt against the references
         # as given, then both moved by it (the vehicle opposite, rho_des with it).
         if refs_ok and self.swing.load_offset_adapt_s > 0.0:
+            axis = reference.axis_rad
+            self._offset_axis_rad = float(axis) if axis is not None and math.isfinite(axis) \
+                else 0.0
             self._adapt_offset(dt_s, w, estimate, rho_ref, v_l_ref)
-            ox, oy = self._offset_m
+            ox, oy = self.load_offset_m
             p_ref = (p_ref[0] - ox, p_ref[1] - oy, p_ref[2])
             rho_ref = (rho_ref[0] + ox, rho_ref[1] + oy, rho_ref[2])
 
@@ -799,14 +813,21 @@ class LoadController:
             return
         f = min(dt_s / self.swing.load_offset_adapt_s, 1.0)
         lim = max(_OFFSET_MAX_M, _OFFSET_MAX_FRACTION * math.hypot(*rho_ref))
-        ox += f * (rho[0] - rho_ref[0] - ox)
-        oy += f * (rho[1] - rho_ref[1] - oy)
+        # kept along and across the formation axis (the world's x, y for one vehicle)
+        c, s = math.cos(self._offset_axis_rad), math.sin(self._offset_axis_rad)
+        dx, dy = rho[0] - rho_ref[0], rho[1] - rho_ref[1]
+        ox += f * (c * dx + s * dy - ox)
+        oy += f * (-s * dx + c * dy - oy)
         self._offset_m = (min(max(ox, -lim), lim), min(max(oy, -lim), lim))
 
     @property
     def load_offset_m(self) -> tuple[float, float]:
-        """Current load-offset estimate (x, y), m (see SwingPdGains.load_offset_adapt_s)."""
-        return self._offset_m
+        """Current load-offset estimate, world (x, y), m (see
+        SwingPdGains.load_offset_adapt_s): kept in the formation's frame, turned here by the
+        axis of the last tick."""
+        a, b = self._offset_m
+        c, s = math.cos(self._offset_axis_rad), math.sin(self._offset_axis_rad)
+        return (c * a - s * b, s * a + c * b)
 
     @property
     def cable_lag_s(self) -> float:

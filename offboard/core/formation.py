@@ -164,6 +164,8 @@ class VehicleRef:
 
     position_m (3,) m, velocity_m_s (3,) m/s, acceleration_m_s2 (3,) m/s^2 (feedforward),
     yaw_rad (rad, ENU), rho_m (3,) m = load minus vehicle, rho_rate_m_s (3,) m/s its rate.
+    axis_rad: the formation axis azimuth these references were built for (rad, ENU; it turns
+    with a radial circle), None for one vehicle.
     """
 
     position_m: np.ndarray
@@ -172,6 +174,7 @@ class VehicleRef:
     yaw_rad: float
     rho_m: np.ndarray
     rho_rate_m_s: np.ndarray
+    axis_rad: float | None = None
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
@@ -288,6 +291,10 @@ def vehicles_from_load(formation: Formation, load: LoadReference,
     """
     dirs, acc = _cable_jets(formation, load, axis_azimuth_rad)
     pos, vel = _t3(load.position_m), _t3(load.velocity_m_s)
+    axis = None
+    if len(formation.cable_lengths_m) > 1:
+        axis = float(axis_azimuth_rad[0]) if axis_azimuth_rad is not None \
+            else formation.axis_rad
     out = []
     for length, (c, c1, c2) in zip(formation.cable_lengths_m, dirs):
         lc = (length * c[0], length * c[1], length * c[2])
@@ -300,6 +307,7 @@ def vehicles_from_load(formation: Formation, load: LoadReference,
             yaw_rad=load.yaw_rad,
             rho_m=np.array((-lc[0], -lc[1], -lc[2])),
             rho_rate_m_s=np.array((-lc1[0], -lc1[1], -lc1[2])),
+            axis_rad=axis,
         ))
     return out
 

@@ -206,7 +206,7 @@ class MissionRunner:
                                           min(traj_t + lead, task.trajectory.duration_s),
                                           task.axis_mode)
             refs = [VehicleRef(r.position_m, r.velocity_m_s, a, r.yaw_rad, r.rho_m,
-                               r.rho_rate_m_s) for r, a in zip(refs, ahead)]
+                               r.rho_rate_m_s, r.axis_rad) for r, a in zip(refs, ahead)]
         load_ref = now.position_m
         on_floor = bool(task.trajectory.load_on_floor(traj_t))
         requested = self._requested_swing(task, local, t_s)
@@ -230,7 +230,7 @@ class MissionRunner:
             rho_rate = None if load_stale else (lv[0] - vv[0], lv[1] - vv[1], lv[2] - vv[2])
             est = VehicleEstimate(vp, vv, rho, rho_rate)
             vref = VehicleReference(ref.position_m, ref.velocity_m_s, ref.acceleration_m_s2,
-                                    ref.yaw_rad, ref.rho_m, ref.rho_rate_m_s)
+                                    ref.yaw_rad, ref.rho_m, ref.rho_rate_m_s, ref.axis_rad)
             setpoints.append(ctrl.update(dt, est, vref, applied))
         if task.spec.kind == "hold" and task.spec.params.get("doublet_deg"):
             setpoints = self._with_doublets(setpoints, task, local)
