@@ -178,8 +178,12 @@ class Gains(_Model):
     kp: PositiveGain3 = Field((1.6, 1.6, 3.0), **_doc(
         "Position P gain K_po of eq. 13, per axis [x, y, z] or one number for all.",
         unit="1/s^2", type_="number or [x, y, z]", range_="0 < x <= 20"))
-    ki: NonNegativeGain3 = Field((0.3, 0.3, 0.4), **_doc(
-        "Position I gain K_io of eq. 13 (0 disables the integral).",
+    ki: NonNegativeGain3 = Field((0.3, 0.3, 1.2), **_doc(
+        "Position I gain K_io of eq. 13 (0 disables the integral). z 1.2 (was 0.4): it trims "
+        "each vehicle's hover thrust, and two vehicles whose hover thrusts are off by +0.05 "
+        "and -0.05 fly at different heights until it has, which moves the load towards the "
+        "higher one (fig13 in the lockstep sim: the load up to 0.72 m off its reference "
+        "after take-off with 0.4, 0.10 m with 1.2; the declared rig's figures unchanged).",
         unit="1/s^3", type_="number or [x, y, z]", range_="0 <= x <= 10"))
     kd: PositiveGain3 = Field((3.7, 3.7, 2.5), **_doc(
         "Position D gain K_do of eq. 13.", unit="1/s", type_="number or [x, y, z]",
