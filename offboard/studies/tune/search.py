@@ -33,7 +33,9 @@ from offboard.studies.tune.scenarios import Scenario
 # or more cables, and the final choice nowhere worse than the mission's gains. 3: settle under
 # 0.9 deg (evaluate.SETTLE_MARGIN). 4: the load-offset estimate gated on rest, not on the
 # vehicle's position error (a candidate with load_offset_adapt_s > 0 flies differently).
-OBJECTIVE_VERSION = 4
+# 5: the search's flights end where the final land starts (the steady trail a swing is measured
+# against is fitted over less flight: a poke that never settles 7.60 against 7.57 T_pend).
+OBJECTIVE_VERSION = 5
 
 
 @dataclass(frozen=True)
