@@ -126,9 +126,9 @@ class AttitudeSetpoint:
 
 # --------------------------------------------------------------------------- parameters
 
-def _taut(rho: Vec3, rho_ref: Vec3) -> bool:
-    """The measured cable at least `_TAUT_FRACTION` of the desired one's length."""
-    return math.hypot(*rho) >= _TAUT_FRACTION * math.hypot(*rho_ref)
+def _taut(length_m: float, ref_length_m: float) -> bool:
+    """The measured cable (its length, m) at least `_TAUT_FRACTION` of the desired one's."""
+    return length_m >= _TAUT_FRACTION * ref_length_m
 
 
 def _check(name: str, value: float, lo: float, hi: float) -> None:
@@ -599,7 +599,7 @@ class LoadController:
         self._integral_m_s: list[float] = [0.0, 0.0, 0.0]
         self._kappa_s = 0.0
         self._offset_m = (0.0, 0.0)      # along / across the formation axis
-        self._offset_axis_rad = 0.0
+        self._offset_cs = (1.0, 0.0)     # cos, sin of that axis at the last tick
         self._prev_a_ref = None
         self._jerk = (0.0, 0.0)
         self._swing_weight: Optional[float] = None
@@ -701,8 +701,10 @@ class LoadController:
         # as given, then both moved by it (the vehicle opposite, rho_des with it).
         if refs_ok and self.swing.load_offset_adapt_s > 0.0:
             axis = reference.axis_rad
-            self._offset_axis_rad = float(axis) if axis is not None and math.isfinite(axis) \
-                else 0.0
+            if axis is not None and math.isfinite(axis):
+                self._offset_cs = (math.cos(axis), math.sin(axis))
+            else:
+                self._offset_cs = (1.0, 0.0)
             self._adapt_offset(dt_s, w, estimate, rho_ref, v_l_ref)
             ox, oy = self.load_offset_m
             p_ref = (p_ref[0] - ox, p_ref[1] - oy, p_ref[2])
@@ -749,9 +751,10 @@ class LoadController:
         rho = _vec3(estimate.rho_m)
         if not _finite(rho):
             return rho_ref
-        if not _taut(rho, rho_ref) or rho[2] > -0.5 * math.hypot(*rho):
+        n, n_ref = math.hypot(*rho), math.hypot(*rho_ref)
+        if not _taut(n, n_ref) or rho[2] > -0.5 * n:
             return rho_ref       # slack (or not seen hanging): no pull to measure
-        k = math.hypot(*rho_ref) / math.hypot(*rho)  # the measured direction, rho_des long
+        k = n_ref / n            # the measured direction at the reference's length
         return (rho_ref[0] + f * (k * rho[0] - rho_ref[0]),
                 rho_ref[1] + f * (k * rho[1] - rho_ref[1]),
                 rho_ref[2] + f * (k * rho[2] - rho_ref[2]))
@@ -799,7 +802,8 @@ class LoadController:
         v = _vec3(estimate.velocity_m_s)
         if not _finite(rho, rho_dot):
             return
-        if not _taut(rho, rho_ref):
+        n_ref = math.hypot(*rho_ref)
+        if not _taut(math.hypot(*rho), n_ref):
             return               # slack: the load on the floor, nothing hangs to measure
         ox, oy = self._offset_m
         load_speed = math.hypot(v[0] + rho_dot[0], v[1] + rho_dot[1])
@@ -812,9 +816,9 @@ class LoadController:
                 and math.hypot(v[0], v[1]) <= _OFFSET_VEHICLE_SPEED_M_S):
             return
         f = min(dt_s / self.swing.load_offset_adapt_s, 1.0)
-        lim = max(_OFFSET_MAX_M, _OFFSET_MAX_FRACTION * math.hypot(*rho_ref))
+        lim = max(_OFFSET_MAX_M, _OFFSET_MAX_FRACTION * n_ref)
         # kept along and across the formation axis (the world's x, y for one vehicle)
-        c, s = math.cos(self._offset_axis_rad), math.sin(self._offset_axis_rad)
+        c, s = self._offset_cs
         dx, dy = rho[0] - rho_ref[0], rho[1] - rho_ref[1]
         ox += f * (c * dx + s * dy - ox)
         oy += f * (-s * dx + c * dy - oy)
@@ -826,7 +830,7 @@ class LoadController:
         SwingPdGains.load_offset_adapt_s): kept in the formation's frame, turned here by the
         axis of the last tick."""
         a, b = self._offset_m
-        c, s = math.cos(self._offset_axis_rad), math.sin(self._offset_axis_rad)
+        c, s = self._offset_cs
         return (c * a - s * b, s * a + c * b)
 
     @property

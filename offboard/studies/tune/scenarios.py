@@ -191,14 +191,14 @@ def scenarios_for(data: dict, name: Optional[str] = None, seed: int = 0) -> list
     return out
 
 
-def _slackens(data: dict, probe) -> Optional[str]:
+def _slackens(probe, limit: float) -> Optional[str]:
     """Why these pokes slacken a cable too long for a tune (None if they do not): a slack
-    failure, or a slack event longer than SLACK_MARGIN of the mission's slack_fail_after_s
-    (the search draws, heavier or with other cables, would make it one)."""
+    failure, or a slack event longer than SLACK_MARGIN of `limit`, the mission's
+    control.slack_fail_after_s (the search draws, heavier or with other cables, would make it
+    one)."""
     failed = next((f for f in probe.failures if "slack in flight" in f), None)
     if failed is not None:
         return failed.split(": ", 1)[-1]
-    limit = float((data.get("control") or {}).get("slack_fail_after_s", 0.2))
     longest = max((float(e["duration_s"]) for e in probe.record.get("slack", [])), default=0.0)
     if longest > SLACK_MARGIN * limit:
         return f"a cable slack for {longest:.2f} s, over {SLACK_MARGIN:g} of " \
@@ -211,13 +211,16 @@ def _pokes_that_fly(data: dict, s: Scenario, probe, seed: int):
     without slackening a cable too long (`_slackens`): POKE_DEG, else the largest of
     SMALLER_POKES_DEG; (None, None) if even the smallest does. Other failures stay (the search
     may find gains that do not fail; a slack cable is the rig's, not the gains')."""
-    why = _slackens(data, probe)
+    from offboard.mission.loader import Mission
+
+    limit = float(Mission.model_validate(s.mission_data).control.slack_fail_after_s)
+    why = _slackens(probe, limit)
     if why is None:
         return s, probe
     for deg in SMALLER_POKES_DEG:
         smaller = pokes_scenario(data, deg)
         p = _probe(smaller, seed)
-        if _slackens(data, p) is None:
+        if _slackens(p, limit) is None:
             return replace(smaller, description=f"{smaller.description} ({POKE_DEG:g} deg "
                                                 f"pokes slacken a cable of this rig: {why})"), p
     return None, None

@@ -275,7 +275,7 @@ def optimise(study, setup: Setup, executor, budget: int,
     prog = Progress(budget)
     best = best_trial(study)
     if best is not None:
-        prog.best_rank = rank(best.value, best.user_attrs.get("declared_excess"), best.number)
+        prog.best_rank = _trial_rank(best)
     per_trial = len(setup.scenarios) * len(setup.draws)
     staged = len(setup.draws) > 1 and setup.draws[0].name == "declared"
     first_per_trial = len(setup.scenarios) if staged else per_trial
@@ -294,10 +294,13 @@ def optimise(study, setup: Setup, executor, budget: int,
         got: dict[int, list[Flight]] = {n: [] for n in trials}
         told = set()
 
-        def tell(number: int, declared_only: bool) -> None:
+        def scored(number: int) -> Score:
+            return score(got[number], setup.scenario_names, setup.quantile,
+                         setup.declared_refs)
+
+        def tell(number: int, sc: Score, declared_only: bool = False) -> None:
             nonlocal done
             t, values = trials[number]
-            sc = score(got[number], setup.scenario_names, setup.quantile, setup.declared_refs)
             t.set_user_attr("ok", sc.ok)
             t.set_user_attr("per_item", {k2: round(v, 4) for k2, v in sc.per_item.items()})
             t.set_user_attr("failures", sc.failures[:5])
@@ -324,19 +327,18 @@ def optimise(study, setup: Setup, executor, budget: int,
             for _, f in executor.map_unordered(fly, first):
                 got[f.tag[0]].append(f)
                 if not staged and len(got[f.tag[0]]) == per_trial:
-                    tell(f.tag[0], False)
+                    tell(f.tag[0], scored(f.tag[0]))
             if staged:
                 for number in trials:
-                    partial = score(got[number], setup.scenario_names, setup.quantile,
-                                    setup.declared_refs)
+                    partial = scored(number)
                     if partial.failed_flights or partial.declared_penalty > 0:
                         # ruled out whatever its other draws do
-                        tell(number, True)
+                        tell(number, partial, declared_only=True)
                 rest = [j for j in rest if j.tag[0] not in told]
                 for _, f in executor.map_unordered(fly, rest):
                     got[f.tag[0]].append(f)
                     if len(got[f.tag[0]]) == per_trial:
-                        tell(f.tag[0], False)
+                        tell(f.tag[0], scored(f.tag[0]))
         except BaseException:
             for number, (t, _) in trials.items():
                 if number not in told:
