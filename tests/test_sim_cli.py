@@ -127,3 +127,22 @@ def test_help_texts():
             main(cmd)
         assert exc.value.code == 0
     assert math.isfinite(1.0)
+
+
+def test_a_load_that_touches_the_floor_in_flight_fails_the_mission(tmp_path):
+    # the load 0.25 kg where 22 g is declared and a soft z loop with no integral: the thrust
+    # sent is short by 0.228 g / 0.522 kg = 4.3 m/s^2, which kp_z 2 meets 2.1 m below the
+    # reference, more than the 1.6 m the load should hang above the floor: it never leaves
+    # it, and the hold after the take-off fails. The slack and swing checks look only at a
+    # load in the air: without this failure the flight was "ok".
+    text = (SHORT % {"swing": "on", "limit": 45}).replace("height_m: 1.0", "height_m: 1.6")
+    text = text.replace("control: {", "gains: {kp: [1.0, 1.0, 2.0], kd: [2.0, 2.0, 2.0], "
+                        "ki: [0.2, 0.2, 0.0]}\ncontrol: {")
+    path = tmp_path / "heavy.yaml"
+    path.write_text(text + "  truth: {load: {mass_kg: 0.25}}\n")
+    report = tmp_path / "r.json"
+    assert main(["sim", str(path), "--quiet", "--report", str(report)]) == 1
+    rep = json.loads(report.read_text())
+    assert any("the load touched the floor in flight" in f for f in rep["failures"])
+    path.write_text(text)   # as declared: the same gains hold it up
+    assert main(["sim", str(path), "--quiet", "--report", str(report)]) == 0

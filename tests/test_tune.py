@@ -30,9 +30,9 @@ from offboard.mission.sim_setup import sim_config
 from offboard.studies.tune import space
 from offboard.studies.tune.draws import (UNKNOWNS, Draw, held_out_draws,
                                          pendulum_period_s, search_draws, with_draw)
-from offboard.studies.tune.evaluate import (DRAW_TARGET_FACTOR, FAILED_SCORE, WORSE_SCORE,
-                                            Flight, Job, fly, gust_allowance_deg, score,
-                                            scored_items)
+from offboard.studies.tune.evaluate import (DRAW_TARGET_FACTOR, FAILED_SCORE, HEIGHT_TARGET_M,
+                                            WORSE_SCORE, Flight, Job, fly, gust_allowance_deg,
+                                            score, scored_items)
 from offboard.studies.tune.scenarios import battery, scenarios_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -243,8 +243,9 @@ def test_the_battery_flies_on_a_rig_without_anything_to_score(n):
     f = fly(Job((0, 0, 0), scen[0].mission_data, _declared(n).as_dict(),
                 scen[0].pendulum_period_s))
     assert f.ok, f.failures
-    assert set(f.items) == {"poke1", "poke2"}
-    assert all(not r["censored"] for r in f.raw.values())
+    assert set(f.items) == {"poke1", "poke2", "height"}
+    assert not f.raw["poke1"]["censored"] and not f.raw["poke2"]["censored"]
+    assert f.raw["height"]["height_error_m"] < HEIGHT_TARGET_M
     assert scenarios_for(base)[0].name == "pokes"  # nothing of its own to score
 
 
@@ -687,7 +688,7 @@ def test_a_search_flight_skips_the_final_land_and_scores_the_same():
     assert full.ok and short.ok, (full.failures, short.failures)
     assert short.items == pytest.approx(full.items, rel=0.01) and short.items
     (scen,) = scenarios_for(data)
-    assert scen.ref_items == short.items
+    assert scen.ref_items == {k: v for k, v in short.items.items() if k != "height"}
     assert short.sim_s == pytest.approx(full.sim_s - 4.0, abs=0.1)   # the 4 s land
     late = _data()
     late["sim"]["disturbances"].append({"at_s": 8.0, "body": "load", "swing_deg": 5})
@@ -729,4 +730,36 @@ def test_three_vehicles_get_pokes_their_cables_take():
                 pokes.pendulum_period_s, keep_trace=True))
     assert f.ok, f.failures
     assert max((e["duration_s"] for e in f.record["slack"]), default=0.0) <= SLACK_MARGIN * 0.2
-    assert set(f.items) == {"poke1", "poke2"}
+    assert set(f.items) == {"poke1", "poke2", "height"}
+
+
+@pytest.mark.parametrize("kp_z", [1.0, 6.0])
+def test_the_height_hold_is_scored_and_sags_as_the_hover_thrust_error_over_kp_z(kp_z):
+    # a hover thrust 0.55 where 0.5 is declared: the thrust sent is 0.5 / 0.55 of what holds
+    # the vehicle up, a deficit of g (1 - 0.5 / 0.55) = 0.89 m/s^2, which eq. 13 meets with
+    # kp_z times the height error (no z integral here). Nothing else scores z, and a search
+    # drifted kp_z to its floor until a held-out draw left the geofence.
+    data = _data()
+    data["gains"]["kp"][2], data["gains"]["kd"][2] = kp_z, 2.0 * math.sqrt(kp_z)  # critical
+    data["gains"]["ki"] = [0.0, 0.0, 0.0]
+    t_pend = pendulum_period_s(0.5)
+    declared = fly(Job((0, 0, 0), data, _declared().as_dict(), t_pend))
+    assert declared.ok and declared.raw["height"]["height_error_m"] < 0.01
+    off = fly(Job((0, 0, 0), data, replace(_declared(), hover_thrust_offset=(0.05,)).as_dict(),
+                  t_pend, keep_trace=True))
+    sag_m = 9.81 * (1 - 0.5 / 0.55) / kp_z
+    h = off.record["derived"]["height"]
+    assert 0.9 * sag_m <= h["max_error_m"] <= 1.2 * sag_m
+    assert off.items["height"] == pytest.approx(h["max_error_m"] / HEIGHT_TARGET_M)
+    # the landing (reference falling faster than it is followed) is not counted
+    tr = off.trace
+    hold = tr.segment == 0
+    assert h["max_error_m"] == pytest.approx(
+        abs(tr.vehicle_m[0, hold, 2] - tr.vehicle_ref_m[0, hold, 2]).max(), abs=1e-3)
+    assert abs(tr.vehicle_m[0, :, 2] - tr.vehicle_ref_m[0, :, 2]).max() > h["max_error_m"]
+
+
+def test_the_height_hold_is_not_held_to_the_mission_gains_declared_value():
+    # centimetres on the declared rig: 5 % worse than that must not rule a candidate out
+    [s] = scenarios_for(_data())
+    assert "height" in s.description and "height" not in s.ref_items

@@ -31,6 +31,10 @@ from offboard.core.runner import (BodyEstimate, FlightPlan, MissionRunner, Syste
                                   expected_duration_s, tick_payload)
 from offboard.mission.sim_setup import Disturbance, SimConfig  # noqa: F401  (re-exported)
 
+# the load on the floor while its reference is this high (m) is a failure (a brush of the
+# floor on the way down to a ground waypoint is not)
+LOAD_DOWN_REF_M = 0.15
+
 
 @dataclass
 class SimResult:
@@ -316,6 +320,13 @@ class LockstepSim:
         rec.add(t, load, tick.load_ref_m, rho, rho_ref, tension, vpos, vref,
                 tick.segment, tick.swing_on, not airborne)
         # ---- failure checks on the true state
+        # the load on the floor while its reference hangs well above it, outside take-off and
+        # landing: the vehicles sagged (weak z, a load heavier than declared) until it touched
+        # down, and the slack and swing checks below no longer look
+        if load_on_ground and not tick.load_on_floor and tick.task_kind not in (
+                "takeoff", "land") and tick.load_ref_m[2] > LOAD_DOWN_REF_M:
+            self._fail(failed, "load_down", t, f"the load touched the floor in flight "
+                       f"(its reference {tick.load_ref_m[2]:.2f} m up)")
         if airborne:
             swing = _largest_angle_deg(rho, rho_ref)
             if swing > cfg.swing_limit_deg:

@@ -236,7 +236,24 @@ def derive(report: dict, trace: Trace, mission,
         if seg["kind"] == "circle" and 0 <= i < len(tasks):
             out["circles"].append(_circle_metrics(seg, trace, tasks[i], mission, swing_air))
     out["summary"] = _summarise(out)
+    out["height"] = height_error(trace, mission)
     return out
+
+
+def height_error(trace: Trace, mission) -> Optional[dict]:
+    """The largest |z - z_ref| of any vehicle while it flies a hold, waypoint or circle task
+    (take-off and landing move the reference faster than it is meant to be followed), m, and
+    where: {"max_error_m", "vehicle", "t_s"}; None with no such sample."""
+    kinds = [t.kind for t in mission.tasks]
+    seg = np.asarray(trace.segment, int)
+    flying = np.array([0 <= i < len(kinds) and kinds[i] not in ("takeoff", "land")
+                       for i in seg], bool)
+    if not flying.any():
+        return None
+    ez = np.abs(trace.vehicle_m[:, flying, 2] - trace.vehicle_ref_m[:, flying, 2])
+    v, k = np.unravel_index(int(np.argmax(ez)), ez.shape)
+    return {"max_error_m": _r(float(ez[v, k]), 3), "vehicle": int(v),
+            "t_s": _r(float(trace.t_s[flying][k]), 3)}
 
 
 def _circle_metrics(seg: dict, trace: Trace, task, mission, swing_air) -> dict:

@@ -21,7 +21,15 @@ Scored items, each divided by its target so that 1.0 is "on target":
   settles trivially if the vehicle creeps: this keeps the search from buying a quiet swing
   with a slow approach);
 - a circle: the load's RMS error after the first revolution over the radius, target
-  `CIRCLE_TARGET` (5 %).
+  `CIRCLE_TARGET` (5 %);
+- the height hold: the largest |z - z_ref| of any vehicle outside take-off and landing
+  (`runs.height_error`), target `HEIGHT_TARGET_M` (0.25 m; a draw 0.5 m). Nothing else
+  scores z, so the search drifted the z gains wherever the swing did not care: a 600-trial
+  tune of L 0.5 m, m_L 0.2 kg settled its best candidate with kp_z 1.04, kd_z 0.57, which
+  lifted a held-out draw (hover thrust off at a hovering start) 1.5 m into the 3 m
+  geofence. With a target of 0.5 m (a draw 1 m) the same search still ended at kp_z 1.14
+  and 1.39 m on a held-out draw. The shipped gains' worst over that point's 12 held-out
+  draws is 0.42 m.
 A window that ends still swinging counts as its length plus one pendulum period plus one
 period per halving the swing still needs from its amplitude in the window's last quarter down
 to the threshold (a lower bound made worse, and graded: a candidate that nearly settles scores
@@ -38,8 +46,8 @@ worst draw alone would trade the rig the user declared for the draws around it (
 L 0.5 m, m_L 0.01 kg: the best worst-case candidate of 60 trials settled the declared poke in
 2.5 T_pend, the shipped gains in 1.45; a penalty of 3 per unit instead still let 30-trial
 tunes of three of the eight grid points come out up to 40 % slower there). Any failure on any draw
-(crash, geofence, slack in flight, swing limit, tilt or thrust at its limit for
-`SATURATION_LIMIT_S`, not finishing) rules the candidate out: its score is `FAILED_SCORE` plus
+(crash, geofence, slack in flight, the load on the floor in flight, swing limit, tilt or
+thrust at its limit for `SATURATION_LIMIT_S`, not finishing) rules the candidate out: its score is `FAILED_SCORE` plus
 the fraction of flights that failed (so the search still learns which side is worse).
 """
 
@@ -59,6 +67,7 @@ from offboard.studies.tune.draws import Draw, with_draw
 POKE_TARGET_T = 1.0
 STEP_TARGET_T = 1.5
 CIRCLE_TARGET = 0.05
+HEIGHT_TARGET_M = 0.25
 ARRIVE_SLACK = 0.10
 FAILED_SCORE = 1000.0
 SATURATION_LIMIT_S = 1.0
@@ -245,6 +254,10 @@ def scored_items(derived: dict, t_pend_s: float, ref_arrive_s: Optional[dict] = 
             continue
         items[key] = float(rms) / float(r) / CIRCLE_TARGET
         raw[key] = {"rms_error_m": rms, "radius_m": r, "rms_over_radius": float(rms) / float(r)}
+    h = derived.get("height")
+    if items and h is not None:
+        items["height"] = float(h["max_error_m"]) / HEIGHT_TARGET_M
+        raw["height"] = {"height_error_m": float(h["max_error_m"])}
     return items, raw
 
 

@@ -14,8 +14,9 @@ from typing import Optional, Sequence
 import numpy as np
 
 from offboard.studies.tune import space
-from offboard.studies.tune.evaluate import (CIRCLE_TARGET, DRAW_TARGET_FACTOR, POKE_TARGET_T,
-                                            SETTLE_MARGIN, STEP_TARGET_T, Flight, aggregate)
+from offboard.studies.tune.evaluate import (CIRCLE_TARGET, DRAW_TARGET_FACTOR,
+                                            HEIGHT_TARGET_M, POKE_TARGET_T, SETTLE_MARGIN,
+                                            STEP_TARGET_T, Flight, aggregate)
 
 DEFAULT_COLOUR, TUNED_COLOUR = "tab:gray", "tab:red"
 
@@ -40,12 +41,13 @@ def item_unit(key: str) -> str:
     if kind.endswith("_arrive"):
         return "arrival penalty"
     return {"poke": "settle [T_pend]", "step": "settle [T_pend]",
-            "circle": "RMS / radius"}.get(kind, "")
+            "circle": "RMS / radius", "height": "height error [m]"}.get(kind, "")
 
 
 def item_target(key: str) -> Optional[float]:
     kind = key.split("/")[-1].rstrip("0123456789")
-    return {"poke": POKE_TARGET_T, "step": STEP_TARGET_T, "circle": CIRCLE_TARGET}.get(kind)
+    return {"poke": POKE_TARGET_T, "step": STEP_TARGET_T, "circle": CIRCLE_TARGET,
+            "height": HEIGHT_TARGET_M}.get(kind)
 
 
 def measured(flights: Sequence[Flight], scenario_names: Sequence[str]) -> dict[str, list]:
@@ -55,7 +57,7 @@ def measured(flights: Sequence[Flight], scenario_names: Sequence[str]) -> dict[s
     for f in flights:
         for key, raw in f.raw.items():
             k = f"{scenario_names[f.tag[1]]}/{key}"
-            v = raw.get("settle_T", raw.get("rms_over_radius"))
+            v = raw.get("settle_T", raw.get("rms_over_radius", raw.get("height_error_m")))
             out.setdefault(k, []).append(v if f.ok else None)
     return out
 
@@ -86,7 +88,7 @@ def per_draw_rows(default: Sequence[Flight], tuned: Sequence[Flight],
                     v, cens = raw.get("arrive_s"), raw.get("arrive_s") is None
                 else:
                     raw = f.raw.get(key, {})
-                    v = raw.get("settle_T", raw.get("rms_over_radius"))
+                    v = raw.get("settle_T", raw.get("rms_over_radius", raw.get("height_error_m")))
                     cens = bool(raw.get("censored"))
                 count = f.items.get(key)
                 if count is not None and f.tag[2] != declared_index:

@@ -164,7 +164,9 @@ def _with_refs(s: Scenario, probe) -> Scenario:
             if k.startswith("step")}
     from offboard.studies.tune.evaluate import arrive_item
 
-    items = dict(probe.items)
+    # the height hold is scored against its target only: a declared rig holds its height
+    # within centimetres, and 5 % of that would rule out nearly everything
+    items = {k: v for k, v in probe.items.items() if k != "height"}
     for k, ref in refs.items():  # the mission's gains against the reference
         items[f"{k}_arrive"] = arrive_item(probe.raw[k].get("arrive_s"), ref)
     return replace(s, ref_arrive_s=refs or None, ref_items=items)

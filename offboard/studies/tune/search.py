@@ -35,7 +35,8 @@ from offboard.studies.tune.scenarios import Scenario
 # vehicle's position error (a candidate with load_offset_adapt_s > 0 flies differently).
 # 5: the search's flights end where the final land starts (the steady trail a swing is measured
 # against is fitted over less flight: a poke that never settles 7.60 against 7.57 T_pend).
-OBJECTIVE_VERSION = 5
+# 6: the height hold is scored (evaluate.HEIGHT_TARGET_M).
+OBJECTIVE_VERSION = 6
 
 
 @dataclass(frozen=True)

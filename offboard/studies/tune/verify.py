@@ -127,6 +127,8 @@ def _cell(raw: dict, key: str) -> str:
         return "-"
     if "settle_s" in x:
         return "≥ window" if x["censored"] else f"{x['settle_s']:.2f} s ({x['settle_T']:.2f} T)"
+    if "height_error_m" in x:
+        return f"{100 * x['height_error_m']:.1f} cm height"
     return f"{100 * x['rms_error_m']:.1f} cm"
 
 
