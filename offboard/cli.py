@@ -14,7 +14,7 @@ import argparse
 import json
 import sys
 
-from offboard.studies.tune import SAMPLERS
+from offboard.studies.tune import DRAW_TARGET_FACTOR, SAMPLERS
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -319,6 +319,7 @@ def cmd_tune(args) -> int:
         (args.draws < 1, "--draws must be at least 1"),
         (args.held_out < 1, "--held-out must be at least 1"),
         (not 0.5 <= args.quantile <= 1.0, "--quantile must be in 0.5..1"),
+        (not 1.0 <= args.draw_factor <= 10.0, "--draw-factor must be in 1..10"),
         (args.cluster is not None and "://" not in args.cluster,
          "--cluster expects a scheduler address like tcp://HOST:8786")) if cond]
     if bad:
@@ -331,7 +332,8 @@ def cmd_tune(args) -> int:
                        jobs=args.jobs or os.cpu_count() or 1, cluster=args.cluster,
                        seed=args.seed, study=args.study, verify=args.verify,
                        search_draws=args.draws, held_out_draws=args.held_out,
-                       quantile=args.quantile, rig_path=args.rig, sampler=args.sampler)
+                       quantile=args.quantile, rig_path=args.rig, sampler=args.sampler,
+                       draw_factor=args.draw_factor, start_paths=tuple(args.start))
     t0 = time.perf_counter()
 
     def progress(line: str) -> None:
@@ -345,7 +347,7 @@ def cmd_tune(args) -> int:
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         result = run_tune(opts, progress=progress)
-    except MissionError as exc:  # --rig: a rig file whose values do not validate
+    except MissionError as exc:  # --rig or --start: a file whose values do not validate
         print(exc, file=sys.stderr)
         return EXIT_BAD_INPUT
     except ValueError as exc:  # a resumed study made for another set-up, an unusable mission
@@ -574,6 +576,14 @@ def build_parser() -> argparse.ArgumentParser:
                       "mission's declared values")
     tune.add_argument("--quantile", type=float, default=1.0, metavar="Q",
                       help="score this quantile over the draws (default 1.0: the worst)")
+    tune.add_argument("--draw-factor", type=float, default=DRAW_TARGET_FACTOR, metavar="F",
+                      help="score each draw other than the declared rig against F times the "
+                      f"targets (default {DRAW_TARGET_FACTOR:g}; larger puts the declared rig "
+                      "first, the draws still must not fail; 1: every draw against the targets)")
+    tune.add_argument("--start", action="append", default=[], metavar="GAINS.yaml",
+                      help="also fly these gains first (a gains.yaml, e.g. from an earlier "
+                      "tune: a study scored by another objective cannot be resumed, its gains "
+                      "can be started from); repeatable")
     tune.add_argument("--sampler", choices=SAMPLERS, default="tpe",
                       help="Optuna's sampler: tpe (default; looks wide) or cmaes (CMA-ES from "
                       "the mission's own gains; follows the slope near them, e.g. to go on "

@@ -169,6 +169,9 @@ def test_score_takes_the_worst_draw_and_a_failure_rules_the_candidate_out():
     assert within.declared_excess == pytest.approx(0.02)  # ... and how much worse, for the end
     assert score(fl, ["s"], declared_refs={"s/poke1": 0.9}).declared_excess == \
         pytest.approx(-0.1)
+    # --draw-factor 3: the other draws against three times the targets, the declared rig alone
+    assert score(fl, ["s"], draw_factor=3.0).per_item == pytest.approx(
+        {"s/poke1": 0.8, "s/step1": 0.5})
     worse = score(fl, ["s"], declared_refs={"s/poke1": 0.7})
     assert not worse.ok and WORSE_SCORE < worse.value < FAILED_SCORE
     assert worse.declared_penalty == pytest.approx(0.8 - 0.7 * 1.05)
@@ -763,3 +766,39 @@ def test_the_height_hold_is_not_held_to_the_mission_gains_declared_value():
     # centimetres on the declared rig: 5 % worse than that must not rule a candidate out
     [s] = scenarios_for(_data())
     assert "height" in s.description and "height" not in s.ref_items
+
+
+def test_a_tune_starts_from_gains_files_and_names_a_bad_one(tmp_path, capsys):
+    """--start flies each gains file first (a study scored by another objective cannot be
+    resumed, its gains can be started from); a file that does not validate exits 2 naming
+    its line and field; --draw-factor and --start are in gains.yaml's header."""
+    from offboard import cli
+    from offboard.studies.tune.run import TuneOptions, run_tune
+
+    mpath = tmp_path / "bad.yaml"
+    mpath.write_text(BAD_RIG)
+    good = tmp_path / "good.yaml"   # values outside the search's ranges widen them
+    good.write_text("gains: {kp: [2.0, 2.0, 4.0], kd: [2.5, 2.5, 3.0], kp_load: 3.0, "
+                    "kd_load: 7.5}\ncontrol: {feedforward_lead_s: 0.05}\n")
+    res = run_tune(TuneOptions(str(mpath), out_dir=str(tmp_path / "out"), budget=3, jobs=1,
+                               search_draws=1, held_out_draws=1, draw_factor=3.0,
+                               start_paths=(str(good),)))
+    import optuna
+
+    study = optuna.load_study(study_name=None,
+                              storage=f"sqlite:///{tmp_path / 'out' / 'study.db'}")
+    t1 = study.trials[1]
+    assert t1.user_attrs["source"] == str(good)
+    assert t1.params["kp_xy"] == 2.0 and t1.params["kd_load"] == 7.5 and \
+        t1.params["feedforward_lead_s"] == 0.05
+    assert t1.params["kp_z"] == 4.0 and t1.params["ki_xy"] == 0.0   # the rest: the mission's
+    head = res.gains_path.read_text().splitlines()[0]
+    assert f"--draw-factor 3 --start {good}" in head
+    assert "Started from the mission's gains and" in res.report_path.read_text()
+    bad = tmp_path / "typo.yaml"
+    bad.write_text("gains:\n  kp: [2.0, 2.0, 4.0]\n  kd_lod: 1.0\n")
+    code = cli.main(["tune", str(mpath), "--out", str(tmp_path / "o2"), "--budget", "1",
+                     "--start", str(bad)])
+    err = capsys.readouterr().err
+    assert code == 2 and f"{bad}:3" in err and "kd_lod" in err
+    assert cli.main(["tune", str(mpath), "--draw-factor", "0.5"]) == 2

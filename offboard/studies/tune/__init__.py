@@ -3,7 +3,7 @@
 draws      what is not known exactly (load mass, cables, hover thrust, inner loop, mocap,
            gusts): `Draw`, the search and held-out draws, and `with_draw`, the one place a
            draw meets the simulator (it writes the mission's sim.truth)
-space      the nine searched numbers, their ranges, gains.yaml
+space      the eleven searched numbers, their ranges, gains.yaml
 scenarios  the flights a candidate is scored on (the mission's own, else a standard battery)
 evaluate   one lockstep flight (`fly`, the worker function) and the objective (`score`)
 search     Optuna (TPE or CMA-ES) ask/tell over the sweep engine's executors, the study's storage
@@ -14,3 +14,6 @@ grid       the project's robustness grid as tuning missions; missions/tuned/
 """
 
 SAMPLERS = ("tpe", "cmaes")  # Optuna's samplers `offboard tune --sampler` offers (search.py)
+# a draw other than the declared rig is scored against this times the targets (evaluate.py
+# says why 2); `offboard tune --draw-factor` sets another
+DRAW_TARGET_FACTOR = 2.0

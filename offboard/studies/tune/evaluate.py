@@ -35,7 +35,7 @@ period per halving the swing still needs from its amplitude in the window's last
 to the threshold (a lower bound made worse, and graded: a candidate that nearly settles scores
 better than one that keeps swinging, so the search has a slope to follow). Per item the draws
 are aggregated by their worst (`quantile` 1.0) or a high percentile, the declared rig against the targets and every other
-draw against `DRAW_TARGET_FACTOR` (2) times them: the worst draw alone made the declared rig
+draw against `DRAW_TARGET_FACTOR` (2; `--draw-factor`) times them: the worst draw alone made the declared rig
 irrelevant. Measured at L 0.5 m, m_L 0.01 kg, 200 trials, 6 draws: counting every draw against
 the targets, the declared poke settled in 1.13 T_pend and the held-out worst in 2.72; with 1.5
 the same; with 2, 0.86 and 1.41; a tune of the declared rig alone, 0.72 and 1.95 with one
@@ -62,6 +62,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from offboard.studies.runs import derive
+from offboard.studies.tune import DRAW_TARGET_FACTOR
 from offboard.studies.tune.draws import Draw, with_draw
 
 POKE_TARGET_T = 1.0
@@ -73,7 +74,6 @@ FAILED_SCORE = 1000.0
 SATURATION_LIMIT_S = 1.0
 MAX_WEIGHT, MEAN_WEIGHT = 1.0, 0.2
 NOT_WORSE_TOLERANCE = 0.05
-DRAW_TARGET_FACTOR = 2.0
 WORSE_SCORE = 500.0
 SETTLE_MARGIN = 0.9
 
@@ -285,12 +285,13 @@ def aggregate(values: Sequence[float], quantile: float) -> float:
 
 def score(flights: Sequence[Flight], scenario_names: Sequence[str],
           quantile: float = 1.0, declared_refs: Optional[dict] = None,
-          declared_index: Optional[int] = 0) -> Score:
+          declared_index: Optional[int] = 0,
+          draw_factor: float = DRAW_TARGET_FACTOR) -> Score:
     """A candidate's objective from all its flights (tags (trial, scenario index, draw index)).
 
     The declared rig's flights (draw `declared_index`; None: there are none, as on held-out
-    draws) count against the targets, every other draw's against `DRAW_TARGET_FACTOR` times
-    them. declared_refs: "scenario/item" -> the mission's own gains' value on the declared rig
+    draws) count against the targets, every other draw's against `draw_factor`
+    (`DRAW_TARGET_FACTOR` unless the user says otherwise) times them. declared_refs: "scenario/item" -> the mission's own gains' value on the declared rig
     (draw index 0); a candidate worse than that on the declared rig by more than
     `NOT_WORSE_TOLERANCE` is ruled out (score `WORSE_SCORE` plus how much worse: between the
     candidates that count and those that failed); `declared_excess` says by how much it is
@@ -303,7 +304,7 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
         for key, v in f.items.items():
             k = f"{scenario_names[f.tag[1]]}/{key}"
             declared = declared_index is not None and f.tag[2] == declared_index
-            per.setdefault(k, []).append(v if declared else v / DRAW_TARGET_FACTOR)
+            per.setdefault(k, []).append(v if declared else v / draw_factor)
             ref = (declared_refs or {}).get(k)
             if f.tag[2] == 0 and ref is not None:
                 penalty += max(0.0, v - ref * (1 + NOT_WORSE_TOLERANCE) - 1e-9)

@@ -74,10 +74,11 @@ def settle_seconds(flights: Sequence[Flight], scenario_names: Sequence[str]) -> 
 
 def per_draw_rows(default: Sequence[Flight], tuned: Sequence[Flight],
                   scenario_names: Sequence[str], draw_names: Sequence[str],
-                  declared_index: Optional[int] = 0) -> list[dict]:
+                  declared_index: Optional[int] = 0,
+                  draw_factor: float = DRAW_TARGET_FACTOR) -> list[dict]:
     """Per search draw and scored item: the mission's gains and the tuned ones, measured (in
     the item's unit) and as the objective counts it (over the target; a draw other than the
-    declared rig against DRAW_TARGET_FACTOR times it), and which (draw, item) binds the tuned
+    declared rig against `draw_factor` times it), and which (draw, item) binds the tuned
     gains (the largest count: what the search could not push further)."""
     rows = []
     for f_set, who in ((default, "default"), (tuned, "tuned")):
@@ -92,7 +93,7 @@ def per_draw_rows(default: Sequence[Flight], tuned: Sequence[Flight],
                     cens = bool(raw.get("censored"))
                 count = f.items.get(key)
                 if count is not None and f.tag[2] != declared_index:
-                    count /= DRAW_TARGET_FACTOR
+                    count /= draw_factor
                 rows.append({"draw": draw_names[f.tag[2]], "draw_index": f.tag[2],
                              "item": f"{scenario_names[f.tag[1]]}/{key}", "who": who,
                              "value": v if f.ok else None, "censored": cens,
@@ -309,6 +310,9 @@ def render(ctx: dict) -> str:
              f"({ctx['trials_here']} here, {ctx['ruled_out']} ruled out), search "
              f"{ctx['search_s']:.0f} s at {ctx['rate']:.1f} trials/min on {ctx['executor']}; seed {ctx['seed']}; "
              f"objective: the {agg} over {ctx['n_search_draws']} search draws.")
+    if ctx.get("starts"):
+        L.append(f"Started from the mission's gains and {', '.join(f'`{p}`' for p in ctx['starts'])} "
+                 f"(flown first).")
     L.append("")
     if ctx.get("interrupted"):
         L += ["**Stopped before the budget** (Ctrl-C): gains.yaml holds the best trial so far; "
@@ -350,7 +354,7 @@ def render(ctx: dict) -> str:
         L.append(f"On these draws (the objective's own view): score mission gains "
                  f"{_fmt(ctx['default_score'], '.3f')}, tuned {_fmt(ctx['best_score'], '.3f')}. "
                  f"Per draw, measured (the declared rig against the targets, the others "
-                 f"against {DRAW_TARGET_FACTOR:g} times them)"
+                 f"against {ctx.get('draw_factor', DRAW_TARGET_FACTOR):g} times them)"
                  + (f"; in bold what binds the tuned gains: {binds['item']} on "
                     f"{binds['draw']}, {binds['count']:.2f} of its target (the largest item: "
                     f"the score is it plus a fifth of the mean). An arrival counts nothing "
@@ -377,9 +381,11 @@ def render(ctx: dict) -> str:
         L.append(ctx["verify_text"])
         L.append("")
     L.append("Score: per scored item its value over its target (poke settle 1 T_pend, step "
-             "settle 1.5 T_pend, circle RMS 5 % of the radius; a step's arrival penalised past "
+             "settle 1.5 T_pend, circle RMS 5 % of the radius, height error "
+             f"{HEIGHT_TARGET_M:g} m; a step's arrival penalised past "
              "10 % slower than the mission's gains), the worst over the draws, the declared rig "
-             f"against the targets and the other draws against {DRAW_TARGET_FACTOR:g} times "
+             "against the targets and the other draws against "
+             f"{ctx.get('draw_factor', DRAW_TARGET_FACTOR):g} times "
              "them (a settle "
              f"threshold of {SETTLE_MARGIN:g} times 1 deg plus what a draw's gusts hold the "
              "load off by: a margin under the targets' 1 deg); the largest "

@@ -18,7 +18,7 @@ from typing import Callable, Optional
 from offboard.studies.tune import report as rep
 from offboard.studies.tune import space
 from offboard.studies.tune.draws import held_out_draws, search_draws
-from offboard.studies.tune.evaluate import FAILED_SCORE
+from offboard.studies.tune.evaluate import DRAW_TARGET_FACTOR, FAILED_SCORE
 from offboard.studies.tune.scenarios import scenarios_for
 from offboard.studies.tune.search import (Setup, best_trial, complete_trials, fly_candidates,
                                           make_study, optimise, passed_over)
@@ -39,6 +39,8 @@ class TuneOptions:
     quantile: float = 1.0
     rig_path: Optional[str] = None  # --rig RIG.yaml: offboard identify's estimates as sim.truth
     sampler: str = "tpe"            # one of offboard.studies.tune.SAMPLERS
+    draw_factor: float = DRAW_TARGET_FACTOR  # --draw-factor: a draw against this times the targets
+    start_paths: tuple = ()         # --start FILE...: gains files flown first, after the mission's
 
 
 @dataclass
@@ -74,9 +76,27 @@ def _with_rig_checked(data: dict, rig_path: str, mission, say) -> dict:
     return out
 
 
+def _with_start(data: dict, path: str):
+    """The mission (validated) with the gains file at `path` laid over it: a --start candidate.
+    MissionError names the file, line and field, as `offboard sim --gains` does."""
+    from offboard.mission.gains_file import read_gains_file, with_gains
+
+    overrides, located = read_gains_file(path)
+    return with_gains(data, overrides, gains_file=path, gains_located=located)
+
+
+def _how(opts: TuneOptions) -> str:
+    """The flags that change what the search scores or where it starts, for gains.yaml."""
+    parts = []
+    if opts.draw_factor != DRAW_TARGET_FACTOR:
+        parts.append(f"--draw-factor {opts.draw_factor:g}")
+    parts += [f"--start {p}" for p in opts.start_paths]
+    return " ".join(parts)
+
+
 def _header(mission_name: str, path: str, trial: Optional[int], score: Optional[float],
-            note: str) -> str:
-    lines = [f"offboard tune {path} (mission {mission_name})",
+            note: str, how: str = "") -> str:
+    lines = [f"offboard tune {path}{' ' + how if how else ''} (mission {mission_name})",
              "trial %s, score %s" % ("-" if trial is None else trial,
                                      "-" if score is None else f"{score:.3f}"),
              note,
@@ -104,11 +124,14 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
     out.mkdir(parents=True, exist_ok=True)
     n = len(mission.vehicles)
     start = space.mission_values(mission)
-    ranges = space.ranges_for(start)
+    starts = tuple((path, space.mission_values(_with_start(data, path)))
+                   for path in opts.start_paths)   # MissionError: the caller exits 2
+    ranges = space.ranges_for(start, [v for _, v in starts])
     say(f"scenarios for {mission.name}: flying each once with the mission's gains")
     scenarios = tuple(scenarios_for(data, seed=opts.seed))
     draws = tuple(search_draws(opts.search_draws, n, opts.seed))
-    setup = Setup(mission.name, scenarios, draws, opts.quantile, ranges, start)
+    setup = Setup(mission.name, scenarios, draws, opts.quantile, ranges, start,
+                  opts.draw_factor, starts)
     storage = opts.study or f"sqlite:///{(out / 'study.db').resolve()}"
     study = make_study(storage, _study_name(mission.name), setup, opts.seed,
                        resume=opts.study is not None, sampler_name=opts.sampler)
@@ -117,7 +140,7 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
     def write_gains(values: dict, trial, sc_value, note: str) -> None:
         tmp = gains_path.with_suffix(".yaml.tmp")
         tmp.write_text(space.gains_yaml(values, _header(mission.name, opts.mission_path, trial,
-                                                        sc_value, note)))
+                                                        sc_value, note, _how(opts))))
         tmp.replace(gains_path)
 
     def on_best(number, values, sc) -> None:
@@ -172,6 +195,7 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
                "ruled_out": sum(not h["ok"] for h in history), "search_s": search_s,
                "rate": 60.0 * trials_here / search_s if search_s > 0 else 0.0,
                "executor": where, "seed": opts.seed, "quantile": opts.quantile,
+               "draw_factor": opts.draw_factor, "starts": [p for p, _ in starts],
                "n_search_draws": len(draws), "interrupted": interrupted, "storage": storage,
                "best": best, "search_draws": draws, "scenarios": scenarios,
                "t_pend": scenarios[0].pendulum_period_s,
@@ -212,7 +236,8 @@ def _final_flights(executor, setup: Setup, values: dict, opts: TuneOptions, ctx:
     say(f"held-out check: mission gains and tuned on {len(held_draws)} draws per scenario")
     t0 = time.perf_counter()
     res = fly_candidates(executor, setup.scenarios, held_draws,
-                         {"default": None, "tuned": values}, opts.quantile)
+                         {"default": None, "tuned": values}, opts.quantile,
+                         draw_factor=setup.draw_factor)
     names = setup.scenario_names
     (sd, fd), (st, ft) = res["default"], res["tuned"]
     ctx["held_rows"] = rep.comparison_rows(fd, ft, names, opts.quantile)
@@ -225,10 +250,12 @@ def _final_flights(executor, setup: Setup, values: dict, opts: TuneOptions, ctx:
     ctx["fig_held_out"] = "held_out.png"
     # the search draws' own view, and the declared rig with traces for the scenario figures
     res_s = fly_candidates(executor, setup.scenarios, setup.draws,
-                           {"default": None, "tuned": values}, opts.quantile, keep_trace=True)
+                           {"default": None, "tuned": values}, opts.quantile, keep_trace=True,
+                           draw_factor=setup.draw_factor)
     declared = 0 if setup.draws and setup.draws[0].name == "declared" else None
     ctx["per_draw_rows"] = rep.per_draw_rows(res_s["default"][1], res_s["tuned"][1], names,
-                                             [d.name for d in setup.draws], declared)
+                                             [d.name for d in setup.draws], declared,
+                                             setup.draw_factor)
     for si, s in enumerate(setup.scenarios):
         d = next(f for f in res_s["default"][1] if f.tag[1] == si and f.tag[2] == 0)
         t = next(f for f in res_s["tuned"][1] if f.tag[1] == si and f.tag[2] == 0)
@@ -261,7 +288,8 @@ def _verdict(rows, sd, st) -> str:
 def _write_results(out: Path, ctx: dict, held, values, tuned, verify) -> None:
     keep = {k: v for k, v in ctx.items()
             if k in ("mission", "mission_file", "trials", "trials_here", "ruled_out",
-                     "search_s", "rate", "executor", "seed", "quantile", "interrupted",
+                     "search_s", "rate", "executor", "seed", "quantile", "draw_factor",
+                     "starts", "interrupted",
                      "storage", "default_score", "best_score", "n_search_draws")}
     keep["values"] = values
     keep["tuned"] = tuned

@@ -23,7 +23,8 @@ from typing import Callable, Optional, Sequence
 
 from offboard.studies.tune import SAMPLERS, space
 from offboard.studies.tune.draws import Draw
-from offboard.studies.tune.evaluate import FAILED_SCORE, Flight, Job, Score, fly, score
+from offboard.studies.tune.evaluate import (DRAW_TARGET_FACTOR, FAILED_SCORE, Flight, Job, Score,
+                                            fly, score)
 from offboard.studies.tune.scenarios import Scenario
 
 
@@ -49,6 +50,8 @@ class Setup:
     quantile: float
     ranges: dict
     start: dict  # the mission's own values (trial 0)
+    draw_factor: float = DRAW_TARGET_FACTOR   # a draw against this times the targets
+    starts: tuple = ()  # more candidates to fly first (--start gains files): (label, values)
 
     @property
     def scenario_names(self) -> list[str]:
@@ -63,7 +66,9 @@ class Setup:
     def fingerprint(self) -> str:
         blob = json.dumps({"scenarios": [(s.name, s.mission_data) for s in self.scenarios],
                            "draws": [d.as_dict() for d in self.draws], "q": self.quantile,
-                           "ranges": self.ranges, "objective": OBJECTIVE_VERSION},
+                           "ranges": self.ranges, "objective": OBJECTIVE_VERSION,
+                           **({"draw_factor": self.draw_factor}
+                              if self.draw_factor != DRAW_TARGET_FACTOR else {})},
                           sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -82,7 +87,8 @@ def jobs_for(setup_scenarios: Sequence[Scenario], draws: Sequence[Draw],
 
 
 def fly_candidates(executor, scenarios: Sequence[Scenario], draws: Sequence[Draw],
-                   candidates: dict, quantile: float, keep_trace: bool = False
+                   candidates: dict, quantile: float, keep_trace: bool = False,
+                   draw_factor: float = DRAW_TARGET_FACTOR
                    ) -> dict[object, tuple[Score, list[Flight]]]:
     """Fly each candidate (tag -> values) on every scenario and draw; tag -> (score, flights)."""
     jobs = []
@@ -93,7 +99,7 @@ def fly_candidates(executor, scenarios: Sequence[Scenario], draws: Sequence[Draw
         flights[f.tag[0]].append(f)
     names = [s.name for s in scenarios]
     declared = 0 if draws and draws[0].name == "declared" else None
-    return {tag: (score(fl, names, quantile, declared_index=declared),
+    return {tag: (score(fl, names, quantile, declared_index=declared, draw_factor=draw_factor),
                   sorted(fl, key=lambda f: f.tag[1:]))
             for tag, fl in flights.items()}
 
@@ -202,6 +208,8 @@ def make_study(storage: str, name: str, setup: Setup, seed: int, resume: bool,
     study.set_user_attr("objective", OBJECTIVE_VERSION)
     study.set_user_attr("mission", setup.mission_name)
     study.enqueue_trial(setup.start, user_attrs={"source": "mission gains"})
+    for label, values in setup.starts:
+        study.enqueue_trial(dict(values), user_attrs={"source": label})
     return study
 
 
@@ -297,7 +305,7 @@ def optimise(study, setup: Setup, executor, budget: int,
 
         def scored(number: int) -> Score:
             return score(got[number], setup.scenario_names, setup.quantile,
-                         setup.declared_refs)
+                         setup.declared_refs, draw_factor=setup.draw_factor)
 
         def tell(number: int, sc: Score, declared_only: bool = False) -> None:
             nonlocal done

@@ -22,7 +22,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 import yaml
 
@@ -66,14 +66,17 @@ def mission_values(mission) -> dict[str, float]:
             "feedforward_lead_s": float(c.feedforward_lead_s)}
 
 
-def ranges_for(start: dict[str, float]) -> dict[str, tuple[float, float]]:
-    """Each parameter's range, widened to include the mission's own value."""
+def ranges_for(start: dict[str, float], more: Sequence[dict[str, float]] = ()
+               ) -> dict[str, tuple[float, float]]:
+    """Each parameter's range, widened to include the mission's own value (and those of the
+    other candidates to start from, `more`)."""
     out = {}
     for p in PARAMS:
         lo, hi = p.low, p.high
-        v = start.get(p.name)
-        if v is not None:
-            lo, hi = min(lo, v), max(hi, v)
+        for point in (start, *more):
+            v = point.get(p.name)
+            if v is not None:
+                lo, hi = min(lo, v), max(hi, v)
         out[p.name] = (lo, hi)
     return out
 
