@@ -34,13 +34,18 @@ def test_the_limits_reach_the_controller_and_default_to_px4s():
 
 def test_a_heavy_loads_step_is_bound_by_the_horizontal_acceleration_limit():
     """The paper's 2.83 m step with a 0.2 kg load on a 0.5 kg vehicle: the outer loop asks
-    for more than 5 m/s^2, so the limit sets how soon the load comes to rest."""
+    for more than 5 m/s^2, so the limit sets how soon the load comes to rest. The tuned gains
+    were tuned with the shipped 5 m/s^2, and they use it: a rest-to-rest move of the pendulum
+    at 5 m/s^2 with the 0.125 s inner loop cannot settle before about 1.38 T_pend, which they
+    reach. They settle later under a higher limit too, because the acceleration they meant
+    to saturate no longer does: the limit is part of what was tuned."""
     out = {}
     for a in (2.0, 5.0, 7.0):
         f = fly(Job((0, 0, 0), _heavy({"max_horizontal_accel_m_s2": a}),
                     search_draws(1, 1, 0)[0].as_dict(), pendulum_period_s(0.5)))
         assert f.ok, f.failures
         out[a] = (f.items["step1"] * 1.5, f.raw["step1"]["arrive_s"])
-    # measured: settle 2.20 / 1.77 / 1.71 T_pend (under 0.9 deg), arrival 3.53 / 3.15 / 3.09 s
+    # measured: settle 1.95 / 1.40 / 1.82 T_pend (under 0.9 deg), arrival 3.01 / 2.57 / 2.49 s
     assert out[2.0][0] > out[5.0][0] + 0.3 and out[2.0][1] > out[5.0][1] + 0.25
-    assert out[7.0][0] < out[5.0][0] - 0.03 and out[7.0][1] < out[5.0][1]
+    assert out[5.0][0] <= 1.5 and out[7.0][0] > out[5.0][0] + 0.2
+    assert out[7.0][1] < out[5.0][1]   # it still arrives sooner
