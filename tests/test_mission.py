@@ -741,3 +741,16 @@ def test_a_mission_starts_with_the_first_mocap_frame_that_comes_through():
         r = LockstepSim(flight_plan(m), plant_params(m), sim_config(m)).run()
         assert not r.failures, (seed, r.failures)
         assert np.isfinite(r.trace.vehicle_ref_m).all() and np.isfinite(r.trace.load_ref_m).all()
+
+
+def test_a_block_scalar_where_a_list_belongs_is_one_issue_on_one_line():
+    # found by the fuzz test: `vehicles: |` makes the list one string with newlines in it,
+    # and the "got ..." of its message spread that issue over several lines
+    text = VALID.replace("vehicles:\n", "vehicles: |\n", 1)
+    assert "vehicles: |" in text
+    with pytest.raises(MissionError) as exc:
+        parse_mission(text, "block.yaml")
+    lines = str(exc.value).splitlines()
+    assert len(lines) == len(exc.value.issues)
+    assert all(line.startswith("block.yaml:") for line in lines)
+    assert any("vehicles: expected a list" in line and "\\n" in line for line in lines)

@@ -110,7 +110,10 @@ def show_value(value: Any, limit: int = 40) -> str:
         if text.endswith(".0"):
             text = text[:-2]
     elif isinstance(value, str):
-        text = '"' + value.replace('"', '\\"') + '"'
+        # one line whatever the value holds: a message is one line per issue (a block scalar
+        # where a list belongs once split one issue over several)
+        text = '"' + "".join(c if c.isprintable() else c.encode("unicode_escape").decode()
+                             for c in value.replace('"', '\\"')) + '"'
     elif isinstance(value, dict):
         return "a mapping"
     elif isinstance(value, (list, tuple)):
