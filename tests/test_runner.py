@@ -179,3 +179,24 @@ def test_a_hold_a_few_mm_away_moves_gently():
     tilt = max(math.degrees(math.acos(-t.vehicle_refs[0].rho_m[2] /
                                       np.linalg.norm(t.vehicle_refs[0].rho_m))) for t in ticks)
     assert tilt < 0.5
+
+
+def test_a_load_on_the_floor_in_flight_switches_swing_control_off_and_says_so():
+    # mid-hold the load is measured on the floor (the vehicles sagged under a load heavier
+    # than declared): its cable is no pendulum, so eq. 16 stops until it is in the air again
+    tasks = [TaskSpec("hold", "h", True, (), {"duration_s": 6.0})]
+    runner = MissionRunner(plan(tasks))
+    hover = SystemEstimate((BodyEstimate((0, 0, 2.0), (0, 0, 0)),),
+                           BodyEstimate((0, 0, 1.0), (0, 0, 0)))
+    ticks, _ = fly(runner, hover, 1.0)
+    assert ticks[-1].swing_on
+    sagged = SystemEstimate((BodyEstimate((0, 0, 1.0), (0, 0, 0)),),
+                            BodyEstimate((0, 0, 0.01), (0, 0, 0)))
+    t = runner._t_test
+    down = [runner.update(t + k * DT, sagged) for k in range(10)]
+    assert not down[-1].swing_on and down[-1].swing_requested
+    texts = [e["text"] for tk in down for e in tk.events]
+    assert "the load is on the floor in flight: swing control off" in texts
+    up = [runner.update(t + (10 + k) * DT, hover) for k in range(20)]
+    assert up[-1].swing_on
+    assert "the load is in the air again" in [e["text"] for tk in up for e in tk.events]

@@ -30,6 +30,12 @@ from offboard.core.trajectories import Circle, Hold, Land, TakeOff, Trajectory, 
 
 ENTRY_SPEED_M_S = 0.4  # peak speed of automatic entry moves (to a circle's start), m/s
 ENTRY_MIN_S = 2.0  # shortest automatic move, s
+# the load measured this low (m) while its reference hangs LOAD_DOWN_REF_M or more above the
+# floor, outside take-off and landing: it touched down in flight (the vehicles sagged, a load
+# heavier than declared). Its cable is no pendulum then, so eq. 16 is switched off until it
+# is in the air again; the lockstep sim fails such a flight (offboard.sim.lockstep).
+LOAD_DOWN_Z_M = 0.05
+LOAD_DOWN_REF_M = 0.15
 
 
 @dataclass(frozen=True)
@@ -148,6 +154,7 @@ class MissionRunner:
         self._events: list[dict] = []
         self._swing_applied: Optional[bool] = None
         self._load_was_stale = False
+        self._load_was_down = False
         self.finished = False
         self._cut_short: Optional[str] = None  # why a failsafe or the operator ended it early
         self._yaw = plan.vehicles[0].yaw_rad
@@ -215,7 +222,14 @@ class MissionRunner:
             self._load_was_stale = load_stale
             self._event(t_s, "mocap", "load not seen: swing control off" if load_stale
                         else "load seen again", load_stale=load_stale)
-        applied = requested and not on_floor and not load_stale
+        lz = estimate.load.position_m[2] if not load_stale else math.nan
+        down = (task.spec.kind not in ("takeoff", "land") and not on_floor
+                and load_ref[2] >= LOAD_DOWN_REF_M and lz < LOAD_DOWN_Z_M)
+        if down != self._load_was_down:
+            self._load_was_down = down
+            self._event(t_s, "load_down", "the load is on the floor in flight: swing control "
+                        "off" if down else "the load is in the air again", down=down)
+        applied = requested and not on_floor and not load_stale and not down
         if applied != self._swing_applied:
             self._swing_applied = applied
             self._event(t_s, "swing_applied", f"swing control applied: {'on' if applied else 'off'}",
