@@ -738,9 +738,9 @@ def test_three_vehicles_get_pokes_their_cables_take():
 
 @pytest.mark.parametrize("kp_z", [1.0, 6.0])
 def test_the_height_hold_is_scored_and_sags_as_the_hover_thrust_error_over_kp_z(kp_z):
-    # a hover thrust 0.55 where 0.5 is declared: the thrust sent is 0.5 / 0.55 of what holds
-    # the vehicle up, a deficit of g (1 - 0.5 / 0.55) = 0.89 m/s^2, which eq. 13 meets with
-    # kp_z times the height error (no z integral here). Nothing else scores z, and a search
+    # a hover thrust 0.55 where 0.5 is declared: the thrust sent buys 0.5 / 0.55 of the force
+    # meant, so holding the height takes g (0.55 / 0.5 - 1) = 0.98 m/s^2 more, which eq. 13
+    # asks with kp_z times the height error (no z integral here). Nothing else scores z, and a search
     # drifted kp_z to its floor until a held-out draw left the geofence.
     data = _data()
     data["gains"]["kp"][2], data["gains"]["kd"][2] = kp_z, 2.0 * math.sqrt(kp_z)  # critical
@@ -750,9 +750,9 @@ def test_the_height_hold_is_scored_and_sags_as_the_hover_thrust_error_over_kp_z(
     assert declared.ok and declared.raw["height"]["height_error_m"] < 0.01
     off = fly(Job((0, 0, 0), data, replace(_declared(), hover_thrust_offset=(0.05,)).as_dict(),
                   t_pend, keep_trace=True))
-    sag_m = 9.81 * (1 - 0.5 / 0.55) / kp_z
+    sag_m = 9.81 * (0.55 / 0.5 - 1) / kp_z
     h = off.record["derived"]["height"]
-    assert 0.9 * sag_m <= h["max_error_m"] <= 1.2 * sag_m
+    assert 0.85 * sag_m <= h["max_error_m"] <= 1.15 * sag_m
     assert off.items["height"] == pytest.approx(h["max_error_m"] / HEIGHT_TARGET_M)
     # the landing (reference falling faster than it is followed) is not counted
     tr = off.trace

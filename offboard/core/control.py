@@ -155,7 +155,7 @@ class PositionPidGains:
     kd: derivative gain on the velocity error, (m/s^2)/(m/s) = 1/s, each in [0, 20].
         Default (2.0, 2.0, 3.0).
     integral_limit_m_s2: bound on the integral term's contribution ``|Ki int(e_p)|`` per axis,
-        m/s^2, in [0, 5]. Default 1.5.
+        m/s^2, each in [0, 10]: one number for all axes or (x, y, z). Default 1.5.
     integral_zone_m: integral separation, m, > 0 (inf: always integrate). Default 0.3. The
         horizontal axes are integrated only while the horizontal position error is within
         this; outside, their integral is held (z always integrates: a hover-thrust mismatch
@@ -177,14 +177,17 @@ class PositionPidGains:
     kp: Sequence[float] = (1.0, 1.0, 4.0)
     ki: Sequence[float] = (0.2, 0.2, 1.0)
     kd: Sequence[float] = (2.0, 2.0, 3.0)
-    integral_limit_m_s2: float = 1.5
+    integral_limit_m_s2: float | Sequence[float] = 1.5
     integral_zone_m: float = 0.3
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kp", _check3("kp", self.kp, 0.0, 20.0))
         object.__setattr__(self, "ki", _check3("ki", self.ki, 0.0, 10.0))
         object.__setattr__(self, "kd", _check3("kd", self.kd, 0.0, 20.0))
-        _check("integral_limit_m_s2", self.integral_limit_m_s2, 0.0, 5.0)
+        lim = self.integral_limit_m_s2
+        lim = (lim,) * 3 if np.ndim(lim) == 0 else tuple(lim)
+        object.__setattr__(self, "integral_limit_m_s2",
+                           _check3("integral_limit_m_s2", lim, 0.0, 10.0))
         if not (self.integral_zone_m > 0.0):   # inf allowed, NaN refused
             raise ValueError(f"integral_zone_m = {self.integral_zone_m!r} must be > 0")
 
@@ -853,7 +856,7 @@ class LoadController:
         """
         if dt_s <= 0.0:
             return
-        lim = self.pid.integral_limit_m_s2
+        lims = self.pid.integral_limit_m_s2
         inside_xy = math.hypot(e_p[0], e_p[1]) <= self.pid.integral_zone_m
         for k in range(3):
             ki = self.pid.ki[k]
@@ -866,6 +869,6 @@ class LoadController:
             push = -ki * e_p[k]                    # sign of the output change integration makes
             if abs(excess) > 1e-9 and push * excess > 0.0:
                 continue
-            bound = lim / ki
+            bound = lims[k] / ki
             self._integral_m_s[k] = min(max(self._integral_m_s[k] + e_p[k] * dt_s, -bound),
                                         bound)

@@ -136,6 +136,11 @@ NonNegativeGain3 = Annotated[  # ki
     tuple[_I, _I, _I],
     _scalar_or_vector(3, "[x, y, z]"),
 ]
+_IL = Annotated[float, Strict(), Gt(0), Le(10)]
+IntegralLimit3 = Annotated[  # integral_limit_m_s2
+    tuple[_IL, _IL, _IL],
+    _scalar_or_vector(3, "[x, y, z]"),
+]
 PositiveGain2 = Annotated[
     tuple[_P, _P],
     _scalar_or_vector(2, "[x, y]"),

@@ -30,7 +30,7 @@ from pydantic import (
 
 from offboard.mission.fields import (CableLength, Connection, Flag, GRAVITY_M_S2, Host, Integer,
                                      IpAddress, Issue, MissionError, Name, NonNegativeGain2,
-                                     NonNegativeGain3, Number, PEAK_SPEED_FACTOR,
+                                     IntegralLimit3, NonNegativeGain3, Number, PEAK_SPEED_FACTOR,
                                      POSITION_JUMP_TOLERANCE_M, PositiveGain2, PositiveGain3, Text,
                                      Vec3, ViconName, _Model, _doc)
 from offboard.mission.tasks import (CircleTask, HoldTask, LandTask, Switch, TASK_KINDS, TakeoffTask,
@@ -188,8 +188,13 @@ class Gains(_Model):
     kd: PositiveGain3 = Field((3.7, 3.7, 2.5), **_doc(
         "Position D gain K_do of eq. 13.", unit="1/s", type_="number or [x, y, z]",
         range_="0 < x <= 20"))
-    integral_limit_m_s2: Number = Field(1.0, gt=0, le=10, **_doc(
-        "Anti-windup: clamp on each axis of the integral term's acceleration, K_io * integral."))
+    integral_limit_m_s2: IntegralLimit3 = Field((1.0, 1.0, 3.0), **_doc(
+        "Anti-windup: clamp on each axis of the integral term's acceleration, K_io * integral. "
+        "z 3 (was 1, as x and y): the z integral trims the hover thrust, and a true hover "
+        "thrust h where 0.5 is declared needs g |h / 0.5 - 1| of it, 1.96 m/s^2 at 0.1 off; "
+        "with 1 fig12 and fig13 failed at +-0.1 (slack at their first step, the geofence), "
+        "with 3 every shipped mission flies at +-0.05 and +-0.1. 3 trims h from 0.35 to 0.65.",
+        unit="m/s^2", type_="number or [x, y, z]", range_="0 < x <= 10"))
     kp_load: NonNegativeGain2 = Field((7.0, 7.0), **_doc(
         "Swing P gain K_pL on rho - rho_des (horizontal, [x, y] or one number). Sign as derived "
         "by the project (eq. 16 corrected): a_L = +K_pL (rho - rho_des) + K_dL (rho' - rho'_des), "
