@@ -45,18 +45,31 @@ def port_range() -> tuple[int, int]:
     return lo + (k % max(1, count)) * span, lo + (k % max(1, count) + 1) * span
 
 
+# ports this process has handed out: a port is checked free by binding and closing it, so two
+# picks for the same rig (its vehicles, its mocap, its control port) could return the same
+# port, and the flight then found its own port in use (seen: "udp 127.0.0.1:26001 (vehicle
+# q1's MAVLink link ...) is already in use", a clean-clone run, test_fly_live_e2e)
+_handed: set[int] = set()
+
+
 def free_udp_ports(n: int, tries: int = 200) -> int:
     """Base of n consecutive UDP ports free on 127.0.0.1 right now (random start inside this
-    worker's `port_range`, so tests in any order and parallel workers do not collide)."""
+    worker's `port_range`, so tests in any order and parallel workers do not collide), none
+    of them handed out before by this process."""
     lo, hi = port_range()
+    if len(_handed) > (hi - lo) // 2:   # a long session: start over (older rigs are gone)
+        _handed.clear()
     for _ in range(tries):
         base = _rng.randrange(lo, hi - n)
+        if any(base + k in _handed for k in range(n)):
+            continue
         socks = []
         try:
             for k in range(n):
                 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 socks.append(s)
                 s.bind(("127.0.0.1", base + k))
+            _handed.update(range(base, base + n))
             return base
         except OSError:
             continue

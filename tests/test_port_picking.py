@@ -40,3 +40,15 @@ def test_a_pick_is_free_and_inside_the_range(monkeypatch):
         finally:
             for s in socks:
                 s.close()
+
+
+def test_picks_never_repeat_within_a_process(monkeypatch):
+    # a rig picks its vehicle block, mocap and control ports one after another; each is
+    # checked free by binding and closing it, so without memory two could coincide
+    monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw0")
+    monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "8")   # a small range: collisions likely
+    got = []
+    for _ in range(150):
+        base = free_udp_ports(2)
+        got += [base, base + 1]
+    assert len(got) == len(set(got))
