@@ -46,6 +46,12 @@ def on_ground(n=1):
     return SystemEstimate(vs, BodyEstimate((0.0, 0.0, 0.0), (0, 0, 0)))
 
 
+def hanging(vehicle_z_m=2.0, load_z_m=1.0):
+    """One vehicle at rest, its load hanging at rest below it."""
+    return SystemEstimate((BodyEstimate((0, 0, vehicle_z_m), (0, 0, 0)),),
+                          BodyEstimate((0, 0, load_z_m), (0, 0, 0)))
+
+
 TAKEOFF = TaskSpec("takeoff", "up", False, (), {"height_m": 1.0, "duration_s": 4.0})
 LAND = TaskSpec("land", "down", True, (), {"duration_s": 4.0})
 
@@ -85,8 +91,7 @@ def test_operator_switch_lasts_until_next_task_or_timed_switch():
     tasks = [TaskSpec("hold", "a", False, ((2.0, True),), {"duration_s": 4.0}),
              TaskSpec("hold", "b", False, (), {"duration_s": 2.0})]
     runner = MissionRunner(plan(tasks))
-    hover = SystemEstimate((BodyEstimate((0, 0, 2.0), (0, 0, 0)),),
-                           BodyEstimate((0, 0, 1.0), (0, 0, 0)))
+    hover = hanging()
     ticks, est = fly(runner, hover, 1.0)
     assert not ticks[-1].swing_on
     runner.set_swing_control(True, 1.0)
@@ -139,8 +144,7 @@ def test_two_vehicle_circle_starts_where_the_pair_is_radial():
 def test_request_land_sets_the_load_down_then_finishes():
     tasks = [TaskSpec("hold", "h", True, (), {"duration_s": 100.0})]
     runner = MissionRunner(plan(tasks))
-    hover = SystemEstimate((BodyEstimate((0, 0, 2.0), (0, 0, 0)),),
-                           BodyEstimate((0, 0, 1.0), (0, 0, 0)))
+    hover = hanging()
     ticks, est = fly(runner, hover, 1.0)
     runner.request_land(1.0, "operator")
     ticks, _ = fly(runner, est, 8.0)
@@ -155,8 +159,7 @@ def test_failsafe_hold_keeps_the_reference_and_drops_swing_control():
     tasks = [TaskSpec("waypoint", "w", True, (), {"to_m": (2.0, 0.0, 1.0), "duration_s": 4.0,
                                                  "profile": "smooth"})]
     runner = MissionRunner(plan(tasks))
-    hover = SystemEstimate((BodyEstimate((0, 0, 2.0), (0, 0, 0)),),
-                           BodyEstimate((0, 0, 1.0), (0, 0, 0)))
+    hover = hanging()
     ticks, est = fly(runner, hover, 2.0)
     here = ticks[-1].load_ref_m.copy()
     runner.request_hold(2.0, "partner left offboard")
@@ -171,8 +174,7 @@ def test_a_hold_a_few_mm_away_moves_gently():
     tasks = [TaskSpec("hold", "h", True, (), {"position_m": (0.003, 0.0, 1.0),
                                               "duration_s": 3.0})]
     runner = MissionRunner(plan(tasks))
-    hover = SystemEstimate((BodyEstimate((0, 0, 2.0), (0, 0, 0)),),
-                           BodyEstimate((0, 0, 1.0), (0, 0, 0)))
+    hover = hanging()
     ticks, _ = fly(runner, hover, 2.5)
     worst = max(np.linalg.norm(t.vehicle_refs[0].acceleration_m_s2) for t in ticks)
     assert worst < 0.05
@@ -186,12 +188,10 @@ def test_a_load_on_the_floor_in_flight_switches_swing_control_off_and_says_so():
     # than declared): its cable is no pendulum, so eq. 16 stops until it is in the air again
     tasks = [TaskSpec("hold", "h", True, (), {"duration_s": 6.0})]
     runner = MissionRunner(plan(tasks))
-    hover = SystemEstimate((BodyEstimate((0, 0, 2.0), (0, 0, 0)),),
-                           BodyEstimate((0, 0, 1.0), (0, 0, 0)))
+    hover = hanging()
     ticks, _ = fly(runner, hover, 1.0)
     assert ticks[-1].swing_on
-    sagged = SystemEstimate((BodyEstimate((0, 0, 1.0), (0, 0, 0)),),
-                            BodyEstimate((0, 0, 0.01), (0, 0, 0)))
+    sagged = hanging(1.0, 0.01)
     t = runner._t_test
     down = [runner.update(t + k * DT, sagged) for k in range(10)]
     assert not down[-1].swing_on and down[-1].swing_requested

@@ -38,6 +38,14 @@ LOAD_DOWN_Z_M = 0.05
 LOAD_DOWN_REF_M = 0.15
 
 
+def hangs_in_flight(task_kind: str, planned_on_floor: bool, load_ref_z_m: float) -> bool:
+    """The load is meant to hang in the air: outside take-off and landing, its reference off
+    the floor and at least LOAD_DOWN_REF_M up (a brush of the floor on the way down to a
+    ground waypoint is not a touch-down)."""
+    return (task_kind not in ("takeoff", "land") and not planned_on_floor
+            and load_ref_z_m >= LOAD_DOWN_REF_M)
+
+
 @dataclass(frozen=True)
 class VehicleSpec:
     """What the runner needs of one vehicle. yaw_rad: ENU heading held throughout, rad."""
@@ -222,9 +230,10 @@ class MissionRunner:
             self._load_was_stale = load_stale
             self._event(t_s, "mocap", "load not seen: swing control off" if load_stale
                         else "load seen again", load_stale=load_stale)
-        lz = estimate.load.position_m[2] if not load_stale else math.nan
-        down = (task.spec.kind not in ("takeoff", "land") and not on_floor
-                and load_ref[2] >= LOAD_DOWN_REF_M and lz < LOAD_DOWN_Z_M)
+        lp = _floats3(estimate.load.position_m)
+        lv = _floats3(estimate.load.velocity_m_s)
+        down = (not load_stale and lp[2] < LOAD_DOWN_Z_M
+                and hangs_in_flight(task.spec.kind, on_floor, load_ref[2]))
         if down != self._load_was_down:
             self._load_was_down = down
             self._event(t_s, "load_down", "the load is on the floor in flight: swing control "
@@ -234,8 +243,6 @@ class MissionRunner:
             self._swing_applied = applied
             self._event(t_s, "swing_applied", f"swing control applied: {'on' if applied else 'off'}",
                         on=applied)
-        lp = _floats3(estimate.load.position_m)
-        lv = _floats3(estimate.load.velocity_m_s)
         setpoints = []
         for ctrl, vest, ref in zip(self.controllers, estimate.vehicles, refs):
             vp = _floats3(vest.position_m)

@@ -28,12 +28,8 @@ from offboard.core import frames
 from offboard.analysis.flightlog import FlightLog
 from offboard.analysis.metrics import TraceRecorder, Trace
 from offboard.core.runner import (BodyEstimate, FlightPlan, MissionRunner, SystemEstimate, Tick,
-                                  expected_duration_s, tick_payload)
+                                  expected_duration_s, hangs_in_flight, tick_payload)
 from offboard.mission.sim_setup import Disturbance, SimConfig  # noqa: F401  (re-exported)
-
-# the load on the floor while its reference is this high (m) is a failure (a brush of the
-# floor on the way down to a ground waypoint is not)
-LOAD_DOWN_REF_M = 0.15
 
 
 @dataclass
@@ -323,8 +319,8 @@ class LockstepSim:
         # the load on the floor while its reference hangs well above it, outside take-off and
         # landing: the vehicles sagged (weak z, a load heavier than declared) until it touched
         # down, and the slack and swing checks below no longer look
-        if load_on_ground and not tick.load_on_floor and tick.task_kind not in (
-                "takeoff", "land") and tick.load_ref_m[2] > LOAD_DOWN_REF_M:
+        if load_on_ground and hangs_in_flight(tick.task_kind, tick.load_on_floor,
+                                              tick.load_ref_m[2]):
             self._fail(failed, "load_down", t, f"the load touched the floor in flight "
                        f"(its reference {tick.load_ref_m[2]:.2f} m up)")
         if airborne:

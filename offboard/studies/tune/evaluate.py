@@ -291,8 +291,8 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
 
     The declared rig's flights (draw `declared_index`; None: there are none, as on held-out
     draws) count against the targets, every other draw's against `draw_factor`
-    (`DRAW_TARGET_FACTOR` unless the user says otherwise) times them. declared_refs: "scenario/item" -> the mission's own gains' value on the declared rig
-    (draw index 0); a candidate worse than that on the declared rig by more than
+    (`DRAW_TARGET_FACTOR` unless the user says otherwise) times them. declared_refs:
+    "scenario/item" -> the mission's own gains' value on the declared rig (draw index 0); a candidate worse than that on the declared rig by more than
     `NOT_WORSE_TOLERANCE` is ruled out (score `WORSE_SCORE` plus how much worse: between the
     candidates that count and those that failed); `declared_excess` says by how much it is
     worse anywhere at all, for the final choice (`search.best_trial`)."""

@@ -15,10 +15,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
+from offboard.studies.tune import DRAW_TARGET_FACTOR
 from offboard.studies.tune import report as rep
 from offboard.studies.tune import space
 from offboard.studies.tune.draws import held_out_draws, search_draws
-from offboard.studies.tune.evaluate import DRAW_TARGET_FACTOR, FAILED_SCORE
+from offboard.studies.tune.evaluate import FAILED_SCORE
 from offboard.studies.tune.scenarios import scenarios_for
 from offboard.studies.tune.search import (Setup, best_trial, complete_trials, fly_candidates,
                                           make_study, optimise, passed_over)

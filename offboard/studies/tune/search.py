@@ -21,10 +21,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
-from offboard.studies.tune import SAMPLERS, space
+from offboard.studies.tune import DRAW_TARGET_FACTOR, SAMPLERS, space
 from offboard.studies.tune.draws import Draw
-from offboard.studies.tune.evaluate import (DRAW_TARGET_FACTOR, FAILED_SCORE, Flight, Job, Score,
-                                            fly, score)
+from offboard.studies.tune.evaluate import FAILED_SCORE, Flight, Job, Score, fly, score
 from offboard.studies.tune.scenarios import Scenario
 
 
