@@ -18,6 +18,9 @@ JSON topics (a JSON schema each; times in seconds of mission time):
   /truth     lockstep sim and plant truth: load, vehicles, tensions
   /event     task changes, swing switches, disturbances, failsafes, errors
   /status    link and loop health (fly)
+  /end       last, written by `close()` on a log that was finished (not cut short): the
+             mission time of the last record, the records written per topic and what the
+             closer adds (e.g. why the flight ended); a log without it was cut short
 The live room adds the scene (/scene, /tf: foxglove protobuf schemas) and the time series
 (/swing, /tension, /setpoint, /health, /control) on the same context.
 
@@ -39,7 +42,8 @@ import math
 import time
 from typing import Any, Iterator, Optional
 
-RECORD_TOPICS = ("/mission", "/tick", "/truth", "/event", "/status", "/plant")
+RECORD_TOPICS = ("/mission", "/tick", "/truth", "/event", "/status", "/plant", "/end")
+END_TOPIC = "/end"
 LOG_FORMAT = "2"  # 1: mission time as log time, mcap writer; 2: foxglove-sdk, wall clock
 
 
@@ -92,6 +96,8 @@ class FlightLog:
         self._channels: dict[str, Any] = {}
         self._flush_interval_s = flush_interval_s
         self._last_flush_s = -math.inf
+        self._last_t_s = 0.0
+        self._written: dict[str, int] = {}
         self.closed = False
 
     def anchor(self, wall_s_at_mission_zero: float) -> None:
@@ -118,6 +124,9 @@ class FlightLog:
         msg["t_s"] = clean(float(t_s))
         data = json.dumps(msg, separators=(",", ":")).encode()
         self.channel(topic).log(data, log_time=self.log_time_ns(t_s))
+        self._written[topic] = self._written.get(topic, 0) + 1
+        if t_s > self._last_t_s:
+            self._last_t_s = float(t_s)
         self.maybe_flush(t_s)
 
     def maybe_flush(self, t_s: float) -> None:
@@ -129,9 +138,15 @@ class FlightLog:
         if not self.closed and self._writer is not None:
             self._writer.flush()
 
-    def close(self) -> None:
+    def close(self, **end) -> None:
+        """Finish the file: the /end record (the last mission time written, the records per
+        topic, and `end`'s fields), then the MCAP summary. A reader tells a finished log from
+        one cut short by that record."""
         if self.closed:
             return
+        if self._writer is not None:
+            record = {"last_t_s": self._last_t_s, "records": dict(self._written), **end}
+            self.write(END_TOPIC, self._last_t_s, record)
         self.closed = True
         if self._writer is not None:
             self._writer.close()
