@@ -25,6 +25,7 @@ def test_crash_loses_at_most_the_last_second(tmp_path):
     log = FlightLog(str(path), flush_interval_s=0.5)
     for i in range(500):  # 10 s at 50 Hz
         log.write("/tick", i * 0.02, {"i": i})
+    assert log.wait_written()  # the writer thread has taken the queue (a crash loses that)
     # no close(): simulate a crash by copying the bytes on disk now, cut mid-record
     data = path.read_bytes()
     cut = tmp_path / "cut.mcap"

@@ -211,9 +211,22 @@ def test_sim_log_carries_foxglove_schemas_and_reads_back_with_mcap(sim_log):
                 scenes.append((message.log_time, SCENE.FromString(message.data)))
             else:
                 controls.append((message.log_time, json.loads(message.data)))
-    assert len(scenes) >= 8 * 25 * 0.9  # 8 s of mission at 25 Hz
-    ids = {e.id for e in scenes[len(scenes) // 2][1].entities}
-    assert {"vehicle/q1", "vehicle/q2", "cable/q1", "cable/q2", "load"} <= ids
+    # the log's scene costs what it shows: what moves at log.scene_rate_hz (10 Hz), the
+    # bodies and the load once (frame-locked: /tf moves them), the trail at most once a second
+    moving = [u for _, u in scenes if {e.id for e in u.entities} >= {"cable/q1", "cable/q2"}]
+    static = [u for _, u in scenes if any(e.id == "geofence" for e in u.entities)]
+    trails = [u for _, u in scenes if [e.id for e in u.entities] == ["load_path"]]
+    assert len(scenes) == len(moving) + len(static) + len(trails)
+    assert 8 * 10 * 0.9 <= len(moving) <= 8 * 10 + 1  # 8 s of mission
+    assert len(static) == 1  # under STATIC_REPEAT_S (10 s) of mission
+    assert 1 <= len(trails) <= 8 + 1
+    for u in moving:
+        assert {e.id for e in u.entities} == {"cable/q1", "cable/q2", "vehicle_ref/q1",
+                                              "vehicle_ref/q2", "load_ref"}
+    bodies = {e.id: e for e in static[0].entities}
+    assert bodies["vehicle/q1"].frame_id == "q1" and bodies["vehicle/q1"].frame_locked
+    assert bodies["load"].frame_id == "load" and bodies["load"].frame_locked
+    assert len(moving[len(moving) // 2].SerializeToString()) < 1000  # the whole: 6 kB
     # log times: the wall clock (of mission time 0, plus the mission time); t_s: mission time
     ns, first = controls[0]
     assert abs(ns / 1e9 - t0) < 60 and first["t_s"] == pytest.approx(0.0, abs=0.03)
@@ -292,10 +305,11 @@ def test_flight_log_without_a_file_still_carries_the_channels(tmp_path):
     log.close()
     with FlightLog(str(tmp_path / "a.mcap"), anchor_wall_s=1000.0) as log:
         log.write("/event", 2.5, {"kind": "x", "t_s": 2.5})
-    [(topic, t, msg)] = list(read_log(str(tmp_path / "a.mcap")))
+    [(topic, t, msg), end] = list(read_log(str(tmp_path / "a.mcap")))
     assert (topic, t, msg["kind"]) == ("/event", 2.5, "x")
+    assert end[0] == "/end" and end[2]["records"] == {"/event": 1}  # closed, not cut short
     from mcap.reader import make_reader
 
     with open(tmp_path / "a.mcap", "rb") as f:
-        [(_, _, m)] = list(make_reader(f).iter_messages())
-    assert m.log_time == 1002_500_000_000
+        first = next(iter(make_reader(f).iter_messages()))[2]
+    assert first.log_time == 1002_500_000_000

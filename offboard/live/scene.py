@@ -265,28 +265,70 @@ def _box_edges(lo, hi) -> list[Point3]:
     return [_p3(c[k]) for e in edges for k in e]
 
 
-def scene_update(setup: SceneSetup, view: FrameView, log_time_ns: int,
-                 load_path: Sequence = (), ref_path: Sequence = ()) -> SceneUpdate:
-    """The whole scene of one instant (every entity, so any message alone draws it all)."""
-    ts = timestamp(log_time_ns)
+def _body_entity(ts, frame_id: str, name: str, p, q, color: Color,
+                 frame_locked: bool = False) -> SceneEntity:
+    """A vehicle's body box, nose arrow and name label at pose (p, q) in `frame_id`."""
+    return SceneEntity(
+        timestamp=ts, frame_id=frame_id, id=f"vehicle/{name}", frame_locked=frame_locked,
+        cubes=[CubePrimitive(pose=_pose(p, q),
+                             size=Vector3(x=BODY_SIZE_M[0], y=BODY_SIZE_M[1],
+                                          z=BODY_SIZE_M[2]), color=color)],
+        arrows=[ArrowPrimitive(pose=_pose(p, q), shaft_length=0.2,
+                               shaft_diameter=0.02, head_length=0.06, head_diameter=0.05,
+                               color=Color(r=1.0, g=0.6, b=0.0, a=1.0))],
+        texts=[TextPrimitive(pose=_pose((p[0], p[1], p[2] + 0.15)),
+                             billboard=True, font_size=14.0, scale_invariant=True,
+                             color=Color(r=1.0, g=1.0, b=1.0, a=1.0), text=name)])
+
+
+BODY_COLOR = Color(r=0.2, g=0.45, b=0.9, a=1.0)
+BODY_COLOR_SETPOINT = Color(r=0.45, g=0.55, b=0.8, a=0.8)  # attitude not measured
+
+
+def _load_entity(ts, frame_id: str, p, frame_locked: bool = False) -> SceneEntity:
+    return SceneEntity(
+        timestamp=ts, frame_id=frame_id, id="load", frame_locked=frame_locked,
+        spheres=[SpherePrimitive(pose=_pose(p),
+                                 size=Vector3(x=LOAD_DIAMETER_M, y=LOAD_DIAMETER_M,
+                                              z=LOAD_DIAMETER_M),
+                                 color=Color(r=0.95, g=0.75, b=0.1, a=1.0))],
+        texts=[TextPrimitive(pose=_pose((p[0], p[1], p[2] - 0.12)),
+                             billboard=True, font_size=12.0, scale_invariant=True,
+                             color=Color(r=1.0, g=0.9, b=0.5, a=1.0), text="load")])
+
+
+def _fence_entity(ts, setup: SceneSetup) -> Optional[SceneEntity]:
+    lo, hi = setup.geofence_min_m, setup.geofence_max_m
+    if not all(math.isfinite(c) for c in (*lo, *hi)):
+        return None
+    return SceneEntity(
+        timestamp=ts, frame_id=WORLD, id="geofence",
+        lines=[LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=0.01,
+                             points=_box_edges(lo, hi),
+                             color=Color(r=1.0, g=0.3, b=0.3, a=0.6))])
+
+
+def _trail_entity(ts, load_path: Sequence, ref_path: Sequence) -> Optional[SceneEntity]:
+    lines = []
+    if len(load_path) >= 2:
+        lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.006,
+                                   points=list(map(point3, load_path)),
+                                   color=Color(r=0.95, g=0.75, b=0.1, a=0.8)))
+    if len(ref_path) >= 2:
+        lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.004,
+                                   points=list(map(point3, ref_path)),
+                                   color=Color(r=0.1, g=0.9, b=0.4, a=0.6)))
+    if not lines:
+        return None
+    return SceneEntity(timestamp=ts, frame_id=WORLD, id="load_path", lines=lines)
+
+
+def _moving_entities(setup: SceneSetup, view: FrameView, ts) -> list[SceneEntity]:
+    """Each vehicle's reference and cable, and the load's reference (world)."""
     ents = []
     for i, v in enumerate(view.vehicles):
         if v.position_m is None:
             continue
-        body = Color(r=0.2, g=0.45, b=0.9, a=1.0) if v.attitude_source != "setpoint" \
-            else Color(r=0.45, g=0.55, b=0.8, a=0.8)
-        ents.append(SceneEntity(
-            timestamp=ts, frame_id=WORLD, id=f"vehicle/{v.name}",
-            cubes=[CubePrimitive(pose=_pose(v.position_m, v.q_wxyz),
-                                 size=Vector3(x=BODY_SIZE_M[0], y=BODY_SIZE_M[1],
-                                              z=BODY_SIZE_M[2]), color=body)],
-            arrows=[ArrowPrimitive(pose=_pose(v.position_m, v.q_wxyz), shaft_length=0.2,
-                                   shaft_diameter=0.02, head_length=0.06, head_diameter=0.05,
-                                   color=Color(r=1.0, g=0.6, b=0.0, a=1.0))],
-            texts=[TextPrimitive(pose=_pose((v.position_m[0], v.position_m[1],
-                                             v.position_m[2] + 0.15)),
-                                 billboard=True, font_size=14.0, scale_invariant=True,
-                                 color=Color(r=1.0, g=1.0, b=1.0, a=1.0), text=v.name)]))
         if v.ref_m is not None:
             ents.append(SceneEntity(
                 timestamp=ts, frame_id=WORLD, id=f"vehicle_ref/{v.name}",
@@ -306,42 +348,60 @@ def scene_update(setup: SceneSetup, view: FrameView, log_time_ns: int,
                                                          setup.nominal_tension_n))
             ents.append(SceneEntity(timestamp=ts, frame_id=WORLD, id=f"cable/{v.name}",
                                     lines=[line]))
-    if view.load_m is not None:
-        ents.append(SceneEntity(
-            timestamp=ts, frame_id=WORLD, id="load",
-            spheres=[SpherePrimitive(pose=_pose(view.load_m),
-                                     size=Vector3(x=LOAD_DIAMETER_M, y=LOAD_DIAMETER_M,
-                                                  z=LOAD_DIAMETER_M),
-                                     color=Color(r=0.95, g=0.75, b=0.1, a=1.0))],
-            texts=[TextPrimitive(pose=_pose((view.load_m[0], view.load_m[1],
-                                             view.load_m[2] - 0.12)),
-                                 billboard=True, font_size=12.0, scale_invariant=True,
-                                 color=Color(r=1.0, g=0.9, b=0.5, a=1.0), text="load")]))
     if view.load_ref_m is not None:
         ents.append(SceneEntity(
             timestamp=ts, frame_id=WORLD, id="load_ref",
             spheres=[SpherePrimitive(pose=_pose(view.load_ref_m),
                                      size=Vector3(x=0.05, y=0.05, z=0.05),
                                      color=Color(r=0.1, g=0.9, b=0.4, a=0.5))]))
-    lines = []
-    if len(load_path) >= 2:
-        lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.006,
-                                   points=list(map(point3, load_path)),
-                                   color=Color(r=0.95, g=0.75, b=0.1, a=0.8)))
-    if len(ref_path) >= 2:
-        lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.004,
-                                   points=list(map(point3, ref_path)),
-                                   color=Color(r=0.1, g=0.9, b=0.4, a=0.6)))
-    if lines:
-        ents.append(SceneEntity(timestamp=ts, frame_id=WORLD, id="load_path", lines=lines))
-    lo, hi = setup.geofence_min_m, setup.geofence_max_m
-    if all(math.isfinite(c) for c in (*lo, *hi)):
-        ents.append(SceneEntity(
-            timestamp=ts, frame_id=WORLD, id="geofence",
-            lines=[LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=0.01,
-                                 points=_box_edges(lo, hi),
-                                 color=Color(r=1.0, g=0.3, b=0.3, a=0.6))]))
+    return ents
+
+
+def scene_update(setup: SceneSetup, view: FrameView, log_time_ns: int,
+                 load_path: Sequence = (), ref_path: Sequence = ()) -> SceneUpdate:
+    """The whole scene of one instant (every entity, so any message alone draws it all):
+    the live view's."""
+    ts = timestamp(log_time_ns)
+    ents = []
+    for v in view.vehicles:
+        if v.position_m is not None:
+            ents.append(_body_entity(ts, WORLD, v.name, v.position_m, v.q_wxyz,
+                                     BODY_COLOR if v.attitude_source != "setpoint"
+                                     else BODY_COLOR_SETPOINT))
+    ents += _moving_entities(setup, view, ts)
+    if view.load_m is not None:
+        ents.append(_load_entity(ts, WORLD, view.load_m))
+    ents += [e for e in (_trail_entity(ts, load_path, ref_path), _fence_entity(ts, setup))
+             if e is not None]
     return SceneUpdate(entities=ents)
+
+
+def scene_static(setup: SceneSetup, log_time_ns: int) -> SceneUpdate:
+    """What does not change in a flight, for the log: each vehicle's body in its own frame
+    and the load in frame "load" (frame-locked: /tf moves them), and the geofence. Entities
+    last until replaced (lifetime 0), so once draws them for the whole flight."""
+    ts = timestamp(log_time_ns)
+    origin = (0.0, 0.0, 0.0)
+    ents = [_body_entity(ts, name, name, origin, (1.0, 0.0, 0.0, 0.0), BODY_COLOR,
+                         frame_locked=True) for name in setup.vehicle_names]
+    ents.append(_load_entity(ts, "load", origin, frame_locked=True))
+    fence = _fence_entity(ts, setup)
+    if fence is not None:
+        ents.append(fence)
+    return SceneUpdate(entities=ents)
+
+
+def scene_moving(setup: SceneSetup, view: FrameView, log_time_ns: int) -> SceneUpdate:
+    """What moves in one instant, for the log: the references and the cables (the bodies
+    and the load move with /tf)."""
+    return SceneUpdate(entities=_moving_entities(setup, view, timestamp(log_time_ns)))
+
+
+def scene_trail(log_time_ns: int, load_path: Sequence, ref_path: Sequence
+                ) -> Optional[SceneUpdate]:
+    """The load's recent path and its reference's (None: fewer than two points)."""
+    e = _trail_entity(timestamp(log_time_ns), load_path, ref_path)
+    return None if e is None else SceneUpdate(entities=[e])
 
 
 def frame_transforms(view: FrameView, log_time_ns: int) -> FrameTransforms:

@@ -1,7 +1,7 @@
 """A flight's live view and scene log: the glue for `offboard sim` and `offboard fly`.
 
-`LiveSession` owns the scene feed on a flight's `FlightLog` (its channels go to the log file,
-to the live server, or both) and, when asked for, the `LiveServer`. The sim calls it through
+`LiveSession` owns the scene feed on a flight's `FlightLog` (to the log file, to the live
+server, or both, each at its own rate) and, when asked for, the `LiveServer`. The sim calls it through
 `SimObserver` (each tick: operator commands, scene, pacing to `pace` times real time); the
 flight app calls `on_tick` itself and hands the server its own control handler (the one
 `offboard ctl` talks to).
@@ -14,7 +14,7 @@ import time
 from typing import Callable, Optional
 
 from ..analysis.flightlog import FlightLog
-from .channels import SceneFeed
+from .channels import LOG_SCENE_RATE_HZ, SceneFeed
 from .scene import SceneSetup
 from .server import Commands, LiveServer, exposure_warning
 
@@ -23,9 +23,13 @@ class LiveSession:
     def __init__(self, flog: FlightLog, setup: SceneSetup, *,
                  address: Optional[tuple[str, int]] = None,
                  handler: Optional[Callable[[dict], dict]] = None, loop=None,
-                 tension_source: str = "sim", name: str = "coop-load", stream=sys.stderr):
+                 tension_source: str = "sim", name: str = "coop-load", stream=sys.stderr,
+                 log_scene_rate_hz: float = LOG_SCENE_RATE_HZ):
         self.flog = flog
-        self.feed = SceneFeed(flog, setup, tension_source=tension_source)
+        if address is not None:
+            flog.mirror = True  # the log's records to the server as well
+        self.feed = SceneFeed(flog, setup, tension_source=tension_source,
+                              log_scene_rate_hz=log_scene_rate_hz)
         self.server: Optional[LiveServer] = None
         self.commands: Optional[Commands] = None
         self.swing_requested = False
