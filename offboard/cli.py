@@ -4,8 +4,11 @@ Exit codes: 0 mission flown and passed, 1 mission failed (crash, swing over the 
 cable, geofence, did not finish, a failsafe in flight; `tune`: the tuned gains failed a
 held-out draw or the verification), 2 bad input (mission file, arguments; for fly also a port
 it listens on already in use), 3 (fly) two mocap senders stream the mission's bodies at start,
-4 (fly) a vehicle's link lost in flight (whatever else happened), 130 stopped by Ctrl-C or
-SIGTERM. Nothing is armed on 2 or 3.
+4 (fly) a vehicle's link lost in flight (whatever else happened), 5 (fly) flown and passed,
+but the flight log or the plant's truth log is incomplete (it stopped in flight: a full or
+failing disk; or a slow disk made it drop records that matter; the line "log stopped at
+t=...s: <reason>; N records lost" says so; a failure's own code wins over 5), 130 stopped by
+Ctrl-C or SIGTERM. Nothing is armed on 2 or 3 (fly: 2 also for a --log that cannot be opened).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import sys
 from offboard.studies.tune import DRAW_TARGET_FACTOR, SAMPLERS
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_LOG_INCOMPLETE = 5  # fly: flown, but a log is incomplete (offboard.flight.app's too)
 
 
 def _load_mission_or_exit(path: str, gains: str | None = None):
@@ -73,7 +77,8 @@ def cmd_sim(args) -> int:
                                         **_gains_record(args.gains)})
             observer = SimObserver(None, pace=pace)
             session = LiveSession(log, SceneSetup.from_mission(mission), address=address,
-                                  handler=observer.handle, name=f"offboard sim {mission.name}")
+                                  handler=observer.handle, name=f"offboard sim {mission.name}",
+                                  log_scene_rate_hz=mission.log.scene_rate_hz)
             observer.session = session
         sim = LockstepSim(plan, plant_params(mission), config, log=log,
                           progress=None if args.quiet else print_progress(),
@@ -84,6 +89,8 @@ def cmd_sim(args) -> int:
             session.close()
         if log is not None:
             log.close()
+            if log.summary():  # the disk failed: the log is kept as far as it got
+                print(log.summary(), file=sys.stderr)
     report = build_report(mission.name, mission.vehicle_names, result.trace, result.events,
                           result.disturbances, result.failures, result.sim_time_s,
                           result.wall_time_s)
@@ -196,7 +203,8 @@ def cmd_fly(args) -> int:
         from offboard.live.session import LiveSession
 
         return LiveSession(flog, SceneSetup.from_mission(mission), address=options.live,
-                           handler=handler, loop=loop, name=f"offboard fly {mission.name}")
+                           handler=handler, loop=loop, name=f"offboard fly {mission.name}",
+                           log_scene_rate_hz=mission.log.scene_rate_hz)
 
     options.live_session = live_session
     if not args.sitl:
@@ -211,8 +219,11 @@ def cmd_fly(args) -> int:
     options.truth_log_path = truth
     options.sitl = True
     try:
-        with sitl_plant(args.mission, truth):
-            return run_fly(mission, args.mission, options)
+        with sitl_plant(args.mission, truth) as plant:
+            code = run_fly(mission, args.mission, options)
+        if code == EXIT_OK and plant.get("returncode") == EXIT_LOG_INCOMPLETE:
+            return EXIT_LOG_INCOMPLETE  # the plant has said how its truth log stopped
+        return code
     except PlantStartError as exc:
         if exc.returncode == EXIT_BAD_INPUT:  # it has said why (a port of its own in use)
             return EXIT_BAD_INPUT
@@ -375,8 +386,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fly, simulate and analyse missions of quadrotors carrying a "
                     "cable-suspended load (paper: Cooperative Load Control and Transportation).",
         epilog="Exit codes: 0 ok, 1 mission failed, 2 bad input (fly: also a port in use), "
-        "3 (fly) two mocap senders at start, 4 (fly) a vehicle's link lost in flight, 130 "
-        "stopped by a signal.")
+        "3 (fly) two mocap senders at start, 4 (fly) a vehicle's link lost in flight, 5 (fly) "
+        "flown, but a log is incomplete (a full or failing disk), 130 stopped by a signal.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("sim", help="fly a mission in the in-process lockstep simulator",
@@ -418,7 +429,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "in flight (nothing heard from it for control.link_lost_after_s: it "
                          "gets no more setpoints, PX4's offboard-loss failsafe takes it, the "
                          "others hold then land; the outcome line says \"aborted: q1 link lost "
-                         "at t=...\"), 130 when stopped by a signal. Nothing is armed on 2 or 3.")
+                         "at t=...\"), 5 when flown and passed but the flight log or the "
+                         "plant's truth log stopped in flight (a full or failing disk: the "
+                         "flight goes on and lands, the log is kept as far as it got; the line "
+                         "\"log stopped at t=...s: <reason>; N records lost\" says so), 130 "
+                         "when stopped by a signal. Nothing is armed on 2 or 3 (2 also for a "
+                         "--log that cannot be opened).")
     fly.add_argument("mission", help="mission YAML file")
     fly.add_argument("--sitl", action="store_true",
                      help="start the built-in MAVLink plant (sitl-plant) with the same mission, "

@@ -10,6 +10,10 @@
 
 Vehicle i (sysid i + 1) binds 127.0.0.1:14580+i and sends to 127.0.0.1:14540+i, so an
 application connects with udpin://0.0.0.0:14540+i exactly as to PX4 SITL. Logs go to stderr.
+
+Exit codes of `run`: 0 stopped, 1 the model's state went non-finite, 2 bad input (a port in
+use, a truth log that cannot be opened), 5 ran, but the truth log stopped on the way (a full or
+failing disk: the line "truth log stopped at plant t=...s: <reason>; N records lost").
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from dataclasses import replace
 from typing import Optional, Sequence
 
 log = logging.getLogger("sitl_plant")
+EXIT_LOG_INCOMPLETE = 5  # as offboard's: ran, but the (truth) log is incomplete
 
 _CLIENT_CMDS = ("poke", "wind", "truth", "status", "occlude", "silence", "stop")
 _VECTOR_OPTS = ("--impulse", "--velocity")
@@ -242,7 +247,9 @@ def _run(argv: list[str]) -> int:
         os.replace(tmp, args.ready_file)
     log.info("sitl-plant ready")
     summary = server.run()
-    return 0 if summary["plant"]["nonfinite_states"] == 0 else 1
+    if summary["plant"]["nonfinite_states"]:
+        return 1
+    return EXIT_LOG_INCOMPLETE if server.truth_log_incomplete else 0
 
 
 def _load_mission(path: str):

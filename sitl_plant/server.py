@@ -277,6 +277,8 @@ class PlantServer:
         self._silenced: dict[int, int] = {}  # vehicle -> dropped count when silenced
         self._mission_t0: Optional[float] = 0.0 if config.disturbance_clock == "plant" else None
         self._truth_log = None
+        self.truth_log_incomplete = False
+        self._truth_stop_said = False
         self._next_truth_t = 0.0
         self._next_status_t = config.status_interval_s
         self._cpu_ref = (time.process_time(), time.monotonic())  # since start or reset_slip
@@ -440,10 +442,11 @@ class PlantServer:
         if getattr(self, "_natnet_cmd", None) is not None:
             self._natnet_cmd.close()
         if getattr(self, "_truth_log", None) is not None:
-            try:
-                self._truth_log.close()
-            except Exception:  # a full disk must not hide the exit
-                log.exception("closing the truth log failed")
+            self._truth_log.close()  # a full disk does not raise: the log says it stopped
+            self.truth_log_incomplete = self._truth_log.incomplete()
+            line = self._truth_log.summary("truth log", "plant t")
+            if line:
+                log.error("%s", line)
             self._truth_log = None
 
     # ----------------------------------------------------------------- the tick
@@ -505,11 +508,11 @@ class PlantServer:
                     self.mocap_send_errors += 1
         if self._truth_log is not None and t_s >= self._next_truth_t:
             self._next_truth_t = t_s + 1.0 / self.config.truth_log_rate_hz
-            try:
-                self._truth_log.write("/truth", t_s, self._truth_record(t_s, state))
-            except Exception:
-                log.exception("truth log write failed; logging stops")
-                self._truth_log = None
+            self._truth_log.write("/truth", t_s, self._truth_record(t_s, state))
+            if self._truth_log.stopped is not None and not self._truth_stop_said:
+                self._truth_stop_said = True  # once, as it happens; the count at the end
+                log.error("truth log stopped at plant t=%.2fs: %s; the plant runs on",
+                          self._truth_log.stopped.t_s, self._truth_log.stopped.reason)
         if self.config.status_interval_s > 0 and t_s >= self._next_status_t:
             self._next_status_t = t_s + self.config.status_interval_s
             log.info("%s", self.status_line())
@@ -750,7 +753,9 @@ class PlantServer:
             return
         from offboard.analysis.flightlog import FlightLog  # mcap import only when asked for
 
-        self._truth_log = FlightLog(path)  # a chunk a second (see flightlog)
+        # written by a thread of its own from a bounded queue, never in the step; a full
+        # queue drops, a failing disk stops the log (the plant runs on, exit 5 at the end)
+        self._truth_log = FlightLog(path, realtime=True, decimals=5)
         self._truth_log.write("/plant", 0.0, {
             "source": self.setup.source,
             "vehicles": list(self.setup.vehicle_names),

@@ -207,8 +207,9 @@ class LogStop:
     lost: int = 0  # records that did not reach the file (known in full once closed)
     lost_by_topic: dict = field(default_factory=dict)
 
-    def text(self) -> str:
-        return (f"log stopped at t={self.t_s:.2f}s: {self.reason}; {self.lost} records lost")
+    def text(self, what: str = "log", clock: str = "t") -> str:
+        return (f"{what} stopped at {clock}={self.t_s:.2f}s: {self.reason}; {self.lost} "
+                f"records lost")
 
 
 class _Writer(threading.Thread):
@@ -459,16 +460,17 @@ class FlightLog:
         dropped from a full queue (the scene and the plot series dropped do not count)."""
         return self.stopped is not None or self.queue.dropped_essential > 0
 
-    def summary(self) -> Optional[str]:
-        """One line for the user when the log is not whole, else None."""
+    def summary(self, what: str = "log", clock: str = "t") -> Optional[str]:
+        """One line for the user when the log is not whole, else None: "log stopped at
+        t=...s: <reason>; N records lost", or the records a slow disk made it drop."""
         if self.stopped is not None:
-            return self.stopped.text()
+            return self.stopped.text(what, clock)
         dropped = self.queue.dropped
         if dropped:
             n = sum(dropped.values())
             by = ", ".join(f"{t} {k}" for t, k in sorted(dropped.items()))
-            return (f"log: {n} records dropped while the disk was slow (queue full: {by}); "
-                    f"the rest is in the file")
+            return (f"{what}: {n} records dropped while the disk was slow (queue full: "
+                    f"{by}); the rest is in the file")
         return None
 
     def wait_written(self, timeout_s: float = 5.0) -> bool:

@@ -38,6 +38,8 @@ from __future__ import annotations
 from array import array
 from dataclasses import dataclass, field
 
+from typing import Optional
+
 import numpy as np
 
 
@@ -378,10 +380,15 @@ def settle_time_s(t_s: np.ndarray, swing_deg: np.ndarray, t_from_s: float, t_end
     return float(ts[last + 1] - t_from_s)
 
 
-def tension_share(tension_n: np.ndarray) -> list[float]:
-    """Each cable's mean tension over the sum of the means (N,). Empty window -> equal shares."""
+def tension_share(tension_n: np.ndarray) -> Optional[list[float]]:
+    """Each cable's mean tension over the sum of the means (N,), over the samples whose
+    tensions are known (a truth log cut short, a flight without one: NaN). Empty window ->
+    equal shares; samples but no tension known -> None (not NaN shares)."""
     if tension_n.shape[1] == 0:
         return [1.0 / tension_n.shape[0]] * tension_n.shape[0]
+    tension_n = tension_n[:, np.isfinite(tension_n).all(axis=0)]
+    if tension_n.shape[1] == 0:
+        return None
     means = tension_n.mean(axis=1)
     total = means.sum()
     if total <= 0.0:

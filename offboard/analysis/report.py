@@ -122,7 +122,8 @@ def summary_table(report: dict) -> str:
             f"{'rms':>8}{'max err':>8}  share")
     rows += [head, "-" * len(head)]
     for s in report["segments"]:
-        share = "/".join(f"{x:.2f}" for x in s["tension_share"])
+        share = ("/".join(f"{x:.2f}" for x in s["tension_share"]) if s["tension_share"]
+                 else "-")  # no tension known (no truth, or its log cut short)
         sw = s["swing_control"] + ("*" if s["switches"] else "")
         rows.append(f"{s['name'][:21]:<22}{s['kind']:<9}{s['t_start_s']:7.1f}{s['t_end_s']:7.1f}"
                     f"{sw:>7}{s['max_swing_deg']:7.1f}°{f(s['swing_settle_s'], '7.2f'):>8}"

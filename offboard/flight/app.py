@@ -90,6 +90,8 @@ MOCAP_STEP_S = 0.001       # at most this much per tick (tick intervals stay per
 EXIT_PORT_BUSY = 2         # a port the flight listens on is taken (nothing armed)
 EXIT_MOCAP_CONFLICT = 3    # two mocap senders stream the mission's bodies at start (not armed)
 EXIT_LINK_LOST = 4         # a vehicle's link was lost in flight (whatever else happened)
+EXIT_LOG_INCOMPLETE = 5    # flown and passed, but the flight log is incomplete (a disk)
+LOG_DECIMALS = 5           # the flight log's floats: 10 um, 1e-5 rad (flightlog.py: sizes)
 
 
 class MocapConflict(RuntimeError):
@@ -179,6 +181,7 @@ class FlightApp:
         self._mocap_where = ""  # where the mocap receiver listens (Vicon or NatNet), for events
         self.supervisor = LinkSupervisor(self, mission.control.link_lost_after_s)
         self._outcome: Optional[str] = None
+        self._log_stop_said = False
 
     # ------------------------------------------------------------------ helpers
     def mission_time(self) -> float:
@@ -207,12 +210,26 @@ class FlightApp:
 
     # ------------------------------------------------------------------ main flow
     async def run(self) -> int:
+        """The flight; its exit code, 5 (flown, log incomplete) in place of 0 when the
+        flight log, closed at the end, stopped or dropped records that matter."""
+        code = await self._run()
+        if code == 0 and self.flog is not None and self.flog.incomplete():
+            return EXIT_LOG_INCOMPLETE
+        return code
+
+    async def _run(self) -> int:
         from offboard.flight.link import VehicleLink
 
         loop = asyncio.get_running_loop()
         self._install_signals(loop)
         if self.options.log_path or self.options.live:  # the live view: the log's channels
-            self.flog = FlightLog(self.options.log_path)
+            try:  # written by a thread of its own: never waits on, or dies of, its disk
+                self.flog = FlightLog(self.options.log_path, realtime=True,
+                                      decimals=LOG_DECIMALS)
+            except OSError as exc:
+                self._refuse(f"cannot write the flight log {self.options.log_path}: "
+                             f"{exc.strerror or exc}; nothing armed")
+                return EXIT_BAD_INPUT
             record = {"name": self.mission.name, "file": self.mission_path, "mode": "fly",
                       "sitl": self.options.sitl, "vehicles": self.names,
                       "text": open(self.mission_path).read()}
@@ -251,8 +268,7 @@ class FlightApp:
             code = await self._control_loop()
             self._loop_done = True  # the watchdog watches the loop only while it flies
             await self._finish()
-            code = self._final_code(code)
-            return code
+            return self._final_code(code)
         except PortBusy as exc:  # before anything was armed
             self._refuse(str(exc))
             return EXIT_PORT_BUSY
@@ -287,7 +303,9 @@ class FlightApp:
             if self.live is not None:
                 self.live.close()
             if self.flog is not None:
-                self.flog.close()
+                self.flog.close(outcome=self._outcome)
+                if self.flog.summary():  # one line: where it stopped, why, what was lost
+                    print(f"offboard fly: {self.flog.summary()}", file=sys.stderr, flush=True)
             self._write_report()
 
     def _start_live(self, loop) -> None:
@@ -506,6 +524,11 @@ class FlightApp:
                 self.event("error", str(exc))
 
     def _after_tick(self, t: float, tick, estimate: SystemEstimate) -> None:
+        if self.flog is not None and self.flog.stopped is not None and not self._log_stop_said:
+            self._log_stop_said = True  # the flight goes on; the count comes at the end
+            stop = self.flog.stopped
+            self.event("log", f"log stopped at t={stop.t_s:.2f}s: {stop.reason}; the flight "
+                       f"goes on")
         for ev in tick.events:
             if self.flog is not None:
                 self.flog.write("/event", ev["t_s"], ev)
@@ -768,6 +791,10 @@ class FlightApp:
         if cmd == "_stall" and self.options.stall_test:
             self._stall_s = float(request.get("seconds", 1.0))
             return {"ok": True}
+        if cmd == "_log_stall" and self.options.stall_test and self.flog is not None:
+            # the log's disk stalls: its writer's next write blocks this long
+            self.flog.stall_writer_for_test(float(request.get("seconds", 2.0)))
+            return {"ok": True, "t_s": t}
         raise ValueError(f"unknown command {cmd!r}: swing, status, land, abort")
 
     def _keys_on(self, loop) -> None:

@@ -24,7 +24,8 @@ class PlantStartError(RuntimeError):
 
 @contextlib.contextmanager
 def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=()):
-    """Start `sitl-plant` with the same mission, yield its addresses, stop it afterwards.
+    """Start `sitl-plant` with the same mission, yield its addresses, stop it afterwards
+(then the yielded dict's "returncode" is the plant's exit code).
 
     The plant's own sockets take free ports (its control port always; its vehicle ports when
     every connection is udpin://, where the application learns the port from the datagrams),
@@ -48,6 +49,7 @@ def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=()):
         if truth_log:
             cmd += ["--truth-log", truth_log]
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
+        info = None
         try:
             deadline = time.monotonic() + 20.0
             while not os.path.exists(ready):
@@ -59,7 +61,8 @@ def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=()):
                 time.sleep(0.05)
             time.sleep(0.05)
             with open(ready) as f:
-                yield json.load(f)
+                info = json.load(f)
+            yield info
         finally:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
@@ -68,3 +71,5 @@ def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=()):
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait()
+            if info is not None:  # the plant's exit code: 5 = its truth log stopped
+                info["returncode"] = proc.returncode

@@ -52,6 +52,7 @@ __all__ = [
     "Control",
     "Mocap",
     "NatNet",
+    "Log",
     "Switch",
     "TaskBase",
     "TakeoffTask",
@@ -342,6 +343,20 @@ class Mocap(_Model):
         return "y" if self.source == "natnet" else "z"
 
 
+class Log(_Model):
+    """The flight log's file (`offboard fly --log`, `offboard sim --log`)."""
+
+    scene_rate_hz: Number = Field(10.0, ge=0, le=50, **_doc(
+        "How often, per second of mission time, the log file gets the 3D scene (what moves: "
+        "the references and the cables; the vehicles and the load are drawn once and move "
+        "with /tf), /tf and the plot series (/swing, /tension, /setpoint, /health, "
+        "/control); 0: none of them in the file. /tick, /event and the plant's /truth are "
+        "logged every tick whatever this says, and the live view (--live) draws at 25 Hz. "
+        "Two vehicles, offboard fly --sitl: the flight log grows about 22 MB an hour with "
+        "0, 29 MB with 10.",
+        unit="Hz", range_="0..50"))
+
+
 # --------------------------------------------------------------------------------------------
 # Simulator-only settings
 # --------------------------------------------------------------------------------------------
@@ -429,6 +444,7 @@ class Mission(_Model):
     mocap: Mocap = Field(default_factory=Mocap, **_doc("Motion capture.", type_="mapping"))
     tasks: tuple[Task, ...] = Field(..., min_length=1, max_length=1000, **_doc(
         "What to fly, in order; each task has a kind.", type_="list of mappings"))
+    log: Log = Field(default_factory=Log, **_doc("The flight log's file.", type_="mapping"))
     sim: Sim = Field(default_factory=Sim, **_doc("Simulator only.", type_="mapping"))
 
     _timeline: tuple[TaskTiming, ...] = PrivateAttr(default=())
