@@ -28,6 +28,12 @@ from offboard.analysis.flightlog import FlightLog  # noqa: E402
 from offboard.live.scene import SceneSetup  # noqa: E402
 from offboard.live.session import LiveSession  # noqa: E402
 
+try:  # the flight app's log: its own writer thread, never waits, floats rounded
+    from offboard.flight.app import LOG_DECIMALS  # noqa: E402
+    LOG_OPTIONS = {"realtime": True, "decimals": LOG_DECIMALS}
+except ImportError:  # before the writer thread (the loop wrote the file itself)
+    LOG_OPTIONS = {}
+
 
 def payloads(n: int, k: int) -> tuple[dict, dict]:
     t = k * 0.02
@@ -49,7 +55,7 @@ def payloads(n: int, k: int) -> tuple[dict, dict]:
 
 
 def run(n: int, ticks: int, folder: Path, serve: bool, viewers: int) -> np.ndarray:
-    flog = FlightLog(str(folder / f"b{n}{serve}{viewers}.mcap"))
+    flog = FlightLog(str(folder / f"b{n}{serve}{viewers}.mcap"), **LOG_OPTIONS)
     setup = SceneSetup(tuple(f"q{i + 1}" for i in range(n)), (1.0,) * n, 0.022,
                        (-2.5, -2.5, -0.3), (2.5, 2.5, 3.0))
     session = LiveSession(flog, setup, address=("127.0.0.1", 0) if serve else None,

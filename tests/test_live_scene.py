@@ -211,22 +211,24 @@ def test_sim_log_carries_foxglove_schemas_and_reads_back_with_mcap(sim_log):
                 scenes.append((message.log_time, SCENE.FromString(message.data)))
             else:
                 controls.append((message.log_time, json.loads(message.data)))
-    # the log's scene costs what it shows: what moves at log.scene_rate_hz (10 Hz), the
-    # bodies and the load once (frame-locked: /tf moves them), the trail at most once a second
-    moving = [u for _, u in scenes if {e.id for e in u.entities} >= {"cable/q1", "cable/q2"}]
+    # the log's scene costs what it shows: what moves at log.scene_rate_hz (5 Hz), the
+    # bodies and the load once (frame-locked: /tf moves them), each piece of the trail once
     static = [u for _, u in scenes if any(e.id == "geofence" for e in u.entities)]
-    trails = [u for _, u in scenes if [e.id for e in u.entities] == ["load_path"]]
-    assert len(scenes) == len(moving) + len(static) + len(trails)
-    assert 8 * 10 * 0.9 <= len(moving) <= 8 * 10 + 1  # 8 s of mission
+    moving = [u for _, u in scenes if u not in static]
+    assert 8 * 5 * 0.9 <= len(moving) <= 8 * 5 + 1  # 8 s of mission
     assert len(static) == 1  # under STATIC_REPEAT_S (10 s) of mission
-    assert 1 <= len(trails) <= 8 + 1
+    pieces = []
     for u in moving:
-        assert {e.id for e in u.entities} == {"cable/q1", "cable/q2", "vehicle_ref/q1",
-                                              "vehicle_ref/q2", "load_ref"}
+        ids = {e.id for e in u.entities}
+        assert {"cable/q1", "cable/q2", "vehicle_ref/q1", "vehicle_ref/q2", "load_ref"} <= ids
+        pieces += [e for e in u.entities if e.id.startswith("load_path/")]
+    assert len(pieces) >= 8 * 5 * 0.9  # the trail's points at 5 Hz, each sent once
+    assert len({e.id for e in pieces}) == len(pieces)
+    assert all(e.lifetime.seconds == 20 and len(e.lines[0].points) == 2 for e in pieces[1:])
     bodies = {e.id: e for e in static[0].entities}
     assert bodies["vehicle/q1"].frame_id == "q1" and bodies["vehicle/q1"].frame_locked
     assert bodies["load"].frame_id == "load" and bodies["load"].frame_locked
-    assert len(moving[len(moving) // 2].SerializeToString()) < 1000  # the whole: 6 kB
+    assert len(moving[len(moving) // 2].SerializeToString()) < 1100  # the whole: 6 kB
     # log times: the wall clock (of mission time 0, plus the mission time); t_s: mission time
     ns, first = controls[0]
     assert abs(ns / 1e9 - t0) < 60 and first["t_s"] == pytest.approx(0.0, abs=0.03)

@@ -45,10 +45,12 @@ JSON topics (a JSON schema each; times in seconds of mission time):
 The live room adds the scene (/scene, /tf: foxglove protobuf schemas) and the time series
 (/swing, /tension, /setpoint, /health, /control) on the same log.
 
-`decimals` (the flight app and the plant: 5): floats rounded to that many decimals (10 um,
-1e-5 rad, far below mocap noise): 17-digit floats compress badly, and /tick of two vehicles
-at 50 Hz took 58 MB an hour compressed, 22 MB rounded (zstd, chunks of a second). None: as
-computed (the lockstep sim: its logs are compared with its in-memory results).
+`decimals`: floats rounded to that many decimals (the flight app 4: 0.1 mm, 1e-4 rad, below
+mocap noise; the plant's truth 5), mission time to the microsecond: 17-digit floats compress
+badly, and /tick of two vehicles at 50 Hz took 58 MB an hour compressed, 22 MB rounded to 5
+(zstd, chunks of a second). None: as computed (the lockstep sim: its logs are compared with
+its in-memory results). Chunks are compressed at zstd level `ZSTD_LEVEL` (9; mcap's writer
+would use 3): 16 % smaller.
 
 Long flights: the writer keeps each chunk's index for the summary (what lets a viewer seek in
 an hour's log), about 0.15 kB a chunk; message indexes are left out (chunks of a second are
@@ -99,10 +101,30 @@ def clean(value: Any, decimals: Optional[int] = None) -> Any:
 
 
 def encode_json(payload: dict, t_s: float, decimals: Optional[int] = None) -> bytes:
-    """A record's bytes: the payload cleaned, its mission time as the field `t_s`."""
+    """A record's bytes: the payload cleaned, its mission time as the field `t_s` (to the
+    microsecond when floats are rounded)."""
     msg = clean(payload, decimals)
-    msg["t_s"] = clean(float(t_s))
+    msg["t_s"] = clean(float(t_s), None if decimals is None else max(decimals, 6))
     return json.dumps(msg, separators=(",", ":")).encode()
+
+
+ZSTD_LEVEL = 9  # mcap's writer uses zstd's default, 3; 9 took a flight's /tick 16 % smaller
+
+
+def _zstd_at_level(level: int) -> None:
+    """mcap's writer compresses each chunk with `zstandard.compress(data)`, zstd's default
+    level 3, and has no setting for it: give its module a `zstandard` whose `compress` uses
+    `level` (a valid zstd frame either way; a second of a flight's log at level 9 costs about
+    2 ms of the writer thread's time, outside the GIL)."""
+    import mcap.writer
+    import zstandard
+
+    class _Zstd:
+        @staticmethod
+        def compress(data: bytes) -> bytes:
+            return zstandard.ZstdCompressor(level=level).compress(data)
+
+    mcap.writer.zstandard = _Zstd
 
 
 @dataclass(frozen=True)
@@ -360,6 +382,7 @@ class FlightLog:
         flight), write its header and start the writer thread."""
         from mcap.writer import CompressionType, IndexType, Writer
 
+        _zstd_at_level(ZSTD_LEVEL)
         stream = open(path, "wb")
         try:
             w = Writer(stream, chunk_size=4 << 20, compression=CompressionType.ZSTD,

@@ -88,10 +88,12 @@ MOCAP_LEAD_S = 0.0015      # ticks are steered to this long after a mocap frame 
 MOCAP_GAIN = 0.2           # fraction of the phase error taken out per tick
 MOCAP_STEP_S = 0.001       # at most this much per tick (tick intervals stay period +- 1 ms)
 EXIT_PORT_BUSY = 2         # a port the flight listens on is taken (nothing armed)
+EXIT_BAD_INPUT = 2         # bad input: e.g. a flight log that cannot be opened (nothing armed)
 EXIT_MOCAP_CONFLICT = 3    # two mocap senders stream the mission's bodies at start (not armed)
 EXIT_LINK_LOST = 4         # a vehicle's link was lost in flight (whatever else happened)
 EXIT_LOG_INCOMPLETE = 5    # flown and passed, but the flight log is incomplete (a disk)
-LOG_DECIMALS = 5           # the flight log's floats: 10 um, 1e-5 rad (flightlog.py: sizes)
+LOG_DECIMALS = 4           # the flight log's floats: 0.1 mm, 1e-4 rad (0.006 deg), below
+                           # mocap noise; a two-vehicle flight 28 MB an hour, 32 with 5
 
 
 class MocapConflict(RuntimeError):

@@ -6,13 +6,14 @@ the scene and the time series, to each at its own rate:
 
 - the live view (when the log is mirrored to a live server): every tick the series, the
   whole scene (`scene.scene_update`: any message alone draws it all) at `scene_rate_hz` (25);
-- the file: at the mission's `log.scene_rate_hz` (default 10 Hz of mission time) the series,
+- the file: at the mission's `log.scene_rate_hz` (default 5 Hz of mission time) the series,
   /tf and the entities that move (`scene.scene_moving`: references and cables; the bodies
-  and the load ride on /tf as frame-locked entities), the load's trail when it has a new
-  point but at most every `TRAIL_LOG_PERIOD_S`, and the entities that do not move
-  (`scene.scene_static`: bodies, load, geofence) at the start and every `STATIC_REPEAT_S`
-  (a viewer that seeks into the log draws them within that). They are the log's
-  non-essential records: a full queue drops them first.
+  and the load ride on /tf as frame-locked entities), each new piece of the load's trail
+  once (`scene.trail_segments`, gone after `trail_s`: sending the whole trail again cost
+  14 MB an hour), and the entities that do not move (`scene.scene_static`: bodies, load,
+  geofence) at the start and every `STATIC_REPEAT_S` (a viewer that seeks into the log
+  draws them within that). They are the log's non-essential records: a full queue drops
+  them first.
 
 Topics and schemas:
   /scene     foxglove.SceneUpdate (protobuf)      vehicles, cables, load, references, fence
@@ -31,13 +32,13 @@ from foxglove.messages import FrameTransforms, SceneUpdate
 
 from ..analysis.flightlog import FlightLog, TopicSpec, clean
 from .scene import (FrameView, SceneSetup, SERIES_SCHEMAS, frame_transforms, frame_view,
-                    point3, scene_moving, scene_static, scene_trail, scene_update, series)
+                    moving_entities, point3, scene_moving, scene_static, scene_update,
+                    series, trail_segments)
 
 SCENE_TOPIC, TF_TOPIC = "/scene", "/tf"
 SERIES_TOPICS = tuple(SERIES_SCHEMAS)
 LIVE_SCENE_RATE_HZ = 25.0
-LOG_SCENE_RATE_HZ = 10.0  # the mission field log.scene_rate_hz's default
-TRAIL_LOG_PERIOD_S = 1.0
+LOG_SCENE_RATE_HZ = 5.0  # the mission field log.scene_rate_hz's default
 STATIC_REPEAT_S = 10.0
 
 
@@ -81,8 +82,11 @@ class SceneFeed:
         self.ref_path: deque = deque(maxlen=n)
         self.trail_period_s = 1.0 / trail_rate_hz
         self._next_scene_t = self._next_trail_t = self._next_log_t = -1e18
-        self._next_static_t = self._next_trail_log_t = -1e18
-        self._trail_new = False
+        self._next_static_t = -1e18
+        self.trail_s = trail_s
+        self._log_load_pts: list = []  # the trail's points not yet in the log (and the last)
+        self._log_ref_pts: list = []
+        self._segments = 0
         self.skipped = 0
         self.scenes = 0  # live scenes
         self.log_scenes = 0
@@ -116,14 +120,16 @@ class SceneFeed:
             self.skipped += 1
             return
         self._trail(t_s, view)
+        moving = moving_entities(self.setup, view, ns)  # built once for both
+        tf = frame_transforms(view, ns)
         if live_due:
             self._next_scene_t = t_s + self.scene_period_s
-            live.scene.log(scene_update(self.setup, view, ns, self.load_path, self.ref_path),
-                           log_time=ns)
-            live.tf.log(frame_transforms(view, ns), log_time=ns)
+            live.scene.log(scene_update(self.setup, view, ns, self.load_path, self.ref_path,
+                                        moving=moving), log_time=ns)
+            live.tf.log(tf, log_time=ns)
             self.scenes += 1
         if to_file:
-            self._log_scene(t_s, view, ns)
+            self._log_scene(t_s, view, moving, tf, ns)
 
     def _trail(self, t_s: float, view: FrameView) -> None:
         if t_s + 1e-9 < self._next_trail_t:
@@ -131,25 +137,27 @@ class SceneFeed:
         self._next_trail_t = t_s + self.trail_period_s
         if view.load_m is not None:
             self.load_path.append(point3(view.load_m))
-            self._trail_new = True
+            self._log_load_pts.append(view.load_m)
         if view.load_ref_m is not None:
             self.ref_path.append(point3(view.load_ref_m))
-            self._trail_new = True
+            self._log_ref_pts.append(view.load_ref_m)
 
-    def _log_scene(self, t_s: float, view: FrameView, ns: int) -> None:
-        """The file's scene of this instant: what moves, the trail, and now and then what
-        does not."""
+    def _log_scene(self, t_s: float, view: FrameView, moving: list, tf: FrameTransforms,
+                   ns: int) -> None:
+        """The file's scene of this instant: what moves, the trail's new piece, and now and
+        then what does not."""
         flog = self.flog
         self._next_log_t = t_s + self.log_period_s
         if t_s + 1e-9 >= self._next_static_t:
             self._next_static_t = t_s + STATIC_REPEAT_S
             flog.log_bytes(SCENE_TOPIC, t_s, scene_static(self.setup, ns).encode())
-        flog.log_bytes(SCENE_TOPIC, t_s, scene_moving(self.setup, view, ns).encode())
-        flog.log_bytes(TF_TOPIC, t_s, frame_transforms(view, ns).encode())
-        if self._trail_new and t_s + 1e-9 >= self._next_trail_log_t:
-            self._next_trail_log_t = t_s + TRAIL_LOG_PERIOD_S
-            self._trail_new = False
-            trail = scene_trail(ns, self.load_path, self.ref_path)
-            if trail is not None:
-                flog.log_bytes(SCENE_TOPIC, t_s, trail.encode())
+        piece = trail_segments(ns, self._segments, self._log_load_pts, self._log_ref_pts,
+                               self.trail_s)
+        if piece:
+            self._segments += 1
+            self._log_load_pts = self._log_load_pts[-1:]  # the next piece starts here
+            self._log_ref_pts = self._log_ref_pts[-1:]
+        flog.log_bytes(SCENE_TOPIC, t_s, scene_moving(self.setup, view, ns,
+                                                      moving + piece).encode())
+        flog.log_bytes(TF_TOPIC, t_s, tf.encode())
         self.log_scenes += 1

@@ -25,6 +25,7 @@ Time series (JSON with a JSON schema, so Foxglove lists their fields): /swing, /
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any, Optional, Sequence
 
@@ -32,6 +33,7 @@ from foxglove.messages import (
     ArrowPrimitive,
     Color,
     CubePrimitive,
+    Duration,
     FrameTransform,
     FrameTransforms,
     LinePrimitive,
@@ -129,6 +131,15 @@ def _quat(value: Any) -> Optional[tuple[float, float, float, float]]:
     return (w / n, x / n, y / n, z / n)
 
 
+def _f32(value):
+    """A vector's components as the nearest float32 values (still Python floats): 1e-7 of
+    the value (a micrometre at 10 m), and doubles whose low mantissa bytes are zero, which
+    the log's compression takes out (noisy doubles barely compress)."""
+    if value is None:
+        return None
+    return struct.unpack(f"{len(value)}f", struct.pack(f"{len(value)}f", *value))
+
+
 def _num(value: Any) -> Optional[float]:
     try:
         f = float(value)
@@ -216,7 +227,7 @@ def frame_view(setup: SceneSetup, t_s: float, tick: dict, truth: Optional[dict] 
     for i, name in enumerate(setup.vehicle_names):
         v = tv[i] if i < len(tv) else {}
         tr = truth_v[i] if i < len(truth_v) else {}
-        p = vec3(tr.get("p_m")) or vec3(v.get("est_m"))
+        p = _f32(vec3(tr.get("p_m")) or vec3(v.get("est_m")))
         sp = v.get("setpoint")
         sp = tuple(float(c) if c is not None else math.nan for c in sp) if sp else None
         q, src = _quat(tr.get("q")), "truth"
@@ -227,11 +238,12 @@ def frame_view(setup: SceneSetup, t_s: float, tick: dict, truth: Optional[dict] 
         if q is None:
             q, src = (1.0, 0.0, 0.0, 0.0), "setpoint"
         vehicles.append(VehicleView(
-            name, p, q, src, vec3(v.get("ref_m")), vec3(v.get("rho_ref_m")), sp,
+            name, p, _f32(q), src, _f32(vec3(v.get("ref_m"))), _f32(vec3(v.get("rho_ref_m"))),
+            sp,
             _num(tensions[i]) if i < len(tensions) else None,
             _num(ages[i]) if i < len(ages) else None))
-    load = vec3((truth or {}).get("load_m")) or vec3(tick.get("load_est_m"))
-    return FrameView(t_s, tuple(vehicles), load, vec3(tick.get("load_ref_m")),
+    load = _f32(vec3((truth or {}).get("load_m")) or vec3(tick.get("load_est_m")))
+    return FrameView(t_s, tuple(vehicles), load, _f32(vec3(tick.get("load_ref_m"))),
                      tension_source if tensions else None, "truth" if truth else "estimate")
 
 
@@ -358,9 +370,10 @@ def _moving_entities(setup: SceneSetup, view: FrameView, ts) -> list[SceneEntity
 
 
 def scene_update(setup: SceneSetup, view: FrameView, log_time_ns: int,
-                 load_path: Sequence = (), ref_path: Sequence = ()) -> SceneUpdate:
+                 load_path: Sequence = (), ref_path: Sequence = (),
+                 moving: Optional[list] = None) -> SceneUpdate:
     """The whole scene of one instant (every entity, so any message alone draws it all):
-    the live view's."""
+    the live view's. `moving`: this instant's `moving_entities`, when already built."""
     ts = timestamp(log_time_ns)
     ents = []
     for v in view.vehicles:
@@ -368,7 +381,7 @@ def scene_update(setup: SceneSetup, view: FrameView, log_time_ns: int,
             ents.append(_body_entity(ts, WORLD, v.name, v.position_m, v.q_wxyz,
                                      BODY_COLOR if v.attitude_source != "setpoint"
                                      else BODY_COLOR_SETPOINT))
-    ents += _moving_entities(setup, view, ts)
+    ents += moving if moving is not None else _moving_entities(setup, view, ts)
     if view.load_m is not None:
         ents.append(_load_entity(ts, WORLD, view.load_m))
     ents += [e for e in (_trail_entity(ts, load_path, ref_path), _fence_entity(ts, setup))
@@ -391,17 +404,38 @@ def scene_static(setup: SceneSetup, log_time_ns: int) -> SceneUpdate:
     return SceneUpdate(entities=ents)
 
 
-def scene_moving(setup: SceneSetup, view: FrameView, log_time_ns: int) -> SceneUpdate:
+def moving_entities(setup: SceneSetup, view: FrameView, log_time_ns: int) -> list:
+    """The entities that move in one instant: the references and the cables."""
+    return _moving_entities(setup, view, timestamp(log_time_ns))
+
+
+def scene_moving(setup: SceneSetup, view: FrameView, log_time_ns: int,
+                 entities: Optional[list] = None) -> SceneUpdate:
     """What moves in one instant, for the log: the references and the cables (the bodies
     and the load move with /tf)."""
-    return SceneUpdate(entities=_moving_entities(setup, view, timestamp(log_time_ns)))
+    return SceneUpdate(entities=entities if entities is not None
+                       else moving_entities(setup, view, log_time_ns))
 
 
-def scene_trail(log_time_ns: int, load_path: Sequence, ref_path: Sequence
-                ) -> Optional[SceneUpdate]:
-    """The load's recent path and its reference's (None: fewer than two points)."""
-    e = _trail_entity(timestamp(log_time_ns), load_path, ref_path)
-    return None if e is None else SceneUpdate(entities=[e])
+def trail_segments(log_time_ns: int, k: int, load_points: Sequence, ref_points: Sequence,
+                   lifetime_s: float) -> list[SceneEntity]:
+    """The newest piece of the load's path and its reference's, for the log: entity
+    load_path/k, lines through the points since the last piece, gone after `lifetime_s` (the
+    viewer keeps the trail; the log carries each point once, not the whole trail again)."""
+    lines = []
+    if len(load_points) >= 2:
+        lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.006,
+                                   points=list(map(point3, load_points)),
+                                   color=Color(r=0.95, g=0.75, b=0.1, a=0.8)))
+    if len(ref_points) >= 2:
+        lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.004,
+                                   points=list(map(point3, ref_points)),
+                                   color=Color(r=0.1, g=0.9, b=0.4, a=0.6)))
+    if not lines:
+        return []
+    return [SceneEntity(timestamp=timestamp(log_time_ns), frame_id=WORLD,
+                        id=f"load_path/{k}", lines=lines,
+                        lifetime=Duration.from_secs(lifetime_s))]
 
 
 def frame_transforms(view: FrameView, log_time_ns: int) -> FrameTransforms:

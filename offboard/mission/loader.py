@@ -47,6 +47,7 @@ from offboard.mission.schema import (  # noqa: F401  (re-exported API)
     Load,
     Mission,
     MissionError,
+    Log,
     Mocap,
     NatNet,
     Sim,
@@ -454,6 +455,7 @@ _SECTIONS: list[tuple[str, type[BaseModel], str, tuple[str, ...]]] = [
     ("control.geofence", Geofence, "control.geofence.", ()),
     ("mocap", Mocap, "mocap.", ()),
     ("mocap.natnet", NatNet, "mocap.natnet.", ()),
+    ("log", Log, "log.", ()),
     ("tasks[]: fields of every task", TaskBase, "tasks[].", ()),
     ("tasks[].switches[]", Switch, "tasks[].switches[].", ()),
 ]

@@ -346,14 +346,15 @@ class Mocap(_Model):
 class Log(_Model):
     """The flight log's file (`offboard fly --log`, `offboard sim --log`)."""
 
-    scene_rate_hz: Number = Field(10.0, ge=0, le=50, **_doc(
+    scene_rate_hz: Number = Field(5.0, ge=0, le=50, **_doc(
         "How often, per second of mission time, the log file gets the 3D scene (what moves: "
         "the references and the cables; the vehicles and the load are drawn once and move "
         "with /tf), /tf and the plot series (/swing, /tension, /setpoint, /health, "
         "/control); 0: none of them in the file. /tick, /event and the plant's /truth are "
         "logged every tick whatever this says, and the live view (--live) draws at 25 Hz. "
-        "Two vehicles, offboard fly --sitl: the flight log grows about 22 MB an hour with "
-        "0, 29 MB with 10.",
+        "Two vehicles (offboard fly, a hold with pokes): the flight log grows about 20 MB "
+        "an hour with 0, 28 MB with 5, 32 MB with 10 (the ticks alone 20; before the scene "
+        "cost what it shows: 90 MB an hour for one vehicle).",
         unit="Hz", range_="0..50"))
 
 
