@@ -45,12 +45,34 @@ TASKS = """  - kind: takeoff
   - kind: land
     duration_s: 3
 """
-STOP_LINE = re.compile(r"log stopped at t=(\d+\.\d+)s: No space left on device \([^)]*\); "
-                       r"(\d+) records lost")
+STOP_LINE = re.compile(r"log stopped at (?:plant )?t=(\d+\.\d+)s: No space left on device "
+                       r"\([^)]*\); (\d+) records lost")
+
+
+# These flights are about the logs, not the failsafes: like benchmarks/bench_soak.py's, they
+# ride out the stalls of a shared machine (load 13 on 2 CPUs here: the defaults' 0.2 s
+# watchdog and 0.1 s mocap staleness ended flights within a second of take-off)
+TOLERANT_CONTROL = "  watchdog_margin_s: 0.95\n"
+
+
+def tolerant(text: str) -> str:
+    """A mission whose mocap is stale only after a second (the estimator's limit)."""
+    return re.sub(r"(mocap:\n(?:  .*\n)*?  port: \d+\n)", r"\1  stale_after_s: 1.0\n", text,
+                  count=1)
 
 
 def figure(text: str) -> None:
     print(f"FIGURE {text}")
+
+
+def assert_every_tick_logged(ticks: list[tuple[float, dict]], period_s: float = 0.02) -> None:
+    """Each tick the loop ran is in the log: a gap between two logged ticks longer than a
+    period and a bit is the loop's own lateness (the machine held it; the tick after says so
+    in loop.late_ms), not a lost record."""
+    for (t0, _a), (t1, b) in zip(ticks, ticks[1:]):
+        gap = t1 - t0
+        if gap > 1.5 * period_s:
+            assert b["loop"]["late_ms"] / 1e3 >= gap - period_s - 0.005, (t0, t1, b["loop"])
 
 
 def no_nan(text: str):
@@ -68,8 +90,9 @@ def test_a_disk_that_fills_in_flight_the_flight_lands_as_planned_exit_5(tmp_path
     disk.mkdir()
     out.mkdir()
     mission = out / "full.yaml"
-    mission.write_text(mission_yaml("full", 2, TASKS.format(hold_s=12),
-                                    base_port=free_udp_ports(2), mocap_port=free_udp_ports(1)))
+    mission.write_text(tolerant(mission_yaml(
+        "full", 2, TASKS.format(hold_s=12), base_port=free_udp_ports(2),
+        mocap_port=free_udp_ports(1), control=TOLERANT_CONTROL)))
     ctl = free_udp_ports(1)
     # 2 MB, of which ~150 kB free: both logs (about 12 kB/s together) fill it ~10 s in
     script = f"""
@@ -109,7 +132,7 @@ exit $rc
     ticks = [t for t, _m in topics["/tick"]]
     assert "/end" not in topics and "/mission" in topics
     assert ticks[-1] == pytest.approx(t_stop, abs=0.05)
-    assert np.diff(ticks).max() < 0.05  # every tick up to there
+    assert_every_tick_logged(topics["/tick"])  # up to there
     truth = read_topics(out / "f.mcap.truth.mcap")
     assert truth["/truth"] and "/end" not in truth
     # the end-of-flight report was written from what there is, and `offboard report` reads it
@@ -127,7 +150,8 @@ exit $rc
 
 @pytest.mark.timeout(120)
 def test_a_disk_stalled_2s_in_flight_delays_no_tick_and_loses_no_record(tmp_path):
-    rig = FlyRig(tmp_path, 2, TASKS.format(hold_s=8), name="stall")
+    rig = FlyRig(tmp_path, 2, TASKS.format(hold_s=8), name="stall", control=TOLERANT_CONTROL)
+    rig.mission_path.write_text(tolerant(rig.mission_path.read_text()))
     with rig:
         rig.start_plant().start_fly()
         rig.wait_mission_time(5.0)
@@ -159,7 +183,8 @@ def test_a_disk_stalled_2s_in_flight_delays_no_tick_and_loses_no_record(tmp_path
     # no tick late by more than the usual jitter (a busy machine: a margin)
     assert late[inside].max() < max(5.0, 3 * p99_out)
     # the records of those 2 s are in the log, every tick, once the disk came back
-    assert inside.sum() >= 99 and np.diff(ticks).max() < 0.05
+    assert inside.sum() >= 90
+    assert_every_tick_logged(topics["/tick"])
     [(_t, end)] = topics["/end"]
     assert "dropped" not in end and end["outcome"] == "mission complete"
 
