@@ -19,7 +19,8 @@ itself (status lines off, as always with --sitl). This script only watches, from
 Per block of `--block-minutes` of mission time: RSS of both at the block's end, CPU % of one
 core, loop jitter p50/p99, overruns, the lowest per-vehicle setpoint rate at the plant, log
 growth (MB/h). Over the run: the RSS slope of each process (least squares over the samples
-after the first minute, MB/h). Targets (issue 16, 30 min, 2 vehicles): slope < 1 MB/h for both,
+after the first minute, MB/h) and the growth of both logs (least squares over the hold, MB/h;
+target for the flight log of two vehicles with its scene: 30 MB/h). Targets (issue 16, 30 min, 2 vehicles): slope < 1 MB/h for both,
 jitter p99 of the last block within 0.3 ms of the first, no overruns.
 
 The machine may be shared: the load average is printed per block; a busy block shows in the
@@ -63,6 +64,7 @@ FIRST_POKE_S = 10.0
 # stalls up to a second (the estimator's limit), and --nice raises both processes' priority.
 STALE_AFTER_S = 1.0
 WATCHDOG_MARGIN_S = 0.95
+LOG_TARGET_MB_H = 30.0  # issue 27: the flight log of two vehicles with its scene
 
 
 # ------------------------------------------------------------------------------ /proc
@@ -393,6 +395,12 @@ def verdicts(summary: dict, rows: list[dict]) -> list[str]:
         out.append(f"jitter p99 last block - first: {d:+.3f} ms ({rows[0]['jitter_p99_ms']:.3f}"
                    f" -> {rows[-1]['jitter_p99_ms']:.3f}; target within 0.3 ms): "
                    f"{'PASS' if d <= 0.3 else 'FAIL'}")
+    if "log_mb_h" in summary:
+        v = summary["log_mb_h"]
+        out.append(f"flight log growth over the hold: {v:.1f} MB/h, truth log "
+                   f"{summary['truth_log_mb_h']:.1f} MB/h (target, flight log of two vehicles "
+                   f"with its scene: <= {LOG_TARGET_MB_H:g} MB/h): "
+                   f"{'PASS' if v <= LOG_TARGET_MB_H else 'FAIL'}")
     ov = summary["overruns"]
     if summary.get("watched"):
         near = summary.get("overruns_near_machine_stalls", 0)
@@ -441,6 +449,8 @@ def report(samples: list[dict], log: Path, truth: Path, *, vehicles: int, minute
         "longest_machine_stall_ms": round(1e3 * max((b - a for a, b in stalls), default=0.0), 1),
         "failsafe": last[-1].get("failsafe") if last else None,
         "log_mb": size_mb(log), "truth_log_mb": size_mb(truth),
+        "log_mb_h": slope_mb_h(hold, "log_mb", after_s=TAKEOFF_S),
+        "truth_log_mb_h": slope_mb_h(hold, "truth_mb", after_s=TAKEOFF_S),
         "ticks_logged": int(len(tick_t)),
         "flown_s": float(tick_t[-1]) if len(tick_t) else 0.0,
         "plant_slip": slips[-1] if slips else None,

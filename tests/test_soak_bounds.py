@@ -9,7 +9,11 @@ What was found growing, and what it does now:
   histograms;
 - the mocap stream's run-time occlusion windows (control port `occlude`): kept forever; now
   forgotten once over, at most 64 open;
-- the MCAP writer's per-chunk index (native memory): 2.1 MB an hour per writer; now 0.5 MB;
+- the MCAP writer's per-chunk index: 2.1 MB an hour per writer (foxglove-sdk's, native
+  memory), 1.4 MB with mcap's Python writer (a dataclass a chunk); now its encoded record,
+  0.4 MB;
+- the flight log's queue (the loop -> its writer thread): bounded in bytes, a disk that takes
+  nothing for an hour leaves it at its bound, the drops counted per topic;
 - the report of a flight (`fly --report`, `offboard report`): every parsed message held,
   about 10 kB a tick (GBs for an hour); now streamed into the trace's numbers;
 - the trace itself (kept on purpose: the report needs it): ~1 kB a sample, now 0.3 kB;
@@ -372,10 +376,10 @@ def _rss_mb() -> float:
 
 
 def test_flight_log_writer_memory_for_an_hour_of_ticks(tmp_path):
-    """The MCAP writer (foxglove-sdk, native memory: measured as this process's resident
-    memory) keeps an index entry per chunk for the summary, and a chunk is closed every
-    flush_interval_s: an hour of 50 Hz ticks and 1 Hz status costs about 0.5 MB (it was
-    2.1 MB with a chunk every 0.5 s and message indexes)."""
+    """The MCAP writer (measured as this process's resident memory) keeps an index entry per
+    chunk for the summary, and a chunk is closed every flush_interval_s: an hour of 50 Hz
+    ticks and 1 Hz status costs under 1.5 MB (foxglove-sdk's writer: 2.1 MB with a chunk every
+    0.5 s and message indexes; mcap's, a dataclass a chunk: 2.0 MB; packed: 0.4 MB)."""
     from offboard.analysis.flightlog import FlightLog
 
     payload = {"task": "soak", "kind": "hold", "segment": 1, "swing_on": True,
@@ -397,6 +401,40 @@ def test_flight_log_writer_memory_for_an_hour_of_ticks(tmp_path):
     assert rss["hour"] - rss["minute"] < 1.5, rss
     n = sum(1 for topic, _t, _m in read_log(str(tmp_path / "hour.mcap")) if topic == "/tick")
     assert n == 180_000
+
+
+def test_log_queue_with_a_disk_that_takes_nothing_for_an_hour_stays_at_its_bound():
+    """The flight log's queue between the loop and the writer thread, its writer stalled for
+    the whole hour: a two-vehicle flight's records (/tick at 50 Hz, the scene and the series
+    at 5 Hz, /status at 1 Hz) go in, nothing comes out; it holds its byte bound, drops the
+    oldest scene records first and counts every drop."""
+    from offboard.analysis.flightlog import RECORD_OVERHEAD_B, RecordQueue
+
+    q = RecordQueue(max_bytes=1 << 20)  # 16 MB in flight; the structure is the same
+    tick, scene = b"t" * 900, b"s" * 600
+    n = {"put": 0}
+
+    def step(t):
+        q.put(("/tick", 0, t, tick), len(tick) + RECORD_OVERHEAD_B, True)
+        n["put"] += 1
+        if round(t / 0.02) % 10 == 0:
+            for topic in ("/scene", "/tf", "/swing", "/health"):
+                q.put((topic, 0, t, scene), len(scene) + RECORD_OVERHEAD_B, False)
+                n["put"] += 1
+        if round(t / 0.02) % 50 == 0:
+            q.put(("/status", 0, t, tick), len(tick) + RECORD_OVERHEAD_B, True)
+            n["put"] += 1
+        assert q.bytes <= q.max_bytes
+
+    held_minute, held_end, steps = drive(step, 0.02, q)
+    assert held_end - held_minute < SLACK_BYTES + 2 * len(tick), (held_minute, held_end)
+    assert held_end < 1.5 * q.max_bytes  # the records' bytes and their tuples, nothing else
+    assert len(q) + sum(q.dropped.values()) == n["put"]  # every record queued or counted
+    # the scene went first: what is left is ticks and status, the newest ones
+    left = q.take()
+    assert {r[0] for r in left} == {"/tick", "/status"}
+    assert left[-1][2] == pytest.approx((steps - 1) * 0.02)
+    assert q.dropped["/scene"] == steps // 10 and q.dropped_essential > 0
 
 
 def test_link_telemetry_waits_one_value_per_topic_while_the_loop_is_stalled():

@@ -53,7 +53,7 @@ its in-memory results). Chunks are compressed at zstd level `ZSTD_LEVEL` (9; mca
 would use 3): 16 % smaller.
 
 Long flights: the writer keeps each chunk's index for the summary (what lets a viewer seek in
-an hour's log), about 0.15 kB a chunk; message indexes are left out (chunks of a second are
+an hour's log), about 0.12 kB a chunk (`_PackedChunkIndexes`); message indexes are left out (chunks of a second are
 read whole anyway, and they doubled the file).
 """
 
@@ -234,6 +234,39 @@ class LogStop:
                 f"records lost")
 
 
+class _PackedChunkIndexes(list):
+    """mcap's writer keeps each chunk's index (a ChunkIndex dataclass, 385 bytes) for the
+    summary, 1.4 MB an hour at a chunk a second; kept here as the record it encodes to (about
+    120 bytes) and written as it is when the file is finished."""
+
+    class _Encoded:
+        __slots__ = ("data",)
+
+        def __init__(self, data: bytes):
+            self.data = data
+
+        def write(self, stream) -> None:
+            stream.write(self.data)
+
+    def append(self, index) -> None:
+        from mcap.data_stream import RecordBuilder
+
+        rb = RecordBuilder()
+        index.write(rb)
+        super().append(rb.end())
+
+    def __iter__(self):
+        return (self._Encoded(b) for b in super().__iter__())
+
+    @staticmethod
+    def install(writer) -> None:
+        """In place of the writer's own list (a private attribute: left alone if a later
+        mcap has none by that name, which only costs memory)."""
+        name = "_Writer__chunk_indices"
+        if isinstance(getattr(writer, name, None), list) and not getattr(writer, name):
+            setattr(writer, name, _PackedChunkIndexes())
+
+
 class _Writer(threading.Thread):
     """The thread that owns the file: takes the queue, writes, closes chunks, finishes."""
 
@@ -387,6 +420,7 @@ class FlightLog:
         try:
             w = Writer(stream, chunk_size=4 << 20, compression=CompressionType.ZSTD,
                        index_types=IndexType.CHUNK)
+            _PackedChunkIndexes.install(w)
             w.start(profile="", library="coop-load flightlog")
             w.add_metadata("coop_load", {
                 "format": LOG_FORMAT,
