@@ -547,9 +547,6 @@ class FlightLog:
         if self._writer is not None:
             self._writer.stall_s = float(seconds)
 
-    def flush(self) -> None:
-        """Kept for callers of the old writer: the writer closes chunks by itself."""
-
     def close(self, **end) -> None:
         """Finish the file: the queue written out, then (the writer healthy) the /end record
         (the last mission time written, the records per topic, those dropped, and `end`'s

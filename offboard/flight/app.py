@@ -308,7 +308,11 @@ class FlightApp:
                 self.flog.close(outcome=self._outcome)
                 if self.flog.summary():  # one line: where it stopped, why, what was lost
                     print(f"offboard fly: {self.flog.summary()}", file=sys.stderr, flush=True)
-            self._write_report()
+            try:
+                self._write_report()
+            except OSError as exc:  # its disk full too: the flight is over, say so, go on
+                print(f"offboard fly: report not written to {self.options.report_path}: "
+                      f"{exc.strerror or exc}", file=sys.stderr, flush=True)
 
     def _start_live(self, loop) -> None:
         """The scene in the log and, with --live, the Foxglove server: its services go
