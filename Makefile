@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed
 
-.PHONY: demo sim-demo test bench soak clean
+.PHONY: demo sim-demo figure test bench soak clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,15 @@ demo: $(STAMP)
 sim-demo: $(STAMP)
 	mkdir -p out
 	$(BIN)/offboard sim missions/demo.yaml --report out/demo-sim.json --log out/demo-sim.mcap --plot out
+
+# the README's picture: the demo mission in lockstep, plotted from its flight log, and stored
+# as a small palette PNG (docs/img/demo.png)
+figure: $(STAMP)
+	mkdir -p out/figure docs/img
+	$(BIN)/offboard sim missions/demo.yaml --quiet --log out/figure/demo.mcap
+	$(BIN)/offboard plot out/figure/demo.mcap --out out/figure
+	$(BIN)/python -c "from PIL import Image; Image.open('out/figure/demo_positions.png')\
+	.convert('RGB').quantize(64).save('docs/img/demo.png', optimize=True)"
 
 # three workers: the real-time flights of different files overlap (each uses a fraction of a
 # core) beside the CPU-bound tests; tests/conftest.py keeps each file, and the fixed-port

@@ -369,6 +369,13 @@ def cmd_tune(args) -> int:
     return EXIT_OK if held.get("tuned_ok", False) and verified else EXIT_FAILED
 
 
+# each subcommand's --help ends with the guide that explains it
+GUIDES = {"sim": "docs/simulate.md", "report": "docs/simulate.md", "plot": "docs/simulate.md",
+          "paper": "docs/simulate.md", "check": "docs/missions.md", "fly": "docs/first-flight.md",
+          "ctl": "docs/first-flight.md", "replay": "docs/live-view.md",
+          "identify": "docs/identify.md", "tune": "docs/tuning.md"}
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="offboard",
@@ -589,6 +596,9 @@ def build_parser() -> argparse.ArgumentParser:
                       "the mission's own gains; follows the slope near them, e.g. to go on "
                       "from a TPE study with --study)")
     tune.set_defaults(func=cmd_tune)
+    ap.epilog += " Guide: README.md; real vehicles: docs/first-flight.md."
+    for name, parser in sub.choices.items():
+        parser.epilog = f"Guide: {GUIDES[name]}" if name in GUIDES else parser.epilog
     return ap
 
 

@@ -6,6 +6,7 @@
     sitl-plant truth                                                true state as JSON
     sitl-plant status                                               counters, slip, CPU
     sitl-plant occlude --body NAME [--duration S]                   hide a body from mocap
+    sitl-plant silence --vehicle NAME --duration S                  its radio dead for S
     sitl-plant stop                                                 stop a running plant
 
 Vehicle i (sysid i + 1) binds 127.0.0.1:14580+i and sends to 127.0.0.1:14540+i, so an
@@ -276,8 +277,8 @@ def _first(*values):
 
 
 # ------------------------------------------------------------------------------------ client
-def _client(argv: list[str]) -> int:
-    cmd, rest = argv[0], argv[1:]
+def _client_parser(cmd: str) -> argparse.ArgumentParser:
+    """The parser of one client subcommand (also what tests/test_docs.py checks docs against)."""
     ap = argparse.ArgumentParser(prog=f"sitl-plant {cmd}")
     ap.add_argument("--control-port", type=int, default=14600, help="plant's control port")
     ap.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for an answer")
@@ -297,7 +298,12 @@ def _client(argv: list[str]) -> int:
     elif cmd == "status":
         ap.add_argument("--reset-slip", action="store_true",
                         help="restart the slip and CPU statistics after answering")
-    args = ap.parse_args(rest)
+    return ap
+
+
+def _client(argv: list[str]) -> int:
+    cmd, rest = argv[0], argv[1:]
+    args = _client_parser(cmd).parse_args(rest)
     from sitl_plant.control_port import parse_vector, request
 
     try:
