@@ -128,6 +128,8 @@ def check_command(line: str, name_only: bool = False) -> str | None:
         if args[:1] == ["run"]:
             args = args[1:]
     parser, parsers = _parsers(prog, args)
+    for p in parsers:  # a doc spells a flag out: `--see` would still parse, and rot
+        p.allow_abbrev = False
     if prog == "sitl-plant" and parser.prog != "sitl-plant":
         args = args[1:]  # a client subcommand's own parser takes what follows it
     if name_only:
@@ -236,6 +238,7 @@ def test_every_subcommand_help_names_a_guide_that_exists():
     "offboard identify --out rig.yaml",                 # the required LOG missing
     "offboard ctl swing on --port notanumber",          # a value of the wrong type
     "offboard tune MISSION --sampler random",           # not one of the choices
+    "offboard sim MISSION --see 3",                     # an abbreviation of --seed
     "sitl-plant --vehicles 2 --mocap vrpn",
     "sitl-plant silence --vehicle q1",                  # --duration required
     "sitl-plant poke --body load --velocity 1,0,0",     # a flag of another subcommand
