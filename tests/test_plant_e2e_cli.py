@@ -26,8 +26,13 @@ def _cli(plant: PlantProcess, *args: str, timeout_s: float = 15.0):
 
 def test_starts_in_well_under_a_second(tmp_path):
     with PlantProcess(4, tmp_dir=tmp_path) as plant:
-        print(f"sitl-plant --vehicles 4 ready after {plant.started_s:.3f} s")
-        assert plant.started_s < 1.0
+        print(f"sitl-plant --vehicles 4 ready after {plant.started_s:.3f} s, "
+              f"{plant.started_cpu_s:.3f} s of CPU")
+        # the work it does before it is ready, not the wall time, which a busy machine's other
+        # processes stretch (1.6 s seen while the suite ran beside other jobs); the wall time
+        # only with a margin for that
+        assert plant.started_cpu_s < 1.0
+        assert plant.started_s < 5.0
         assert plant.ctl("ping")["ok"]
         assert "sitl-plant ready" in plant.stderr()
 

@@ -85,6 +85,18 @@ def sitl_plant_command() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "sitl_plant.cli"]
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) a process has used so far: what its start-up costs, which
+    a busy machine's other processes do not inflate as they do the wall time."""
+    import psutil
+
+    try:
+        t = psutil.Process(pid).cpu_times()
+        return t.user + t.system
+    except psutil.Error:
+        return float("nan")
+
+
 class PlantProcess:
     """`sitl-plant` in a child process. Vehicle i sends to 127.0.0.1:remote_base + i (where
     the test's client listens); its own socket, the control port and mocap use free ports."""
@@ -108,6 +120,7 @@ class PlantProcess:
         self.proc: Optional[subprocess.Popen] = None
         self.addresses: dict = {}
         self.started_s = 0.0
+        self.started_cpu_s = 0.0
 
     def url(self, i: int) -> str:
         """The MAVSDK URL for vehicle i, as for PX4 SITL (bound to loopback in tests)."""
@@ -134,6 +147,7 @@ class PlantProcess:
             self.stop()
             raise TimeoutError(f"sitl-plant not ready after {timeout_s} s:\n" + self.stderr())
         self.started_s = time.monotonic() - t0
+        self.started_cpu_s = _cpu_s(self.proc.pid)
         return self
 
     def ctl(self, cmd: str, timeout_s: float = 3.0, **kw) -> dict:
