@@ -4,13 +4,18 @@ Every packet (command port 1510 and data port 1511 alike) is little-endian:
 
     header   <HH      uint16 message id, uint16 payload size in bytes (4 bytes)
     payload  size bytes, by message id:
-      NAT_CONNECT (0)          client -> server: "Ping" and NULs (the payload is not read)
+      NAT_CONNECT (0)          client -> server. OptiTrack's SDK sample client (NatNetClient.py,
+                               `natnetsdk` 4.1.1) sends 271 bytes: char[256] name ("Ping"),
+                               uint8[4] app version, uint8[4] NatNet version (zeros), then the
+                               connection options (uint8 subscribed-data-only, uint8[4] requested
+                               bitstream version), one pad byte and a NUL; NatNetLib 3.0 sends the
+                               first 264 bytes ("NatNetLib", 3.0.0.0, 3.0.0.0). Only the name is read.
       NAT_SERVERINFO (1)       char[256] application name, uint8[4] server version,
                                uint8[4] NatNet protocol version; optionally (Motive 3: the
                                "connection info") uint64 high-resolution clock frequency (ticks
                                per second), uint16 data port, uint8 multicast flag, uint8[4]
                                multicast group
-      NAT_REQUEST_MODELDEF (4) client -> server, empty (or one NUL)
+      NAT_REQUEST_MODELDEF (4) client -> server, empty
       NAT_MODELDEF (5)         uint32 count, then per description: uint32 type, [4.1+: uint32
                                size of what follows], the description (type 1 = rigid body:
                                name NUL-terminated, int32 id, int32 parent id (-1 none),
@@ -25,15 +30,27 @@ Every packet (command port 1510 and data port 1511 alike) is little-endian:
                                uint64 camera mid-exposure stamp, uint64 data-received stamp,
                                uint64 transmit stamp (high-resolution clock ticks), [4.1+:
                                uint32 precision timestamp s, uint32 fraction], int16 flags
-                               (bit 0 recording, bit 1 tracked models changed)
-      NAT_KEEPALIVE (10), NAT_REQUEST (2), NAT_RESPONSE (3), NAT_MESSAGESTRING (8): text
+                               (bit 0 recording, bit 1 tracked models changed), int32
+                               end-of-data tag (0), counted in the header's size
+      NAT_KEEPALIVE (10), NAT_REQUEST (2), NAT_MESSAGESTRING (8): text. NAT_RESPONSE (3): text,
+                               or a binary value of 4 bytes (Motive: FrameRate a float32,
+                               AnalogSamplesPerMocapFrame an int32; `response_value`).
+      NAT_ECHOREQUEST (12), NAT_ECHORESPONSE (13), NAT_DISCOVERY (14): binary (NatNetLib's clock
+                               sync and server discovery), kept as raw payload.
     Rigid body (38 bytes): int32 id, float[3] position (m), float[4] orientation quaternion
     (x, y, z, w), float mean marker error (m), int16 flags (bit 0: tracking valid).
 
-Sources: the layout as the NatNet SDK's sample clients and the `natnet` package (0.3.0) read
-it; the tests decode our encoder's bytes with that package and compare. Known difference: that
-package does not read 4.1's precision timestamp, so with 4.1 its suffix flags are shifted (the
-rigid bodies, frame number and the other stamps it reads right).
+Sources: OptiTrack's SDK sample decoders (PacketClient.cpp, NatNetClient.py of `natnetsdk`
+4.1.1) and packets recorded from a real Motive 2.1 / NatNet 3.0 (tests/data/natnet, decoded in
+the suite against the recording's own SampleClient dump). The `natnet` package (0.3.0) reads our
+bytes in the tests too; it reads neither 4.1's precision timestamp (so with 4.1 its suffix
+flags are shifted) nor the end-of-data tag.
+
+Strict where bytes would be misread, tolerant where a real peer differs harmlessly: a frame
+without its end-of-data tag is read (a peer that omits it loses nothing), 1..3 or more than 4
+bytes after the flags are not; a command whose header says size 0 but is followed by NULs
+(natnetsdk's keep-alive and model-definition request: 5 bytes) is read; a frame, model
+definitions or server info whose size disagrees with the datagram is not.
 
 Frames. Motive streams in its own world: Y up by default, Z up when its streaming setting says
 so. ``stream_to_enu`` maps either into the project's world (ENU-like, z up); see its doc for
@@ -49,7 +66,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 from .vicon import MalformedDatagram
@@ -57,14 +74,16 @@ from .vicon import MalformedDatagram
 __all__ = [
     "NAT_CONNECT", "NAT_SERVERINFO", "NAT_REQUEST", "NAT_RESPONSE", "NAT_REQUEST_MODELDEF",
     "NAT_MODELDEF", "NAT_REQUEST_FRAMEOFDATA", "NAT_FRAMEOFDATA", "NAT_MESSAGESTRING",
-    "NAT_DISCONNECT", "NAT_KEEPALIVE", "NAT_UNRECOGNIZED_REQUEST",
+    "NAT_DISCONNECT", "NAT_KEEPALIVE", "NAT_ECHOREQUEST", "NAT_ECHORESPONSE", "NAT_DISCOVERY",
+    "NAT_UNRECOGNIZED_REQUEST",
     "DEFAULT_COMMAND_PORT", "DEFAULT_DATA_PORT", "DEFAULT_MULTICAST_GROUP",
     "DEFAULT_PROTOCOL_VERSION", "MAX_PAYLOAD_BYTES", "UP_AXES",
     "MalformedPacket", "Command", "ServerInfo", "RigidBody", "LabeledMarker", "NatNetFrame",
     "RigidBodyDescription", "ModelDefinitions",
     "encode_command", "encode_connect", "encode_request_modeldef", "encode_keepalive",
     "encode_server_info", "encode_model_definitions", "encode_frame",
-    "decode_packet", "message_id", "stream_to_enu", "enu_to_stream",
+    "encode_response", "decode_packet", "message_id", "response_value", "stream_to_enu",
+    "enu_to_stream",
 ]
 
 NAT_CONNECT = 0
@@ -78,10 +97,14 @@ NAT_FRAMEOFDATA = 7
 NAT_MESSAGESTRING = 8
 NAT_DISCONNECT = 9
 NAT_KEEPALIVE = 10
+NAT_ECHOREQUEST = 12
+NAT_ECHORESPONSE = 13
+NAT_DISCOVERY = 14
 NAT_UNRECOGNIZED_REQUEST = 100
 _COMMAND_IDS = frozenset((NAT_CONNECT, NAT_REQUEST, NAT_RESPONSE, NAT_REQUEST_MODELDEF,
                           NAT_REQUEST_FRAMEOFDATA, NAT_MESSAGESTRING, NAT_DISCONNECT,
-                          NAT_KEEPALIVE, NAT_UNRECOGNIZED_REQUEST))
+                          NAT_KEEPALIVE, NAT_ECHOREQUEST, NAT_ECHORESPONSE, NAT_DISCOVERY,
+                          NAT_UNRECOGNIZED_REQUEST))
 
 DEFAULT_COMMAND_PORT = 1510
 DEFAULT_DATA_PORT = 1511
@@ -101,6 +124,7 @@ _LABELED_MARKER = struct.Struct("<i3ffhf")  # 26 bytes (3.0+)
 _SUFFIX_HEAD = struct.Struct("<IId")  # timecode, sub-frame, timestamp
 _STAMPS = struct.Struct("<QQQ")
 _PRECISION = struct.Struct("<II")
+_END_OF_DATA = struct.Struct("<i")  # the frame's end-of-data tag, 0
 _SERVER_INFO = struct.Struct("<256s4B4B")
 _CONNECTION_INFO = struct.Struct("<QHB4B")
 _NAME_BYTES = 256
@@ -121,13 +145,15 @@ Version = tuple[int, int, int, int]
 
 @dataclass(frozen=True, slots=True)
 class Command:
-    """A command-port message with a text payload (connect, keep-alive, request, response...).
+    """A command-port message (connect, keep-alive, request, response...).
 
     text: the payload up to its first NUL, decoded as UTF-8 (undecodable bytes replaced).
+    payload: the payload's bytes as sent (a binary response's value, a connect's options).
     """
 
     message_id: int
     text: str = ""
+    payload: bytes = field(default=b"", repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -307,17 +333,60 @@ def encode_command(message: int, text: str = "") -> bytes:
     return _packet(message, _cstr(text, "command text"))
 
 
-def encode_connect() -> bytes:
-    """NAT_CONNECT as the NatNet sample clients send it ("Ping")."""
-    return encode_command(NAT_CONNECT, "Ping")
+_CONNECT_PAYLOAD_BYTES = 270  # the SDK sample's buffer; a NUL follows
+
+
+def encode_connect(protocol_version: Sequence[int] = DEFAULT_PROTOCOL_VERSION) -> bytes:
+    """NAT_CONNECT as OptiTrack's SDK sample client sends it (natnetsdk 4.1.1, 275 bytes):
+    sSender "Ping" with zero versions, the connection options (all data, the requested
+    bitstream ``protocol_version``), a pad byte and the NUL."""
+    v = _version(protocol_version)
+    payload = bytearray(_CONNECT_PAYLOAD_BYTES)
+    payload[0:4] = b"Ping"
+    payload[265:269] = bytes(v)  # sConnectionOptions.BitstreamVersion (after the uint8 at 264)
+    return _packet(NAT_CONNECT, bytes(payload) + b"\0")
 
 
 def encode_request_modeldef() -> bytes:
-    return encode_command(NAT_REQUEST_MODELDEF)
+    """NAT_REQUEST_MODELDEF as NatNetLib sends it: a header of size 0 (4 bytes)."""
+    return _packet(NAT_REQUEST_MODELDEF, b"")
 
 
 def encode_keepalive() -> bytes:
-    return encode_command(NAT_KEEPALIVE)
+    """NAT_KEEPALIVE: a header of size 0 (natnetsdk adds a NUL outside the size)."""
+    return _packet(NAT_KEEPALIVE, b"")
+
+
+def encode_response(value: str | float | int, kind: str = "text") -> bytes:
+    """NAT_RESPONSE as Motive sends it: ``kind`` "text" (NUL-terminated), "float32" or "int32"
+    (4 bytes, no NUL)."""
+    if kind == "text":
+        return encode_command(NAT_RESPONSE, str(value))
+    if kind == "float32":
+        return _packet(NAT_RESPONSE, _F32.pack(_finite((value,), 1, "response value")[0]))
+    if kind == "int32":
+        return _packet(NAT_RESPONSE, _I32.pack(_int32(value, "response value")))
+    raise ValueError(f"response kind must be text, float32 or int32, got {kind!r}")
+
+
+# Motive's binary answers to NAT_REQUEST, by request (the recorded Motive 2.1 session; the
+# SDK sample reads any 4-byte response as an int32)
+_BINARY_RESPONSES = {"framerate": _F32, "analogsamplespermocapframe": _I32}
+
+
+def response_value(request: str, response: Command) -> str | float | int:
+    """The value of ``response`` (a NAT_RESPONSE) to the NAT_REQUEST text ``request``:
+    FrameRate a float, AnalogSamplesPerMocapFrame an int, anything else text.
+    Raises MalformedPacket if a binary answer is not 4 bytes."""
+    if response.message_id != NAT_RESPONSE:
+        raise MalformedPacket(f"message {response.message_id} is not a NAT_RESPONSE")
+    s = _BINARY_RESPONSES.get(request.split(",", 1)[0].strip().lower())
+    if s is None:
+        return response.text
+    if len(response.payload) != s.size:
+        raise MalformedPacket(f"{request} answered with {len(response.payload)} bytes, "
+                              f"expected a binary value of {s.size}")
+    return s.unpack(response.payload)[0]
 
 
 def encode_server_info(info: ServerInfo) -> bytes:
@@ -439,6 +508,7 @@ def encode_frame(frame: NatNetFrame,
         parts.append(_PRECISION.pack(frame.precision_timestamp_s, frame.precision_timestamp_frac))
     parts.append(_I16.pack((1 if frame.recording else 0) | (2 if frame.tracked_models_changed
                                                              else 0)))
+    parts.append(_END_OF_DATA.pack(0))  # as Motive writes it
     return _packet(NAT_FRAMEOFDATA, b"".join(parts))
 
 
@@ -515,7 +585,12 @@ def decode_packet(data: bytes | bytearray | memoryview,
         raise MalformedPacket(f"truncated header: {n} bytes < {_HEADER.size}")
     msg, size = _HEADER.unpack_from(buf, 0)
     if size != n - _HEADER.size:
-        raise MalformedPacket(f"payload size {size} in the header, {n - _HEADER.size} sent")
+        # a command followed by NULs its size does not count (natnetsdk: size 0, then one NUL)
+        # loses nothing; anything else would be misread
+        if not (msg in _COMMAND_IDS and size < n - _HEADER.size
+                and not buf[_HEADER.size + size:].strip(b"\0")):
+            raise MalformedPacket(f"payload size {size} in the header, {n - _HEADER.size} sent")
+        n = _HEADER.size + size
     r = _Reader(buf, _HEADER.size, n)
     try:
         if msg == NAT_FRAMEOFDATA:
@@ -525,8 +600,11 @@ def decode_packet(data: bytes | bytearray | memoryview,
         elif msg == NAT_SERVERINFO:
             return _decode_server_info(r)
         elif msg in _COMMAND_IDS:
-            raw = buf[_HEADER.size:].split(b"\0", 1)[0]
-            return Command(msg, raw.decode("utf-8", "replace"))
+            payload = buf[_HEADER.size:n]
+            text = payload.split(b"\0", 1)[0].decode("utf-8", "replace")
+            if msg in (NAT_ECHOREQUEST, NAT_ECHORESPONSE):
+                text = ""  # binary clock stamps
+            return Command(msg, text, payload)
         else:
             raise MalformedPacket(f"unknown message id {msg}")
     except struct.error as exc:  # not expected (reads are bounds-checked); never crash
@@ -636,6 +714,8 @@ def _decode_frame(r: _Reader, v: Version) -> NatNetFrame:
     stamps = r.take(_STAMPS, "frame suffix stamps")
     precision = r.take(_PRECISION, "precision timestamp") if _ge(v, 4, 1) else (0, 0)
     (flags,) = r.take(_I16, "frame flags")
+    if r.left():  # the end-of-data tag (tolerated when missing: nothing is lost without it)
+        r.take(_END_OF_DATA, "end-of-data tag")
     return NatNetFrame(
         frame_number, bodies, timecode, timecode_sub, timestamp, *stamps, *precision,
         bool(flags & 1), bool(flags & 2), tuple(marker_sets), unlabeled, tuple(labeled),

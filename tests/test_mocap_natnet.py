@@ -34,8 +34,10 @@ from mocap_input.natnet import (
     encode_keepalive,
     encode_model_definitions,
     encode_request_modeldef,
+    encode_response,
     encode_server_info,
     enu_to_stream,
+    response_value,
     stream_to_enu,
 )
 from mocap_input.vicon import MalformedDatagram
@@ -111,13 +113,13 @@ def test_natnet_package_reads_our_frames(version):
     assert (s.stamp_camera_mid_exposure, s.stamp_data_received, s.stamp_transmit) == (
         10_000_000, 10_020_000, 10_035_000)
     if version[:2] < (4, 1):
-        # the whole packet consumed, flags where they belong
-        assert buf.pointer == len(data)
+        # the package does not read the end-of-data tag: it stops 4 bytes short, flags right
+        assert buf.pointer == len(data) - 4
         assert s.tracked_models_changed and not s.is_recording
     else:
         # 4.1 added the precision timestamp (8 bytes) before the flags; the package does not
-        # read it, so it stops 8 bytes short and takes the flags from the timestamp's bytes
-        assert buf.pointer == len(data) - 8
+        # read it, so it stops 8 + 4 bytes short and takes the flags from the timestamp's bytes
+        assert buf.pointer == len(data) - 12
         assert s.param == 1_700_000_000 & 0xFFFF
 
 
@@ -179,7 +181,7 @@ def hand_frame_40(frame_number, bodies, flags=0):
     for rid, pos, qxyzw, valid in bodies:
         p += struct.pack("<i3f4ffh", rid, *pos, *qxyzw, 0.0, 1 if valid else 0)
     p += struct.pack("<i", 0) + struct.pack("<i", 0) + struct.pack("<i", 0) + struct.pack("<i", 0)
-    p += struct.pack("<IIdQQQh", 0, 0, 1.5, 0, 0, 0, flags)
+    p += struct.pack("<IIdQQQhi", 0, 0, 1.5, 0, 0, 0, flags, 0)  # ..., flags, end-of-data tag
     return struct.pack("<HH", 7, len(p)) + p
 
 
@@ -193,12 +195,47 @@ def test_decode_hand_built_frame():
         (4, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), False)]
 
 
-def test_commands_round_trip_and_match_the_package():
-    assert decode_packet(encode_connect()) == Command(NAT_CONNECT, "Ping")
+def test_commands_round_trip_and_match_the_sdk_client():
+    connect = decode_packet(encode_connect())
+    assert (connect.message_id, connect.text) == (NAT_CONNECT, "Ping")
     assert decode_packet(encode_request_modeldef()) == Command(NAT_REQUEST_MODELDEF, "")
     assert decode_packet(encode_keepalive()) == Command(NAT_KEEPALIVE, "")
-    # what the package's client sends: id, size, text, NUL
-    assert encode_connect() == (0).to_bytes(2, "little") + (5).to_bytes(2, "little") + b"Ping\0"
+    # OptiTrack's NatNetClient.py (natnetsdk 4.1.1): a 275-byte connect, its size 271 counting
+    # the sample's 270-byte buffer and the NUL; "Ping" in the name, the requested bitstream
+    # version after the subscribed-data-only byte at 264
+    data = encode_connect((4, 1, 0, 0))
+    assert len(data) == 275 and struct.unpack_from("<HH", data) == (NAT_CONNECT, 271)
+    assert data[4:8] == b"Ping" and not data[8:268].strip(b"\0")
+    assert data[4 + 265:4 + 269] == bytes((4, 1, 0, 0)) and data[-2:] == b"\0\0"
+    assert encode_connect((3, 0))[4 + 265:4 + 269] == bytes((3, 0, 0, 0))
+
+
+def test_requests_as_natnetsdk_sends_them_size_0_and_a_nul():
+    # natnetsdk's keep-alive and model-definition request: header size 0, then one NUL
+    for msg in (NAT_KEEPALIVE, NAT_REQUEST_MODELDEF):
+        assert decode_packet(struct.pack("<HH", msg, 0) + b"\0") == Command(msg, "")
+        assert decode_packet(struct.pack("<HH", msg, 0) + b"\0\0\0") == Command(msg, "")
+    # a NUL outside the size is harmless; a byte that is not NUL would be misread: refused
+    with pytest.raises(MalformedPacket, match="payload size"):
+        decode_packet(struct.pack("<HH", NAT_KEEPALIVE, 0) + b"x")
+    # and a frame whose size disagrees is refused, NULs or not
+    data = encode_frame(sample_frame(), (4, 1))
+    with pytest.raises(MalformedPacket, match="payload size"):
+        decode_packet(data + b"\0", (4, 1))
+
+
+def test_binary_responses_as_motive_sends_them():
+    fr = decode_packet(encode_response(120.0, "float32"))
+    assert fr.payload == struct.pack("<f", 120.0)
+    assert response_value("FrameRate", fr) == 120.0
+    assert response_value("AnalogSamplesPerMocapFrame",
+                          decode_packet(encode_response(10, "int32"))) == 10
+    assert response_value("Bitstream", decode_packet(encode_response("Bitstream,4.1"))) == \
+        "Bitstream,4.1"
+    with pytest.raises(MalformedPacket, match="expected a binary value of 4"):
+        response_value("FrameRate", decode_packet(encode_response("120.0")))
+    with pytest.raises(MalformedPacket, match="not a NAT_RESPONSE"):
+        response_value("FrameRate", decode_packet(encode_keepalive()))
 
 
 @given(st.lists(st.tuples(st.integers(-2**31, 2**31 - 1),
@@ -225,6 +262,8 @@ def test_malformed_is_a_malformed_datagram():
 def test_every_truncation_is_malformed(version):
     data = encode_frame(sample_frame(), version)
     for cut in range(len(data)):
+        if cut == len(data) - 4:
+            continue  # exactly the end-of-data tag removed: tolerated (test above)
         bad = data[:cut]
         if cut >= 4:  # keep the header's size consistent, so the body parser meets the end
             bad = struct.pack("<HH", 7, cut - 4) + data[4:cut]
@@ -236,8 +275,22 @@ def test_header_size_must_match():
     data = encode_frame(sample_frame(), (4, 1))
     with pytest.raises(MalformedPacket, match="payload size"):
         decode_packet(data + b"\0", (4, 1))
-    with pytest.raises(MalformedPacket, match="unexpected bytes"):
+    # a frame ends with its 4-byte end-of-data tag, counted in the size: more is refused
+    assert data[-4:] == b"\0\0\0\0"
+    with pytest.raises(MalformedPacket, match="1 unexpected bytes"):
         decode_packet(struct.pack("<HH", 7, len(data) - 3) + data[4:] + b"\0", (4, 1))
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_end_of_data_tag_tolerated_when_missing_refused_when_cut(version):
+    data = encode_frame(sample_frame(), version)
+    full = decode_packet(data, version)
+    no_tag = struct.pack("<HH", 7, len(data) - 8) + data[4:-4]
+    assert decode_packet(no_tag, version) == full  # a peer that omits it loses nothing
+    for cut in (1, 2, 3):  # part of a tag: the bytes cannot be read as anything
+        bad = struct.pack("<HH", 7, len(data) - 4 - cut) + data[4:-cut]
+        with pytest.raises(MalformedPacket, match="end-of-data tag"):
+            decode_packet(bad, version)
 
 
 def test_unknown_message_id():
