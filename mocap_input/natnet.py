@@ -82,7 +82,7 @@ __all__ = [
     "RigidBodyDescription", "ModelDefinitions",
     "encode_command", "encode_connect", "encode_request_modeldef", "encode_keepalive",
     "encode_server_info", "encode_model_definitions", "encode_frame",
-    "encode_response", "decode_packet", "message_id", "response_value", "stream_to_enu",
+    "encode_response", "encode_echo_response", "decode_packet", "message_id", "response_value", "stream_to_enu",
     "enu_to_stream",
 ]
 
@@ -367,6 +367,16 @@ def encode_response(value: str | float | int, kind: str = "text") -> bytes:
     if kind == "int32":
         return _packet(NAT_RESPONSE, _I32.pack(_int32(value, "response value")))
     raise ValueError(f"response kind must be text, float32 or int32, got {kind!r}")
+
+
+def encode_echo_response(request: Command, server_ticks: int) -> bytes:
+    """NAT_ECHORESPONSE to a NAT_ECHOREQUEST: its 8-byte client stamp, then the server's
+    uint64 clock (as the recorded Motive 2.1 answers NatNetLib's clock sync)."""
+    if request.message_id != NAT_ECHOREQUEST or len(request.payload) < 8:
+        raise ValueError("not a NAT_ECHOREQUEST with an 8-byte stamp")
+    if not isinstance(server_ticks, int) or not 0 <= server_ticks < 1 << 64:
+        raise ValueError(f"server_ticks must be a uint64, got {server_ticks!r}")
+    return _packet(NAT_ECHORESPONSE, request.payload[:8] + _STAMPS.pack(server_ticks, 0, 0)[:8])
 
 
 # Motive's binary answers to NAT_REQUEST, by request (the recorded Motive 2.1 session; the

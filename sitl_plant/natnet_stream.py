@@ -5,9 +5,13 @@ A Motive-like server in two halves, both driven by the plant server's loop:
 - `NatNetStreamer.update(t_s, plant_state)` returns the NAT_FRAMEOFDATA packets due at t_s
   (same noise, latency, dropout and occlusion options as the Vicon stream, `MocapConfig`),
   and `destinations(t_s)` where they go: the multicast group, or each unicast client;
-- `NatNetStreamer.handle_command(t_s, data, addr)` answers the command port: NAT_CONNECT ->
-  NAT_SERVERINFO (and, in unicast, subscribes the sender), NAT_REQUEST_MODELDEF ->
-  NAT_MODELDEF, NAT_KEEPALIVE keeps a unicast client subscribed, NAT_DISCONNECT ends it.
+- `NatNetStreamer.handle_command(t_s, data, addr)` answers the command port as Motive does:
+  NAT_CONNECT -> NAT_SERVERINFO (and, in unicast, subscribes the sender), NAT_REQUEST_MODELDEF
+  -> NAT_MODELDEF, NAT_KEEPALIVE keeps a unicast client subscribed (any command from it does),
+  NAT_DISCONNECT ends it, NAT_ECHOREQUEST -> NAT_ECHORESPONSE, NAT_DISCOVERY -> NAT_SERVERINFO,
+  NAT_REQUEST "FrameRate" -> float32, "AnalogSamplesPerMocapFrame" -> int32 0, "Bitstream"
+  -> "Bitstream,X.Y.Z.W", anything else -> NAT_UNRECOGNIZED_REQUEST. Requests are read as
+  real clients send them (natnetsdk: a size 0 and a trailing NUL).
 
 Rigid bodies: vehicle i has id i + 1, the load n + 1, named by the mission's mocap names.
 Poses are streamed in Motive's world (``up_axis`` "y", Motive's default, or "z"), metres and
@@ -118,17 +122,39 @@ class NatNetStreamer(MocapStreamer):
             self.commands["modeldef"] += 1
             return [(nn.encode_model_definitions(self.model_definitions(),
                                                  self.config.protocol_version), addr)]
-        if msg.message_id == nn.NAT_KEEPALIVE:
-            self.commands["keepalive"] += 1
-            if not self.config.multicast and addr in self._clients:
-                self._clients[addr] = t_s
-            return []
         if msg.message_id == nn.NAT_DISCONNECT:
             self.commands["disconnect"] += 1
             self._clients.pop(addr, None)
             return []
+        if addr in self._clients:  # a subscribed unicast client is alive while it talks
+            self._clients[addr] = t_s
+        if msg.message_id == nn.NAT_KEEPALIVE:
+            self.commands["keepalive"] += 1
+            return []
+        if msg.message_id == nn.NAT_DISCOVERY:
+            self.commands["connect"] += 1
+            return [(nn.encode_server_info(self.info), addr)]
+        if msg.message_id == nn.NAT_ECHOREQUEST and len(msg.payload) >= 8:
+            self.commands["other"] += 1
+            return [(nn.encode_echo_response(msg, max(0, int(round(t_s * CLOCK_HZ)))), addr)]
         self.commands["other"] += 1
+        if msg.message_id == nn.NAT_REQUEST:
+            reply = self._answer(msg.text)
+            if reply is not None:
+                return [(reply, addr)]
         return [(nn.encode_command(nn.NAT_UNRECOGNIZED_REQUEST), addr)]
+
+    def _answer(self, request: str) -> bytes | None:
+        """Motive's answer to a NAT_REQUEST it knows (the recorded session's formats)."""
+        name = request.split(",", 1)[0].strip().lower()
+        if name == "framerate":
+            return nn.encode_response(float(self.config.rate_hz), "float32")
+        if name == "analogsamplespermocapframe":
+            return nn.encode_response(0, "int32")
+        if name == "bitstream" and "," not in request:
+            return nn.encode_response("Bitstream," + ".".join(
+                map(str, self.config.protocol_version)))
+        return None
 
     def destinations(self, t_s: float) -> list[tuple[str, int]]:
         """Where the frames go now: the group, or the unicast clients heard from lately."""
