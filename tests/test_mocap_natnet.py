@@ -402,3 +402,67 @@ def test_y_up_maps_up_to_z_and_keeps_handedness():
 def test_up_axis_checked():
     with pytest.raises(ValueError):
         stream_to_enu("x", (0, 0, 0), (1, 0, 0, 0))
+
+
+# ---------------------------------------------------------------- OptiTrack's sample decoder
+
+def sdk_unpack(kind: str, data: bytes, version):
+    """natnetsdk 4.1.1's own unpacker (NatNetClient.py, the SDK's Python sample) on our bytes:
+    (bytes it consumed, what it decoded)."""
+    import natnetsdk.NatNetClient as sdk
+
+    client = sdk.NatNetClient()
+    fn = getattr(client, f"_NatNetClient__unpack_{kind}")
+    size = struct.unpack_from("<H", data, 2)[0]
+    saved, sdk.print = getattr(sdk, "print", None), lambda *a, **k: None  # it prints per frame
+    try:
+        return fn(memoryview(data[4:]), size, version[0], version[1])
+    finally:
+        if saved is None:
+            del sdk.print
+        else:
+            sdk.print = saved
+
+
+@pytest.mark.parametrize("version", [(3, 0, 0, 0), (3, 1, 0, 0), (4, 1, 0, 0)])
+def test_sdk_sample_reads_our_frames_and_definitions(version):
+    """Sections, sizes (4.1), assets (4.1), the precision timestamp (4.1), marker names (4.x)
+    where OptiTrack's sample reads them; it leaves exactly the 4-byte end-of-data tag."""
+    frame = sample_frame()
+    data = encode_frame(frame, version)
+    used, theirs = sdk_unpack("mocap_data", data, version)
+    assert used == len(data) - 4 - 4  # all but the header and the end-of-data tag
+    assert theirs.prefix_data.frame_number == frame.frame_number
+    rbs = theirs.rigid_body_data.rigid_body_list
+    assert [(r.id_num, r.tracking_valid) for r in rbs] == [
+        (b.id, b.tracking_valid) for b in frame.rigid_bodies]
+    for r, b in zip(rbs, frame.rigid_bodies):
+        w, x, y, z = b.q_wxyz
+        assert r.pos == pytest.approx(b.position_m, abs=F32)
+        assert r.rot == pytest.approx((x, y, z, w), abs=F32)
+    s = theirs.suffix_data
+    assert (s.timestamp, s.stamp_transmit, s.tracked_models_changed) == (
+        frame.timestamp_s, frame.stamp_transmit, True)
+    if version[:2] >= (4, 1):
+        assert (s.prec_timestamp_secs, s.prec_timestamp_frac_secs) == (1_700_000_000, 12345)
+    defs = ModelDefinitions(
+        rigid_bodies=(RigidBodyDescription("quad1", 1, -1, (0.0, 0.0, 0.01),
+                                           markers=(((0.05, 0.0, 0.0), 3, "quad1_1"),)),
+                      RigidBodyDescription("load", 7)),
+        marker_sets=(("quad1", ("quad1_1",)),))
+    data = encode_model_definitions(defs, version)
+    used, theirs = sdk_unpack("data_descriptions", data, version)
+    assert used == len(data) - 4
+    got = [(bytes(d.sz_name).decode(), d.id_num, d.parent_id) for d in theirs.rigid_body_list]
+    assert got == [("quad1", 1, -1), ("load", 7, -1)]
+    marker = theirs.rigid_body_list[0].rb_marker_list[0]
+    assert marker.active_label == 3
+    assert marker.marker_name == ("quad1_1" if version[0] >= 4 else "")
+
+
+def test_sdk_sample_misreads_40_its_own_bug():
+    """natnetsdk reads a precision timestamp at 4.0 (PacketClient.cpp and our codec: 4.1 on),
+    so it runs 8 bytes past our 4.0 frame's flags: its bug, documented, not copied."""
+    data = encode_frame(sample_frame(), (4, 0, 0, 0))
+    with pytest.raises(struct.error):
+        sdk_unpack("mocap_data", data, (4, 0, 0, 0))

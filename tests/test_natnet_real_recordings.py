@@ -243,3 +243,13 @@ async def test_replay_of_a_real_session_through_the_receiver(multicast):
     assert nn.enu_to_stream("y", first.position_m, first.q_wxyz)[0] == pytest.approx(
         (0.1744466, 1.4471314, -0.7343040))
     assert f"{got[0].latency_s * 1000:.2f}" == "5.50"  # the server info's 3312787 Hz clock
+
+
+def test_our_requests_are_the_recorded_clients_where_it_matters():
+    """The model-definition request is NatNetLib's, byte for byte (4 bytes, size 0); our connect
+    is the SDK Python sample's (test_natnet_stream_commands), which Motive reads by its name."""
+    assert nn.encode_request_modeldef() == (DATA / "requestmodeldef_packet_v3.bin").read_bytes()
+    recorded_connect = nn.decode_packet((DATA / "connect_packet_v3.bin").read_bytes())
+    ours = nn.decode_packet(nn.encode_connect())
+    assert recorded_connect.payload[256:264] == bytes((3, 0, 0, 0, 3, 0, 0, 0))
+    assert len(ours.payload) > len(recorded_connect.payload) == 264  # sSender + options
