@@ -203,8 +203,7 @@ async def test_replay_of_a_real_session_through_the_receiver(multicast):
     rx = NatNetReceiver(["RaceQuad"], lambda t, f: got.append(f), clock=loop.time,
                         server_host=LOOPBACK, command_port=cmd_port, data_port=data_port,
                         multicast_group=nn.DEFAULT_MULTICAST_GROUP if multicast else None,
-                        local_interface=LOOPBACK, up_axis="y", retry_s=0.1,
-                        rcvbuf_bytes=1 << 20)
+                        local_interface=LOOPBACK, up_axis="y", retry_s=0.1)
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sender.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(LOOPBACK))
     frames = recorded_frames()
