@@ -8,8 +8,9 @@ Every packet (command port 1510 and data port 1511 alike) is little-endian:
                                `natnetsdk` 4.1.1) sends 271 bytes: char[256] name ("Ping"),
                                uint8[4] app version, uint8[4] NatNet version (zeros), then the
                                connection options (uint8 subscribed-data-only, uint8[4] requested
-                               bitstream version), one pad byte and a NUL; NatNetLib 3.0 sends the
-                               first 264 bytes ("NatNetLib", 3.0.0.0, 3.0.0.0). Only the name is read.
+                               bitstream version), one pad byte and a NUL; NatNetLib 3.0 sends
+                               the first 264 bytes ("NatNetLib", 3.0.0.0, 3.0.0.0). Only the
+                               name is read.
       NAT_SERVERINFO (1)       char[256] application name, uint8[4] server version,
                                uint8[4] NatNet protocol version; optionally (Motive 3: the
                                "connection info") uint64 high-resolution clock frequency (ticks
@@ -19,7 +20,8 @@ Every packet (command port 1510 and data port 1511 alike) is little-endian:
       NAT_MODELDEF (5)         uint32 count, then per description: uint32 type, [4.1+: uint32
                                size of what follows], the description (type 1 = rigid body:
                                name NUL-terminated, int32 id, int32 parent id (-1 none),
-                               float[3] offset, [4.2+: float[4] orientation], [3.0+: int32
+                               float[3] offset, [4.2+: float[4] orientation: NOT verified,
+                               neither SDK sample here reads it], [3.0+: int32
                                marker count n, n x float[3] marker offsets, n x int32 active
                                labels, [4.0+: n marker names]])
       NAT_FRAMEOFDATA (7)      int32 frame number; then sections, each "int32 count, [4.1+:
@@ -82,8 +84,8 @@ __all__ = [
     "RigidBodyDescription", "ModelDefinitions",
     "encode_command", "encode_connect", "encode_request_modeldef", "encode_keepalive",
     "encode_server_info", "encode_model_definitions", "encode_frame",
-    "encode_response", "encode_echo_response", "decode_packet", "message_id", "response_value", "stream_to_enu",
-    "enu_to_stream",
+    "encode_response", "encode_echo_response", "decode_packet", "message_id", "response_value",
+    "stream_to_enu", "enu_to_stream",
 ]
 
 NAT_CONNECT = 0
