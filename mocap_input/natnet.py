@@ -338,11 +338,16 @@ def encode_command(message: int, text: str = "") -> bytes:
 _CONNECT_PAYLOAD_BYTES = 270  # the SDK sample's buffer; a NUL follows
 
 
-def encode_connect(protocol_version: Sequence[int] = DEFAULT_PROTOCOL_VERSION) -> bytes:
+def encode_connect(requested_version: Sequence[int] | None = None) -> bytes:
     """NAT_CONNECT as OptiTrack's SDK sample client sends it (natnetsdk 4.1.1, 275 bytes):
     sSender "Ping" with zero versions, the connection options (all data, the requested
-    bitstream ``protocol_version``), a pad byte and the NUL."""
-    v = _version(protocol_version)
+    bitstream version), a pad byte and the NUL.
+
+    requested_version: None = 0.0.0.0, no bitstream change (the SDK's sConnectionOptions
+    default; the stream stays at the version the server info announces, which the receiver
+    decodes in); the Python sample itself asks for 4.1.0.0.
+    """
+    v = (0, 0, 0, 0) if requested_version is None else _version(requested_version)
     payload = bytearray(_CONNECT_PAYLOAD_BYTES)
     payload[0:4] = b"Ping"
     payload[265:269] = bytes(v)  # sConnectionOptions.BitstreamVersion (after the uint8 at 264)

@@ -6,8 +6,8 @@
     ...
     rx.close()
 
-Handshake (command port, 1510): NAT_CONNECT (the 275 bytes OptiTrack's SDK sample sends)
-until NAT_SERVERINFO answers (every ``retry_s``);
+Handshake (command port, 1510): NAT_CONNECT (the 275 bytes OptiTrack's SDK sample sends,
+asking for no bitstream change) until NAT_SERVERINFO answers (every ``retry_s``);
 the server info gives the protocol version every later packet is decoded in (3.x and 4.x are
 supported; another version is reported and nothing is decoded). Then NAT_REQUEST_MODELDEF until
 NAT_MODELDEF names every configured body (every ``retry_s`` while one is missing: an asset not

@@ -208,6 +208,8 @@ def test_commands_round_trip_and_match_the_sdk_client():
     assert data[4:8] == b"Ping" and not data[8:268].strip(b"\0")
     assert data[4 + 265:4 + 269] == bytes((4, 1, 0, 0)) and data[-2:] == b"\0\0"
     assert encode_connect((3, 0))[4 + 265:4 + 269] == bytes((3, 0, 0, 0))
+    # the receiver's: the same bytes, asking for no bitstream change (0.0.0.0)
+    assert encode_connect() == data[:4 + 265] + bytes(4) + data[4 + 269:]
 
 
 def test_requests_as_natnetsdk_sends_them_size_0_and_a_nul():

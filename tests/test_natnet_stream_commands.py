@@ -44,7 +44,7 @@ def test_natnetsdk_requests_are_the_bytes_the_issue_names():
     assert len(sdk_bytes(NatNetClient.NAT_CONNECT)) == 275
     assert sdk_bytes(NatNetClient.NAT_KEEPALIVE) == struct.pack("<HH", 10, 0) + b"\0"
     assert sdk_bytes(NatNetClient.NAT_REQUEST_MODELDEF) == struct.pack("<HH", 4, 0) + b"\0"
-    # our receiver's connect is the SDK sample's, byte for byte
+    # our connect is the SDK sample's, byte for byte, when asking for the sample's 4.1
     assert nn.encode_connect((4, 1, 0, 0)) == sdk_bytes(NatNetClient.NAT_CONNECT)
 
 
