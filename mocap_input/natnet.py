@@ -20,8 +20,9 @@ Every packet (command port 1510 and data port 1511 alike) is little-endian:
       NAT_MODELDEF (5)         uint32 count, then per description: uint32 type, [4.1+: uint32
                                size of what follows], the description (type 1 = rigid body:
                                name NUL-terminated, int32 id, int32 parent id (-1 none),
-                               float[3] offset, [4.2+: float[4] orientation: NOT verified,
-                               neither SDK sample here reads it], [3.0+: int32
+                               float[3] offset, [4.2+: float[4] orientation (x, y, z, w),
+                               as NaturalPoint's 2025 NatNetClient.py reads it; natnetsdk
+                               4.1.1 predates it], [3.0+: int32
                                marker count n, n x float[3] marker offsets, n x int32 active
                                labels, [4.0+: n marker names]])
       NAT_FRAMEOFDATA (7)      int32 frame number; then sections, each "int32 count, [4.1+:
