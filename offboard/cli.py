@@ -40,8 +40,45 @@ def _gains_record(path: str | None) -> dict:
     """What the /mission log message says of a --gains file (nothing without one)."""
     if path is None:
         return {}
-    with open(path) as f:
-        return {"gains_file": path, "gains_text": f.read()}
+    return {"gains_file": path, "gains_text": _text_of(path)}
+
+
+def _text_of(path: str) -> str:
+    """A mission or gains file's text, as validated just before (read with a bound)."""
+    from offboard.paths import read_bounded
+
+    return read_bounded(path).decode("utf-8-sig")
+
+
+def _outputs_or_exit(command: str, *outputs) -> None:
+    """Each (option, path, is_folder, makes_parents) output checked before any run: one
+    that cannot be written is one line naming the option, exit 2, nothing flown."""
+    from offboard.paths import check_outputs
+
+    line = check_outputs(command, outputs)
+    if line is not None:
+        print(line, file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+def _log_or_exit(command: str, path: str):
+    """The log's contents (logtrace.load_log); a file that is not a flight log exits 2."""
+    from offboard.analysis.logread import NotAFlightLog
+    from offboard.analysis.logtrace import load_log
+
+    try:
+        return load_log(path)
+    except NotAFlightLog as exc:
+        print(f"{command}: {exc}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+def _said_cut(command: str, status) -> int:
+    """Exit code of a command that read a log: 1 (and one line saying why) if it was cut."""
+    if status.complete:
+        return EXIT_OK
+    print(f"{command}: {status.line()}", file=sys.stderr)
+    return EXIT_FAILED
 
 
 def cmd_sim(args) -> int:
@@ -51,6 +88,8 @@ def cmd_sim(args) -> int:
     from offboard.mission.sim_setup import sim_config
     from offboard.analysis.report import build_report, summary_table
 
+    _outputs_or_exit("offboard sim", ("--report", args.report, False, False),
+                     ("--log", args.log, False, False), ("--plot", args.plot, True, True))
     mission = _load_mission_or_exit(args.mission, args.gains)
     address = _live_address_or_exit(args.live)
     pace = args.pace if args.pace is not None else (1.0 if address else None)
@@ -69,7 +108,7 @@ def cmd_sim(args) -> int:
 
             log.write("/mission", 0.0, {"name": mission.name, "file": args.mission,
                                         "vehicles": list(mission.vehicle_names),
-                                        "mode": "sim", "text": open(args.mission).read(),
+                                        "mode": "sim", "text": _text_of(args.mission),
                                         **_gains_record(args.gains)})
             observer = SimObserver(None, pace=pace)
             session = LiveSession(log, SceneSetup.from_mission(mission), address=address,
@@ -129,20 +168,21 @@ def cmd_replay(args) -> int:
 
     address = _live_address_or_exit(args.live or "127.0.0.1:8765", "offboard replay")
     try:
-        played = replay(args.log, address, pace=args.pace, repeat=args.loop,
-                        truth_path=args.truth)
+        played, status = replay(args.log, address, pace=args.pace, repeat=args.loop,
+                                truth_path=args.truth)
     except (ReplayError, OSError) as exc:
         print(f"offboard replay: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     print(f"replayed {played} ticks", file=sys.stderr)
-    return EXIT_OK
+    return _said_cut("offboard replay", status)
 
 
 def cmd_report(args) -> int:
-    from offboard.analysis.logtrace import load_log
+    from offboard.analysis.logread import mark_report
     from offboard.analysis.report import build_report, summary_table
 
-    contents = load_log(args.log)
+    _outputs_or_exit("offboard report", ("--out", args.out, False, False))
+    contents = _log_or_exit("offboard report", args.log)
     names = contents.mission.get("vehicles") or [f"q{i + 1}" for i in
                                                   range(contents.trace.vehicle_m.shape[0])]
     # as `offboard fly --report` judges it: a failsafe in flight (a lost link...) fails it
@@ -152,6 +192,7 @@ def cmd_report(args) -> int:
                           contents.events, contents.disturbances, failures,
                           contents.t_end_s, 0.0)
     report["source"] = contents.source
+    mark_report(report, contents.status)
     text = json.dumps(report, indent=2)
     if args.out:
         with open(args.out, "w") as f:
@@ -159,18 +200,19 @@ def cmd_report(args) -> int:
     else:
         print(text)
     print(summary_table(report), file=sys.stderr)
-    return EXIT_OK
+    return _said_cut("offboard report", contents.status)
 
 
 def cmd_plot(args) -> int:
-    from offboard.analysis.logtrace import load_log
     from offboard.analysis.plots import write_figures
 
-    contents = load_log(args.log)
+    _outputs_or_exit("offboard plot", ("--out", args.out, True, True))
+    contents = _log_or_exit("offboard plot", args.log)
     name = contents.mission.get("name", "flight")
-    for path in write_figures(contents.trace, name, args.out, contents.mission.get("vehicles")):
+    for path in write_figures(contents.trace, name, args.out, contents.mission.get("vehicles"),
+                              note=contents.status.title_note()):
         print(f"wrote {path}")
-    return EXIT_OK
+    return _said_cut("offboard plot", contents.status)
 
 
 def cmd_fly(args) -> int:
@@ -182,6 +224,12 @@ def cmd_fly(args) -> int:
 
     logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    log_path = args.log or (args.report + ".mcap" if args.report else None)
+    _outputs_or_exit("offboard fly", ("--log", args.log, False, False),
+                     ("--report", args.report, False, False),
+                     ("--report", log_path if log_path != args.log else None, False, False),
+                     ("--log", (log_path or "flight.mcap") + ".truth.mcap" if args.sitl
+                      else None, False, False))
     mission = _load_mission_or_exit(args.mission, args.gains)
     options = FlyOptions(log_path=args.log, report_path=args.report, ctl_port=args.ctl_port,
                          gains_path=args.gains,
@@ -265,6 +313,7 @@ def cmd_paper(args) -> int:
         print("--jobs must be at least 1", file=sys.stderr)
         return EXIT_BAD_INPUT
     jobs = args.jobs or min(2, os.cpu_count() or 1)
+    _outputs_or_exit("offboard paper", ("--out", args.out, True, True))
     t0 = time.perf_counter()
 
     def progress(line: str) -> None:
@@ -295,15 +344,17 @@ def cmd_paper(args) -> int:
 def cmd_identify(args) -> int:
     from offboard.analysis.identify_run import LogError, run_identify
 
+    _outputs_or_exit("offboard identify", ("--out", args.out, False, False),
+                     ("--plot", args.plot, True, True))
     try:
-        _results, written = run_identify(args.log, args.out, args.plot, args.mocap_latency_s,
-                                         say=print)
+        _results, written, status = run_identify(args.log, args.out, args.plot,
+                                                 args.mocap_latency_s, say=print)
     except LogError as exc:
         print(f"offboard identify: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     for path in written:
         print(f"wrote {path}", file=sys.stderr)
-    return EXIT_OK
+    return _said_cut("offboard identify", status)
 
 
 def cmd_tune(args) -> int:
@@ -326,6 +377,7 @@ def cmd_tune(args) -> int:
         for msg in bad:
             print(msg, file=sys.stderr)
         return EXIT_BAD_INPUT
+    _outputs_or_exit("offboard tune", ("--out", args.out, True, True))
     mission = _load_mission_or_exit(args.mission)  # exits 2 with file:line errors
     del mission
     opts = TuneOptions(args.mission, out_dir=args.out, budget=args.budget,

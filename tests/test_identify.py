@@ -311,8 +311,10 @@ def test_a_log_cut_short_by_a_crash_is_read_to_its_last_whole_record(declared_lo
     cut.write_bytes(data[: int(len(data) * 0.45)])  # mid-record, no footer: before the swing
     rc = cli.main(["identify", str(cut), "--out", str(tmp_path / "rig.yaml")])
     out = capsys.readouterr()
-    assert rc == 0, out.err
+    assert rc == 1, out.err  # identified from what it holds, and said to be cut short
+    assert "cut short" in out.err.splitlines()[-1]
     rig = yaml.safe_load((tmp_path / "rig.yaml").read_text())
+    assert "cut short" in rig["identified"]["log_cut"]
     assert rig["vehicles"][0]["hover_thrust"] == pytest.approx(0.5, abs=0.01)
     # the flight ended before its free swing: no drag figure, and the reason is named
     assert "drag_n_s2_m2" not in rig["load"]

@@ -292,10 +292,10 @@ def test_flight_log_without_a_file_still_carries_the_channels(tmp_path):
     log.close()
     with FlightLog(str(tmp_path / "a.mcap"), anchor_wall_s=1000.0) as log:
         log.write("/event", 2.5, {"kind": "x", "t_s": 2.5})
-    [(topic, t, msg)] = list(read_log(str(tmp_path / "a.mcap")))
+    [(topic, t, msg)] = [r for r in read_log(str(tmp_path / "a.mcap")) if r[0] != "/end"]
     assert (topic, t, msg["kind"]) == ("/event", 2.5, "x")
     from mcap.reader import make_reader
 
     with open(tmp_path / "a.mcap", "rb") as f:
-        [(_, _, m)] = list(make_reader(f).iter_messages())
+        [m] = [m for _, c, m in make_reader(f).iter_messages() if c.topic != "/end"]
     assert m.log_time == 1002_500_000_000

@@ -160,26 +160,18 @@ class FlightLog:
 
 def read_log(path: str) -> Iterator[tuple[str, float, dict]]:
     """Yield (topic, mission time s, payload) of the JSON messages in file order, from logs
-    of either format; skips the scene's protobuf messages; stops quietly at a truncated tail.
-    """
-    from mcap.records import Channel, Message
-    from mcap.stream_reader import StreamReader
+    of either format; skips the scene's protobuf messages; stops quietly at a truncated tail,
+    yields nothing from a file that is not an MCAP (FileNotFoundError for a missing one).
+    The records of `offboard.analysis.logread.LogReader`, which also says whether the log
+    is a flight log and whole: the commands read through that."""
+    import os
 
-    channels: dict[int, tuple[str, bool]] = {}
-    with open(path, "rb") as f:
-        reader = StreamReader(f, skip_magic=False)
-        try:
-            for record in reader.records:
-                if isinstance(record, Channel):
-                    channels[record.id] = (record.topic, record.message_encoding == "json")
-                elif isinstance(record, Message):
-                    topic, is_json = channels.get(record.channel_id, ("?", True))
-                    if not is_json:
-                        continue
-                    msg = json.loads(record.data)
-                    t = msg.get("t_s") if isinstance(msg, dict) else None
-                    if not isinstance(t, (int, float)) or isinstance(t, bool):
-                        t = record.log_time / 1e9  # format 1: the log time is mission time
-                    yield topic, float(t), msg
-        except Exception:  # noqa: BLE001 - a crash-truncated file ends mid-record
-            return
+    from offboard.analysis.logread import LogReader, NotAFlightLog
+
+    try:
+        reader = LogReader(path)
+    except NotAFlightLog:
+        if not os.path.lexists(path):
+            raise FileNotFoundError(2, "No such file or directory", path) from None
+        return
+    yield from reader

@@ -13,7 +13,6 @@ from typing import Optional
 
 import numpy as np
 
-from offboard.analysis.flightlog import read_log
 from offboard.analysis.identify import Declared, Estimate, FlightSeries, Missing
 
 
@@ -22,15 +21,18 @@ class LogError(Exception):
 
 
 def read_series(path: str, mocap_latency_s: Optional[float] = None):
-    """(FlightSeries, Declared, mission) from a flight log.
+    """(FlightSeries, Declared, mission, LogStatus) from a flight log (one cut short is read
+    as far as it goes; its status says so).
 
     mocap_latency_s: the mocap system's own delay before a sample is stamped; default the
     mission's `sim.mocap.latency_s` for logs of the simulators (sim, fly --sitl), else 0."""
+    from offboard.analysis.logread import LogReader, NotAFlightLog
     from offboard.mission.loader import MissionError, parse_mission
 
     mission_rec, ticks, pokes = None, [], []
     try:
-        for topic, t_s, msg in read_log(path):
+        reader = LogReader(path)
+        for topic, t_s, msg in reader:
             if topic == "/mission" and isinstance(msg, dict):
                 mission_rec = msg
             elif topic == "/tick" and isinstance(msg, dict) and msg.get("vehicles"):
@@ -38,10 +40,9 @@ def read_series(path: str, mocap_latency_s: Optional[float] = None):
             elif topic == "/event" and isinstance(msg, dict) and \
                     msg.get("kind") == "disturbance":
                 pokes.append(float(msg.get("t_s", t_s)))
-    except FileNotFoundError:
-        raise LogError(f"{path}: no such file") from None
-    except Exception as exc:  # noqa: BLE001 - not MCAP at all
-        raise LogError(f"{path}: not a readable MCAP flight log ({exc})") from None
+        status = reader.status()
+    except NotAFlightLog as exc:
+        raise LogError(str(exc)) from None
     if mission_rec is None or "text" not in mission_rec:
         raise LogError(f"{path}: no /mission record: not a flight log of offboard fly or "
                        "offboard sim")
@@ -104,12 +105,13 @@ def read_series(path: str, mocap_latency_s: Optional[float] = None):
                  tuple(v.hover_thrust for v in mission.vehicles), mission.load.mass_kg,
                  tuple(mission.load.cable_lengths_m),
                  math.radians(mission.load.formation_half_angle_deg) if nv > 1 else 0.0)
-    return series, d, mission
+    return series, d, mission, status
 
 
-def rig_document(mission, results: dict, log_path: str) -> dict:
+def rig_document(mission, results: dict, log_path: str, status=None) -> dict:
     """RIG.yaml: the estimates under the mission's and sim.truth's field names, with the
-    uncertainty and the data of each under `identified:`."""
+    uncertainty and the data of each under `identified:` (and, from a log cut short,
+    `log_cut:` saying so)."""
     vehicles, prov_v = [], []
     for i, v in enumerate(mission.vehicles):
         entry, prov = {}, {"name": v.name}
@@ -129,9 +131,11 @@ def rig_document(mission, results: dict, log_path: str) -> dict:
     prov_l["drag_n_s2_m2"] = drag.as_dict()
     if isinstance(drag, Estimate):
         load["drag_n_s2_m2"] = round(drag.value, 5)
-    return {"vehicles": vehicles, "load": load,
-            "identified": {"log": log_path, "mission": mission.name,
-                           "vehicles": prov_v, "load": prov_l}}
+    identified = {"log": log_path, "mission": mission.name}
+    if status is not None and not status.complete:
+        identified["log_cut"] = status.why
+    identified.update(vehicles=prov_v, load=prov_l)
+    return {"vehicles": vehicles, "load": load, "identified": identified}
 
 
 def missing_names(results: dict) -> list[str]:

@@ -17,9 +17,9 @@ from offboard.analysis.identify_log import LogError, missing_names, read_series,
 
 
 def identify_log(path: str, mocap_latency_s: Optional[float] = None):
-    """(results, series, declared, mission); results["vehicles"][i][field] and
+    """(results, series, declared, mission, log status); results["vehicles"][i][field] and
     results["load_drag"] are Estimate or Missing. Raises LogError."""
-    s, d, mission = read_series(path, mocap_latency_s)
+    s, d, mission, status = read_series(path, mocap_latency_s)
     vehicles = []
     for i in range(s.n_vehicles):
         vehicles.append({"hover_thrust": I.hover_thrust(s, d, i),
@@ -30,7 +30,7 @@ def identify_log(path: str, mocap_latency_s: Optional[float] = None):
         raise LogError(f"{path}: no steady hover in the log (load off the floor, vehicles "
                        "still for a second or more): nothing here can be trusted; fly "
                        "missions/identify.yaml. " + "; ".join(missing_names(results)))
-    return results, s, d, mission
+    return results, s, d, mission, status
 
 
 def summary_lines(results: dict, mission) -> list[str]:
@@ -66,8 +66,8 @@ def summary_lines(results: dict, mission) -> list[str]:
     return lines
 
 
-def write_rig(path: str, mission, results: dict, log_path: str) -> None:
-    doc = rig_document(mission, results, log_path)
+def write_rig(path: str, mission, results: dict, log_path: str, status=None) -> None:
+    doc = rig_document(mission, results, log_path, status)
     head = ("# offboard identify: the rig as its flight log shows it.\n"
             "# vehicles/load use the field names of the mission (vehicles[i].hover_thrust,\n"
             "# load.cable_lengths_m) and of sim.truth (attitude_time_constant_s,\n"
@@ -83,20 +83,21 @@ def write_rig(path: str, mission, results: dict, log_path: str) -> None:
 
 def run_identify(log_path: str, out_path: Optional[str], plot_dir: Optional[str],
                  mocap_latency_s: Optional[float] = None,
-                 say: Callable[[str], None] = print) -> tuple[dict, list[str]]:
-    """Identify, write RIG.yaml and figures; returns (results, written paths). LogError
-    before anything is written."""
-    results, s, d, mission = identify_log(log_path, mocap_latency_s)
+                 say: Callable[[str], None] = print):
+    """Identify, write RIG.yaml and figures; returns (results, written paths, log status).
+    LogError before anything is written. A log cut short is identified from what it holds
+    (RIG.yaml's identified.log_cut says so)."""
+    results, s, d, mission, status = identify_log(log_path, mocap_latency_s)
     for line in summary_lines(results, mission):
         say(line)
     written = []
     if out_path:
-        write_rig(out_path, mission, results, log_path)
+        write_rig(out_path, mission, results, log_path, status)
         written.append(out_path)
     if plot_dir:
         os.makedirs(plot_dir, exist_ok=True)
         written += write_figures(plot_dir, results, s, d, mission)
-    return results, written
+    return results, written, status
 
 
 # ----------------------------------------------------------------------------- figures

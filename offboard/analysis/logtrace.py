@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from offboard.analysis.flightlog import read_log
+from offboard.analysis.logread import LogReader, LogStatus
 from offboard.mission.sim_setup import Disturbance
 from offboard.analysis.metrics import TraceRecorder, Trace
 
@@ -32,6 +33,7 @@ class LogContents:
     disturbances: list[Disturbance]
     source: str  # "truth" or "estimate"
     t_end_s: float
+    status: LogStatus | None = None  # complete or cut short (offboard.analysis.logread)
 
 
 _NAN3 = (math.nan, math.nan, math.nan)
@@ -112,12 +114,13 @@ def load_log(path: str, truth_path: str | None = None) -> LogContents:
 
     Streams both files once and keeps only the numbers the trace needs (about 0.3 kB a tick
     for two vehicles), so the report of an hour-long flight costs tens of MB, not the
-    gigabytes its parsed messages would."""
+    gigabytes its parsed messages would. NotAFlightLog for a file that is not one."""
     mission: dict = {}
     events: list[dict] = []
     ticks, truth = _Rows(), _Rows()
     mono0 = None  # the app's mission time 0 on CLOCK_MONOTONIC (offboard fly)
-    for topic, t_s, msg in read_log(path):
+    reader = LogReader(path)
+    for topic, t_s, msg in reader:
         if topic == "/tick":
             if msg.get("vehicles"):
                 ticks.add(round(t_s, 4), _tick_row(msg))
@@ -129,6 +132,7 @@ def load_log(path: str, truth_path: str | None = None) -> LogContents:
             events.append(msg)
         elif topic == "/clock" and isinstance(msg.get("mono_s"), (int, float)):
             mono0 = float(msg["mono_s"])
+    status = reader.status()  # NotAFlightLog before any work for a file of someone else's
     tick_t, tick = ticks.arrays()
     keep = _last_of_each(tick_t)
     tick_t, tick = tick_t[keep], tick[keep]
@@ -156,7 +160,7 @@ def load_log(path: str, truth_path: str | None = None) -> LogContents:
                                                                             (0, 0, 0))))
                     for e in events if e.get("kind") == "disturbance"]
     return LogContents(mission, trace, events, disturbances,
-                       "truth" if use_truth else "estimate", t_end)
+                       "truth" if use_truth else "estimate", t_end, status)
 
 
 def _read_truth_log(path: str, mono0: float | None = None):

@@ -84,11 +84,14 @@ def top_view_figure(trace: Trace, title: str, path: str, vehicle_names=None) -> 
     return path
 
 
-def write_figures(trace: Trace, name: str, out_dir: str, vehicle_names=None) -> list[str]:
+def write_figures(trace: Trace, name: str, out_dir: str, vehicle_names=None,
+                  note: str = "") -> list[str]:
+    """The two figures in `out_dir` (made if missing); `note` ends each title (a log cut
+    short: " (cut at 3.0 s of 62 s)")."""
     os.makedirs(out_dir, exist_ok=True)
     return [
-        positions_figure(trace, f"{name}: positions and swing", os.path.join(
+        positions_figure(trace, f"{name}: positions and swing{note}", os.path.join(
             out_dir, f"{name}_positions.png"), vehicle_names),
-        top_view_figure(trace, f"{name}: seen from above", os.path.join(
+        top_view_figure(trace, f"{name}: seen from above{note}", os.path.join(
             out_dir, f"{name}_top.png"), vehicle_names),
     ]

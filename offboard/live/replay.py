@@ -21,6 +21,7 @@ from typing import Optional
 import os
 
 from ..analysis.flightlog import FlightLog, read_log
+from ..analysis.logread import LogReader, LogStatus, NotAFlightLog
 from .scene import SceneSetup
 from .session import LiveSession
 
@@ -32,17 +33,24 @@ class ReplayError(ValueError):
     pass
 
 
-def load_records(path: str) -> tuple[list[tuple[str, float, dict]], SceneSetup]:
-    records = [(topic, t, msg) for topic, t, msg in read_log(path) if topic in REPLAYED]
+def load_records(path: str) -> tuple[list[tuple[str, float, dict]], SceneSetup, LogStatus]:
+    """The records to play, the scene, and whether the log is whole. ReplayError for a file
+    that is not a flight log or has no tick to play."""
+    try:
+        reader = LogReader(path)
+        records = [(topic, t, msg) for topic, t, msg in reader if topic in REPLAYED]
+        status = reader.status()
+    except NotAFlightLog as exc:
+        raise ReplayError(str(exc)) from None
     ticks = [msg for topic, _t, msg in records if topic == "/tick" and msg.get("vehicles")]
     if not ticks:
-        raise ReplayError(f"{path}: no /tick messages (not a flight log of offboard sim or "
-                          f"fly, or cut before the first tick)")
+        raise ReplayError(f"{path}: no /tick messages: nothing to replay"
+                          + ("" if status.complete else f" ({status.why})"))
     mission = next((m for topic, _t, m in records if topic == "/mission"), {})
     plant = next((m for topic, _t, m in records if topic == "/plant"), None)
     setup = SceneSetup.from_log(mission, plant, n_vehicles=len(ticks[0]["vehicles"]))
     records.sort(key=lambda r: r[1])  # stable: a tick's /tick before its /truth
-    return records, setup
+    return records, setup, status
 
 
 def plant_truth(path: str, records, truth_path: Optional[str] = None) -> dict[float, dict]:
@@ -72,11 +80,14 @@ def plant_truth(path: str, records, truth_path: Optional[str] = None) -> dict[fl
 
 def replay(path: str, address: tuple[str, int], pace: float = 1.0, repeat: bool = False,
            truth_path: Optional[str] = None, stream=sys.stderr, clock=time.monotonic,
-           sleep=time.sleep) -> int:
-    """Play the log; returns the number of ticks played (last pass)."""
+           sleep=time.sleep) -> tuple[int, LogStatus]:
+    """Play the log; returns the number of ticks played (last pass) and the log's status (a
+    log cut short is played as far as it goes, and said so first)."""
     if not pace > 0:
         raise ReplayError(f"--pace must be above 0 (got {pace:g})")
-    records, setup = load_records(path)
+    records, setup, status = load_records(path)
+    if not status.complete:
+        print(f"replay: {status.line()}; playing what it holds", file=stream, flush=True)
     plant = plant_truth(path, records, truth_path)
     name = next((m.get("name") for topic, _t, m in records if topic == "/mission"), None)
     flog = FlightLog(None)
@@ -94,7 +105,7 @@ def replay(path: str, address: tuple[str, int], pace: float = 1.0, repeat: bool 
         while True:
             played = _play(records, session, flog, pace, clock, sleep, plant)
             if not repeat:
-                return played
+                return played, status
             print("replay: from the start", file=stream, flush=True)
     finally:
         session.close()

@@ -10,7 +10,6 @@ problem names the file it is in, line, column and field:
 
 from __future__ import annotations
 
-from pathlib import Path as FilePath
 from typing import Any
 
 from pydantic import ValidationError
@@ -27,8 +26,12 @@ GAINS_SECTIONS = ("gains", "control")
 
 
 def _read_text(path: str) -> str:
+    from offboard.paths import InputError, read_bounded
+
     try:
-        raw = FilePath(path).read_bytes()
+        raw = read_bounded(path)
+    except InputError as exc:
+        raise MissionError([Issue((), f"cannot read the file: {exc.reason}", path)]) from None
     except OSError as exc:
         raise MissionError([Issue((), f"cannot read the file: {exc.strerror or exc}", path)])
     try:

@@ -108,9 +108,13 @@ __all__ = [
 def load_mission(path: str | FilePath) -> Mission:
     """Read and validate a mission file. Raises :class:`MissionError` (every problem, each with
     file, line, column and field path)."""
+    from offboard.paths import InputError, read_bounded
+
     name = str(path)
     try:
-        raw = FilePath(path).read_bytes()
+        raw = read_bounded(name)  # a device, a FIFO or a huge file: an error, not a hang
+    except InputError as exc:
+        raise MissionError([Issue((), f"cannot read the file: {exc.reason}", name)]) from None
     except OSError as exc:
         raise MissionError([Issue((), f"cannot read the file: {exc.strerror or exc}", name)])
     try:

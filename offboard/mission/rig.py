@@ -10,7 +10,6 @@ The result is what the simulators fly; the controller keeps the mission's declar
 from __future__ import annotations
 
 import copy
-from pathlib import Path
 
 import yaml
 
@@ -19,8 +18,15 @@ from offboard.mission.fields import Issue, MissionError
 
 def load_rig(path: str) -> dict:
     """The rig file's vehicles/load sections; MissionError naming the file on bad input."""
+    from offboard.paths import InputError, read_bounded
+
     try:
-        doc = yaml.safe_load(Path(path).read_text())
+        doc = yaml.safe_load(read_bounded(path).decode("utf-8-sig"))
+    except InputError as exc:
+        raise MissionError([Issue((), f"cannot read the rig file: {exc.reason}", path)]) \
+            from None
+    except UnicodeDecodeError:
+        raise MissionError([Issue((), "not UTF-8 text", path)]) from None
     except OSError as exc:
         raise MissionError([Issue((), f"cannot read the rig file: {exc.strerror}", path)]) \
             from None
