@@ -13,9 +13,10 @@ When is a log complete? It has the /end record that `FlightLog.close()` writes l
 least as many records per topic as /end counts). Logs written before /end existed have none:
 such a log is taken as complete when it has its MCAP footer and lasted as long as its mission
 planned (within `CUT_TOLERANCE_S`); without a footer, or shorter than planned, it was cut.
-The planned duration comes from the mission text in /mission: the tasks' durations as the
-loader knows them, and for those it cannot know before flight (a circle's entry, a waypoint
-by speed) as the runner logged them when the task began (its "task" events' duration_s).
+The planned duration comes from the mission text in /mission: each task's duration as the
+runner logged it when the task began (its "task" event's duration_s, which includes what is
+only known in flight, such as a circle's entry move), and the loader's static durations for
+the tasks that never began.
 """
 
 from __future__ import annotations
@@ -76,27 +77,27 @@ def mark_report(report: dict, status: LogStatus) -> dict:
 
 
 def planned_duration_s(mission_text: str, task_events: list[dict]) -> Optional[float]:
-    """The mission's planned duration: the loader's static task durations, and for a task
-    whose duration depends on the flight, the duration the runner logged when it began it.
-    None when the text does not validate or a task that never began has no known duration."""
+    """The mission's planned duration: per task, the duration the runner logged when it
+    began it (its "task" event; a circle's entry move counts under the circle's index), and
+    for the tasks that never began the loader's static duration. None when the text does not
+    validate or a task that never began has no static duration."""
     from offboard.mission.loader import MissionError, parse_mission
 
     try:
         mission = parse_mission(mission_text)
     except (MissionError, ValueError, TypeError):
         return None
-    if mission.duration_s is not None:
-        return float(mission.duration_s)
     static = list(mission.task_durations_s)
     began: dict[int, tuple[float, bool]] = {}  # task: logged durations, its own kind began
-    for ev in task_events:  # a circle begins with an entry move logged under its index
+    for ev in task_events:
         i, dur = ev.get("index"), ev.get("duration_s")
-        if isinstance(i, int) and 0 <= i < len(static) and isinstance(dur, (int, float)):
+        if isinstance(i, int) and 0 <= i < len(static) and isinstance(dur, (int, float)) \
+                and not isinstance(dur, bool):
             total, own = began.get(i, (0.0, False))
             began[i] = (total + float(dur), own or ev.get("task_kind") == mission.tasks[i].kind)
     total = 0.0
     for i, dur in enumerate(static):
-        if i in began:
+        if i in began:  # an entry alone: the circle itself is still to come
             logged, own = began[i]
             dur = logged if own else (None if dur is None else logged + dur)
         if dur is None or not math.isfinite(dur):

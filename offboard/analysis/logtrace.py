@@ -109,6 +109,20 @@ def _last_of_each(keys: np.ndarray):
     return order[keep]
 
 
+def load_flown(log_path: str) -> LogContents | None:
+    """The log of an `offboard fly --sitl` run with its plant truth (LOG.truth.mcap when it
+    exists); None when no flight log was written (none, or cut before its first record)."""
+    import os
+
+    from offboard.analysis.logread import NotAFlightLog
+
+    truth = log_path + ".truth.mcap"
+    try:
+        return load_log(log_path, truth_path=truth if os.path.exists(truth) else None)
+    except NotAFlightLog:
+        return None
+
+
 def load_log(path: str, truth_path: str | None = None) -> LogContents:
     """Read a flight log; `truth_path`: the plant's truth log of the same flight (--sitl).
 

@@ -56,7 +56,7 @@ def positions_figure(trace: Trace, title: str, path: str, vehicle_names=None) ->
     axes[2].grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata={"Title": title})  # readable without a viewer
     plt.close(fig)
     return path
 
@@ -79,7 +79,7 @@ def top_view_figure(trace: Trace, title: str, path: str, vehicle_names=None) -> 
     ax.legend(fontsize=8)
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata={"Title": title})  # readable without a viewer
     plt.close(fig)
     return path
 

@@ -36,7 +36,8 @@ def fly_realtime(out_dir: Path, missions_dir: Path = MISSIONS_DIR,
     """Fly the paper's missions one after the other with `offboard fly MISSION --sitl --plain
     --log LOG` (the plant writes its truth to LOG.truth.mcap), then rebuild each report and its
     trace from the flight log and the plant's truth, as `offboard fly --report` does."""
-    from offboard.analysis.logtrace import load_log
+    from offboard.analysis.logread import mark_report
+    from offboard.analysis.logtrace import load_flown
     from offboard.mission.loader import load_mission
 
     logs = Path(out_dir) / "logs"
@@ -59,7 +60,8 @@ def fly_realtime(out_dir: Path, missions_dir: Path = MISSIONS_DIR,
         spec_out = {"run": spec.run_id, "group": "paper", "labels": dict(spec.labels),
                     "mission_file": spec.mission_path, "mode": "realtime", "log": str(log),
                     "truth_log": str(truth), "fly_exit_code": proc.returncode}
-        if not log.exists():
+        contents = load_flown(str(log))
+        if contents is None:
             record = {"mission": mission.name, "ok": False, "segments": [], "disturbances": [],
                       "failures": [f"offboard fly exited {proc.returncode} without a log: "
                                    f"{proc.stderr[-400:]}"],
@@ -67,7 +69,6 @@ def fly_realtime(out_dir: Path, missions_dir: Path = MISSIONS_DIR,
                                                     "summary": {}}}
             r = RunResult(spec, record, None, wall)
         else:
-            contents = load_log(str(log), truth_path=str(truth) if truth.exists() else None)
             failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
                         if e.get("kind") in ("failure", "failsafe")]
             if proc.returncode != 0 and not failures:
@@ -76,6 +77,7 @@ def fly_realtime(out_dir: Path, missions_dir: Path = MISSIONS_DIR,
                                   contents.events, contents.disturbances, failures,
                                   contents.t_end_s, wall)
             record["source"] = contents.source
+            mark_report(record, contents.status)  # a log cut short: never ok
             record["spec"] = spec_out
             record["derived"] = derive(record, contents.trace, mission)
             r = RunResult(spec, record, contents.trace, wall)

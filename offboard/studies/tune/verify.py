@@ -59,7 +59,7 @@ def verify_tuned(mission_path: str, data: dict, values: dict, out: Path,
                  progress: Optional[Callable[[str], None]] = None) -> dict:
     """Fly the tuned mission with `offboard fly --sitl` and in lockstep; figures and a table.
     Returns {"text", "figures", "exit_code", "realtime", "lockstep"}."""
-    from offboard.analysis.logtrace import load_log
+    from offboard.analysis.logtrace import load_flown
     from offboard.analysis.report import build_report
     from offboard.mission.loader import Mission
     from offboard.studies.tune.draws import Draw, pendulum_period_s
@@ -91,11 +91,12 @@ def verify_tuned(mission_path: str, data: dict, values: dict, out: Path,
     rt = {"exit_code": proc.returncode, "wall_s": round(wall, 1)}
     from offboard.studies.runs import derive
 
-    truth = Path(str(log) + ".truth.mcap")
-    if log.exists():
-        contents = load_log(str(log), truth_path=str(truth) if truth.exists() else None)
+    contents = load_flown(str(log))
+    if contents is not None:
         failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
                     if e.get("kind") in ("failure", "failsafe")]
+        if not contents.status.complete:  # a log cut short: the flight is not verified
+            failures.append(f"log {contents.status.why}")
         rec = build_report(mission.name, mission.vehicle_names, contents.trace,
                            contents.events, contents.disturbances, failures, contents.t_end_s,
                            wall)
