@@ -79,12 +79,13 @@ def plant_truth(path: str, records, truth_path: Optional[str] = None) -> dict[fl
 
 
 def replay(path: str, address: tuple[str, int], pace: float = 1.0, repeat: bool = False,
-           truth_path: Optional[str] = None, stream=sys.stderr, clock=time.monotonic,
+           truth_path: Optional[str] = None, stream=None, clock=time.monotonic,
            sleep=time.sleep) -> tuple[int, LogStatus]:
     """Play the log; returns the number of ticks played (last pass) and the log's status (a
     log cut short is played as far as it goes, and said so first)."""
     if not pace > 0:
         raise ReplayError(f"--pace must be above 0 (got {pace:g})")
+    stream = sys.stderr if stream is None else stream  # the one of the call, not the import
     records, setup, status = load_records(path)
     if not status.complete:
         print(f"replay: {status.line()}; playing what it holds", file=stream, flush=True)
