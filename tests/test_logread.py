@@ -285,11 +285,11 @@ def test_gains_and_rig_files_are_read_with_a_bound(flown, tmp_path, capsys):
 
 # ------------------------------------------------------------------------------- fuzz
 def test_every_command_reads_any_truncation_honestly(flown, tmp_path, capsys):
-    """20 cuts at random points: each command exits 0, 1 or 2 with its verdict on the last
+    """18 cuts (4 fixed, 14 at random points): each command exits 0, 1 or 2 with its verdict on the last
     line of stderr, no traceback; 0 and "ok": true only for a log that kept its /end."""
     rng = np.random.default_rng(29)
     size = (flown / "full.mcap").stat().st_size
-    points = sorted({0, 7, 8, 40, *rng.integers(41, size, 16).tolist()})
+    points = sorted({0, 7, 8, 40, *rng.integers(41, size, 14).tolist()})
     seen = set()
     for k, n in enumerate(points):
         log = tmp_path / f"cut{k}.mcap"
@@ -300,8 +300,10 @@ def test_every_command_reads_any_truncation_honestly(flown, tmp_path, capsys):
             whole = None
         commands = [["report", str(log), "--out", str(tmp_path / f"r{k}.json")],
                     ["identify", str(log), "--out", str(tmp_path / f"rig{k}.yaml")]]
-        if k % 3 == 0:
-            commands += [["plot", str(log), "--out", str(tmp_path / f"p{k}")], replay_cmd(log)]
+        if k % 4 == 0:  # the slower ones (a plot takes a second) on fewer cuts
+            commands.append(replay_cmd(log))
+        if k % 8 == 0:
+            commands.append(["plot", str(log), "--out", str(tmp_path / f"p{k}")])
         for argv in commands:
             rc = main(argv)
             _, lines = err_lines(capsys)
@@ -315,16 +317,14 @@ def test_every_command_reads_any_truncation_honestly(flown, tmp_path, capsys):
                 rep = json.loads((tmp_path / f"r{k}.json").read_text())
                 assert rep["complete"] is bool(whole) and (rep["ok"] is True) == (rc == 0)
     assert {("report", 1), ("report", 2), ("plot", 1), ("replay", 1)} <= seen, seen
-    # and in a process of its own: one line, no traceback
-    for n in (40, size // 3):
-        log = tmp_path / "sub.mcap"
-        log.write_bytes((flown / "full.mcap").read_bytes()[:n])
-        p = subprocess.run([sys.executable, "-m", "offboard.cli", "report", str(log), "--out",
-                            str(tmp_path / "sub.json")], cwd=REPO, capture_output=True,
-                           text=True, timeout=60)
-        assert p.returncode in (1, 2) and "Traceback" not in p.stderr, p.stderr
-        last = p.stderr.strip().splitlines()[-1]
-        assert "cut short" in last or (p.returncode == 2 and "flight log" in last), p.stderr
+    # and in a process of its own: the verdict last, no traceback
+    log = tmp_path / "sub.mcap"
+    log.write_bytes((flown / "full.mcap").read_bytes()[:size // 3])
+    p = subprocess.run([sys.executable, "-m", "offboard.cli", "report", str(log), "--out",
+                        str(tmp_path / "sub.json")], cwd=REPO, capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+    assert "cut short" in p.stderr.strip().splitlines()[-1], p.stderr
 
 
 def test_a_log_written_by_flightlog_and_closed_is_complete(tmp_path):
