@@ -6,6 +6,14 @@ held-out draw or the verification), 2 bad input (mission file, arguments; for fl
 it listens on already in use), 3 (fly) two mocap senders stream the mission's bodies at start,
 4 (fly) a vehicle's link lost in flight (whatever else happened), 130 stopped by Ctrl-C or
 SIGTERM. Nothing is armed on 2 or 3.
+
+Logs (`report`, `plot`, `replay`, `identify`; offboard.analysis.logread): a file that is not a
+flight log (not a file, not an MCAP, an MCAP with no /mission or /tick) exits 2 with one line,
+nothing written; a log cut short (no /end record) is read as far as it goes, says so (the
+report's "complete": false, never "ok": true; figure titles "cut at t s") and exits 1.
+Outputs (--report, --log, --out, --plot) are checked before anything runs: one that cannot be
+written exits 2 with one line naming the option. Missions, gains and rig files must be
+regular files of at most 4 MB (offboard.paths).
 """
 
 from __future__ import annotations
@@ -505,7 +513,9 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Serve LOG (a flight log of offboard sim or fly, either "
                          "log format) to Foxglove over WebSocket as the live view showed it: "
                          "the 3D scene rebuilt from every tick, the time series and the "
-                         "log's records, at --pace times the speed it was flown. Ctrl-C stops.")
+                         "log's records, at --pace times the speed it was flown. Ctrl-C stops. "
+                         "A log cut short is played as far as it goes, said so, exit 1; a file "
+                         "that is not a flight log: exit 2.")
     rpl.add_argument("log", help="MCAP flight log")
     rpl.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
                      help="where to serve (default 127.0.0.1:8765; a non-loopback address "
@@ -520,14 +530,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("report", help="the report JSON of a flight log",
                          description="Rebuild the mission report (same JSON as `offboard sim "
-                         "--report`) from an MCAP flight log.")
+                         "--report`, with \"complete\" and \"log\": whether the log is "
+                         "whole) from an MCAP flight log. Exits 0 for a whole log (its \"ok\" "
+                         "says whether the flight passed), 1 for a log cut short (no /end "
+                         "record: \"complete\": false, \"ok\": false, the reason in "
+                         "failures), 2 for a file that is not a flight log (nothing written).")
     rep.add_argument("log", help="MCAP flight log")
     rep.add_argument("--out", metavar="FILE", help="write the JSON here (default: stdout)")
     rep.set_defaults(func=cmd_report)
 
     plot = sub.add_parser("plot", help="paper-style figures of a flight log",
                           description="Draw the load and vehicle positions over time, the "
-                          "swing angle and the path seen from above as PNG files.")
+                          "swing angle and the path seen from above as PNG files. A log cut "
+                          "short is drawn as far as it goes, titled \"cut at t s\", exit 1; "
+                          "a file that is not a flight log: exit 2, nothing drawn.")
     plot.add_argument("log", help="MCAP flight log")
     plot.add_argument("--out", metavar="DIR", default=".", help="output folder (default .)")
     plot.set_defaults(func=cmd_plot)
@@ -542,7 +558,8 @@ def build_parser() -> argparse.ArgumentParser:
             "standard error, a 95 %% interval and the time windows used; what the log cannot "
             "support is named, not guessed. RIG.yaml uses the mission's and sim.truth's field "
             "names. Exit 2 (nothing written) for a log that is not a flight log, has no "
-            "mission record or is too short."))
+            "mission record or is too short; exit 1 for a log cut short (identified from what "
+            "it holds; RIG.yaml's identified.log_cut says why)."))
     ident.add_argument("log", help="flight log (.mcap)")
     ident.add_argument("--out", metavar="RIG.yaml", help="write the estimates here")
     ident.add_argument("--plot", metavar="DIR", help="figures: the fitted model over the log")

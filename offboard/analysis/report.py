@@ -8,6 +8,8 @@ segments[]: name, kind, task_index, t_start_s, t_end_s, swing_control, switches,
 disturbances[]: t_s, body, impulse_n_s, peak_swing_deg, settle_s
 slack[]: vehicle, t_s, duration_s, failed (each interval a cable went slack in flight; from
     the runner's "slack" events, at the control rate)
+`offboard report LOG` adds complete and log{complete, why, ends_at_s, planned_s, end_record,
+    mcap_footer} (offboard.analysis.logread.mark_report; a log cut short is never ok)
 Swing is measured only while the load is off the floor (take-off and landing excluded), against
 the load's own steady trail (offboard.analysis.metrics: the cable direction drag and a steady
 wind give it when nothing swings); `trail_deg` is the largest angle of that trail from the
