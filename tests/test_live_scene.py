@@ -292,10 +292,11 @@ def test_flight_log_without_a_file_still_carries_the_channels(tmp_path):
     log.close()
     with FlightLog(str(tmp_path / "a.mcap"), anchor_wall_s=1000.0) as log:
         log.write("/event", 2.5, {"kind": "x", "t_s": 2.5})
-    [(topic, t, msg)] = [r for r in read_log(str(tmp_path / "a.mcap")) if r[0] != "/end"]
+    [(topic, t, msg), end] = list(read_log(str(tmp_path / "a.mcap")))
     assert (topic, t, msg["kind"]) == ("/event", 2.5, "x")
+    assert end[0] == "/end" and end[2]["records"] == {"/event": 1}  # closed, not cut short
     from mcap.reader import make_reader
 
     with open(tmp_path / "a.mcap", "rb") as f:
-        [m] = [m for _, c, m in make_reader(f).iter_messages() if c.topic != "/end"]
-    assert m.log_time == 1002_500_000_000
+        first = next(iter(make_reader(f).iter_messages()))[2]
+    assert first.log_time == 1002_500_000_000
