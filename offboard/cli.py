@@ -1,12 +1,5 @@
 """`offboard`: fly, simulate and analyse cable-suspended load missions.
 
-Exit codes: 0 mission flown and passed, 1 mission failed (crash, swing over the limit, slack
-cable, geofence, did not finish, a failsafe in flight; `tune`: the tuned gains failed a
-held-out draw or the verification), 2 bad input (mission file, arguments; for fly also a port
-it listens on already in use), 3 (fly) two mocap senders stream the mission's bodies at start,
-4 (fly) a vehicle's link lost in flight (whatever else happened), 130 stopped by Ctrl-C or
-SIGTERM. Nothing is armed on 2 or 3.
-
 Logs (`report`, `plot`, `replay`, `identify`; offboard.analysis.logread): a file that is not a
 flight log (not a file, not an MCAP, an MCAP with no /mission or /tick) exits 2 with one line,
 nothing written; a log cut short (no /end record) is read as far as it goes, says so (the
@@ -14,6 +7,13 @@ report's "complete": false, never "ok": true; figure titles "cut at t s") and ex
 Outputs (--report, --log, --out, --plot) are checked before anything runs: one that cannot be
 written exits 2 with one line naming the option. Missions, gains and rig files must be
 regular files of at most 4 MB (offboard.paths).
+
+Exit codes: 0 mission flown and passed, 1 mission failed (crash, swing over the limit, slack
+cable, geofence, did not finish, a failsafe in flight; `tune`: the tuned gains failed a
+held-out draw or the verification), 2 bad input (mission file, arguments; for fly also a port
+it listens on already in use), 3 (fly) two mocap senders stream the mission's bodies at start,
+4 (fly) a vehicle's link lost in flight (whatever else happened), 130 stopped by Ctrl-C or
+SIGTERM. Nothing is armed on 2 or 3.
 """
 
 from __future__ import annotations
