@@ -156,17 +156,25 @@ def test_a_log_cut_short_says_so_is_never_ok_and_exits_1(flown, tmp_path, capsys
     assert "cut short" in lines[-1]
 
 
-def test_an_end_record_counting_more_than_the_file_holds_is_incomplete(tmp_path):
+@pytest.mark.parametrize("end,why", [
+    ({"records": {"/mission": 1, "/tick": 300}}, "10 of 300 /tick records"),
+    ({"records": {"/mission": 1, "/tick": 10}, "dropped": {"/tick": 3, "/scene": 9}},
+     "3 /tick records dropped"),
+    ({"records": {"/mission": 1, "/tick": 10}, "dropped": {"/scene": 9}}, None)])
+def test_an_end_record_saying_records_are_missing_makes_the_log_incomplete(tmp_path, end, why):
+    """/end counts what was written and what a full queue dropped: a flight record short
+    is an incomplete log, a dropped scene is not."""
     from test_live_scene import OldFlightLog  # a plain mcap writer
 
     log = OldFlightLog(tmp_path / "damaged.mcap")
     log.write("/mission", 0.0, {"name": "cutme", "text": MISSION})
     for k in range(10):
         log.write("/tick", 0.1 * k, {"vehicles": [{"est_m": [0, 0, 1]}]})
-    log.write("/end", 0.9, {"last_t_s": 6.0, "records": {"/mission": 1, "/tick": 300}})
+    log.write("/end", 0.9, {"last_t_s": 0.9, **end})
     log.close()
     status = read_status(str(tmp_path / "damaged.mcap"))
-    assert not status.complete and "10 of 300 /tick records" in status.why
+    assert status.complete is (why is None) and status.has_end
+    assert why is None or why in status.why
 
 
 def test_logs_of_before_the_end_record_are_judged_by_footer_and_length(flown, tmp_path):

@@ -9,8 +9,9 @@ tells three kinds of file apart:
   commands still read what is there but exit 1, a report is never ok;
 - a complete log.
 
-When is a log complete? It has the /end record that `FlightLog.close()` writes last (and at
-least as many records per topic as /end counts). Logs written before /end existed have none:
+When is a log complete? It has the /end record that `FlightLog.close()` writes last, at
+least as many records per topic as /end counts, and no flight record (/tick, /truth, /event,
+...) among those /end says were dropped while writing (the scene's may be). Logs written before /end existed have none:
 such a log is taken as complete when it has its MCAP footer and lasted as long as its mission
 planned (within `CUT_TOLERANCE_S`); without a footer, or shorter than planned, it was cut.
 The planned duration comes from the mission text in /mission: each task's duration as the
@@ -26,7 +27,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Iterator, Optional
 
-from offboard.analysis.flightlog import END_TOPIC
+from offboard.analysis.flightlog import END_TOPIC, RECORD_TOPICS
 
 CUT_TOLERANCE_S = 0.5  # a log ending this much before its planned end was cut short
 RECORD_LIMIT_BYTES = 256 << 20  # a record this long is corruption (chunks are 4 MB)
@@ -155,6 +156,7 @@ class LogReader:
                     channels[record.id] = (record.topic, record.message_encoding == "json")
                 elif isinstance(record, Message):
                     topic, is_json = channels.get(record.channel_id, ("?", True))
+                    self._counts[topic] = self._counts.get(topic, 0) + 1  # as /end counts
                     if not is_json:
                         continue
                     msg = json.loads(record.data)
@@ -178,7 +180,6 @@ class LogReader:
             self._file.close()
 
     def _see(self, topic: str, t: float, msg: dict) -> None:
-        self._counts[topic] = self._counts.get(topic, 0) + 1
         if math.isfinite(t) and t > self._last_t:
             self._last_t = t
         if topic == "/mission":
@@ -225,6 +226,13 @@ class LogReader:
             if short:
                 k, (got, want) = next(iter(sorted(short.items())))
                 return f"incomplete: {got} of {want} {k} records (the file is damaged)"
+            dropped = self._end.get("dropped")
+            lost = {k: v for k, v in (dropped.items() if isinstance(dropped, dict) else ())
+                    if k in RECORD_TOPICS and isinstance(v, (int, float)) and v > 0}
+            if lost:  # the scene and plot series may be dropped; the flight's records not
+                return "incomplete: " + ", ".join(f"{int(v)} {k}" for k, v in
+                                                  sorted(lost.items())) + \
+                    " records dropped while writing (a slow disk)"
             return None
         early = planned is not None and last < planned - CUT_TOLERANCE_S
         if self._footer and not early:
