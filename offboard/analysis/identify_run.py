@@ -96,12 +96,15 @@ def run_identify(log_path: str, out_path: Optional[str], plot_dir: Optional[str]
         written.append(out_path)
     if plot_dir:
         os.makedirs(plot_dir, exist_ok=True)
-        written += write_figures(plot_dir, results, s, d, mission)
+        written += write_figures(plot_dir, results, s, d, mission, status.title_note())
     return results, written, status
 
 
 # ----------------------------------------------------------------------------- figures
-def write_figures(out: str, results: dict, s: I.FlightSeries, d: I.Declared, mission) -> list:
+def write_figures(out: str, results: dict, s: I.FlightSeries, d: I.Declared, mission,
+                  note: str = "") -> list:
+    """One PNG per estimate; `note` follows the vehicle's name in the titles (a log cut
+    short: " (cut at 3.0 s of 62 s)")."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -113,9 +116,9 @@ def write_figures(out: str, results: dict, s: I.FlightSeries, d: I.Declared, mis
         tau = r["attitude_time_constant_s"]
         if isinstance(tau, I.Estimate):
             paths.append(_attitude_figure(plt, os.path.join(out, f"{v.name}_attitude.png"),
-                                          s, i, tau, v.name))
+                                          s, i, tau, v.name + note))
         paths.append(_hover_cable_figure(plt, os.path.join(out, f"{v.name}_hover_cable.png"),
-                                         s, d, i, r, v.name))
+                                         s, d, i, r, v.name + note))
     drag = results["load_drag"]
     if isinstance(drag, I.Estimate):
         paths.append(_drag_figure(plt, os.path.join(out, "load_drag.png"), s, d, drag))

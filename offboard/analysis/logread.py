@@ -11,9 +11,11 @@ tells three kinds of file apart:
 
 When is a log complete? It has the /end record that `FlightLog.close()` writes last, at
 least as many records per topic as /end counts, and no flight record (/tick, /truth, /event,
-...) among those /end says were dropped while writing (the scene's may be). Logs written before /end existed have none:
-such a log is taken as complete when it has its MCAP footer and lasted as long as its mission
-planned (within `CUT_TOLERANCE_S`); without a footer, or shorter than planned, it was cut.
+...) among those /end says were dropped while writing (the scene's may be). Logs written
+before /end existed have none: such a log is taken as complete when it has its MCAP footer
+and lasted as long as its mission planned (within `CUT_TOLERANCE_S`); without a footer, or
+shorter than planned, it was cut. (So an old log of a flight a failsafe ended early reads as
+cut: its own failures say why.)
 The planned duration comes from the mission text in /mission: each task's duration as the
 runner logged it when the task began (its "task" event's duration_s, which includes what is
 only known in flight, such as a circle's entry move), and the loader's static durations for

@@ -713,16 +713,22 @@ class FlightApp:
             return
         import json
 
+        from offboard.analysis.logread import NotAFlightLog, mark_report
         from offboard.analysis.logtrace import load_log
         from offboard.analysis.report import build_report
 
-        contents = load_log(self.options.log_path, truth_path=self.options.truth_log_path)
+        try:
+            contents = load_log(self.options.log_path, truth_path=self.options.truth_log_path)
+        except NotAFlightLog as exc:  # its disk failed before the first record: no report
+            print(f"offboard fly: no report: {exc}", file=sys.stderr, flush=True)
+            return
         failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
                     if e.get("kind") in ("failure", "failsafe")]
         rep = build_report(self.mission.name, self.names, contents.trace, contents.events,
                            contents.disturbances, failures, contents.t_end_s,
                            contents.t_end_s)  # flown in real time
         rep["source"] = contents.source
+        mark_report(rep, contents.status)  # its log stopped short: "complete": false, not ok
         with open(self.options.report_path, "w") as f:
             json.dump(rep, f, indent=2)
         from offboard.analysis.report import summary_table
