@@ -56,7 +56,7 @@ def positions_figure(trace: Trace, title: str, path: str, vehicle_names=None) ->
     axes[2].grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata={"Title": title})  # readable without a viewer
     plt.close(fig)
     return path
 
@@ -79,16 +79,19 @@ def top_view_figure(trace: Trace, title: str, path: str, vehicle_names=None) -> 
     ax.legend(fontsize=8)
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata={"Title": title})  # readable without a viewer
     plt.close(fig)
     return path
 
 
-def write_figures(trace: Trace, name: str, out_dir: str, vehicle_names=None) -> list[str]:
+def write_figures(trace: Trace, name: str, out_dir: str, vehicle_names=None,
+                  note: str = "") -> list[str]:
+    """The two figures in `out_dir` (made if missing); `note` ends each title (a log cut
+    short: " (cut at 3.0 s of 62 s)")."""
     os.makedirs(out_dir, exist_ok=True)
     return [
-        positions_figure(trace, f"{name}: positions and swing", os.path.join(
+        positions_figure(trace, f"{name}: positions and swing{note}", os.path.join(
             out_dir, f"{name}_positions.png"), vehicle_names),
-        top_view_figure(trace, f"{name}: seen from above", os.path.join(
+        top_view_figure(trace, f"{name}: seen from above{note}", os.path.join(
             out_dir, f"{name}_top.png"), vehicle_names),
     ]
