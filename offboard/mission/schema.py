@@ -352,9 +352,9 @@ class Log(_Model):
         "with /tf), /tf and the plot series (/swing, /tension, /setpoint, /health, "
         "/control); 0: none of them in the file. /tick, /event and the plant's /truth are "
         "logged every tick whatever this says, and the live view (--live) draws at 25 Hz. "
-        "Two vehicles (offboard fly, a hold with pokes): the flight log grows about 20 MB "
-        "an hour with 0, 28 MB with 5, 32 MB with 10 (the ticks alone 20; before the scene "
-        "cost what it shows: 90 MB an hour for one vehicle).",
+        "Two vehicles (offboard fly --sitl, a hold with pokes: benchmarks/bench_soak.py): the "
+        "flight log grows about 25 MB an hour with 5 (143 MB before the scene cost what it "
+        "shows), re-logged at other rates about 20 with 0 (the ticks alone) and 32 with 10.",
         unit="Hz", range_="0..50"))
 
 
