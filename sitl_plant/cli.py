@@ -10,6 +10,9 @@
 
 Vehicle i (sysid i + 1) binds 127.0.0.1:14580+i and sends to 127.0.0.1:14540+i, so an
 application connects with udpin://0.0.0.0:14540+i exactly as to PX4 SITL. Logs go to stderr.
+
+With --px4 DIR the plant is real PX4 SITL's simulator instead (docs/px4-sitl.md): it starts
+one PX4 per vehicle from the build folder DIR and PX4 itself is the vehicle on those ports.
 """
 
 from __future__ import annotations
@@ -100,6 +103,28 @@ def _run_parser() -> argparse.ArgumentParser:
                      "mocap.up_axis)")
     nat.add_argument("--natnet-version", default="4.1", metavar="X.Y",
                      help="NatNet protocol announced and spoken (4.1 as Motive 3.1; 3.0..4.2)")
+    px4 = ap.add_argument_group("PX4 SITL in the loop (docs/px4-sitl.md)")
+    px4.add_argument("--px4", metavar="DIR", default=None,
+                     help="be the simulator of real PX4 SITL: start one PX4 per vehicle from "
+                     "this build folder (bin/px4, etc/, as PX4's build/px4_sitl_default); PX4 "
+                     "none_iris (1.5 kg) flies each vehicle and the app talks to PX4")
+    px4.add_argument("--px4-instance-base", type=int, default=0, metavar="N",
+                     help="vehicle i is PX4 instance N+i (ports 4560+, 14540+, 14580+ follow; "
+                     "default 0)")
+    px4.add_argument("--px4-workdir", default=None, metavar="DIR",
+                     help="per-vehicle PX4 folders DIR/<vehicle> (console px4.log, ULogs in "
+                     "log/); default beside --truth-log (<name>.px4/), else a new temp folder")
+    px4.add_argument("--px4-private-tmp", choices=("auto", "yes", "no"), default="auto",
+                     help="run PX4 under its own /tmp so its machine-wide instance lock cannot "
+                     "collide with another run (needs root; auto: when root)")
+    px4.add_argument("--px4-gps", action="store_true",
+                     help="simulate a GPS (HIL_GPS 10 Hz) and keep PX4's GPS parameters "
+                     "(default: none, as in a mocap lab)")
+    px4.add_argument("--px4-mag", action="store_true",
+                     help="let PX4 fuse the (always simulated, noisy) magnetometer "
+                     "(default: SYS_HAS_MAG 0, EKF2_MAG_TYPE 5: yaw from the mocap)")
+    px4.add_argument("--px4-param", action="append", default=[], metavar="NAME=VALUE",
+                     help="PX4 parameter set at PX4's start over the plant's own (repeatable)")
     run = ap.add_argument_group("run")
     run.add_argument("--control-port", type=int, default=14600,
                      help="localhost control port (14600; 0 = any free port)")
@@ -191,6 +216,10 @@ def _run(argv: list[str]) -> int:
                 mocap = MocapConfig(
                     host=_first(args.mocap_host, setup.mocap_host, "127.0.0.1"),
                     port=_first(args.mocap_port, setup.mocap_port, 51001), **common)
+        if args.px4 and args.mission:
+            from sitl_plant.px4_airframe import check_mission_mass
+
+            check_mission_mass([v.mass_kg for v in setup.params.vehicles])
         config = ServerConfig(
             tick_s=args.tick, bind_host=args.bind_host,
             local_base_port=_first(args.local_base_port, None, 14580),
@@ -201,7 +230,10 @@ def _run(argv: list[str]) -> int:
             truth_log_rate_hz=args.truth_rate, status_interval_s=args.status_interval,
             duration_s=args.duration, disturbance_clock=args.disturbance_clock,
             realtime=args.realtime, protocol=ProtocolConfig(params=params))
-        server = PlantServer(setup, config)
+        if args.px4:
+            server = _px4_bridge(args, setup, config)
+        else:
+            server = PlantServer(setup, config)
     except PlantPortError as exc:  # one line: the port, what sets it, who may hold it
         log.error("%s", exc)
         return 2
@@ -219,9 +251,14 @@ def _run(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     addr = server.addresses
-    for v in addr["vehicles"]:
+    for v in addr["vehicles"] if not args.px4 else ():
         log.info("vehicle %d (%s): udp %s:%d -> %s:%d (connect with udpin://0.0.0.0:%d)",
                  v["sysid"], v["name"], *v["local"], *v["remote"], v["remote"][1])
+    for v in addr["vehicles"] if args.px4 else ():
+        log.info("vehicle %d (%s): PX4 instance %d, simulator tcp %d; PX4 sends to udp %d "
+                 "(connect with udpin://0.0.0.0:%d), binds %d; console %s", v["sysid"],
+                 v["name"], v["instance"], v["simulator_port"], v["px4_sends_to"][1],
+                 v["px4_sends_to"][1], v["px4_binds"][1], v["console"])
     if addr.get("natnet"):
         nat = addr["natnet"]
         log.info("mocap: NatNet server, commands on %s:%d, frames %s at %g Hz, %s up (%s)",
@@ -241,8 +278,39 @@ def _run(argv: list[str]) -> int:
             json.dump(addr, f)
         os.replace(tmp, args.ready_file)
     log.info("sitl-plant ready")
+    if args.px4:
+        from sitl_plant.px4_process import Px4StartError
+
+        try:
+            summary = server.run()
+        except Px4StartError as exc:
+            log.error("%s", exc)
+            return 2
+        px4_died = server.exit_reason.startswith("PX4")
+        return 0 if summary["plant"]["nonfinite_states"] == 0 and not px4_died else 1
     summary = server.run()
     return 0 if summary["plant"]["nonfinite_states"] == 0 else 1
+
+
+def _px4_bridge(args, setup, config):
+    """The plant as PX4 SITL's simulator (sitl_plant.px4_bridge) from the --px4 options."""
+    from sitl_plant.px4_bridge import Px4Bridge, Px4Config
+    from sitl_plant.px4_process import private_tmp_available
+
+    extra = {}
+    for item in args.px4_param:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"--px4-param wants NAME=VALUE, got {item!r}")
+        extra[name.strip().upper()] = float(value) if "." in value else int(value)
+    private = args.px4_private_tmp == "yes" or (args.px4_private_tmp == "auto"
+                                                and private_tmp_available())
+    if args.px4_private_tmp == "yes" and not private_tmp_available():
+        raise ValueError("--px4-private-tmp yes needs root and unshare")
+    px4 = Px4Config(px4_dir=args.px4, instance_base=args.px4_instance_base,
+                    workdir=args.px4_workdir, private_tmp=private, gps=args.px4_gps,
+                    mag=args.px4_mag, params=extra)
+    return Px4Bridge(setup, config, px4)
 
 
 def _load_mission(path: str):

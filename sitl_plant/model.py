@@ -193,7 +193,7 @@ class _Vehicle:
 
     __slots__ = ("p", "v", "q", "w", "thrust_n", "moment", "target_q", "target_thrust",
                  "autopilot", "on_ground", "pinned", "params", "inv_mass", "max_thrust_n",
-                 "lag_alpha", "ext_force", "drag_kq", "weight_n", "inertia")
+                 "lag_alpha", "ext_force", "drag_kq", "weight_n", "inertia", "direct_moment")
 
     def __init__(self, params: VehicleParams, dt_s: float):
         self.params = params
@@ -217,6 +217,9 @@ class _Vehicle:
         self.drag_kq = params.drag_quadratic_n_s2_m2
         self.inertia = params.inertia_kg_m2
         self.weight_n = None  # set by the Plant (its gravity)
+        # None: the built-in inner loop makes the moments; else the rotors' moment (N m, body
+        # FLU, before the motor lag) set by `Plant.set_wrench` (PX4 SITL flies the vehicle)
+        self.direct_moment = None
 
 
 class Plant:
@@ -358,6 +361,21 @@ class Plant:
         veh.target_thrust = thrust
         return True
 
+    def set_wrench(self, i: int, thrust_n: float, moment_n_m: Sequence[float]) -> None:
+        """Vehicle i's rotors: collective thrust (N, body z) and moment (N m, body FLU) held
+        until replaced, in place of the built-in inner loop (an external autopilot such as
+        PX4 SITL flies it; `px4_airframe.Airframe.wrench` turns its motor outputs into
+        these). Both pass the motor lag as the inner loop's outputs do: with one time
+        constant for every rotor, lagging each rotor's thrust is lagging their sum and
+        moments. Non-finite values raise."""
+        m = tuple(float(c) for c in moment_n_m)
+        thrust_n = float(thrust_n)
+        if not all(math.isfinite(c) for c in (thrust_n, *m)) or len(m) != 3:
+            raise ValueError(f"wrench must be finite: thrust {thrust_n!r}, moment {m!r}")
+        veh = self._veh[i]
+        veh.target_thrust = thrust_n / veh.max_thrust_n
+        veh.direct_moment = m
+
     def apply_impulse(self, body: Body, impulse_n_s: Sequence[float]) -> None:
         """Instantaneous impulse (N s, world) on the load ("load") or vehicle i (the stick poke)."""
         jx, jy, jz = (float(c) for c in impulse_n_s)
@@ -483,9 +501,10 @@ class Plant:
             prev = ap._prev_rate
             S[i] = (*veh.p, *veh.v, *veh.q, *veh.w, veh.thrust_n, *veh.moment, *ap._integ,
                     *(prev or (0.0, 0.0, 0.0)), prev is not None, veh.on_ground)
+            direct = veh.direct_moment
             C[i] = (*veh.target_q, veh.target_thrust * veh.max_thrust_n, veh.lag_alpha,
                     veh.drag_kq, *veh.ext_force, veh.weight_n, veh.inv_mass, *veh.inertia,
-                    veh.pinned, *ap._k)
+                    veh.pinned, *ap._k, direct is not None, *(direct or (0.0, 0.0, 0.0)))
         L = np.array((*self._load_p, *self._load_v, self._load_on_ground), dtype=float)
         A = np.array((*self._wind_steady, self._gust_m_s, *self._wind,
                       *(x for axis in self._gust_terms for term in axis for x in term)),
@@ -643,8 +662,11 @@ class Plant:
                  inv_mv, ixx, iyy, izz) = held
                 q = veh.q
                 qw, qx, qy, qz = q
-                # inner loop (frozen integrator on the ground, like PX4's landed state)
-                m0, m1, m2 = ap_update(dt, q, w, target_q, not veh.on_ground)
+                if veh.direct_moment is None:
+                    # inner loop (frozen integrator on the ground, like PX4's landed state)
+                    m0, m1, m2 = ap_update(dt, q, w, target_q, not veh.on_ground)
+                else:  # the rotors' moment (an external autopilot)
+                    m0, m1, m2 = veh.direct_moment
                 veh.thrust_n += a * (thrust_sp - veh.thrust_n)
                 mo0, mo1, mo2 = mom
                 mo0 += a * (m0 - mo0)

@@ -16,8 +16,9 @@ Layout (one row per vehicle):
   after the motor lag) 13, moments (after the lag) 14:17, the rate integrator 17:20, the
   previous body rates 20:23, whether there are previous rates 23, on the ground 24;
 - constants `C[i]`: target quaternion 0:4, thrust setpoint (N) 4, motor lag alpha 5, drag
-  coefficient 6, external force 7:10, weight 10, 1 / mass 11, inertia 12:15, pinned 15, and
-  the autopilot's numbers from 16 in `Autopilot._k`'s order (22);
+  coefficient 6, external force 7:10, weight 10, 1 / mass 11, inertia 12:15, pinned 15,
+  the autopilot's numbers from 16 in `Autopilot._k`'s order (22), then whether the rotors'
+  moment replaces the autopilot 38 and that moment 39:42 (`Plant.set_wrench`);
 - load `L`: position 0:3, velocity 3:6, on the ground 6;
 - air `A`: steady wind 0:3, gust amplitude 3, the wind last used 4:7, then six (omega, phase)
   gust terms from 7 (x axis three, then y);
@@ -32,8 +33,9 @@ import math
 import numpy as np
 
 STATE = 25
-CONST = 16 + 22
+CONST = 16 + 22 + 4
 AUTOPILOT_AT = 16
+DIRECT_AT = 16 + 22
 
 
 def advance(steps, step0, S, C, L, A, P, lengths, tensions):
@@ -135,7 +137,10 @@ def advance(steps, step0, S, C, L, A, P, lengths, tensions):
                 continue
             qw, qx, qy, qz = S[i, 6], S[i, 7], S[i, 8], S[i, 9]
             airborne = S[i, 24] == 0.0
-            m0, m1, m2 = _autopilot(dt, S, C, i, qw, qx, qy, qz, airborne)
+            if C[i, DIRECT_AT] == 0.0:
+                m0, m1, m2 = _autopilot(dt, S, C, i, qw, qx, qy, qz, airborne)
+            else:  # the rotors' moment (an external autopilot)
+                m0, m1, m2 = C[i, DIRECT_AT + 1], C[i, DIRECT_AT + 2], C[i, DIRECT_AT + 3]
             a = C[i, 5]
             S[i, 13] += a * (C[i, 4] - S[i, 13])
             mo0, mo1, mo2 = S[i, 14], S[i, 15], S[i, 16]

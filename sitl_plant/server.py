@@ -244,25 +244,7 @@ class PlantServer:
         except OSError:
             self.close()
             raise
-        self.mocap: Optional[MocapStreamer] = None
-        self._mocap_sock = None
-        self._mocap_dest = None
-        self.natnet: Optional[NatNetStreamer] = None
-        self._natnet_cmd = None
-        if isinstance(config.mocap, NatNetConfig):
-            self.mocap = self.natnet = NatNetStreamer(config.mocap, setup.vehicle_mocap_names,
-                                                      setup.load_mocap_name)
-            try:
-                self._open_natnet(config.mocap)
-            except OSError:
-                self.close()
-                raise
-        elif config.mocap is not None:
-            self.mocap = MocapStreamer(config.mocap, setup.vehicle_mocap_names,
-                                       setup.load_mocap_name)
-            self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            self._mocap_sock.setblocking(False)
-            self._mocap_dest = (config.mocap.host, int(config.mocap.port))
+        self._open_mocap()
         self._stop = False
         self._t0 = time.monotonic()
         self._state: PlantState = self.plant.state()
@@ -312,6 +294,29 @@ class PlantServer:
                 "multicast": self.natnet.config.multicast,
                 "up_axis": self.natnet.config.up_axis},
         }
+
+    def _open_mocap(self) -> None:
+        """The mocap stream's streamer and sockets (Vicon datagrams or a NatNet server)."""
+        setup, config = self.setup, self.config
+        self.mocap: Optional[MocapStreamer] = None
+        self._mocap_sock = None
+        self._mocap_dest = None
+        self.natnet: Optional[NatNetStreamer] = None
+        self._natnet_cmd = None
+        if isinstance(config.mocap, NatNetConfig):
+            self.mocap = self.natnet = NatNetStreamer(config.mocap, setup.vehicle_mocap_names,
+                                                      setup.load_mocap_name)
+            try:
+                self._open_natnet(config.mocap)
+            except OSError:
+                self.close()
+                raise
+        elif config.mocap is not None:
+            self.mocap = MocapStreamer(config.mocap, setup.vehicle_mocap_names,
+                                       setup.load_mocap_name)
+            self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._mocap_sock.setblocking(False)
+            self._mocap_dest = (config.mocap.host, int(config.mocap.port))
 
     def _open_natnet(self, cfg: NatNetConfig) -> None:
         cmd = self._natnet_cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -475,6 +480,12 @@ class PlantServer:
             self._event(t_s, f"{self.protocols[i].name} MAVLink output back "
                         f"({ep.silenced_dropped - self._silenced.pop(i)} messages dropped)",
                         kind="silence", vehicle=self.protocols[i].name)
+        self._edges(t_s, state)
+
+    def _edges(self, t_s: float, state: PlantState) -> None:
+        """After the model has reached t_s: the mission clock, the disturbances due, the mocap
+        frames, the true-state log and the status line."""
+        plant = self.plant
         if self._mission_t0 is None and any(p.armed and p.mode[0] == 6 for p in self.protocols):
             self._mission_t0 = t_s
             log.info("mission clock starts at plant t=%.3f s (first vehicle armed in OFFBOARD)",

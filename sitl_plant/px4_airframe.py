@@ -1,0 +1,116 @@
+"""The airframe PX4 SITL flies in `sitl-plant --px4`: PX4's none_iris (SYS_AUTOSTART 10016).
+
+Pure numbers. The simulated body must be the one PX4's control allocation is configured for,
+so this is PX4's own 10016 airframe, not the paper's 0.5 kg FPV250: its rotor geometry and
+coefficients (`CA_ROTOR*` as `param show` reads them from that build, FACTS.md), the iris mass
+and inertia of Gazebo-classic's model, a 0.03 s motor lag. PX4's shipped rate and attitude
+gains fly it (a 10 deg roll step: 10-90 % rise about 0.35 s, no overshoot; measured by
+tests/test_px4_bridge.py and docs/px4-sitl.md). A mission flown through it must declare
+vehicles of this mass (`check_mission_mass`).
+
+Also here: the parameters the plant sets when it starts PX4 for a mocap-only flight (the lab's
+PX4, configured), `MOCAP_ONLY_PARAMS`.
+
+Frames: PX4's body FRD for the rotor table; `Airframe.wrench` returns the model's body FLU.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+
+@dataclass(frozen=True)
+class Rotor:
+    """One rotor: position from the CG in body FRD (m), yaw moment coefficient KM (m; > 0
+    counter-clockwise: moment about FRD z = +KM * thrust), thrust coefficient CT (N at u = 1).
+    Thrust axis (0, 0, -1) FRD: straight up."""
+
+    x_m: float
+    y_m: float
+    km_m: float
+    ct_n: float
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """A multirotor PX4 is configured for. `rotors[i]` is motor output i (HIL_ACTUATOR_CONTROLS
+    controls[i])."""
+
+    name: str
+    sys_autostart: int
+    mass_kg: float
+    inertia_kg_m2: tuple[float, float, float]
+    motor_time_constant_s: float
+    rotors: tuple[Rotor, ...]
+
+    @property
+    def max_thrust_n(self) -> float:
+        return sum(r.ct_n for r in self.rotors)
+
+    def hover_output(self, gravity_m_s2: float = 9.81) -> float:
+        """Motor output (0..1, every rotor alike) that holds the bare vehicle: thrust is CT u^2,
+        so sqrt(m g / sum CT), 0.752 for the iris (PX4's MPC_THR_HOVER 0.5 assumes linear)."""
+        return (self.mass_kg * gravity_m_s2 / self.max_thrust_n) ** 0.5
+
+    def wrench(self, outputs: Sequence[float]) -> tuple[float, tuple[float, float, float]]:
+        """(collective thrust N, moment N m body FLU) of motor outputs u_i (clamped to 0..1).
+
+        Rotor thrust CT u^2 along body up; its moment r x F plus the drag torque KM * thrust
+        about the axis, summed in FRD (as PX4's ActuatorEffectivenessRotors models it), then
+        FRD -> FLU (x, -y, -z)."""
+        if len(outputs) < len(self.rotors):
+            raise ValueError(f"{self.name}: {len(self.rotors)} motor outputs needed, got "
+                             f"{len(outputs)}")
+        thrust = mx = my = mz = 0.0
+        for r, u in zip(self.rotors, outputs):
+            u = 0.0 if not u > 0.0 else (1.0 if u > 1.0 else float(u))  # NaN -> 0
+            f = r.ct_n * u * u
+            thrust += f
+            mx -= r.y_m * f  # r x (0, 0, -f)
+            my += r.x_m * f
+            mz += r.km_m * f
+        return thrust, (mx, -my, -mz)
+
+
+# PX4 10016 none_iris, FACTS.md "none_iris (10016) geometry and outputs" [measured].
+NONE_IRIS = Airframe(
+    name="none_iris", sys_autostart=10016, mass_kg=1.5,
+    inertia_kg_m2=(0.0291, 0.0291, 0.0552), motor_time_constant_s=0.03,
+    rotors=(Rotor(0.1515, 0.245, 0.05, 6.5),     # Motor 1, front right, CCW
+            Rotor(-0.1515, -0.1875, 0.05, 6.5),  # Motor 2, rear left, CCW
+            Rotor(0.1515, -0.245, -0.05, 6.5),   # Motor 3, front left, CW
+            Rotor(-0.1515, 0.1875, -0.05, 6.5)))  # Motor 4, rear right, CW
+
+# What `sitl-plant --px4` sets in every PX4 it starts (PX4_PARAM_* at boot, parameters wiped
+# first): EKF2 on external vision only, no GPS, baro kept, magnetometer per `mag` (FACTS.md,
+# "Parameters for a mocap-only flight").
+MOCAP_ONLY_PARAMS = {
+    "EKF2_EV_CTRL": 15,    # fuse vision horizontal + vertical position, velocity, yaw
+    "EKF2_HGT_REF": 3,     # height reference: vision
+    "EKF2_GPS_CTRL": 0,    # no GPS fusion
+    "SYS_HAS_GPS": 0,      # no GPS expected by the arming checks
+}
+MAG_OFF_PARAMS = {"SYS_HAS_MAG": 0, "EKF2_MAG_TYPE": 5}  # none: yaw from the mocap only
+MAG_ON_PARAMS = {"SYS_HAS_MAG": 1, "EKF2_MAG_TYPE": 0}
+
+
+def px4_params(gps: bool, mag: bool, extra: dict | None = None) -> dict:
+    """Parameters the plant sets at PX4's start: mocap-only unless `gps`, the magnetometer
+    used or not, then `extra` (the user's --px4-param) over them."""
+    out = {} if gps else dict(MOCAP_ONLY_PARAMS)
+    out.update(MAG_ON_PARAMS if mag else MAG_OFF_PARAMS)
+    out.update(extra or {})
+    return out
+
+
+def check_mission_mass(masses_kg: Sequence[float], airframe: Airframe = NONE_IRIS,
+                       tolerance_kg: float = 0.01) -> None:
+    """Refuse a mission whose vehicles are not the airframe PX4 flies (a clear error)."""
+    for i, m in enumerate(masses_kg):
+        if abs(float(m) - airframe.mass_kg) > tolerance_kg:
+            raise ValueError(
+                f"vehicle {i + 1}: mass {float(m):g} kg, but --px4 simulates PX4's "
+                f"{airframe.name} ({airframe.sys_autostart}), {airframe.mass_kg:g} kg: set the "
+                f"mission's vehicles[{i}].mass_kg to {airframe.mass_kg:g} (and hover_thrust "
+                f"to the airframe's, see docs/px4-sitl.md)")
