@@ -1,0 +1,145 @@
+"""Support for the PX4-in-the-loop tests: start `sitl-plant --px4` in a child process (no tests).
+
+`Px4Plant` picks a PX4 instance base whose ports (tcp 4560+N, udp 14540+N and 14580+N) are
+free right now, starts the plant with it, waits for its ready file and, on exit, stops it
+with SIGINT (the plant stops its PX4s) and checks that no PX4 it started is left running.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _free(kind: int, port: int) -> bool:
+    s = socket.socket(socket.AF_INET, kind)
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def free_instance_base(n: int, rng: Optional[random.Random] = None) -> int:
+    """An instance base b (b + n - 1 <= 9) whose PX4 ports are free; 1.. first (0 is the
+    shipped missions' 14540)."""
+    bases = list(range(1, 11 - n))
+    (rng or random.Random()).shuffle(bases)
+    for b in bases + [0]:
+        if all(_free(socket.SOCK_STREAM, 4560 + b + i) and _free(socket.SOCK_DGRAM, 14540 + b + i)
+               and _free(socket.SOCK_DGRAM, 14580 + b + i) for i in range(n)):
+            return b
+    raise RuntimeError(f"no PX4 instance base with {n} free port blocks")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is gone for our purpose
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ", 1)[1][0] != "Z"
+    except OSError:
+        return False
+
+
+class Px4Plant:
+    def __init__(self, folder: Path, px4_dir: Path, n: int = 1, mission: Optional[Path] = None,
+                 extra: tuple = (), truth_rate_hz: float = 100.0):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.n = n
+        self.base = free_instance_base(n)
+        self.truth_log = self.folder / "truth.mcap"
+        self.ready_file = self.folder / "ready.json"
+        self.stderr_path = self.folder / "plant.stderr"
+        src = ["--mission", str(mission)] if mission else ["--vehicles", str(n)]
+        self.cmd = [sys.executable, "-m", "sitl_plant.cli", *src, "--px4", str(px4_dir),
+                    "--px4-instance-base", str(self.base), "--control-port", "0",
+                    "--ready-file", str(self.ready_file), "--truth-log", str(self.truth_log),
+                    "--truth-rate", str(truth_rate_hz), "--status-interval", "5", *extra]
+        self.proc: Optional[subprocess.Popen] = None
+        self.addresses: dict = {}
+        self.px4_pids: list[int] = []
+
+    def start(self, timeout_s: float = 20.0) -> "Px4Plant":
+        env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        self._err = open(self.stderr_path, "w")
+        self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stderr=self._err,
+                                     stdout=subprocess.DEVNULL, env=env, cwd=REPO)
+        deadline = time.monotonic() + timeout_s
+        while not self.ready_file.exists():
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"sitl-plant --px4 not ready (rc {self.proc.poll()}):\n"
+                                   + self.tail())
+            time.sleep(0.05)
+        self.addresses = json.loads(self.ready_file.read_text())
+        return self
+
+    @property
+    def control_port(self) -> int:
+        return self.addresses["control_port"]
+
+    def status(self) -> dict:
+        from sitl_plant.control_port import request
+
+        st = request({"cmd": "status"}, port=self.control_port, timeout_s=2.0, retries=2)
+        self.px4_pids = sorted(set(self.px4_pids) | {v["px4_pid"] for v in st["vehicles"]
+                                                       if v["px4_pid"]})
+        return st
+
+    def wait_connected(self, timeout_s: float = 30.0) -> dict:
+        """Until the plant steps every PX4 in lockstep (each has answered a step)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                st = self.status()
+                if all(v["replies"] > 0 for v in st["vehicles"]):
+                    return st
+            except (TimeoutError, KeyError):
+                pass
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.2)
+        raise RuntimeError("PX4 not in lockstep:\n" + self.tail())
+
+    def tail(self, n: int = 3000) -> str:
+        try:
+            return self.stderr_path.read_text()[-n:]
+        except OSError:
+            return ""
+
+    def stop(self, timeout_s: float = 20.0) -> Optional[int]:
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._err.close()
+        return self.proc.returncode
+
+    def leftover_px4(self) -> list[int]:
+        return [p for p in self.px4_pids if _pid_alive(p)]
+
+    def __enter__(self) -> "Px4Plant":
+        return self.start()
+
+    def __exit__(self, *_exc) -> None:
+        self.stop()

@@ -1,0 +1,150 @@
+"""`sitl-plant --px4`: real PX4 SITL flies the model's vehicle (the simulator side).
+
+One PX4 boot for the module: a pymavlink client (tests/px4_client.py, not the app) arms PX4
+in OFFBOARD without GPS, holds 1.5 m on attitude + thrust setpoints with vision from the
+truth, steps roll by 10 deg, levels, then stops its setpoints: PX4's own offboard-loss
+failsafe must land the vehicle (measured on the plant's truth). The figures asserted are the
+airframe's physics: hover output sqrt(m g / sum CT), the step response of PX4's own attitude
+and rate loops on the iris body, lockstep at 250 steps per second.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fly_helpers import read_topics
+from px4_client import Px4OffboardClient
+from px4_rig import REPO, Px4Plant
+from sitl_plant.px4_airframe import NONE_IRIS
+
+pytestmark = pytest.mark.px4
+
+YAW_NED = math.pi / 2  # the plant's vehicle faces +x ENU (east): NED yaw 90 deg
+HOVER_Z_M = 1.5
+STEP_RAD = math.radians(10.0)
+
+
+@pytest.fixture(scope="module")
+def flight(px4_dir, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("px4_bridge")
+    plant = Px4Plant(folder, px4_dir, n=1)
+    out = {"plant": plant}
+    with plant:
+        st0 = plant.wait_connected()
+        client = Px4OffboardClient(plant.base, plant.control_port)
+        try:
+            out["arm_s"] = client.arm_offboard(YAW_NED)
+            client.fly(6.0, lambda t: (0.0, client.hold_thrust(HOVER_Z_M), YAW_NED))
+            out["hover_status"] = plant.status()
+            out["step_mono"] = time.monotonic()
+            client.fly(1.5, lambda t: (STEP_RAD, client.hold_thrust(HOVER_Z_M, STEP_RAD),
+                                       YAW_NED))
+            client.fly(3.0, lambda t: (0.0, client.hold_thrust(HOVER_Z_M), YAW_NED))
+            out["loss_mono"] = time.monotonic()
+            out["loss_truth"] = client.read_truth()
+            client.fly(12.0, lambda t: None)  # setpoints stop; vision and heartbeats go on
+            out["texts"] = list(client.texts)
+            out["end_status"] = plant.status()
+            out["st0"] = st0
+        finally:
+            client.close()
+    out["rc"] = plant.proc.returncode
+    out["truth"] = read_topics(plant.truth_log)
+    out["workdir"] = plant.addresses["vehicles"][0]["workdir"]
+    return out
+
+
+def _series(flight):
+    recs = flight["truth"]["/truth"]
+    mono = np.array([m["mono_s"] for _t, m in recs])
+    z = np.array([m["vehicles"][0]["p_m"][2] for _t, m in recs])
+    q = np.array([m["vehicles"][0]["q"] for _t, m in recs])
+    w, x, y, zq = q.T
+    roll = np.arctan2(2 * (w * x + y * zq), 1 - 2 * (x * x + y * y))
+    modes = [m["vehicles"][0]["mode"] for _t, m in recs]
+    return mono, z, roll, modes
+
+
+def test_lockstep_runs_in_real_time(flight):
+    st = flight["end_status"]
+    v = st["vehicles"][0]
+    steps = st["t_s"] / 0.004
+    assert v["replies"] >= 0.97 * steps, (v, steps)
+    assert v["reply_timeouts"] <= 3, v
+    assert st["dropped_s"] < 1.0, st
+    assert flight["rc"] == 0
+
+
+def test_arms_in_offboard_without_gps_and_hovers_at_the_iris_output(flight):
+    assert flight["arm_s"] < 20.0
+    v = flight["hover_status"]["vehicles"][0]
+    assert v["armed"] and v["mode"] == "OFFBOARD", v
+    # thrust CT u^2 on four rotors holds the 1.5 kg body and the 22 g load hanging under it
+    expect = math.sqrt((NONE_IRIS.mass_kg + 0.022) * 9.81 / NONE_IRIS.max_thrust_n)
+    u = np.mean(v["motor_outputs"])
+    assert abs(u - expect) < 0.04, (u, expect)
+    mono, z, _roll, _modes = _series(flight)
+    hover = (mono > flight["step_mono"] - 2.0) & (mono < flight["step_mono"])
+    assert abs(np.mean(z[hover]) - HOVER_Z_M) < 0.15
+
+
+def test_roll_step_response_of_px4_on_the_iris(flight):
+    """PX4's MC_ROLL_P 6.5 / MC_ROLLRATE_* on the iris inertia: a 10 deg step rises (10-90 %)
+    in 0.15-0.6 s with < 20 % overshoot."""
+    mono, _z, roll, _modes = _series(flight)
+    t0 = flight["step_mono"]
+    sel = (mono >= t0 - 0.1) & (mono <= t0 + 1.5)
+    t, r = mono[sel] - t0, roll[sel]
+    t10 = t[np.argmax(r >= 0.1 * STEP_RAD)]
+    t90 = t[np.argmax(r >= 0.9 * STEP_RAD)]
+    rise = t90 - t10
+    overshoot = (r.max() - STEP_RAD) / STEP_RAD
+    print(f"roll step: 10-90 % rise {rise * 1e3:.0f} ms, overshoot {100 * overshoot:.1f} %")
+    assert r.max() > 0.9 * STEP_RAD
+    assert 0.1 < rise < 0.6, rise
+    assert overshoot < 0.2, overshoot
+
+
+def test_offboard_loss_lands_the_vehicle(flight):
+    """PX4's own failsafe: no setpoints for COM_OF_LOSS_T (1 s) -> it lands (no RC: AUTO.LAND)
+    and disarms on the floor; measured on the truth."""
+    mono, z, _roll, modes = _series(flight)
+    t0 = flight["loss_mono"]
+    after = mono >= t0
+    assert flight["loss_truth"]["vehicles"][0]["position_m"][2] > 1.0
+    landing = [m for m, a in zip(modes, after) if a and m.startswith("AUTO.LAND")]
+    assert landing, sorted(set(modes))
+    # the failsafe waited for the timeout: still up 0.8 s after the last setpoint
+    early = (mono > t0) & (mono < t0 + 0.8)
+    assert np.min(z[early]) > 1.0
+    final = mono > mono[-1] - 1.0
+    assert np.max(z[final]) < 0.05, z[final]
+
+
+def test_px4_console_and_ulog_in_the_vehicle_folder_and_none_left(flight):
+    from pathlib import Path
+
+    wd = Path(flight["workdir"])
+    assert "Simulator connected" in (wd / "px4.log").read_text()
+    assert list((wd / "log").glob("*/*.ulg"))
+    assert flight["plant"].px4_pids
+    assert flight["plant"].leftover_px4() == []
+
+
+def test_bad_build_and_wrong_mass_refused(tmp_path, px4_dir):
+    env_cmd = [sys.executable, "-m", "sitl_plant.cli", "--control-port", "0", "--duration", "1"]
+    r = subprocess.run(env_cmd + ["--px4", str(tmp_path)], capture_output=True, text=True,
+                       cwd=REPO, timeout=30)
+    assert r.returncode == 2 and "bin/px4" in r.stderr, r.stderr
+    mission = REPO / "missions" / "fig07.yaml"
+    if not mission.exists():
+        pytest.skip("no fig07 mission")
+    r = subprocess.run(env_cmd + ["--mission", str(mission), "--px4", str(px4_dir)],
+                       capture_output=True, text=True, cwd=REPO, timeout=30)
+    assert r.returncode == 2 and "mass" in r.stderr and "1.5" in r.stderr, r.stderr
