@@ -183,6 +183,10 @@ def cmd_fly(args) -> int:
     logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     mission = _load_mission_or_exit(args.mission, args.gains)
+    if args.px4 and not args.sitl:
+        print("offboard fly: --px4 DIR needs --sitl (it runs PX4 SITL on the built-in plant)",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
     options = FlyOptions(log_path=args.log, report_path=args.report, ctl_port=args.ctl_port,
                          gains_path=args.gains,
                          live=_live_address_or_exit(args.live, "offboard fly"),
@@ -210,11 +214,17 @@ def cmd_fly(args) -> int:
     truth = (options.log_path or "flight.mcap") + ".truth.mcap"
     options.truth_log_path = truth
     options.sitl = True
+    px4 = {}
+    if args.px4:
+        px4 = {"px4_dir": args.px4,
+               "px4_workdir": args.px4_workdir or (options.log_path or "flight.mcap") + ".px4"}
     try:
-        with sitl_plant(args.mission, truth):
+        with sitl_plant(args.mission, truth, **px4):
             return run_fly(mission, args.mission, options)
     except PlantStartError as exc:
         if exc.returncode == EXIT_BAD_INPUT:  # it has said why (a port of its own in use)
+            if str(exc) and "exited with" not in str(exc):
+                print(f"offboard fly --sitl --px4: {exc}; nothing armed", file=sys.stderr)
             return EXIT_BAD_INPUT
         print(f"offboard fly --sitl: {exc}; nothing armed", file=sys.stderr)
         return EXIT_FAILED
@@ -423,6 +433,15 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--sitl", action="store_true",
                      help="start the built-in MAVLink plant (sitl-plant) with the same mission, "
                      "fly it, stop it")
+    fly.add_argument("--px4", metavar="DIR",
+                     help="with --sitl: real PX4 SITL in between (docs/px4-sitl.md): the plant "
+                     "starts one PX4 per vehicle from this build folder (bin/px4, etc/) and is "
+                     "its simulator; the app talks to PX4's own ports, so vehicle i's "
+                     "connection is udpin://0.0.0.0:14540+N for PX4 instance N (N = i from the "
+                     "first vehicle's); vehicles are PX4's none_iris, 1.5 kg")
+    fly.add_argument("--px4-workdir", metavar="DIR",
+                     help="with --px4: PX4's per-vehicle folders (console, ULog) go under DIR "
+                     "(default LOG.px4)")
     fly.add_argument("--log", metavar="FILE", help="write the MCAP flight log here")
     fly.add_argument("--gains", metavar="FILE", help="a gains file (gains: and optionally control:, as offboard tune "
                      "writes it) that overrides the mission's for this run; validated like "
