@@ -273,3 +273,25 @@ def test_body_flu_frd_map_matches_the_quaternion_conversion():
     w = (0.3, -0.7, 1.1)
     assert body_flu_to_frd(w) == (0.3, 0.7, -1.1)
     assert body_frd_to_flu(body_flu_to_frd(w)) == w
+
+
+# --------------------------------------------------------------------------- VISION_POSITION_ESTIMATE
+
+def test_vision_pose_known_case():
+    # 1 m east, 2 m north, 3 m up, nose north and 10 deg right wing down (ENU roll +10):
+    # NED (2, 1, -3), yaw 0 (north), roll +10 deg.
+    q = F.euler_zyx_to_quat(math.radians(10), 0.0, math.pi / 2)
+    (n, e, d), (r, p, y) = F.vision_pose_ned_frd((1.0, 2.0, 3.0), q)
+    assert (n, e, d) == (2.0, 1.0, -3.0)
+    assert (r, p, y) == pytest.approx((math.radians(10), 0.0, 0.0), abs=1e-12)
+
+
+@given(st.tuples(finite, finite, finite), unit_quats())
+def test_vision_pose_round_trip_and_matrix(p, q):
+    ned, euler = F.vision_pose_ned_frd(p, q)
+    # the Euler angles PX4 turns back into a rotation are the NED/FRD attitude T R B^T
+    expected = T_ENU_TO_NED @ rot(q) @ B_FLU_TO_FRD.T
+    assert np.allclose(rot(F.euler_zyx_to_quat(*euler)), expected, atol=1e-9)
+    p2, q2 = F.vision_pose_enu_flu(ned, *euler)
+    assert p2 == pytest.approx(p, abs=1e-9)
+    assert same_rotation(q2, q)

@@ -304,13 +304,16 @@ async def test_vision_pose_reaches_the_right_vehicle_only(vehicles, links):
         assert len(got) == 25
         for rec in got:
             m = rec.msg
-            assert rec.kind == "ODOMETRY"
-            assert m.frame_id == 20 and m.estimator_type == 2      # LOCAL_FRD, VISION
-            assert t_base <= m.time_usec < t_base + 1_000_000       # never the other's
+            # the message EKF2 fuses (a NED pose), not ODOMETRY in LOCAL_FRD (heading never
+            # aligned without a magnetometer) nor MOCAP_NED (dropped)
+            assert rec.kind == "VISION_POSITION_ESTIMATE"
+            assert t_base <= m.usec < t_base + 1_000_000            # never the other's
             assert (m.x, m.y, m.z) == pytest.approx(enu_to_ned(p), abs=1e-5)
+            # the Euler angles PX4 rebuilds its quaternion from are the NED/FRD attitude
             q_ned = quat_normalize(quat_enu_flu_to_ned_frd(q))
-            assert tuple(m.q) == pytest.approx(q_ned, abs=1e-6)
-            assert math.isnan(m.pose_covariance[0]) and math.isnan(m.vx)
+            q_got = quat_normalize(euler_zyx_to_quat(m.roll, m.pitch, m.yaw))
+            assert q_got == pytest.approx(q_ned, abs=1e-5)
+            assert math.isnan(m.covariance[0])
     assert l1.vision_sent == 25 and l2.vision_sent == 25
 
 

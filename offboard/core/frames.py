@@ -53,6 +53,8 @@ __all__ = [
     "euler_ned_frd_to_enu_flu",
     "to_mavsdk_attitude",
     "mavsdk_attitude_to_quat_enu_flu",
+    "vision_pose_ned_frd",
+    "vision_pose_enu_flu",
 ]
 
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
@@ -238,3 +240,24 @@ def mavsdk_attitude_to_quat_enu_flu(roll_deg: float, pitch_deg: float, yaw_deg: 
     q_ned = euler_zyx_to_quat(math.radians(roll_deg), math.radians(pitch_deg),
                               math.radians(yaw_deg))
     return quat_normalize(quat_ned_frd_to_enu_flu(q_ned))
+
+
+def vision_pose_ned_frd(position_enu_m: Sequence[float], q_wxyz_enu_flu: Sequence[float]
+                        ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """A mocap pose (world ENU, body FLU -> ENU quaternion) as VISION_POSITION_ESTIMATE wants
+    it: ``((north, east, down) m, (roll, pitch, yaw) rad)``, NED/FRD ZYX Euler of the body.
+
+    The mocap world's x axis is taken as east (so its y is north): PX4 reads the message as a
+    NED pose, and EKF2 then holds its heading to the mocap's yaw. Raises ValueError for a zero
+    or non-finite quaternion.
+    """
+    return enu_to_ned(position_enu_m), quat_to_euler_zyx(quat_enu_flu_to_ned_frd(q_wxyz_enu_flu))
+
+
+def vision_pose_enu_flu(position_ned_m: Sequence[float], roll_rad: float, pitch_rad: float,
+                        yaw_rad: float) -> tuple[tuple[float, float, float],
+                                                 tuple[float, float, float, float]]:
+    """The inverse of :func:`vision_pose_ned_frd`: a VISION_POSITION_ESTIMATE's NED position
+    and NED/FRD Euler angles -> (ENU position m, body FLU -> ENU quaternion)."""
+    q_ned = euler_zyx_to_quat(roll_rad, pitch_rad, yaw_rad)
+    return ned_to_enu(position_ned_m), quat_normalize(quat_ned_frd_to_enu_flu(q_ned))

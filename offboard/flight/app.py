@@ -6,7 +6,7 @@ Reads top to bottom like a MAVSDK example:
 2. listen to the Vicon stream, feed the estimator;
 3. connect one `VehicleLink` (one Mavsdk instance, one link) per vehicle;
 4. wait until mocap sees every body, forward each vehicle's own pose to it;
-5. pre-stream idle setpoints, arm, start OFFBOARD on every vehicle;
+5. pre-stream idle setpoints, start OFFBOARD, arm, retried until PX4 is ready;
 6. run the outer loop at the mission's rate on absolute deadlines, their phase steered to just
    after the mocap frames' arrival: estimate -> runner -> setpoints for all vehicles, log,
    check the failsafes;
@@ -75,6 +75,9 @@ log = logging.getLogger("offboard.flight.app")
 
 PRESTREAM_S = 1.0          # setpoints flowing before OFFBOARD (PX4 wants > 2 Hz beforehand)
 MOCAP_WAIT_S = 10.0        # every body must be seen within this before arming
+ARM_READY_TIMEOUT_S = 30.0  # OFFBOARD + arm retried this long (PX4's EKF2 settles first)
+ARM_RETRY_S = 1.5          # between tries of OFFBOARD + arm on a vehicle that denied
+ARM_CONFIRM_S = 2.0        # an accepted arm not seen in telemetry by then is tried again
 CONNECT_TIMEOUT_S = 15.0
 LOAD_LOST_LAND_S = 5.0     # hold this long without the load, then land
 VEHICLE_LOST_HOLD_S = 1.0  # hold this long when a vehicle is lost, then land together
@@ -422,18 +425,76 @@ class FlightApp:
             await asyncio.sleep(period)
 
     async def _take_control(self) -> None:
+        """Setpoints first, then OFFBOARD, then arm, per vehicle, retried until every vehicle
+        is armed in OFFBOARD or ARM_READY_TIMEOUT_S has passed (a RuntimeError then).
+
+        This order, not arm-then-OFFBOARD, because without GPS PX4 denies arming in the mode
+        it boots in (Hold needs a global position) and allows it in OFFBOARD, which needs a
+        setpoint stream but no global position (FACTS.md, "A sequence that arms without
+        GPS"). Retried, because PX4 denies arming until EKF2 has settled on the mocap (3-5 s
+        after boot: "Resolve system health failures first"); a denial before that is not a
+        failure. A vehicle that disarmed itself meanwhile (COM_DISARM_PRFLT: armed too long
+        on the ground) is armed again. Thrust 0: armed in OFFBOARD the motors idle.
+        """
+        from offboard.flight.link import LinkError
+
         idle = [AttitudeSetpoint(0.0, 0.0, v.yaw_rad, 0.0) for v in self.plan.vehicles]
-        t_end = self.clock() + PRESTREAM_S
-        while self.clock() < t_end:  # PX4 and MAVSDK want setpoints before OFFBOARD
-            for link, sp in zip(self.links, idle):
-                await link.send_attitude(sp)
-            await asyncio.sleep(self.period_s)
-        await asyncio.gather(*(link.arm() for link in self.links))
-        self.event("armed", "all vehicles armed")
-        for link, sp in zip(self.links, idle):
-            await link.send_attitude(sp)
-        await asyncio.gather(*(link.start_offboard() for link in self.links))
-        self.event("offboard", "all vehicles in OFFBOARD")
+
+        async def stream(duration_s: float) -> None:
+            t_end = self.clock() + duration_s
+            while self.clock() < t_end:
+                for link, sp in zip(self.links, idle):
+                    await link.send_attitude(sp)
+                await asyncio.sleep(self.period_s)
+
+        async def engage(link) -> Optional[str]:
+            """One try: None when armed in OFFBOARD, else why not (the vehicle's answer)."""
+            snap = link.snapshot()
+            try:
+                if not snap.is_offboard:
+                    await link.start_offboard()
+                if not snap.armed:
+                    await link.arm()
+            except LinkError as exc:
+                return str(exc)
+            return None
+
+        def confirmed(i: int) -> bool:
+            snap = self.links[i].snapshot()
+            return bool(snap.armed) and snap.is_offboard
+
+        await stream(PRESTREAM_S)  # PX4 and MAVSDK want setpoints before OFFBOARD
+        deadline = self.clock() + ARM_READY_TIMEOUT_S
+        acked: dict[int, float] = {}   # vehicle -> when PX4 last accepted OFFBOARD and arm
+        why: dict[int, str] = {}
+        retries = 0
+        while True:
+            now = self.clock()
+            # telemetry reports an accepted arm up to a heartbeat (1 s) later: wait for it,
+            # and try again only if it has not come by then (or the vehicle disarmed since)
+            todo = [i for i in range(len(self.links)) if not confirmed(i) and
+                    (i not in acked or now - acked[i] > ARM_CONFIRM_S)]
+            if not todo and all(confirmed(i) for i in range(len(self.links))):
+                break
+            if todo:
+                got = await asyncio.gather(*(engage(self.links[i]) for i in todo))
+                for i, w in zip(todo, got):
+                    if w is None:
+                        acked[i] = self.clock()
+                        why.pop(i, None)
+                    else:
+                        acked.pop(i, None)
+                        if not why and not retries:
+                            self.event("arming", f"arming denied, retried until "
+                                       f"{ARM_READY_TIMEOUT_S:g} s: {w}")
+                        why[i] = w
+                retries += bool(why)
+            if self.clock() > deadline:
+                raise RuntimeError(f"not armed in OFFBOARD within {ARM_READY_TIMEOUT_S:g} s: "
+                                   + "; ".join(why.values() or ["not reported armed"]))
+            await stream(ARM_RETRY_S if why else 0.1)
+        self.event("armed", f"all vehicles armed in OFFBOARD ({retries} denied tr"
+                   f"{'y' if retries == 1 else 'ies'} before)")
 
     async def _control_loop(self) -> int:
         self.t0 = self.clock()

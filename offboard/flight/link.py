@@ -24,8 +24,8 @@ machine; see ``benchmarks/bench_link.py`` and the tests):
 * **parameters**: MAVSDK 4.1 has only blocking param calls, so they run on a small executor of
   this link's own (not the default one). A read of an unknown name blocks one of its threads
   for about 3 s (MAVSDK's own retries); the awaiting coroutine still times out when asked.
-* **mocap** (:meth:`VehicleLink.send_vision_pose`): blocking ``Mocap.set_odometry``, direct, as
-  for setpoints (it only sends).
+* **mocap** (:meth:`VehicleLink.send_vision_pose`): blocking
+  ``Mocap.set_vision_position_estimate``, direct, as for setpoints (it only sends).
 * **telemetry**: the plugin's callback subscriptions, each coalesced to its latest value: the
   callback (MAVSDK's thread) stores the value and schedules one delivery on the loop unless
   one is already pending. ``TelemetryAsync``'s subscriptions put every value in an unbounded
@@ -59,16 +59,16 @@ import mavsdk
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.action import Action, ActionResult
-from mavsdk.plugins.mocap import (AngularVelocityBody, Covariance, Mocap, MocapError, Odometry,
-                                  PositionBody, Quaternion, SpeedBody)
+from mavsdk.plugins.mocap import (AngleBody, Covariance, Mocap, MocapError, PositionBody,
+                                  VisionPositionEstimate)
 from mavsdk.plugins.offboard import Attitude, Offboard, OffboardError, OffboardResult
 from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
 from offboard.core.control import AttitudeSetpoint
-from offboard.core.frames import (enu_to_ned, ned_to_enu, quat_enu_flu_to_ned_frd,
-                             quat_ned_frd_to_enu_flu, quat_normalize, to_mavsdk_attitude)
+from offboard.core.frames import (ned_to_enu, quat_ned_frd_to_enu_flu, to_mavsdk_attitude,
+                                  vision_pose_ned_frd)
 
 __all__ = [
     "VehicleLink",
@@ -772,35 +772,44 @@ class VehicleLink:
                                q_wxyz_enu_flu: Sequence[float]) -> None:
         """Forward one mocap pose (world ENU, body FLU -> ENU quaternion) to this vehicle only.
 
-        Sent as ODOMETRY, frame LOCAL_FRD, estimator VISION, unknown covariance ``[nan]`` and
-        velocity unknown (NaN), which PX4 EKF2 fuses (the Mocap defaults MOCAP_NED / UNKNOWN
-        are ignored by EKF2). ``t_us`` is the capture time in microseconds. Non-finite input
-        raises ValueError and sends nothing. Costs tens of microseconds; independent of the
-        setpoint path.
+        Sent as VISION_POSITION_ESTIMATE (MAVSDK's ``Mocap.set_vision_position_estimate``): a
+        NED position and the body's NED/FRD Euler angles, covariance unknown (``[nan]``: EKF2
+        then uses EKF2_EVP_NOISE / EKF2_EVA_NOISE). Why this message (PX4 main 2026-03, measured
+        in SITL, /work/shared/px4-sitl/FACTS.md): EKF2 reads only ``vehicle_visual_odometry``,
+        fed by VISION_POSITION_ESTIMATE or by ODOMETRY with estimator VISION/VIO in frame
+        LOCAL_NED. MAVSDK's ``set_odometry`` offers only frames LOCAL_FRD and MOCAP_NED: in
+        MOCAP_NED PX4 drops the position; in LOCAL_FRD EKF2 takes the yaw as "not aligned to
+        north" and, with no magnetometer, never gets a heading ("heading estimate not
+        stable", 20 of 20 arms denied).
+
+        Yaw alignment: the pose is a NED pose with the mocap's y axis as north, so with
+        EKF2_EV_CTRL bit 3 (EV yaw) EKF2 takes its heading from the mocap. Without a
+        magnetometer (SYS_HAS_MAG 0, EKF2_MAG_TYPE 5, what a mocap lab should set: steel
+        and motors indoors bend the field) that is the only heading and it is right by
+        construction. With one, EKF2 fuses EV yaw in its place while bit 3 is set, so the
+        two do not fight; without bit 3 EKF2 would align to magnetic north and read the
+        mocap's NED position rotated by the room's angle to it, which is why the preflight
+        check (:mod:`offboard.flight.preflight`) insists on bit 3 either way.
+
+        ``t_us`` is the capture time in microseconds. Non-finite input raises ValueError and
+        sends nothing. Costs tens of microseconds; independent of the setpoint path.
         """
         mocap = self._require(self._mocap)
         if not (_finite(position_enu_m) and _finite(q_wxyz_enu_flu)):
             raise ValueError(f"{self._who}: vision pose rejected, non-finite: "
                              f"{tuple(position_enu_m)!r} {tuple(q_wxyz_enu_flu)!r}")
-        n, e, d = enu_to_ned(position_enu_m)
-        qw, qx, qy, qz = quat_normalize(quat_enu_flu_to_ned_frd(q_wxyz_enu_flu))
-        odometry = Odometry(
+        (n, e, d), (roll, pitch, yaw) = vision_pose_ned_frd(position_enu_m, q_wxyz_enu_flu)
+        estimate = VisionPositionEstimate(
             time_usec=int(t_us),
-            frame_id=Odometry.MavFrame.LOCAL_FRD,
             position_body=PositionBody(n, e, d),
-            q=Quaternion(qw, qx, qy, qz),
-            speed_body=SpeedBody(_NAN, _NAN, _NAN),
-            angular_velocity_body=AngularVelocityBody(_NAN, _NAN, _NAN),
+            angle_body=AngleBody(roll, pitch, yaw),
             pose_covariance=Covariance([_NAN]),
-            velocity_covariance=Covariance([_NAN]),
-            estimator_type=Odometry.MavEstimatorType.VISION,
-            quality_percent=100,
         )
         try:
-            mocap.set_odometry(odometry)
+            mocap.set_vision_position_estimate(estimate)
         except MocapError as e:
-            raise CommandFailed(f"{self._who}: set_odometry failed: {e.result.name}",
-                                e.result) from e
+            raise CommandFailed(f"{self._who}: set_vision_position_estimate failed: "
+                                f"{e.result.name}", e.result) from e
         self.vision_sent += 1
 
     # ------------------------------------------------------------------ teardown
