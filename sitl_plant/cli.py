@@ -146,7 +146,7 @@ def _run_parser() -> argparse.ArgumentParser:
     run.add_argument("--status-interval", type=float, default=10.0, metavar="S",
                      help="status line period on stderr (10; 0 = never)")
     run.add_argument("--realtime", action="store_true",
-                     help="ask for real-time scheduling (SCHED_FIFO, else nice -10) so a busy "
+                     help="ask for real-time scheduling (SCHED_FIFO, else nice -10; with --px4 PX4 runs at nice -10) so a busy "
                      "machine delays ticks less; needs root or CAP_SYS_NICE")
     run.add_argument("--ready-file", default=None, metavar="PATH",
                      help="write the bound addresses as JSON here once serving")

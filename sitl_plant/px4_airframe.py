@@ -3,10 +3,11 @@
 Pure numbers. The simulated body must be the one PX4's control allocation is configured for,
 so this is PX4's own 10016 airframe, not the paper's 0.5 kg FPV250: its rotor geometry and
 coefficients (`CA_ROTOR*` as `param show` reads them from that build, FACTS.md), the iris mass
-and inertia of Gazebo-classic's model, a 0.03 s motor lag. PX4's shipped rate and attitude
-gains fly it (a 10 deg roll step: 10-90 % rise about 0.35 s, no overshoot; measured by
-tests/test_px4_bridge.py and docs/px4-sitl.md). A mission flown through it must declare
-vehicles of this mass (`check_mission_mass`).
+(1.5 kg) and inertia, a 0.03 s motor lag. PX4's shipped gains fly it (a 10 deg roll step:
+10-90 % rise 352 ms, no overshoot); the plant sets faster roll/pitch gains
+(`INNER_LOOP_PARAMS`: 184 ms, no overshoot, as the paper's inner loop; measured by
+tests/test_px4_bridge.py, docs/px4-sitl.md). A mission flown through it must declare vehicles
+of this mass (`check_mission_mass`).
 
 Also here: the parameters the plant sets when it starts PX4 for a mocap-only flight (the lab's
 PX4, configured), `MOCAP_ONLY_PARAMS`.
@@ -91,14 +92,23 @@ MOCAP_ONLY_PARAMS = {
     "EKF2_GPS_CTRL": 0,    # no GPS fusion
     "SYS_HAS_GPS": 0,      # no GPS expected by the arming checks
 }
+# PX4's roll/pitch loops made as fast as the paper's inner loop, which the project's outer-loop
+# gains were designed against (sitl_plant.autopilot: a 10 deg step rises in ~0.2 s): the iris's
+# own MC_ROLL_P 6.5 / MC_ROLLRATE_P 0.15 rise in 352 ms, and the swing control, tuned for the
+# faster loop, then pumps the swing instead of damping it (fig07 through PX4: a 2 deg swing
+# grew to 14 deg in 15 s). With these: 184 ms, no overshoot (both measured through PX4).
+INNER_LOOP_PARAMS = {"MC_ROLL_P": 8.0, "MC_PITCH_P": 8.0,
+                     "MC_ROLLRATE_P": 0.3, "MC_PITCHRATE_P": 0.3}
 MAG_OFF_PARAMS = {"SYS_HAS_MAG": 0, "EKF2_MAG_TYPE": 5}  # none: yaw from the mocap only
 MAG_ON_PARAMS = {"SYS_HAS_MAG": 1, "EKF2_MAG_TYPE": 0}
 
 
 def px4_params(gps: bool, mag: bool, extra: dict | None = None) -> dict:
     """Parameters the plant sets at PX4's start: mocap-only unless `gps`, the magnetometer
-    used or not, then `extra` (the user's --px4-param) over them."""
+    used or not, the paper-speed inner loop, then `extra` (the user's --px4-param) over
+    them."""
     out = {} if gps else dict(MOCAP_ONLY_PARAMS)
+    out.update(INNER_LOOP_PARAMS)
     out.update(MAG_ON_PARAMS if mag else MAG_OFF_PARAMS)
     out.update(extra or {})
     return out

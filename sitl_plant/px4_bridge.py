@@ -41,8 +41,8 @@ from sitl_plant.plant_setup import PlantSetup
 from sitl_plant.px4_airframe import NONE_IRIS, Airframe, px4_params
 from sitl_plant.px4_process import Px4Process, Px4StartError, check_build
 from sitl_plant.px4_sensors import HilSensorModel, SensorNoise
-from sitl_plant.server import (PlantPortError, PlantServer, ServerConfig, SlipStats,
-                               _finite_state, _tighten_timer_slack)
+from sitl_plant.server import (LatenessHistogram, PlantPortError, PlantServer, ServerConfig,
+                               SlipStats, _finite_state, _raise_priority, _tighten_timer_slack)
 
 log = logging.getLogger(__name__)
 
@@ -127,6 +127,7 @@ class _SimLink:
         self.timeouts = 0
         self.bad = 0
         self.rx_bytes = 0
+        self.round_trip = LatenessHistogram()  # HIL_SENSOR sent -> its answer, s
 
 
 class Px4Bridge(PlantServer):
@@ -182,7 +183,8 @@ class Px4Bridge(PlantServer):
         root = Path(px4.workdir) if px4.workdir else _default_workdir(config.truth_log_path)
         params = px4_params(px4.gps, px4.mag, px4.params)
         self.px4 = [Px4Process(self.px4_dir, base + i, root / setup.vehicle_names[i],
-                               px4.airframe.sys_autostart, params, px4.private_tmp)
+                               px4.airframe.sys_autostart, params, px4.private_tmp,
+                               nice=-10 if config.realtime else 0)
                     for i in range(n)]
         self.px4_params = params
         self.sensors = [HilSensorModel(px4.noise, gravity_m_s2=setup.params.gravity_m_s2,
@@ -300,6 +302,8 @@ class Px4Bridge(PlantServer):
         if natnet_fd is not None:
             rlist.append(natnet_fd)
         _tighten_timer_slack()
+        if cfg.realtime:
+            log.info("scheduling: %s", _raise_priority())
         gc.collect()
         gc.freeze()
         self._t0 = time.monotonic()
@@ -443,6 +447,8 @@ class Px4Bridge(PlantServer):
                 if view.heartbeats == 0:
                     view.armed = bool(m.mode & 128)
                 ln.replies += 1
+                if ln.waiting:
+                    ln.round_trip.add(time.monotonic() - ln.sent_mono)
                 ln.waiting = False
                 ln.lockstep = True
             elif m.get_type() == "BAD_DATA":
@@ -496,6 +502,9 @@ class Px4Bridge(PlantServer):
                           "armed": p.armed, "mode": _mode(p), "heartbeats": p.heartbeats,
                           "motor_outputs": list(p.outputs), "replies": ln.replies,
                           "reply_timeouts": ln.timeouts, "bad_frames": ln.bad,
+                          "round_trip_ms": {"p50": 1e3 * ln.round_trip.percentile_s(50),
+                                            "p99": 1e3 * ln.round_trip.percentile_s(99),
+                                            "max": 1e3 * ln.round_trip.max_s},
                           "px4_pid": None if proc.proc is None else proc.proc.pid,
                           "px4_exit": proc.returncode}
                          for p, ln, proc in zip(self.protocols, self.links, self.px4)],

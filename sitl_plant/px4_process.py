@@ -25,7 +25,6 @@ import os
 import shutil
 import signal
 import subprocess
-import time
 from pathlib import Path
 from typing import Optional
 
@@ -76,7 +75,8 @@ class Px4Process:
     """One PX4 SITL instance: `start()`, `booted` once its simulator link is up, `stop()`."""
 
     def __init__(self, px4_dir: Path, instance: int, workdir: Path, airframe_id: int,
-                 params: dict, private_tmp: bool = False, env: Optional[dict] = None):
+                 params: dict, private_tmp: bool = False, env: Optional[dict] = None,
+                 nice: int = 0):
         self.px4_dir = Path(px4_dir)
         self.instance = int(instance)
         self.workdir = Path(workdir).resolve()
@@ -84,6 +84,7 @@ class Px4Process:
         self.params = dict(params)
         self.private_tmp = bool(private_tmp)
         self._env = env
+        self.nice = int(nice)  # < 0 (root): PX4 ahead of a busy machine's other work
         self.proc: Optional[subprocess.Popen] = None
         self.booted = False
         self.returncode: Optional[int] = None
@@ -118,6 +119,14 @@ class Px4Process:
             env["PX4_KEEP_DIRS"] = f"{self.px4_dir}\n{self.workdir}"
         return env
 
+    def _child_setup(self) -> None:
+        _die_with_parent()
+        if self.nice:
+            try:
+                os.nice(self.nice)
+            except OSError:
+                pass
+
     def _command_shims(self) -> Optional[Path]:
         """rcS runs PX4's module commands (px4-param, ...) from PATH; a build copied without
         its symlinks has them as small text files naming px4. Then a folder of real symlinks
@@ -150,7 +159,7 @@ class Px4Process:
             self.proc = subprocess.Popen(self.command(), cwd=self.workdir, env=self.environment(),
                                          stdin=subprocess.DEVNULL, stdout=console,
                                          stderr=subprocess.STDOUT, start_new_session=True,
-                                         preexec_fn=_die_with_parent)
+                                         preexec_fn=self._child_setup)
         finally:
             console.close()
         log.info("PX4 instance %d started (pid %d): console %s, ulog %s/", self.instance,
@@ -211,12 +220,6 @@ class Px4Process:
         self.returncode = proc.returncode
         self.proc = None
         return self.returncode
-
-
-def wait_exit(procs, deadline_s: float) -> None:
-    """Wait until every process in `procs` has exited or `deadline_s` (monotonic) passes."""
-    while time.monotonic() < deadline_s and any(p.poll() is None for p in procs):
-        time.sleep(0.05)
 
 
 def _param_text(value) -> str:

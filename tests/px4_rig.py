@@ -1,7 +1,8 @@
 """Support for the PX4-in-the-loop tests: start `sitl-plant --px4` in a child process (no tests).
 
 `Px4Plant` picks a PX4 instance base whose ports (tcp 4560+N, udp 14540+N and 14580+N) are
-free right now, starts the plant with it, waits for its ready file and, on exit, stops it
+free right now, starts the plant with it (--realtime when root: this machine is busy), waits
+for its ready file and, on exit, stops it
 with SIGINT (the plant stops its PX4s) and checks that no PX4 it started is left running.
 """
 
@@ -70,7 +71,8 @@ class Px4Plant:
         self.cmd = [sys.executable, "-m", "sitl_plant.cli", *src, "--px4", str(px4_dir),
                     "--px4-instance-base", str(self.base), "--control-port", "0",
                     "--ready-file", str(self.ready_file), "--truth-log", str(self.truth_log),
-                    "--truth-rate", str(truth_rate_hz), "--status-interval", "5", *extra]
+                    "--truth-rate", str(truth_rate_hz), "--status-interval", "5",
+                    *(("--realtime",) if os.geteuid() == 0 else ()), *extra]
         self.proc: Optional[subprocess.Popen] = None
         self.addresses: dict = {}
         self.px4_pids: list[int] = []

@@ -44,9 +44,10 @@ def test_mission_mass_must_be_the_airframe_and_params_per_choice():
     check_mission_mass([1.5, 1.5])
     with pytest.raises(ValueError, match="vehicles\\[1\\].mass_kg to 1.5"):
         check_mission_mass([1.5, 0.5])
-    p = px4_params(gps=False, mag=False, extra={"COM_OF_LOSS_T": 2.0})
+    p = px4_params(gps=False, mag=False, extra={"COM_OF_LOSS_T": 2.0, "MC_ROLL_P": 7.0})
     assert p["EKF2_EV_CTRL"] == 15 and p["EKF2_HGT_REF"] == 3 and p["SYS_HAS_GPS"] == 0
     assert p["SYS_HAS_MAG"] == 0 and p["EKF2_MAG_TYPE"] == 5 and p["COM_OF_LOSS_T"] == 2.0
+    assert p["MC_ROLL_P"] == 7.0 and p["MC_PITCH_P"] == 8.0 and p["MC_ROLLRATE_P"] == 0.3
     g = px4_params(gps=True, mag=True)
     assert "EKF2_GPS_CTRL" not in g and g["SYS_HAS_MAG"] == 1
 

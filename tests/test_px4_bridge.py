@@ -33,7 +33,7 @@ STEP_RAD = math.radians(10.0)
 @pytest.fixture(scope="module")
 def flight(px4_dir, tmp_path_factory):
     folder = tmp_path_factory.mktemp("px4_bridge")
-    plant = Px4Plant(folder, px4_dir, n=1)
+    plant = Px4Plant(folder, px4_dir, n=1, truth_rate_hz=250.0)
     out = {"plant": plant}
     with plant:
         st0 = plant.wait_connected()
@@ -95,8 +95,10 @@ def test_arms_in_offboard_without_gps_and_hovers_at_the_iris_output(flight):
 
 
 def test_roll_step_response_of_px4_on_the_iris(flight):
-    """PX4's MC_ROLL_P 6.5 / MC_ROLLRATE_* on the iris inertia: a 10 deg step rises (10-90 %)
-    in 0.15-0.6 s with < 20 % overshoot."""
+    """PX4's attitude and rate loops with the plant's MC_ROLL_P 8 / MC_ROLLRATE_P 0.3 on the
+    iris inertia and rotors: a 10 deg step rises (10-90 %) in about 0.2 s (the paper's inner
+    loop; 184 ms measured) with < 10 % overshoot. A body that did not match the allocation's
+    geometry and thrust coefficients would be off in both."""
     mono, _z, roll, _modes = _series(flight)
     t0 = flight["step_mono"]
     sel = (mono >= t0 - 0.1) & (mono <= t0 + 1.5)
@@ -107,8 +109,8 @@ def test_roll_step_response_of_px4_on_the_iris(flight):
     overshoot = (r.max() - STEP_RAD) / STEP_RAD
     print(f"roll step: 10-90 % rise {rise * 1e3:.0f} ms, overshoot {100 * overshoot:.1f} %")
     assert r.max() > 0.9 * STEP_RAD
-    assert 0.1 < rise < 0.6, rise
-    assert overshoot < 0.2, overshoot
+    assert 0.12 < rise < 0.28, rise
+    assert overshoot < 0.1, overshoot
 
 
 def test_offboard_loss_lands_the_vehicle(flight):
