@@ -57,13 +57,40 @@ def _pid_alive(pid: int) -> bool:
         return False
 
 
+def px4_mission(src: Path, dst: Path, base: int, mocap_port: int, *, tasks=None,
+                disturbances=None, control=None) -> Path:
+    """A copy of mission `src` for PX4 in the loop: vehicle i is PX4 instance base+i
+    (udpin://127.0.0.1:14540+base+i), a none_iris (1.5 kg, hover output 0.752), its lowest
+    thrust 0.05 (PX4 detects a landing in OFFBOARD attitude only under MPC_MANTHR_MIN + 0.01
+    = 0.09, and refuses to disarm before), mocap on 127.0.0.1:mocap_port; `tasks`,
+    `disturbances` (sim) and `control` (merged) replace the mission's where given."""
+    import yaml
+
+    m = yaml.safe_load(Path(src).read_text())
+    for i, v in enumerate(m["vehicles"]):
+        v["connection"] = f"udpin://127.0.0.1:{14540 + base + i}"
+        v["mass_kg"] = 1.5
+        v["hover_thrust"] = 0.752
+        v.setdefault("limits", {})["thrust_min"] = 0.05
+    m["mocap"].update(host="127.0.0.1", port=mocap_port)
+    if tasks is not None:
+        m["tasks"] = tasks
+    if disturbances is not None:
+        m.setdefault("sim", {})["disturbances"] = disturbances
+    if control:
+        m.setdefault("control", {}).update(control)
+    dst = Path(dst)
+    dst.write_text(yaml.safe_dump(m, sort_keys=False))
+    return dst
+
+
 class Px4Plant:
     def __init__(self, folder: Path, px4_dir: Path, n: int = 1, mission: Optional[Path] = None,
-                 extra: tuple = (), truth_rate_hz: float = 100.0):
+                 extra: tuple = (), truth_rate_hz: float = 100.0, base: Optional[int] = None):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.n = n
-        self.base = free_instance_base(n)
+        self.base = free_instance_base(n) if base is None else base
         self.truth_log = self.folder / "truth.mcap"
         self.ready_file = self.folder / "ready.json"
         self.stderr_path = self.folder / "plant.stderr"

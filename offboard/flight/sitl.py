@@ -79,6 +79,8 @@ def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=(),
         except ValueError as exc:
             raise PlantStartError(str(exc), 2) from None
         own = ["--px4", px4_dir, "--px4-instance-base", str(base)]
+        if os.geteuid() == 0:  # PX4 and the plant ahead of other work: lockstep in real time
+            own.append("--realtime")
         if px4_workdir:
             own += ["--px4-workdir", px4_workdir]
     with tempfile.TemporaryDirectory() as tmp:
@@ -88,7 +90,8 @@ def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=(),
                *extra_args]
         if truth_log:
             cmd += ["--truth-log", truth_log]
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
+        # the plant (and its PX4s) end with this process, even when it is SIGKILLed
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_term_with_parent)
         try:
             deadline = time.monotonic() + 20.0
             while not os.path.exists(ready):
@@ -112,6 +115,15 @@ def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=(),
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait()
+
+
+def _term_with_parent() -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)  # PDEATHSIG
+    except Exception:  # noqa: BLE001 - best effort; the context manager still stops it
+        pass
 
 
 def _wait_px4_lockstep(proc: subprocess.Popen, control_port: int, timeout_s: float = 40.0):

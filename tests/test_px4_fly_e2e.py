@@ -1,0 +1,223 @@
+"""The app through real PX4 SITL: `offboard fly MISSION --sitl --px4 DIR` and PX4's failsafes.
+
+Missions are shortened copies of the shipped ones for PX4's none_iris (tests/px4_rig.py,
+`px4_mission`). Figures come from the plant's truth (the report is computed from it):
+- fig07, one vehicle: a poke with swing control off swings freely, one with it on settles
+  under 1 deg within 2.0 s;
+- fig13 + fig14, two vehicles: the step with swing control on settles, the circle shares
+  the load 0.50 +- 0.05;
+- the app SIGKILLed in a hover: PX4's own offboard loss (COM_OF_LOSS_T 1 s) lands it;
+- a vehicle's mocap lost: the app's failsafe lands it through PX4, nothing crashes.
+Each flight ends landed and disarmed on the floor.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fly_helpers import free_udp_ports, truth_series
+from px4_rig import REPO, Px4Plant, free_instance_base, px4_mission
+
+pytestmark = [pytest.mark.px4, pytest.mark.timeout(240)]
+
+TAKEOFF = {"kind": "takeoff", "height_m": 1.0, "duration_s": 6}
+LAND = {"kind": "land", "duration_s": 6, "swing_control": "on"}
+
+
+def _fly_cmd(mission, folder, ctl_port, *extra):
+    return [sys.executable, "-m", "offboard.cli", "fly", str(mission), "--log",
+            str(folder / "flight.mcap"), "--report", str(folder / "report.json"), "--ctl-port",
+            str(ctl_port), "--plain", "--log-level", "INFO", *extra]
+
+
+def _fly_sitl_px4(px4_dir, folder, src, n, **changes):
+    base = free_instance_base(n)
+    mission = px4_mission(REPO / "missions" / src, folder / src, base, free_udp_ports(1),
+                          **changes)
+    with open(folder / "fly.out", "w") as out:
+        r = subprocess.run(_fly_cmd(mission, folder, free_udp_ports(1), "--sitl", "--px4",
+                                    str(px4_dir)), cwd=REPO, stdout=out,
+                           stderr=subprocess.STDOUT, timeout=200)
+    text = (folder / "fly.out").read_text()
+    report = json.loads((folder / "report.json").read_text())
+    return r.returncode, report, truth_series(folder / "flight.mcap.truth.mcap"), text
+
+
+def _landed_disarmed(ts, text):
+    assert not ts.armed[:, -1].any(), text[-3000:]
+    assert (ts.vehicle_m[:, -1, 2] < 0.05).all(), ts.vehicle_m[:, -1]
+
+
+def _swing_one_deg(ts):
+    d = ts.load_m - ts.vehicle_m[0]
+    norm = np.maximum(np.linalg.norm(d, axis=1), 1e-9)  # on the floor the load is under it
+    return np.degrees(np.arccos(np.clip(-d[:, 2] / norm, -1.0, 1.0)))
+
+
+def test_fig07_through_px4_free_swing_free_controlled_settles(px4_dir, tmp_path):
+    tasks = [TAKEOFF,
+             {"kind": "hold", "name": "pokes", "position_m": [0, 0, 1.0], "duration_s": 30,
+              "swing_control": "off", "switches": [{"at_s": 15, "swing_control": "on"}]},
+             LAND]
+    pokes = [{"at_s": 11, "body": "load", "swing_deg": 15, "direction_deg": 0},
+             {"at_s": 26, "body": "load", "swing_deg": 15, "direction_deg": 0}]
+    rc, report, ts, text = _fly_sitl_px4(px4_dir, tmp_path, "fig07.yaml", 1, tasks=tasks,
+                                         disturbances=pokes)
+    free, ctl = report["disturbances"]
+    swing = _swing_one_deg(ts)
+    at = lambda t: swing[np.searchsorted(ts.mission_t_s, t)]  # noqa: E731
+    print(f"fig07 through PX4: free poke peak {free['peak_swing_deg']:.1f} deg, still "
+          f"{at(free['t_s'] + 4.0):.1f} deg 4 s on (settles in {free['settle_s']:.1f} s); "
+          f"controlled poke peak {ctl['peak_swing_deg']:.1f} deg, settles in "
+          f"{ctl['settle_s']:.2f} s")
+    assert report["source"] == "truth"
+    assert free["peak_swing_deg"] > 10.0 and ctl["peak_swing_deg"] > 8.0
+    assert at(free["t_s"] + 4.0) > 0.4 * free["peak_swing_deg"]  # swing control off: free
+    assert free["settle_s"] is None or free["settle_s"] > 6.0
+    assert ctl["settle_s"] is not None and ctl["settle_s"] <= 2.0, ctl
+    _landed_disarmed(ts, text)
+    assert rc == 0, text[-3000:]
+
+
+def test_two_vehicles_step_and_circle_through_px4(px4_dir, tmp_path):
+    tasks = [TAKEOFF,
+             {"kind": "waypoint", "name": "to-start", "to_m": [1, 1, 1.0], "duration_s": 4,
+              "hold_s": 4, "swing_control": "on"},
+             {"kind": "waypoint", "name": "out", "to_m": [-1, -1, 1.0], "profile": "step",
+              "hold_s": 10, "swing_control": "on"},
+             {"kind": "waypoint", "name": "to-circle", "to_m": [1.0, 0, 1.0], "duration_s": 4,
+              "hold_s": 3, "swing_control": "on"},
+             {"kind": "circle", "name": "circle", "centre_m": [0, 0], "height_m": 1.0,
+              "radius_m": 1.0, "omega_rad_s": 0.75, "revolutions": 1, "spin_up_s": 4,
+              "swing_control": "on"},
+             {"kind": "waypoint", "name": "home", "to_m": [0, 0, 1.0], "duration_s": 4,
+              "hold_s": 2, "swing_control": "on"},
+             LAND]
+    rc, report, ts, text = _fly_sitl_px4(px4_dir, tmp_path, "fig13.yaml", 2, tasks=tasks)
+    seg = {s["name"]: s for s in report["segments"]}
+    share = seg["circle"]["tension_share"]
+    print(f"two vehicles through PX4: step settles in {seg['out']['swing_settle_s']} s "
+          f"(max {seg['out']['max_swing_deg']:.1f} deg), circle load RMS error "
+          f"{seg['circle']['load_rms_error_m'] * 100:.1f} cm, shares {share}")
+    assert all(abs(s - 0.5) <= 0.05 for s in share), share
+    assert seg["out"]["swing_settle_s"] is not None, seg["out"]
+    assert seg["out"]["swing_settle_s"] - seg["out"]["settle_from_s"] < 6.0, seg["out"]
+    assert seg["circle"]["load_rms_error_m"] < 0.15
+    _landed_disarmed(ts, text)
+    assert rc == 0, text[-3000:]
+
+
+class _AppOnPx4:
+    """A PX4 plant started by the test and `offboard fly` (no --sitl) against it, so the test
+    can kill the app and still watch the plant's truth."""
+
+    def __init__(self, px4_dir, folder, hold_s=40.0):
+        self.folder = folder
+        base = free_instance_base(1)
+        self.ctl_port = free_udp_ports(1)
+        tasks = [TAKEOFF, {"kind": "hold", "position_m": [0, 0, 1.0], "duration_s": hold_s,
+                           "swing_control": "on"}, LAND]
+        self.mission = px4_mission(REPO / "missions" / "fig07.yaml", folder / "m.yaml", base,
+                                   free_udp_ports(1), tasks=tasks, disturbances=[])
+        self.plant = Px4Plant(folder, px4_dir, n=1, mission=self.mission, base=base)
+        self.app = None
+
+    def __enter__(self):
+        self.plant.start()
+        self.plant.wait_connected()
+        self.out = open(self.folder / "fly.out", "w")
+        self.app = subprocess.Popen(_fly_cmd(self.mission, self.folder, self.ctl_port),
+                                    cwd=REPO, stdout=self.out, stderr=subprocess.STDOUT)
+        return self
+
+    def truth(self):
+        from sitl_plant.control_port import request
+
+        return request({"cmd": "truth"}, port=self.plant.control_port, timeout_s=1.0,
+                       retries=2)
+
+    def wait(self, pred, timeout_s):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            tr = self.truth()
+            if pred(tr):
+                return tr
+            time.sleep(0.05)
+        raise AssertionError(f"not reached in {timeout_s} s: {self.truth()['vehicles']}\n"
+                             + (self.folder / "fly.out").read_text()[-2000:])
+
+    def __exit__(self, *exc):
+        if self.app is not None and self.app.poll() is None:
+            self.app.kill()
+            self.app.wait()
+        self.out.close()
+        self.plant.stop()
+        assert self.plant.leftover_px4() == []
+
+
+def _hovering(tr):
+    v = tr["vehicles"][0]
+    return v["armed"] and v["mode"] == "OFFBOARD" and v["position_m"][2] > 1.9
+
+
+def test_app_sigkilled_in_hover_px4_offboard_loss_lands(px4_dir, tmp_path):
+    with _AppOnPx4(px4_dir, tmp_path) as rig:
+        rig.wait(_hovering, 60.0)
+        rig.wait(lambda tr: True, 2.0)
+        z0 = rig.truth()["vehicles"][0]["position_m"][2]
+        rig.app.kill()  # SIGKILL: no landing, no goodbye
+        t_kill = time.monotonic()
+        rig.app.wait()
+        early = rig.wait(lambda tr: True, 1.0)
+        up_at_0_7 = []
+        while time.monotonic() - t_kill < 0.7:
+            up_at_0_7.append(rig.truth()["vehicles"][0]["position_m"][2])
+            time.sleep(0.05)
+        land = rig.wait(lambda tr: tr["vehicles"][0]["mode"].startswith("AUTO.LAND"), 6.0)
+        t_land = time.monotonic() - t_kill
+        down = rig.wait(lambda tr: tr["vehicles"][0]["position_m"][2] < 0.05, 20.0)
+        t_down = time.monotonic() - t_kill
+        disarmed = rig.wait(lambda tr: not tr["vehicles"][0]["armed"], 15.0)
+        t_disarm = time.monotonic() - t_kill
+        print(f"app SIGKILLed at {z0:.2f} m: PX4 in AUTO.LAND after {t_land:.2f} s, on the "
+              f"floor after {t_down:.1f} s, disarmed after {t_disarm:.1f} s")
+        del early, land, down, disarmed
+        assert rig.app.returncode == -signal.SIGKILL
+        assert min(up_at_0_7) > z0 - 0.3  # nothing happens before COM_OF_LOSS_T (1 s)
+        assert 0.9 < t_land < 4.0, t_land
+        assert t_down < 20.0
+
+
+def test_vehicle_mocap_lost_app_lands_it_through_px4(px4_dir, tmp_path):
+    from sitl_plant.control_port import request
+
+    with _AppOnPx4(px4_dir, tmp_path) as rig:
+        rig.wait(_hovering, 60.0)
+        rig.wait(lambda tr: True, 2.0)
+        occ = request({"cmd": "occlude", "body": "quad1", "duration_s": 3.0},
+                      port=rig.plant.control_port, timeout_s=1.0)
+        assert occ["ok"], occ
+        tilt = []
+
+        def down(tr):
+            q = tr["vehicles"][0]["q_wxyz"]
+            tilt.append(math.degrees(math.acos(max(-1.0, min(1.0, 1 - 2 * (q[1] ** 2
+                                                                             + q[2] ** 2))))))
+            return tr["vehicles"][0]["position_m"][2] < 0.05 and not tr["vehicles"][0]["armed"]
+
+        rig.wait(down, 30.0)
+        rc = rig.app.wait(30.0)
+        text = (tmp_path / "fly.out").read_text()
+        print(f"vehicle mocap lost through PX4: landed and disarmed, app exit {rc}, max tilt "
+              f"{max(tilt):.1f} deg")
+        assert "not seen by mocap" in text, text[-3000:]
+        assert rc == 1, text[-3000:]
+        assert max(tilt) < 30.0
