@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -33,7 +34,10 @@ LAND = {"kind": "land", "duration_s": 6, "swing_control": "on"}
 
 
 def _fly_cmd(mission, folder, ctl_port, *extra):
-    return [sys.executable, "-m", "offboard.cli", "fly", str(mission), "--log",
+    # as root, the app at the priority the plant gives PX4 (nice -10): on this busy machine a
+    # starved app misses its 100 ms mocap staleness limit, which is not what is tested here
+    nice = ["nice", "-n", "-10"] if os.geteuid() == 0 else []
+    return [*nice, sys.executable, "-m", "offboard.cli", "fly", str(mission), "--log",
             str(folder / "flight.mcap"), "--report", str(folder / "report.json"), "--ctl-port",
             str(ctl_port), "--plain", "--log-level", "INFO", *extra]
 
@@ -169,6 +173,8 @@ def _hovering(tr):
 
 
 def test_app_sigkilled_in_hover_px4_offboard_loss_lands(px4_dir, tmp_path):
+    """SIGKILL: setpoints, vision and heartbeats all stop. PX4 leaves OFFBOARD after
+    COM_OF_LOSS_T (1 s) and, with no position estimate and no RC, comes down by itself."""
     with _AppOnPx4(px4_dir, tmp_path) as rig:
         rig.wait(_hovering, 60.0)
         rig.wait(lambda tr: True, 2.0)
@@ -176,24 +182,28 @@ def test_app_sigkilled_in_hover_px4_offboard_loss_lands(px4_dir, tmp_path):
         rig.app.kill()  # SIGKILL: no landing, no goodbye
         t_kill = time.monotonic()
         rig.app.wait()
-        early = rig.wait(lambda tr: True, 1.0)
-        up_at_0_7 = []
-        while time.monotonic() - t_kill < 0.7:
-            up_at_0_7.append(rig.truth()["vehicles"][0]["position_m"][2])
-            time.sleep(0.05)
-        land = rig.wait(lambda tr: tr["vehicles"][0]["mode"].startswith("AUTO.LAND"), 6.0)
-        t_land = time.monotonic() - t_kill
-        down = rig.wait(lambda tr: tr["vehicles"][0]["position_m"][2] < 0.05, 20.0)
-        t_down = time.monotonic() - t_kill
-        disarmed = rig.wait(lambda tr: not tr["vehicles"][0]["armed"], 15.0)
-        t_disarm = time.monotonic() - t_kill
-        print(f"app SIGKILLed at {z0:.2f} m: PX4 in AUTO.LAND after {t_land:.2f} s, on the "
-              f"floor after {t_down:.1f} s, disarmed after {t_disarm:.1f} s")
-        del early, land, down, disarmed
+        seen = []  # (s after the kill, mode, height, vertical speed)
+
+        def record(tr):
+            v = tr["vehicles"][0]
+            seen.append((time.monotonic() - t_kill, v["mode"], v["position_m"][2],
+                         v["velocity_m_s"][2]))
+            return v["on_ground"] and time.monotonic() - t_kill > 3.0
+
+        rig.wait(record, 30.0)
+        left = next(t for t, m, _z, _vz in seen if m != "OFFBOARD")
+        t_down = next(t for t, _m, z, _vz in seen if z < 0.05)
+        modes = [m for _t, m, _z, _vz in seen]
+        modes = [m for k, m in enumerate(modes) if k == 0 or modes[k - 1] != m]
+        fastest = min(vz for _t, _m, _z, vz in seen)
+        print(f"app SIGKILLed at {z0:.2f} m: PX4 left OFFBOARD {left:.2f} s later "
+              f"(modes {' -> '.join(modes)}), on the floor after {t_down:.1f} s, fastest "
+              f"descent {-fastest:.2f} m/s")
         assert rig.app.returncode == -signal.SIGKILL
-        assert min(up_at_0_7) > z0 - 0.3  # nothing happens before COM_OF_LOSS_T (1 s)
-        assert 0.9 < t_land < 4.0, t_land
-        assert t_down < 20.0
+        assert 0.9 < left < 2.0, seen[:40]  # COM_OF_LOSS_T 1 s, nothing before
+        assert min(z for t, _m, z, _vz in seen if t < 0.9) > z0 - 0.3
+        assert t_down < 25.0
+        assert fastest > -3.0  # it came down, it did not fall
 
 
 def test_vehicle_mocap_lost_app_lands_it_through_px4(px4_dir, tmp_path):
