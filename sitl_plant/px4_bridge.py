@@ -465,7 +465,7 @@ class Px4Bridge(PlantServer):
             except OSError:
                 return
             try:
-                msgs = self._gcs_mav.parse_buffer(data) or []
+                msgs = [self._gcs_mav.decode(f) for f in _heartbeat_frames(data)]
             except Exception:  # noqa: BLE001 - counted nowhere: it is only telemetry
                 continue
             for m in msgs:
@@ -539,6 +539,23 @@ class Px4Bridge(PlantServer):
             raise ValueError(f"{req.get('cmd')!r} is the stand-in's; with --px4, PX4 decides "
                              f"its mode and its radio")
         return super().handle_control(req)
+
+
+def _heartbeat_frames(data: bytes):
+    """The MAVLink 2 HEARTBEAT frames in a datagram, found by their headers without decoding
+    the rest: PX4 streams some 300 messages a second per instance to this port and only its
+    heartbeats matter here."""
+    i, n = 0, len(data)
+    while i + 12 <= n:
+        if data[i] != 0xFD:
+            i += 1
+            continue
+        length = data[i + 1]
+        end = i + 12 + length + (13 if data[i + 2] & 1 else 0)
+        if data[i + 7] == 0 and data[i + 8] == 0 and data[i + 9] == 0 and end <= n:
+            yield bytearray(data[i:end])
+        i = end
+    return
 
 
 def _open_gcs_listener() -> Optional[socket.socket]:
