@@ -1,8 +1,8 @@
 """PX4 SITL in the loop: CPU, loop jitter and the setpoint rate PX4 received, 1 / 2 / 4 vehicles.
 
 For each vehicle count: `sitl-plant --px4` (with --realtime when root, as the tests run it)
-and `offboard fly` on a hover mission (take-off, a 20 s hold, land) for PX4's none_iris, one
-PX4 instance per vehicle. Over the hold it measures, in % of one core from /proc (all threads):
+and `offboard fly` (nice -10 when root) on a hover mission (take-off, a 20 s hold, land) for
+PX4's none_iris, one PX4 instance per vehicle. Over 10 s from 4 s after arming it measures, in % of one core from /proc (all threads):
 each PX4, the plant, the app (MAVSDK runs inside it); from the plant: how late each lockstep
 step started (the loop jitter) and the HIL_SENSOR -> HIL_ACTUATOR_CONTROLS round trip; from each
 PX4's ULog (logged with SDLOG_PROFILE 5, high-rate topics at full rate): the rate and gaps of
@@ -36,6 +36,7 @@ from px4_rig import Px4Plant, free_instance_base, px4_mission  # noqa: E402
 
 _CLK_TCK = os.sysconf("SC_CLK_TCK")
 HOLD_S = 20.0
+MEASURE_S = 10.0
 
 
 def cpu_s(pid: int) -> float:
@@ -104,17 +105,17 @@ def run(n: int, px4_dir: Path, folder: Path) -> dict:
             def status():
                 return request({"cmd": "status"}, port=plant.control_port, timeout_s=2.0,
                                retries=2)
-            # the hold: from 4 s after every vehicle is up to 2 s before the land
+            # from 4 s after every vehicle is armed in OFFBOARD (taking off), MEASURE_S long:
+            # the figures hold whether or not the flight then goes as planned (app exit below)
             end = time.monotonic() + 60.0
             while time.monotonic() < end:
                 tr = request({"cmd": "truth"}, port=plant.control_port, timeout_s=2.0)
-                if all(v["mode"] == "OFFBOARD" and v["position_m"][2] > 1.8
-                       for v in tr["vehicles"]):
+                if all(v["armed"] and v["mode"] == "OFFBOARD" for v in tr["vehicles"]):
                     break
                 time.sleep(0.2)
             else:
-                raise RuntimeError("vehicles not up:\n" + (folder / "fly.out").read_text()[-2000:])
-            time.sleep(3.0)
+                raise RuntimeError("not armed:\n" + (folder / "fly.out").read_text()[-2000:])
+            time.sleep(4.0)
             st0 = status()
             request({"cmd": "status", "reset_slip": True}, port=plant.control_port,
                     timeout_s=2.0)
@@ -123,12 +124,12 @@ def run(n: int, px4_dir: Path, folder: Path) -> dict:
             c0 = {k: [cpu_s(p) for p in v] for k, v in pids.items()}
             w0 = time.monotonic()
             px4_t0 = st0["t_s"]
-            time.sleep(HOLD_S - 8.0)
+            time.sleep(MEASURE_S)
             w1 = time.monotonic()
             c1 = {k: [cpu_s(p) for p in v] for k, v in pids.items()}
             st1 = status()
             px4_t1 = st1["t_s"]
-            app.wait(60.0)
+            app.wait(90.0)
         finally:
             if app.poll() is None:
                 app.kill()
@@ -143,6 +144,9 @@ def run(n: int, px4_dir: Path, folder: Path) -> dict:
     res["step_lateness_ms"] = st1["slip"]
     res["round_trip_ms"] = [v["round_trip_ms"] for v in st1["vehicles"]]
     res["app_exit"] = app.returncode
+    text = (folder / "fly.out").read_text()
+    res["app_failures"] = "; ".join(ln.strip() for ln in text.splitlines()
+                                    if ln.startswith("  t=") and "failsafe" in ln)[:200]
     # PX4's clock is the plant's: the window in PX4 time
     res["ulog"] = []
     for v in plant.addresses["vehicles"]:
@@ -156,7 +160,8 @@ def _print(r: dict) -> None:
     c = r["cpu_pct"]
     print(f"{r['vehicles']} vehicle(s): CPU % of one core: PX4 {c['px4']:.0f} "
           f"({', '.join(f'{x:.0f}' for x in c['px4_each'])}), plant {c['plant']:.0f}, app "
-          f"{c['app']:.0f}; total {c['total']:.0f}  (app exit {r['app_exit']})")
+          f"{c['app']:.0f}; total {c['total']:.0f}  (app exit {r['app_exit']}"
+          f"{': ' + r['app_failures'] if r['app_failures'] else ''})")
     s = r["step_lateness_ms"]
     print(f"  lockstep step lateness p50 {s['p50_ms']:.2f} p99 {s['p99_ms']:.2f} max "
           f"{s['max_ms']:.2f} ms; HIL round trip p50/p99/max "

@@ -189,26 +189,8 @@ class Px4Bridge(PlantServer):
         self.px4_params = params
         self.sensors = [HilSensorModel(px4.noise, gravity_m_s2=setup.params.gravity_m_s2,
                                        seed=setup.params.seed * 31 + i) for i in range(n)]
-        self._stop = False
-        self._t0 = time.monotonic()
-        self._state = self.plant.state()
-        self._applied = [None] * n
-        self._sp_rx_monotonic = [None] * n
-        self.slip = SlipStats()
-        self.dropped_s = 0.0
-        self.nonfinite_states = 0
-        self.mocap_send_errors = 0
-        self._last_slip_warn = -math.inf
-        self._disturbances = list(setup.disturbances)
-        self._silenced = {}
-        self._mission_t0 = 0.0 if config.disturbance_clock == "plant" else None
-        self._truth_log = None
-        self._next_truth_t = 0.0
-        self._next_status_t = config.status_interval_s
-        self._cpu_ref = (time.process_time(), time.monotonic())
-        self._cpu_window = self._cpu_ref
+        self._init_run_state()
         self._next_gps_t = 0.0
-        self.exit_reason = ""
         self._open_truth_log()
 
     # ----------------------------------------------------------------- public
@@ -489,15 +471,10 @@ class Px4Bridge(PlantServer):
 
     # ----------------------------------------------------------------- status, control
     def status(self) -> dict:
-        cpu_now, wall_now = time.process_time(), time.monotonic()
-        cpu_ref, wall_ref = self._cpu_ref
         from sitl_plant.server import _mode
 
         return {
-            "t_s": self.plant.t_s,
-            "slip": self.slip.summary(),
-            "dropped_s": self.dropped_s,
-            "cpu_fraction": (cpu_now - cpu_ref) / max(1e-9, wall_now - wall_ref),
+            **self._status_common(),
             "vehicles": [{"name": p.name, "sysid": p.sysid, "instance": p.instance,
                           "armed": p.armed, "mode": _mode(p), "heartbeats": p.heartbeats,
                           "motor_outputs": list(p.outputs), "replies": ln.replies,
@@ -508,19 +485,12 @@ class Px4Bridge(PlantServer):
                           "px4_pid": None if proc.proc is None else proc.proc.pid,
                           "px4_exit": proc.returncode}
                          for p, ln, proc in zip(self.protocols, self.links, self.px4)],
-            "mocap": None if self.mocap is None else dict(self.mocap.status(),
-                                                          send_errors=self.mocap_send_errors),
             "plant": {"nonfinite_states": self.nonfinite_states},
-            "mission_clock_t0_s": self._mission_t0,
-            "pending_disturbances": len(self._disturbances),
         }
 
     def status_line(self) -> str:
         w = self.slip.take_window()
-        cpu_now, wall_now = time.process_time(), time.monotonic()
-        c0, w0 = self._cpu_window
-        self._cpu_window = (cpu_now, wall_now)
-        cpu = (cpu_now - c0) / max(1e-9, wall_now - w0)
+        cpu = self._take_cpu_window()
         from sitl_plant.server import _mode
 
         parts = [f"t={self.plant.t_s:.1f}s step late p50={w['p50_ms']:.2f} "

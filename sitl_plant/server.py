@@ -245,6 +245,17 @@ class PlantServer:
             self.close()
             raise
         self._open_mocap()
+        self._init_run_state()
+        if setup.start == "hovering":
+            for i, proto in enumerate(self.protocols):
+                v = self._state.vehicles[i]  # the model starts at its static hover thrust
+                hover = v.thrust_n / setup.params.vehicles[i].max_thrust_n
+                proto.start_hovering(0.0, v, hover)
+        self._open_truth_log()
+
+    def _init_run_state(self) -> None:
+        """The counters, clocks and schedules of a run (after the model and edges exist)."""
+        setup, config, n = self.setup, self.config, self.setup.n_vehicles
         self._stop = False
         self._t0 = time.monotonic()
         self._state: PlantState = self.plant.state()
@@ -264,12 +275,6 @@ class PlantServer:
         self._cpu_ref = (time.process_time(), time.monotonic())  # since start or reset_slip
         self._cpu_window = self._cpu_ref  # since the last status line
         self.exit_reason = ""
-        if setup.start == "hovering":
-            for i, proto in enumerate(self.protocols):
-                v = self._state.vehicles[i]  # the model starts at its static hover thrust
-                hover = v.thrust_n / setup.params.vehicles[i].max_thrust_n
-                proto.start_hovering(0.0, v, hover)
-        self._open_truth_log()
 
     # ----------------------------------------------------------------- public
     def clock(self) -> float:
@@ -589,7 +594,8 @@ class PlantServer:
                          for v, p in zip(s.vehicles, self.protocols)],
         }
 
-    def status(self) -> dict:
+    def _status_common(self) -> dict:
+        """The status fields every plant has: time, step lateness, CPU, mocap, disturbances."""
         cpu_now, wall_now = time.process_time(), time.monotonic()
         cpu_ref, wall_ref = self._cpu_ref
         return {
@@ -597,6 +603,22 @@ class PlantServer:
             "slip": self.slip.summary(),
             "dropped_s": self.dropped_s,
             "cpu_fraction": (cpu_now - cpu_ref) / max(1e-9, wall_now - wall_ref),
+            "mocap": None if self.mocap is None else dict(self.mocap.status(),
+                                                          send_errors=self.mocap_send_errors),
+            "mission_clock_t0_s": self._mission_t0,
+            "pending_disturbances": len(self._disturbances),
+        }
+
+    def _take_cpu_window(self) -> float:
+        """CPU fraction since the last status line; starts a new window."""
+        cpu_now, wall_now = time.process_time(), time.monotonic()
+        c0, w0 = self._cpu_window
+        self._cpu_window = (cpu_now, wall_now)
+        return (cpu_now - c0) / max(1e-9, wall_now - w0)
+
+    def status(self) -> dict:
+        return {
+            **self._status_common(),
             "vehicles": [dict(p.status(), local=list(e.local_address), remote=list(e.remote),
                               peers=[f"{a}:{b}" for a, b in e.peers],
                               send_errors=e.send_errors,
@@ -604,22 +626,15 @@ class PlantServer:
                               silenced_dropped=e.silenced_dropped,
                               last_setpoint_rx_monotonic_s=self._sp_rx_monotonic[i])
                          for i, (p, e) in enumerate(zip(self.protocols, self.endpoints))],
-            "mocap": None if self.mocap is None else dict(self.mocap.status(),
-                                                          send_errors=self.mocap_send_errors),
             "plant": {"rejected_targets": self.plant.rejected_targets,
                       "clamped_targets": self.plant.clamped_targets,
                       "nonfinite_states": self.nonfinite_states},
-            "mission_clock_t0_s": self._mission_t0,
-            "pending_disturbances": len(self._disturbances),
         }
 
     def status_line(self) -> str:
         """One line for stderr: slip, CPU, and per vehicle mode and bad-input counters."""
         w = self.slip.take_window()
-        cpu_now, wall_now = time.process_time(), time.monotonic()
-        c0, w0 = self._cpu_window
-        self._cpu_window = (cpu_now, wall_now)
-        cpu = (cpu_now - c0) / max(1e-9, wall_now - w0)
+        cpu = self._take_cpu_window()
         parts = [f"t={self.clock():.1f}s slip p50={w['p50_ms']:.2f} p99={w['p99_ms']:.2f} "
                  f"max={w['max_ms']:.2f} ms cpu={100 * cpu:.0f}%"]
         for p in self.protocols:
