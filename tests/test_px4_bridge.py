@@ -18,7 +18,7 @@ import time
 import numpy as np
 import pytest
 
-from fly_helpers import read_topics
+from fly_helpers import free_udp_ports, read_topics
 from px4_client import Px4OffboardClient
 from px4_rig import REPO, Px4Plant
 from sitl_plant.px4_airframe import NONE_IRIS
@@ -150,3 +150,26 @@ def test_bad_build_and_wrong_mass_refused(tmp_path, px4_dir):
     r = subprocess.run(env_cmd + ["--mission", str(mission), "--px4", str(px4_dir)],
                        capture_output=True, text=True, cwd=REPO, timeout=30)
     assert r.returncode == 2 and "mass" in r.stderr and "1.5" in r.stderr, r.stderr
+
+
+def test_fly_px4_refuses_what_cannot_work_nothing_armed(tmp_path, px4_dir):
+    """`offboard fly --sitl --px4`: connections that are not PX4's ports, a mission mass that
+    is not the airframe's, --px4 without --sitl: exit 2 with what to write, before any PX4."""
+    import yaml
+
+    def fly(mission, *extra):
+        return subprocess.run([sys.executable, "-m", "offboard.cli", "fly", str(mission),
+                               "--ctl-port", str(free_udp_ports(1)), "--plain", *extra],
+                              capture_output=True,
+                              text=True, cwd=REPO, timeout=60)
+
+    m = yaml.safe_load((REPO / "missions" / "fig13.yaml").read_text())
+    m["vehicles"][1]["connection"] = "udpin://0.0.0.0:14545"
+    bad = tmp_path / "gap.yaml"
+    bad.write_text(yaml.safe_dump(m, sort_keys=False))
+    r = fly(bad, "--sitl", "--px4", str(px4_dir))
+    assert r.returncode == 2 and "udpin://0.0.0.0:14541" in r.stderr, r.stderr[-2000:]
+    r = fly(REPO / "missions" / "fig07.yaml", "--sitl", "--px4", str(px4_dir))
+    assert r.returncode == 2 and "mass" in r.stderr, r.stderr[-2000:]
+    r = fly(REPO / "missions" / "fig07.yaml", "--px4", str(px4_dir))
+    assert r.returncode == 2 and "--sitl" in r.stderr, r.stderr[-2000:]
