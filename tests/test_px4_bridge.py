@@ -173,3 +173,53 @@ def test_fly_px4_refuses_what_cannot_work_nothing_armed(tmp_path, px4_dir):
     assert r.returncode == 2 and "mass" in r.stderr, r.stderr[-2000:]
     r = fly(REPO / "missions" / "fig07.yaml", "--px4", str(px4_dir))
     assert r.returncode == 2 and "--sitl" in r.stderr, r.stderr[-2000:]
+
+
+def test_stopped_while_px4_waits_for_its_simulator_nothing_left(tmp_path):
+    """A PX4 that never connects ignores SIGTERM (as PX4 does while it waits for its
+    simulator): stopping the plant then kills it and exits 0; the PX4_PARAM_* environment is
+    the plant's. A stand-in `bin/px4` (no PX4 needed) records what it was given."""
+    import json
+    import os
+    import signal as sig
+
+    from px4_rig import _pid_alive
+    from sitl_plant.control_port import request
+
+    build = tmp_path / "build"
+    (build / "bin").mkdir(parents=True)
+    (build / "etc" / "init.d-posix").mkdir(parents=True)
+    fake = build / "bin" / "px4"
+    fake.write_text("#!/bin/sh\ntrap '' TERM\nenv | grep '^PX4_' > \"$PWD/env.txt\"\n"
+                    "echo \"$@\" > \"$PWD/args.txt\"\nwhile :; do sleep 0.05; done\n")
+    fake.chmod(0o755)
+    ready = tmp_path / "ready.json"
+    proc = subprocess.Popen([sys.executable, "-m", "sitl_plant.cli", "--vehicles", "1", "--px4",
+                             str(build), "--px4-workdir", str(tmp_path / "w"),
+                             "--px4-instance-base", "7", "--px4-private-tmp", "no",
+                             "--control-port", "0", "--ready-file", str(ready),
+                             "--px4-param", "COM_OF_LOSS_T=2.5", "--no-mocap"],
+                            cwd=REPO, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, PX4_PARAM_EKF2_EV_CTRL="0"))
+    try:
+        for _ in range(200):
+            if ready.exists() and (tmp_path / "w" / "quad1" / "env.txt").exists():
+                break
+            time.sleep(0.05)
+        port = json.loads(ready.read_text())["control_port"]
+        pid = request({"cmd": "status"}, port=port, timeout_s=2.0)["vehicles"][0]["px4_pid"]
+        assert pid and _pid_alive(pid)
+        time.sleep(0.3)
+        proc.send_signal(sig.SIGTERM)
+        rc = proc.wait(15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert rc == 0, proc.stderr.read()
+    assert not _pid_alive(pid)
+    env = dict(ln.split("=", 1) for ln in
+               (tmp_path / "w" / "quad1" / "env.txt").read_text().split())
+    assert env["PX4_SYS_AUTOSTART"] == "10016" and env["PX4_PARAM_EKF2_EV_CTRL"] == "15"
+    assert env["PX4_PARAM_COM_OF_LOSS_T"] == "2.5" and env["PX4_PARAM_EKF2_HGT_REF"] == "3"
+    args = (tmp_path / "w" / "quad1" / "args.txt").read_text().split()
+    assert args[:3] == ["-i", "7", "-d"] and args[-1] == str(build / "etc")
