@@ -4,8 +4,9 @@ Exit codes: 0 mission flown and passed, 1 mission failed (crash, swing over the 
 cable, geofence, did not finish, a failsafe in flight; `tune`: the tuned gains failed a
 held-out draw or the verification), 2 bad input (mission file, arguments; for fly also a port
 it listens on already in use), 3 (fly) two mocap senders stream the mission's bodies at start,
-4 (fly) a vehicle's link lost in flight (whatever else happened), 130 stopped by Ctrl-C or
-SIGTERM. Nothing is armed on 2 or 3.
+4 (fly) a vehicle's link lost in flight (whatever else happened), 6 (fly) refused by the PX4
+preflight check at connect (a vehicle's parameters: it says which and what to set), 130
+stopped by Ctrl-C or SIGTERM. Nothing is armed on 2, 3 or 6.
 """
 
 from __future__ import annotations
@@ -187,7 +188,8 @@ def cmd_fly(args) -> int:
                          gains_path=args.gains,
                          live=_live_address_or_exit(args.live, "offboard fly"),
                          interactive=False if args.plain else None,
-                         stall_test=os.environ.get("OFFBOARD_TEST_HOOKS") == "1")
+                         stall_test=os.environ.get("OFFBOARD_TEST_HOOKS") == "1",
+                         set_px4_params=args.set_px4_params)
     if args.report and not args.log:
         options.log_path = args.report + ".mcap"
 
@@ -375,8 +377,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fly, simulate and analyse missions of quadrotors carrying a "
                     "cable-suspended load (paper: Cooperative Load Control and Transportation).",
         epilog="Exit codes: 0 ok, 1 mission failed, 2 bad input (fly: also a port in use), "
-        "3 (fly) two mocap senders at start, 4 (fly) a vehicle's link lost in flight, 130 "
-        "stopped by a signal.")
+        "3 (fly) two mocap senders at start, 4 (fly) a vehicle's link lost in flight, 6 (fly) "
+        "refused by the PX4 preflight check, 130 stopped by a signal.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("sim", help="fly a mission in the in-process lockstep simulator",
@@ -423,6 +425,10 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--sitl", action="store_true",
                      help="start the built-in MAVLink plant (sitl-plant) with the same mission, "
                      "fly it, stop it")
+    fly.add_argument("--set-px4-params", action="store_true",
+                     help="write the PX4 parameters the preflight check at connect refuses "
+                     "(PARAM_SET; it says what it wrote); without it a refusal exits 6, "
+                     "nothing armed")
     fly.add_argument("--log", metavar="FILE", help="write the MCAP flight log here")
     fly.add_argument("--gains", metavar="FILE", help="a gains file (gains: and optionally control:, as offboard tune "
                      "writes it) that overrides the mission's for this run; validated like "

@@ -18,6 +18,8 @@ from sitl_plant.mavlink_common import (DEFAULT_RATES_HZ, MODE_HOLD, MODE_LAND, M
 
 log = logging.getLogger("sitl_plant.mavlink_protocol")
 
+HEALTH_FAILURES = "Resolve system health failures first"  # PX4's words for any of them
+
 
 class CommandsMixin:
     """The command half of `VehicleProtocol`: its state is the protocol's."""
@@ -82,6 +84,10 @@ class CommandsMixin:
                 return f"vehicle not level (tilt {math.degrees(tilt):.0f} deg)"
         if self.mode == MODE_LAND:
             return "in AUTO.LAND; switch to Hold or Offboard"
+        # As PX4 without GPS: no local position (vision not fused, or not for long enough),
+        # or a mode that needs a global position (Hold), and PX4 says only this
+        if not self.local_position_ok(t_s) or self.mode == MODE_HOLD:
+            return HEALTH_FAILURES
         if self.mode == MODE_OFFBOARD and not self.setpoints_flowing(t_s):
             return "no offboard setpoints"
         return None

@@ -76,9 +76,14 @@ _DENIED = mavlink.MAV_RESULT_DENIED
 _UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 _FAILED = mavlink.MAV_RESULT_FAILED
 
-_VISION_FRAMES = (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_FRD)
-_VISION_ESTIMATORS = (mavlink.MAV_ESTIMATOR_TYPE_VISION, mavlink.MAV_ESTIMATOR_TYPE_VIO,
-                      mavlink.MAV_ESTIMATOR_TYPE_MOCAP)
+# What PX4's EKF2 fuses of ODOMETRY (mavlink_receiver.cpp, measured in SITL): frames NED
+# (LOCAL_NED, LOCAL_ENU) always, FRD (LOCAL_FRD, LOCAL_FLU) only with a magnetometer (the
+# yaw is not aligned to north: without one the heading never is); estimator types UNKNOWN,
+# NAIVE, VISION, VIO (MOCAP goes to a topic EKF2 never reads)
+_VISION_FRAMES_NED = (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_ENU)
+_VISION_FRAMES_FRD = (mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_FRAME_LOCAL_FLU)
+_VISION_ESTIMATORS = (mavlink.MAV_ESTIMATOR_TYPE_UNKNOWN, mavlink.MAV_ESTIMATOR_TYPE_NAIVE,
+                      mavlink.MAV_ESTIMATOR_TYPE_VISION, mavlink.MAV_ESTIMATOR_TYPE_VIO)
 _COV_DIAGONAL = (0, 6, 11, 15, 18, 20)  # upper-triangular 6x6, row-major
 
 

@@ -30,8 +30,26 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_OF_LOSS_T", 1.0, False, 0.0, 60.0, "offboard loss timeout, s"),
     ParamSpec("COM_OBL_RC_ACT", 4, True, 0, 7,
               "offboard loss action: 0,1,2,5 Hold; 3,4 Land; 6,7 disarm (no RC, no RTL here)"),
-    ParamSpec("EKF2_EV_CTRL", 0, True, 0, 15,
-              "vision fusion mask; non-zero: OFFBOARD needs 1 s of vision pose first"),
+    ParamSpec("EKF2_EV_CTRL", 15, True, 0, 15,
+              "vision fusion mask (bits 0 h. pos, 1 v. pos, 2 vel, 3 yaw); without bits 0, 1, "
+              "3 the vehicle has no local position: no OFFBOARD, no arming. With them "
+              "OFFBOARD and arming need 1 s of fused vision first"),
+    # What a lab's PX4 configured for mocap-only flight has (offboard.flight.preflight), so
+    # the app's preflight check passes the plant as it passes a configured vehicle. The plant
+    # reads only SYS_HAS_MAG / EKF2_MAG_TYPE (which ODOMETRY frames it fuses) itself.
+    ParamSpec("EKF2_HGT_REF", 3, True, 0, 3, "height reference: 3 vision (the plant's)"),
+    ParamSpec("EKF2_GPS_CTRL", 0, True, 0, 15, "GPS fusion mask (the plant has no GPS)"),
+    ParamSpec("SYS_HAS_GPS", 0, True, 0, 1, "GPS receiver expected"),
+    ParamSpec("SYS_HAS_MAG", 0, True, 0, 4, "magnetometers expected"),
+    ParamSpec("EKF2_MAG_TYPE", 5, True, 0, 6, "magnetometer fusion: 5 none"),
+    ParamSpec("COM_ARM_WO_GPS", 1, True, 0, 2, "arming without GPS: 0 deny, 1 warn, 2 allow"),
+    ParamSpec("COM_RC_IN_MODE", 4, True, 0, 4, "stick input: 4 disabled (none here)"),
+    ParamSpec("NAV_RCL_ACT", 3, True, 0, 6, "manual control loss action: 3 Land"),
+    ParamSpec("COM_RCL_EXCEPT", 4, True, 0, 31, "RC loss exceptions: bit 2 Offboard"),
+    ParamSpec("EKF2_EV_DELAY", 20.0, False, 0.0, 300.0,
+              "vision delay, ms (the default mission's 10 ms latency + half a 50 Hz period)"),
+    ParamSpec("THR_MDL_FAC", 1.0, False, 0.0, 1.0,
+              "thrust model factor: 1, the plant's thrust is linear in the command"),
     ParamSpec("COM_DISARM_LAND", 2.0, False, -1.0, 20.0,
               "auto-disarm after landing, s (< 0 disables)"),
     ParamSpec("COM_DISARM_PRFLT", 10.0, False, -1.0, 60.0,

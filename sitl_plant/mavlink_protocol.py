@@ -28,7 +28,8 @@ from sitl_plant.px4_modes import NavController, yaw_of
 from sitl_plant.mavlink_common import (COMPID, DEFAULT_RATES_HZ, MODE_HOLD, MODE_LAND, MODE_OFFBOARD,
                                        VehicleStateLike, _SEV_CRITICAL, _SEV_WARNING,
                                        _TM_ATTITUDE_IGNORE, _TM_THROTTLE_IGNORE,
-                                       _TM_THRUST_BODY_SET, _VISION_ESTIMATORS, _VISION_FRAMES,
+                                       _TM_THRUST_BODY_SET, _VISION_ESTIMATORS,
+                                       _VISION_FRAMES_FRD, _VISION_FRAMES_NED,
                                        _covariance_problem, _param_name, _thrust_body, mode_name,
                                        px4_custom_mode)  # noqa: F401  (re-exported)
 from sitl_plant.mavlink_commands import CommandsMixin
@@ -286,10 +287,15 @@ class VehicleProtocol(CommandsMixin, TelemetryMixin):
     def _on_odometry(self, t_s, msg, state) -> list:
         pos = (float(msg.x), float(msg.y), float(msg.z))
         why = None
-        if int(msg.frame_id) not in _VISION_FRAMES:
-            why = f"frame {int(msg.frame_id)} (want LOCAL_NED or LOCAL_FRD)"
+        frame = int(msg.frame_id)
+        if frame not in _VISION_FRAMES_NED + _VISION_FRAMES_FRD:
+            why = f"frame {frame} (EKF2 drops it: want LOCAL_NED)"
+        elif frame in _VISION_FRAMES_FRD and not self.has_magnetometer:
+            why = (f"frame {frame} (FRD) without a magnetometer: heading never aligned "
+                   "(PX4: 'heading estimate not stable'; send LOCAL_NED)")
         elif int(msg.estimator_type) not in _VISION_ESTIMATORS:
-            why = f"estimator type {int(msg.estimator_type)} (want VISION, VIO or MOCAP)"
+            why = (f"estimator type {int(msg.estimator_type)} (EKF2 does not read it: "
+                   "want VISION or VIO)")
         elif not all(math.isfinite(c) for c in pos):
             why = "non-finite position"
         else:
@@ -299,6 +305,12 @@ class VehicleProtocol(CommandsMixin, TelemetryMixin):
             else:
                 why = _covariance_problem(msg.pose_covariance)
         return self._record_vision(t_s, msg, state, "ODOMETRY", pos, why)
+
+    def _on_att_pos_mocap(self, t_s, msg, state) -> list:
+        # PX4 routes it to vehicle_mocap_odometry, which EKF2 never reads: not fused
+        return self._record_vision(t_s, msg, state, "ATT_POS_MOCAP", (msg.x, msg.y, msg.z),
+                                   "ATT_POS_MOCAP (EKF2 does not fuse it: send "
+                                   "VISION_POSITION_ESTIMATE)")
 
     def _record_vision(self, t_s, msg, state, kind, pos_ned, why) -> list:
         vr = self.vision
@@ -372,6 +384,19 @@ class VehicleProtocol(CommandsMixin, TelemetryMixin):
             return False
         window = min(self.config.setpoint_flowing_s, self.params["COM_OF_LOSS_T"])
         return t_s - self._last_sp_t <= window
+
+    @property
+    def has_magnetometer(self) -> bool:
+        """A magnetometer fused (SYS_HAS_MAG > 0 and EKF2_MAG_TYPE not 5 = none)."""
+        return int(self.params["SYS_HAS_MAG"]) > 0 and int(self.params["EKF2_MAG_TYPE"]) != 5
+
+    def local_position_ok(self, t_s: float) -> bool:
+        """EKF2 would have a local position and heading: it fuses vision position (bits 0
+        and 1 of EKF2_EV_CTRL) and yaw (bit 3, or a magnetometer), and fused vision has
+        been flowing for `vision_required_s` (the plant has no other position source)."""
+        ev = int(self.params["EKF2_EV_CTRL"])
+        pose = ev & 0b11 == 0b11 and (ev & 0b1000 or self.has_magnetometer)
+        return bool(pose) and self.vision_ok(t_s)
 
     def vision_ok(self, t_s: float) -> bool:
         """Vision pose has been flowing for `vision_required_s` and is still flowing."""
@@ -561,6 +586,7 @@ class VehicleProtocol(CommandsMixin, TelemetryMixin):
         mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _on_set_attitude_target,
         mavlink.MAVLINK_MSG_ID_VISION_POSITION_ESTIMATE: _on_vision_position_estimate,
         mavlink.MAVLINK_MSG_ID_ODOMETRY: _on_odometry,
+        mavlink.MAVLINK_MSG_ID_ATT_POS_MOCAP: _on_att_pos_mocap,
         mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ: _on_param_request_read,
         mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: _on_param_request_list,
         mavlink.MAVLINK_MSG_ID_PARAM_SET: _on_param_set,

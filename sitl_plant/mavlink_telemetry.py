@@ -94,7 +94,7 @@ class TelemetryMixin:
             healthy |= _PREARM
         # The plant's "estimator" is the truth; with vision fusion on, its health is the
         # vision stream's (MAVSDK reads is_local_position_ok from this bit).
-        if int(self.params["EKF2_EV_CTRL"]) == 0 or self.vision_ok(t_s):
+        if self.local_position_ok(t_s):
             healthy |= _VISION
         pct = int(round(self._battery_pct))
         # 3S LiPo: 12.6 V full, about 11.1 V at 20 %, linear enough for a display

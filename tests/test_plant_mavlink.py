@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.core.frames import euler_zyx_to_quat, quat_enu_flu_to_ned_frd
+from offboard.core.frames import enu_to_ned, euler_zyx_to_quat, quat_enu_flu_to_ned_frd
 from sitl_plant.mavlink_protocol import (MODE_HOLD, MODE_LAND, MODE_OFFBOARD, ParamStore,
                                          ProtocolConfig, VehicleProtocol, px4_custom_mode)
 from sitl_plant.model import AttitudeTarget, Plant, PlantParams
@@ -62,6 +62,26 @@ class Gcs:
     def arm(self, arm=True, force=False, target=1):
         return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0,
                             21196.0 if force else 0.0, target=target)
+
+
+def vision_up_to(proto, gcs, t, state):
+    """1.2 s of VISION_POSITION_ESTIMATE at 50 Hz ending at `t`, at the state's pose."""
+    n, e, d = enu_to_ned(state.position_m)
+    for k in range(61):
+        tk = t - 1.2 + 0.02 * k
+        proto.handle_datagram(tk, gcs.frame(mavlink.MAVLink_vision_position_estimate_message(
+            int(max(tk, 0.0) * 1e6), n, e, d, 0.0, 0.0, 0.0, [float("nan")] + [0.0] * 20)),
+            state)
+
+
+def ready(proto, gcs, t, state=None, thrust=0.5):
+    """What PX4 needs before it arms without GPS (as the stand-in now insists): vision fused
+    for a second up to `t` (50 Hz, at the state's pose), setpoints flowing, OFFBOARD."""
+    state = state or GROUND
+    vision_up_to(proto, gcs, t, state)
+    proto.handle_datagram(t, gcs.attitude(LEVEL, thrust), state)
+    r = proto.handle_datagram(t, gcs.set_mode(6), state)
+    assert ack(r, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED, texts(r)
 
 
 def types(msgs):
@@ -112,6 +132,8 @@ def test_heartbeat_once_a_second_and_at_once_on_state_change_or_new_peer():
     assert types(out).count("HEARTBEAT") == 4  # t = 0, 1, 2, 3
     assert types(proto.new_peer(3.1, GROUND)) == ["HEARTBEAT", "HOME_POSITION"]
     gcs = Gcs()
+    ready(proto, gcs, 3.2)
+    proto.update(3.2, GROUND)   # the heartbeat of the mode change
     proto.handle_datagram(3.2, gcs.arm(), GROUND)
     out = proto.update(3.202, GROUND)
     hbs = [m for m in out if m.get_type() == "HEARTBEAT"]
@@ -187,6 +209,7 @@ def test_commands_with_nan_params_as_mavsdk_sends_them():
     proto = VehicleProtocol(0)
     gcs = Gcs()
     nan = float("nan")
+    ready(proto, gcs, 0.0)
     r = proto.handle_datagram(0.0, gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, nan,
                                                nan, nan, nan, nan, nan), GROUND)
     assert ack(r, mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_ACCEPTED
@@ -206,6 +229,7 @@ def test_messages_for_another_system_or_component_are_ignored_and_counted():
     assert proto.counters["other_target"] == 3
     assert proto.counters["setpoints"] == 0
     # broadcast (0) is for everyone
+    ready(proto, gcs, 0.1)
     r = proto.handle_datagram(0.1, gcs.arm(target=0), GROUND)
     assert ack(r, mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_ACCEPTED
 
@@ -214,6 +238,7 @@ def test_messages_for_another_system_or_component_are_ignored_and_counted():
 def test_arm_refused_with_reason_when_not_level():
     proto = VehicleProtocol(0)
     tilted = FakeState(q_wxyz=euler_zyx_to_quat(math.radians(25), 0.0, 0.0))
+    ready(proto, Gcs(), 0.0, tilted)
     r = proto.handle_datagram(0.0, Gcs().arm(), tilted)
     assert ack(r, mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_DENIED
     assert any("not level" in t for t in texts(r))
@@ -228,8 +253,9 @@ def test_disarm_refused_in_the_air_unless_forced():
     proto = VehicleProtocol(0)
     gcs = Gcs()
     proto.update(0.0, GROUND)
+    ready(proto, gcs, 0.0)
     proto.handle_datagram(0.0, gcs.arm(), GROUND)
-    run(proto, 0.0, 0.5, AIR)
+    run(proto, 0.0, 0.5, AIR, each=lambda t: proto.handle_datagram(t, gcs.attitude(), AIR))
     r = proto.handle_datagram(0.5, gcs.arm(False), AIR)
     assert ack(r, mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_DENIED
     assert any("not landed" in t for t in texts(r))
@@ -240,10 +266,19 @@ def test_disarm_refused_in_the_air_unless_forced():
 
 def test_auto_disarm_when_armed_on_the_ground_without_take_off():
     proto = VehicleProtocol(0, ProtocolConfig(params={"COM_DISARM_PRFLT": 3.0}))
-    proto.handle_datagram(0.0, Gcs().arm(), GROUND)
-    run(proto, 0.0, 2.9, GROUND)
+    gcs = Gcs()
+    ready(proto, gcs, 0.0, thrust=0.0)
+    proto.handle_datagram(0.0, gcs.arm(), GROUND)
+    sp = {"t": 0.0}
+
+    def setpoints(t):   # idle setpoints in OFFBOARD: no offboard loss, no take-off
+        if t - sp["t"] >= 0.05:
+            sp["t"] = t
+            return proto.handle_datagram(t, gcs.attitude(LEVEL, 0.0), GROUND)
+        return []
+    run(proto, 0.0, 2.9, GROUND, each=setpoints)
     assert proto.armed
-    out = run(proto, 2.9, 3.1, GROUND)
+    out = run(proto, 2.9, 3.1, GROUND, each=setpoints)
     assert not proto.armed
     assert any("preflight" in t for t in texts(out))
 
@@ -255,12 +290,14 @@ def test_offboard_needs_flowing_setpoints_as_px4():
     r = proto.handle_datagram(0.0, gcs.set_mode(6), GROUND)
     assert ack(r, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_DENIED
     assert any("no setpoints" in t for t in texts(r))
+    vision_up_to(proto, gcs, 1.0, GROUND)
     proto.handle_datagram(1.0, gcs.attitude(), GROUND)
     r = proto.handle_datagram(1.01, gcs.set_mode(6), GROUND)
     assert ack(r, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
     assert proto.mode == MODE_OFFBOARD
     # a stale stream (older than 0.5 s, i.e. slower than 2 Hz) does not count
     proto.handle_datagram(2.0, gcs.set_mode(4, 3), GROUND)
+    vision_up_to(proto, gcs, 3.6, GROUND)
     proto.handle_datagram(3.0, gcs.attitude(), GROUND)
     r = proto.handle_datagram(3.6, gcs.set_mode(6), GROUND)
     assert ack(r, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_DENIED
@@ -294,9 +331,10 @@ def test_attitude_target_goes_to_the_model_in_enu_flu_with_thrust():
     proto = VehicleProtocol(0)
     gcs = Gcs()
     q_ned = euler_zyx_to_quat(0.0, 0.0, math.radians(90.0))  # nose east in NED/FRD
+    vision_up_to(proto, gcs, 0.0, GROUND)
     proto.handle_datagram(0.0, gcs.attitude(q_ned, 0.6), GROUND)
-    proto.handle_datagram(0.0, gcs.arm(), GROUND)
     proto.handle_datagram(0.01, gcs.set_mode(6), GROUND)
+    proto.handle_datagram(0.01, gcs.arm(), GROUND)
     proto.update(0.02, GROUND)
     q, thrust = proto.target
     assert q == pytest.approx((1.0, 0.0, 0.0, 0.0), abs=1e-6)  # nose east = ENU yaw 0
@@ -330,9 +368,10 @@ def test_bad_setpoints_nan_quaternion_and_thrust_outside_0_1():
     assert proto.counters["setpoint_nan"] == 2
     assert proto.counters["setpoint_bad_q"] == 1
     assert not proto.setpoints_flowing(0.0)  # refused setpoints do not feed the stream
+    vision_up_to(proto, gcs, 0.1, GROUND)
     proto.handle_datagram(0.1, gcs.attitude(LEVEL, 1.7), GROUND)
-    proto.handle_datagram(0.1, gcs.arm(), GROUND)
     proto.handle_datagram(0.1, gcs.set_mode(6), GROUND)
+    proto.handle_datagram(0.1, gcs.arm(), GROUND)
     proto.update(0.11, GROUND)
     assert proto.target[1] == 1.0
     proto.handle_datagram(0.12, gcs.attitude(LEVEL, -0.3), GROUND)
@@ -347,9 +386,8 @@ def test_offboard_loss_failsafe_lands_after_com_of_loss_t():
     proto = VehicleProtocol(0)
     gcs = Gcs()
     t = 0.0
-    proto.handle_datagram(t, gcs.attitude(LEVEL, 0.6), GROUND)
+    ready(proto, gcs, t, thrust=0.6)
     proto.handle_datagram(t, gcs.arm(), GROUND)
-    proto.handle_datagram(t, gcs.set_mode(6), GROUND)
     last_sp = 0.0
     out = []
     while t < 2.0:  # setpoints at 20 Hz, vehicle in the air
@@ -386,9 +424,8 @@ def test_offboard_loss_action_follows_com_obl_rc_act(action, mode, armed):
     proto = VehicleProtocol(0, ProtocolConfig(params={"COM_OBL_RC_ACT": action,
                                                       "COM_OF_LOSS_T": 0.5}))
     gcs = Gcs()
-    proto.handle_datagram(0.0, gcs.attitude(LEVEL, 0.6), GROUND)
+    ready(proto, gcs, 0.0, thrust=0.6)
     proto.handle_datagram(0.0, gcs.arm(), GROUND)
-    proto.handle_datagram(0.0, gcs.set_mode(6), GROUND)
     run(proto, 0.0, 0.4, AIR)
     assert proto.mode == MODE_OFFBOARD
     run(proto, 0.4, 0.6, AIR)
@@ -426,6 +463,7 @@ def test_failsafe_land_descends_and_disarms_on_the_ground_with_the_model():
         if feed["on"] and round(t * 1000) % 50 == 0:
             p.handle_datagram(t, gcs.attitude(LEVEL, hover + 0.01), s.vehicles[i])
 
+    vision_up_to(proto, gcs, 0.2, s.vehicles[0])   # it hovers still: the pose stays right
     _lockstep(plant, [proto], 0.0, 0.2, each)
     r = proto.handle_datagram(0.2, gcs.set_mode(6), plant.state().vehicles[0])
     assert ack(r, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
@@ -518,7 +556,7 @@ def test_vision_and_odometry_checked_and_recorded_against_the_truth():
     ok = mavlink.MAVLink_vision_position_estimate_message(0, 2.0, 1.0, -0.5, 0, 0, 0, cov_unknown)
     proto.handle_datagram(0.0, gcs.frame(ok), state)
     odo = mavlink.MAVLink_odometry_message(
-        0, mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_FRAME_BODY_FRD, 2.01, 1.0, -0.5,
+        0, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, 2.01, 1.0, -0.5,
         [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [0.01] * 21, [float("nan")] * 21, 0,
         mavlink.MAV_ESTIMATOR_TYPE_VISION)
     proto.handle_datagram(0.02, gcs.frame(odo), state)
@@ -530,9 +568,9 @@ def test_vision_and_odometry_checked_and_recorded_against_the_truth():
         [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [0.01] * 21, [0.01] * 21, 0,
         mavlink.MAV_ESTIMATOR_TYPE_VISION)
     bad_est = mavlink.MAVLink_odometry_message(
-        0, mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_FRAME_BODY_FRD, 2.0, 1.0, -0.5,
+        0, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, 2.0, 1.0, -0.5,
         [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [0.01] * 21, [0.01] * 21, 0,
-        mavlink.MAV_ESTIMATOR_TYPE_UNKNOWN)
+        mavlink.MAV_ESTIMATOR_TYPE_MOCAP)
     neg_cov = mavlink.MAVLink_vision_position_estimate_message(0, 2.0, 1.0, -0.5, 0, 0, 0,
                                                                [-1.0] + [0.0] * 20)
     nan_pose = mavlink.MAVLink_vision_position_estimate_message(0, float("nan"), 1.0, -0.5, 0, 0,
@@ -581,6 +619,87 @@ def test_garbage_bad_crc_unknown_and_truncated_datagrams_are_counted_never_raise
 def test_two_frames_in_one_datagram_are_both_handled():
     proto = VehicleProtocol(0)
     gcs = Gcs()
+    ready(proto, gcs, 0.0)
     r = proto.handle_datagram(0.0, gcs.attitude() + gcs.arm(), GROUND)
     assert ack(r, mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_ACCEPTED
-    assert proto.counters["setpoints"] == 1
+    assert proto.counters["setpoints"] == 2
+
+
+# ------------------------------------------------------------------------------ as PX4 refuses
+def _arm_result(proto, gcs, t, state=GROUND):
+    return ack(proto.handle_datagram(t, gcs.arm(), state),
+               mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result
+
+
+def test_arming_refused_in_hold_and_before_vision_is_fused_as_px4_without_gps():
+    proto, gcs = VehicleProtocol(0), Gcs()
+    # nothing fused yet: no local position, PX4's one sentence
+    r = proto.handle_datagram(0.0, gcs.arm(), GROUND)
+    assert ack(r, mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_DENIED
+    assert [x[:36] for x in texts(r)] == ["Arming denied: Resolve system health"]  # 50 chars
+    # vision fused for a second, but in Hold (boot mode, needs a global position): denied
+    vision_up_to(proto, gcs, 2.0, GROUND)
+    assert proto.local_position_ok(2.0)
+    assert _arm_result(proto, gcs, 2.0) == mavlink.MAV_RESULT_DENIED and not proto.armed
+    sys_status = [m for m in proto.update(2.0, GROUND) if m.get_type() == "SYS_STATUS"][0]
+    assert not sys_status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    # setpoints, OFFBOARD, then arm: accepted
+    ready(proto, gcs, 4.0)
+    assert _arm_result(proto, gcs, 4.0) == mavlink.MAV_RESULT_ACCEPTED and proto.armed
+
+
+def test_arming_refused_when_ekf2_ev_ctrl_does_not_fuse_the_pose():
+    for ev in (0, 3):   # nothing; position without yaw (and no magnetometer)
+        proto, gcs = VehicleProtocol(0, ProtocolConfig(params={"EKF2_EV_CTRL": ev})), Gcs()
+        vision_up_to(proto, gcs, 2.0, GROUND)
+        proto.handle_datagram(2.0, gcs.attitude(LEVEL, 0.0), GROUND)
+        proto.handle_datagram(2.0, gcs.set_mode(6), GROUND)
+        assert not proto.local_position_ok(2.0)
+        assert _arm_result(proto, gcs, 2.0) == mavlink.MAV_RESULT_DENIED, ev
+
+
+def _odometry(frame, estimator):
+    return mavlink.MAVLink_odometry_message(
+        0, frame, mavlink.MAV_FRAME_BODY_FRD, 0.0, 0.0, 0.0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0,
+        [float("nan")] * 21, [float("nan")] * 21, 0, estimator)
+
+
+@pytest.mark.parametrize("frame, estimator, mag, fused", [
+    (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_ESTIMATOR_TYPE_VISION, False, True),
+    (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, False, False),
+    (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, True, False),
+    (mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_ESTIMATOR_TYPE_VISION, False, False),
+    (mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_ESTIMATOR_TYPE_VISION, True, True),
+])
+def test_odometry_fused_only_as_ekf2_fuses_it(frame, estimator, mag, fused):
+    params = {"SYS_HAS_MAG": 1, "EKF2_MAG_TYPE": 0} if mag else {}
+    proto, gcs = VehicleProtocol(0, ProtocolConfig(params=params)), Gcs()
+    t = 0.0
+    while t < 1.2:
+        proto.handle_datagram(t, gcs.frame(_odometry(frame, estimator)), GROUND)
+        proto.handle_datagram(t, gcs.attitude(LEVEL, 0.0), GROUND)
+        t = round(t + 0.02, 6)
+    assert (proto.vision.accepted > 0) == fused
+    assert proto.local_position_ok(t - 0.02) == fused
+    r = proto.handle_datagram(t, gcs.set_mode(6), GROUND)
+    assert (ack(r, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED) == fused
+    assert (_arm_result(proto, gcs, t) == mavlink.MAV_RESULT_ACCEPTED) == fused
+
+
+def test_att_pos_mocap_is_not_fused():
+    proto, gcs = VehicleProtocol(0), Gcs()
+    for k in range(60):
+        proto.handle_datagram(0.02 * k, gcs.frame(mavlink.MAVLink_att_pos_mocap_message(
+            int(k * 2e4), [1, 0, 0, 0], 0.0, 0.0, 0.0, [float("nan")] * 21)), GROUND)
+    assert proto.vision.accepted == 0 and proto.counters["vision_rejected"] == 60
+    assert any("ATT_POS_MOCAP" in why for why in proto.vision.rejected)
+    assert not proto.local_position_ok(1.2)
+
+
+def test_the_app_preflight_check_passes_the_stand_ins_parameters():
+    # what a lab's configured PX4 has: no finding at all for the default mission's needs
+    from offboard.flight.preflight import PARAM_TYPES, MissionNeeds, check_vehicle
+
+    store = ParamStore()
+    values = {n: float(store[n]) for n in PARAM_TYPES}
+    assert check_vehicle("q1", values, MissionNeeds(0.5, 20.0)) == []

@@ -234,7 +234,7 @@ def test_vehicle_protocol_in_offboard_for_an_hour_keeps_its_size():
         p.handle_datagram(t, frame(mavlink.MAVLink_set_attitude_target_message(
             int(t * 1e3) & 0xFFFFFFFF, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)), air)
         p.handle_datagram(t, frame(mavlink.MAVLink_odometry_message(
-            int(t * 1e6), mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_FRAME_BODY_FRD, 0.0, 0.0,
+            int(t * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, 0.0, 0.0,
             -2.0, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0, 0, 0, [math.nan] * 21, [math.nan] * 21, 0,
             mavlink.MAV_ESTIMATOR_TYPE_VISION)), air)
         if t == 2.0:  # vision fused for a second: OFFBOARD as a ground station asks for it

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import gc
 import logging
 import math
@@ -63,6 +64,7 @@ from offboard.flight.mocap import mocap_missing_hint, mocap_receiver, start_moca
 from offboard.core.control import AttitudeSetpoint
 from offboard.flight.ctl import ControlServer
 from offboard.flight.link_supervisor import LinkSupervisor
+from offboard.flight.px4_thrust import px4_thrust_command
 from offboard.flight.sitl import PlantStartError, sitl_plant  # noqa: F401 - the CLI's
 from offboard.analysis.flightlog import FlightLog
 from offboard.mission.plan import flight_plan
@@ -93,6 +95,7 @@ MOCAP_STEP_S = 0.001       # at most this much per tick (tick intervals stay per
 EXIT_PORT_BUSY = 2         # a port the flight listens on is taken (nothing armed)
 EXIT_MOCAP_CONFLICT = 3    # two mocap senders stream the mission's bodies at start (not armed)
 EXIT_LINK_LOST = 4         # a vehicle's link was lost in flight (whatever else happened)
+EXIT_PX4_REFUSED = 6       # refused by the PX4 preflight check (offboard.flight.preflight)
 
 
 class MocapConflict(RuntimeError):
@@ -114,6 +117,7 @@ class FlyOptions:
     # the CLI (the flight room does not import the live room)
     live_session: Optional[Callable] = None
     sitl: bool = False  # flying the built-in plant (--sitl): said in the log's /mission
+    set_px4_params: bool = False  # --set-px4-params: write what the PX4 preflight refuses
 
 
 @dataclass
@@ -182,6 +186,7 @@ class FlightApp:
         self._mocap_where = ""  # where the mocap receiver listens (Vicon or NatNet), for events
         self.supervisor = LinkSupervisor(self, mission.control.link_lost_after_s)
         self._outcome: Optional[str] = None
+        self._thr_mdl_fac: dict[int, Optional[float]] = {}  # per vehicle, from the preflight
 
     # ------------------------------------------------------------------ helpers
     def mission_time(self) -> float:
@@ -241,6 +246,8 @@ class FlightApp:
                 f"offboard.flight.link.{v.name}")) for v in self.mission.vehicles]
             await asyncio.gather(*(self._connect(i, link) for i, link in enumerate(self.links)))
             self.event("connected", "all vehicles connected")
+            if not await self._preflight():
+                return EXIT_PX4_REFUSED
             await self.supervisor.read_offboard_loss()
             await self._wait_for_mocap()
             vision_task = asyncio.create_task(self._forward_vision(), name="vision")
@@ -372,6 +379,59 @@ class FlightApp:
             t = self.mission_time()
             self.flog.write("/event", t, {"t_s": t, "kind": "failure", "text": text})
         print(f"offboard fly: {text}", file=sys.stderr, flush=True)
+
+    async def _preflight(self) -> bool:
+        """Each vehicle's PX4 parameters checked before anything is armed
+        (offboard.flight.preflight): warnings said, refusals said with what to set, False
+        if any remain. With --set-px4-params the refusals' values are written first (and
+        said), then read and checked again. Also reads THR_MDL_FAC for the thrust curve."""
+        from offboard.flight import preflight as P
+
+        async def check() -> list[list]:
+            got = await asyncio.gather(*(link.read_params(P.PARAM_TYPES)
+                                         for link in self.links))
+            for i, values in enumerate(got):
+                f = values.get("THR_MDL_FAC")
+                self._thr_mdl_fac[i] = f if f is not None and 0.0 <= f <= 1.0 else None
+            return [P.check_vehicle(name, values, P.needs_of(self.mission, i))
+                    for i, (name, values) in enumerate(zip(self.names, got))]
+
+        findings = await check()
+        if self.options.set_px4_params and any(P.fixes(f) for f in findings):
+            for link, found in zip(self.links, findings):
+                wrote = []
+                for name, value in P.fixes(found).items():
+                    try:
+                        await link.write_param(name, value, P.PARAM_TYPES[name])
+                        wrote.append(f"{name}={value:g}")
+                    except (RuntimeError, ValueError) as exc:
+                        self.event("preflight", f"{link.name}: {name} not written: {exc}")
+                if wrote:
+                    text = f"{link.name}: --set-px4-params wrote {', '.join(wrote)}"
+                    self.event("px4_params", text, vehicle=link.name, wrote=wrote)
+                    print(f"offboard fly: {text}", file=sys.stderr, flush=True)
+            findings = await check()
+        refused = [f for found in findings for f in P.refusals(found)]
+        for found in findings:
+            for f in found:
+                if not f.refuse:
+                    self.event("preflight", f"PX4 preflight warning: {f.line()}",
+                               vehicle=f.vehicle, param=f.param)
+                    print(f"offboard fly: PX4 preflight warning: {f.line()}",
+                          file=sys.stderr, flush=True)
+        if not refused:
+            self.event("preflight", "PX4 preflight check passed"
+                       + (" (with warnings)" if any(findings) else ""))
+            return True
+        for f in refused:
+            self.event("preflight", f"PX4 preflight: {f.line()}", vehicle=f.vehicle,
+                       param=f.param, value=f.value, fix=f.fix)
+        self._refuse("PX4 preflight check refused the flight, nothing armed"
+                     + "".join(f"\n  {f.line()}" for f in refused)
+                     + ("\n  (offboard fly --set-px4-params writes these)"
+                        if any(f.fix is not None for f in refused) else ""))
+        self._outcome = "refused by the PX4 preflight check, nothing armed"
+        return False
 
     async def _wait_for_mocap(self) -> None:
         deadline = self.clock() + MOCAP_WAIT_S
@@ -557,12 +617,21 @@ class FlightApp:
         e = (next_t - a - MOCAP_LEAD_S + 0.5 * p) % p - 0.5 * p
         return next_t - max(-MOCAP_STEP_S, min(MOCAP_STEP_S, MOCAP_GAIN * e))
 
+    def _to_px4(self, i: int, sp: AttitudeSetpoint) -> AttitudeSetpoint:
+        """The setpoint with its thrust on vehicle i's PX4 thrust curve (THR_MDL_FAC read at
+        the preflight; not read: sent as it is). See offboard.flight.px4_thrust."""
+        f = self._thr_mdl_fac.get(i)
+        if f is None:
+            return sp
+        return dataclasses.replace(sp, thrust=px4_thrust_command(
+            sp.thrust, self.plan.vehicles[i].hover_thrust, f))
+
     async def _send(self, tick) -> None:
         for i, (link, sp) in enumerate(zip(self.links, tick.setpoints)):
             if i in self._abandoned:
                 continue
             try:
-                await link.send_attitude(sp)
+                await link.send_attitude(self._to_px4(i, sp))
             except ValueError as exc:  # nothing sent: MAVSDK resends the last one
                 self.event("error", str(exc))
 
@@ -716,7 +785,7 @@ class FlightApp:
             if i in self._abandoned or not stream:
                 continue
             with contextlib.suppress(Exception):
-                await link.send_attitude(idle[i])
+                await link.send_attitude(self._to_px4(i, idle[i]))
         deadline = self.clock() + DISARM_TIMEOUT_S
         pending = set(range(len(self.links)))
         while pending and self.clock() < deadline:

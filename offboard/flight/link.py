@@ -715,16 +715,10 @@ class VehicleLink:
 
         version = await self.px4_version()
 
-        async def one(name: str, reader):
-            try:
-                return float(await reader(name, timeout_s=timeout_s))
-            except (LinkError, ValueError):
-                return None
-        names = {"COM_OF_LOSS_T": self.get_param_float, "COM_OBL_RC_ACT": self.get_param_int}
+        names: dict[str, type] = {"COM_OF_LOSS_T": float, "COM_OBL_RC_ACT": int}
         if version is None or version[:2] < NEW_ACTION_PARAM_SINCE:
-            names["COM_OBL_ACT"] = self.get_param_int
-        got = await asyncio.gather(*(one(n, r) for n, r in names.items()))
-        values = dict(zip(names, got))
+            names["COM_OBL_ACT"] = int
+        values = await self.read_params(names, timeout_s)
         self._log.info("%s: PX4 %s, offboard loss: %s", self._who,
                        ".".join(map(str, version)) if version else "version unknown", values)
         return values, version
@@ -737,6 +731,36 @@ class VehicleLink:
         await self._blocking(f"set_param_float({name!r}, {value!r})",
                              lambda: param.set_param_float(name, float(value)), timeout_s)
         self._log.info("%s: %s = %r", self._who, name, float(value))
+
+    async def set_param_int(self, name: str, value: int,
+                            timeout_s: float = DEFAULT_PARAM_TIMEOUT_S) -> None:
+        if float(value) != int(value):
+            raise ValueError(f"{self._who}: set_param_int({name!r}): not an integer {value!r}")
+        param = self._require(self._param)
+        await self._blocking(f"set_param_int({name!r}, {int(value)})",
+                             lambda: param.set_param_int(name, int(value)), timeout_s)
+        self._log.info("%s: %s = %d", self._who, name, int(value))
+
+    async def read_params(self, types: dict[str, type],
+                          timeout_s: float = DEFAULT_PARAM_TIMEOUT_S
+                          ) -> dict[str, Optional[float]]:
+        """Each named parameter with its getter (``int`` or ``float``), read concurrently; a
+        name the vehicle does not know, or no answer, is None (for the preflight check)."""
+        async def one(name: str, kind: type) -> Optional[float]:
+            reader = self.get_param_int if kind is int else self.get_param_float
+            try:
+                return float(await reader(name, timeout_s=timeout_s))
+            except (LinkError, ValueError):
+                return None
+        got = await asyncio.gather(*(one(n, k) for n, k in types.items()))
+        return dict(zip(types, got))
+
+    async def write_param(self, name: str, value: float, kind: type) -> None:
+        """PARAM_SET with the parameter's own type (``int`` or ``float``)."""
+        if kind is int:
+            await self.set_param_int(name, int(value))
+        else:
+            await self.set_param_float(name, float(value))
 
     # ------------------------------------------------------------------ setpoints
 
