@@ -67,6 +67,9 @@ def _run_parser() -> argparse.ArgumentParser:
     net.add_argument("--remote-base-port", type=int, default=None,
                      help="vehicle i sends to this + i (default 14540, or the mission's "
                      "udpin:// ports)")
+    net.add_argument("--no-px4-arming-checks", action="store_true",
+                     help="arm and switch to OFFBOARD without vision fused, in Hold too (the "
+                     "old stand-in; real PX4 without GPS refuses both)")
     net.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                      help="PX4 parameter for every vehicle, e.g. EKF2_EV_CTRL=1 (repeatable)")
     mc = ap.add_argument_group("mocap stream (Vicon Tracker UDP Object Stream, or NatNet)")
@@ -229,7 +232,8 @@ def _run(argv: list[str]) -> int:
             truth_log_path=_first(args.truth_log, setup.truth_log_path, None),
             truth_log_rate_hz=args.truth_rate, status_interval_s=args.status_interval,
             duration_s=args.duration, disturbance_clock=args.disturbance_clock,
-            realtime=args.realtime, protocol=ProtocolConfig(params=params))
+            realtime=args.realtime, protocol=ProtocolConfig(
+                params=params, px4_arming_checks=not args.no_px4_arming_checks))
         if args.px4:
             server = _px4_bridge(args, setup, config)
         else:

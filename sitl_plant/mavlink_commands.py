@@ -86,7 +86,8 @@ class CommandsMixin:
             return "in AUTO.LAND; switch to Hold or Offboard"
         # As PX4 without GPS: no local position (vision not fused, or not for long enough),
         # or a mode that needs a global position (Hold), and PX4 says only this
-        if not self.local_position_ok(t_s) or self.mode == MODE_HOLD:
+        if self.config.px4_arming_checks and (not self.local_position_ok(t_s)
+                                              or self.mode == MODE_HOLD):
             return HEALTH_FAILURES
         if self.mode == MODE_OFFBOARD and not self.setpoints_flowing(t_s):
             return "no offboard setpoints"
@@ -120,7 +121,7 @@ class CommandsMixin:
             if not self.setpoints_flowing(t_s):
                 return _DENIED, [self._statustext(
                     _SEV_CRITICAL, "Switching to Offboard denied: no setpoints")]
-            if int(self.params["EKF2_EV_CTRL"]) != 0 and not self.vision_ok(t_s):
+            if self.config.px4_arming_checks and not self.vision_ok(t_s):
                 return _DENIED, [self._statustext(
                     _SEV_CRITICAL, "Switching to Offboard denied: no vision pose yet")]
         elif new not in (MODE_HOLD, MODE_LAND):

@@ -56,6 +56,9 @@ class ProtocolConfig:
     home_lat_deg, home_lon_deg, home_alt_m: geodetic position of the world origin (PX4 SITL's).
     battery_drain_pct_s: battery remaining falls this fast while armed, %/s (flat, no model).
     vision_log_len: recent vision samples kept for inspection.
+    px4_arming_checks: as PX4 without GPS (default): arming only with vision fused for
+        `vision_required_s` and not in Hold, OFFBOARD only with vision fused. False: the old
+        stand-in, whose estimator is the truth (for tests of the transport, not the order).
     """
 
     level_tilt_max_rad: float = math.radians(10.0)
@@ -71,6 +74,7 @@ class ProtocolConfig:
     home_alt_m: float = 488.0
     battery_drain_pct_s: float = 0.1
     vision_log_len: int = 200
+    px4_arming_checks: bool = True
 
 
 COUNTER_NAMES = (

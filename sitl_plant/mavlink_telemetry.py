@@ -94,7 +94,7 @@ class TelemetryMixin:
             healthy |= _PREARM
         # The plant's "estimator" is the truth; with vision fusion on, its health is the
         # vision stream's (MAVSDK reads is_local_position_ok from this bit).
-        if self.local_position_ok(t_s):
+        if self.local_position_ok(t_s) or not self.config.px4_arming_checks:
             healthy |= _VISION
         pct = int(round(self._battery_pct))
         # 3S LiPo: 12.6 V full, about 11.1 V at 20 %, linear enough for a display

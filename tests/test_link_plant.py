@@ -78,12 +78,22 @@ async def test_fly_offboard_on_the_plant(plant_factory, links):
     hover = await link.get_param_float("MPC_THR_HOVER")
     assert hover == pytest.approx(0.5)
 
+    # as PX4 without GPS wants it: the pose fused (its truth, 50 Hz, as the app forwards
+    # mocap), setpoints streaming, OFFBOARD, then arm
+    async def vision():
+        while True:
+            tv = plant.truth()["vehicles"][0]
+            await link.send_vision_pose(int(time.monotonic() * 1e6), tv["position_m"],
+                                        tv["q_wxyz"])
+            await asyncio.sleep(0.02)
+    feeder = asyncio.create_task(vision())
+    idle = AttitudeSetpoint(0.0, 0.0, math.pi / 2, 0.0)
+    await stream(link, idle, 1.3)                        # pre-stream, a second of vision
+    await link.start_offboard()
+    await wait_for(lambda: link.snapshot().is_offboard)
     await link.arm()
     await wait_for(lambda: link.snapshot().armed)
     climb = AttitudeSetpoint(0.0, 0.0, math.pi / 2, min(1.0, hover * 1.15))
-    await stream(link, climb, 0.5)                       # pre-stream
-    await link.start_offboard()
-    await wait_for(lambda: link.snapshot().is_offboard)
     before = plant.status()["vehicles"][0]["counters"]["setpoints"]
     n = await stream(link, climb, 2.0)
     after = plant.status()["vehicles"][0]["counters"]["setpoints"]
@@ -103,6 +113,7 @@ async def test_fly_offboard_on_the_plant(plant_factory, links):
     if link.snapshot().armed:                 # the plant may auto-disarm after landing
         await link.disarm()
     await wait_for(lambda: link.snapshot().armed is False, timeout_s=5.0)
+    feeder.cancel()
 
 
 async def test_vision_pose_reaches_the_right_vehicle_only(plant_factory, links):

@@ -24,6 +24,7 @@ from test_plant_e2e_helpers import REPO, PlantProcess, route_mavsdk_log, wait_un
 need_module("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
+from mavsdk.plugins.action import ActionError  # noqa: E402
 from mavsdk.asyncio.plugins.mocap import (AngleBody, Covariance, MocapAsync,  # noqa: E402
                                           PositionBody, VisionPositionEstimate)
 from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync  # noqa: E402
@@ -109,36 +110,44 @@ async def test_mavsdk_connects_reads_telemetry_arms_flies_offboard_and_disarms(t
     route_mavsdk_log()
     with PlantProcess(1, tmp_dir=tmp_path) as plant:
         v = await Vehicle(plant.url(0)).connect()
+        stop = asyncio.Event()
+        feeder = asyncio.create_task(_feed_vision(plant, [v], stop))   # the lab's mocap
         try:
             # telemetry, as from PX4 SITL
             await v.until(v.tel.flight_mode, lambda m: m == FlightMode.HOLD)
             assert await v.tel.armed() is False
             await v.until(v.tel.landed_state, lambda s: s == LandedState.ON_GROUND)
-            await v.until(v.tel.health, lambda h: h.is_armable and h.is_local_position_ok
-                          and h.is_home_position_ok)
+            # a local position once the vision is fused; not armable in Hold (as PX4 without
+            # GPS: Hold needs a global position)
+            h = await v.until(v.tel.health, lambda h: h.is_local_position_ok
+                              and h.is_home_position_ok)
+            assert not h.is_armable
             # MAVSDK answers NaN until its first ATTITUDE has arrived (seen once on a busy machine)
             att = await v.until(v.tel.attitude_euler, lambda a: math.isfinite(a.roll_deg))
             assert abs(att.roll_deg) < 0.5 and abs(att.yaw_deg - 90.0) < 0.5  # ENU yaw 0
             pv = await v.tel.position_velocity_ned()
             assert abs(pv.position.down_m) < 0.01
-            bat = await v.tel.battery()
+            bat = await v.until(v.tel.battery, lambda b: math.isfinite(b.remaining_percent))
             assert bat.remaining_percent > 50 and 10.0 < bat.voltage_v < 13.0
             assert await v.param.get_param_float("MPC_THR_HOVER") == pytest.approx(0.5)
             assert await v.param.get_param_float("COM_OF_LOSS_T") == pytest.approx(1.0)
             assert await v.param.get_param_int("COM_OBL_RC_ACT") == 4
-            assert await v.param.get_param_int("EKF2_EV_CTRL") == 0
+            assert await v.param.get_param_int("EKF2_EV_CTRL") == 15   # a lab's PX4's
             await v.param.set_param_float("MPC_LAND_SPEED", 0.9)
             assert await v.param.get_param_float("MPC_LAND_SPEED") == pytest.approx(0.9)
             await v.param.set_param_int("COM_OBL_RC_ACT", 5)
             assert await v.param.get_param_int("COM_OBL_RC_ACT") == 5
             await v.param.set_param_int("COM_OBL_RC_ACT", 4)
-            # arm, pre-stream setpoints, offboard
-            await v.act.arm()
-            await v.until(v.tel.armed, bool)
-            await v.off.set_attitude(Attitude(0.0, 0.0, 90.0, 0.3))
-            await asyncio.sleep(0.3)
+            # pre-stream setpoints, offboard, arm (PX4 without GPS denies arming in Hold)
+            with pytest.raises(ActionError):
+                await v.act.arm()
+            await v.off.set_attitude(Attitude(0.0, 0.0, 90.0, 0.0))
+            assert await asyncio.to_thread(wait_until, lambda: (
+                plant.vehicle(0)["vision"]["flowing_s"] or 0) > 1.1, 15.0, 0.1)
             await v.off.start()
             await v.until(v.tel.flight_mode, lambda m: m == FlightMode.OFFBOARD)
+            await v.act.arm()
+            await v.until(v.tel.armed, bool)
             assert plant.vehicle(0)["mode"] == "OFFBOARD"
             # climb to 1.2 m, then a 5 deg roll for a second (the inner loop follows)
             await v.fly_altitude(ramp(1.2, 2.5), 4.0, yaw_deg=90.0)
@@ -169,6 +178,8 @@ async def test_mavsdk_connects_reads_telemetry_arms_flies_offboard_and_disarms(t
             full = plant.ctl("status")
             assert full["plant"]["nonfinite_states"] == 0
         finally:
+            stop.set()
+            await feeder
             v.close()
 
 
@@ -196,7 +207,7 @@ _CLIENT = textwrap.dedent("""
 
 @pytest.mark.timeout(150)
 def test_killed_client_vehicle_lands_within_com_of_loss_t_plus_half_a_second(tmp_path):
-    with PlantProcess(1, tmp_dir=tmp_path) as plant:
+    with PlantProcess(1, args=("--no-px4-arming-checks",), tmp_dir=tmp_path) as plant:
         code = _CLIENT.format(tests=str(REPO / "tests"), url=plant.url(0))
         client = subprocess.Popen([sys.executable, "-c", code], cwd=REPO, text=True,
                                   stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
@@ -250,10 +261,11 @@ async def _feed_vision(plant: PlantProcess, vehicles: list[Vehicle], stop: async
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("n", [2, 4])
 async def test_vehicles_at_once_each_gets_only_its_own_commands_and_pose(tmp_path, n):
-    """n vehicles, n MAVSDK instances; vision fusion on (EKF2_EV_CTRL=15) so OFFBOARD waits
-    for a second of each vehicle's own pose. Each flies its own heading."""
+    """n vehicles, n MAVSDK instances; vision fusion on (EKF2_EV_CTRL=15, the plant's own) so
+    OFFBOARD and arming wait for a second of each vehicle's own pose. Each flies its own
+    heading."""
     route_mavsdk_log()
-    with PlantProcess(n, args=("--param", "EKF2_EV_CTRL=15"), tmp_dir=tmp_path) as plant:
+    with PlantProcess(n, tmp_dir=tmp_path) as plant:
         vehicles = [Vehicle(plant.url(i)) for i in range(n)]
         stop = asyncio.Event()
         feeder = None
@@ -263,16 +275,20 @@ async def test_vehicles_at_once_each_gets_only_its_own_commands_and_pose(tmp_pat
             assert ids == list(range(1, n + 1))
             feeder = asyncio.create_task(_feed_vision(plant, vehicles, stop))
             yaws_ned = [15.0 + 25.0 * i for i in range(n)]
+            # as PX4 without GPS wants it: vision fused, setpoints, OFFBOARD, then arm
             for v, yaw in zip(vehicles, yaws_ned):
-                await v.act.arm()
-                await v.off.set_attitude(Attitude(0.0, 0.0, yaw, 0.3))
+                await v.off.set_attitude(Attitude(0.0, 0.0, yaw, 0.0))
             assert await asyncio.to_thread(wait_until, lambda: all(
                 (s["vision"]["flowing_s"] or 0) > 1.1 for s in plant.ctl("status")["vehicles"]),
                 15.0, 0.1)
-            for v in vehicles:
+            for v, yaw in zip(vehicles, yaws_ned):
+                await v.off.set_attitude(Attitude(0.0, 0.0, yaw, 0.0))
                 await v.off.start()
             for v in vehicles:
                 await v.until(v.tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 15.0)
+                await v.act.arm()
+            for v, yaw in zip(vehicles, yaws_ned):
+                await v.off.set_attitude(Attitude(0.0, 0.0, yaw, 0.3))
             # low hover (cables stay slack): each vehicle turns to its own heading
             await asyncio.gather(*(v.fly_altitude(ramp(0.5, 1.5), 4.0, yaw_deg=yaw)
                                    for v, yaw in zip(vehicles, yaws_ned)))

@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mocap_input.vicon import decode_frame
 from sitl_plant.control_port import request
+from sitl_plant.mavlink_protocol import ProtocolConfig
 from sitl_plant.mocap_stream import MocapConfig
 from sitl_plant.plant_setup import paper_setup
 from sitl_plant.server import PlantServer, ServerConfig
@@ -86,6 +87,9 @@ def running(n=1, clients=None, mocap_sock=None, **config):
     if mocap_sock is not None:
         mocap = config.pop("mocap", MocapConfig())
         mocap = replace(mocap, port=mocap_sock.getsockname()[1])
+    # these tests are of the transport: the arming order PX4 wants (vision fused, OFFBOARD,
+    # then arm) is tests/test_plant_mavlink.py's and the flights'
+    config.setdefault("protocol", ProtocolConfig(px4_arming_checks=False))
     cfg = ServerConfig(local_base_port=0, control_port=0, mocap=mocap, status_interval_s=0,
                        **config)
     server = PlantServer(setup, cfg)

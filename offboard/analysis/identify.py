@@ -244,10 +244,7 @@ def first_order_response(u: np.ndarray, y0: float, dt: float, tau: float,
     m, r = divmod(delay_s, dt)
     m = int(m)
     a = math.exp(-dt / tau)
-    x = np.empty(len(u) + 1)
-    x[0] = y0
-    for k in range(len(u)):
-        x[k + 1] = a * x[k] + (1.0 - a) * u[k]
+    x = _lag_filter(np.asarray(u, float), float(y0), a)
     # y[k] = x(t_k - delay): boundary index k - m - 1 plus (dt - r) into the next interval
     y = np.full(len(u), y0, dtype=float)
     j = np.arange(len(u)) - m - 1
@@ -258,6 +255,37 @@ def first_order_response(u: np.ndarray, y0: float, dt: float, tau: float,
         ok2 = (np.arange(len(u)) - m) >= 0
         y[ok2] = x[np.arange(len(u))[ok2] - m]
     return y
+
+
+def _lag_filter(u: np.ndarray, x0: float, a: float, block: int = 64) -> np.ndarray:
+    """x[0] = x0, x[k + 1] = a x[k] + (1 - a) u[k] (len(u) + 1 values), in numpy blocks:
+    inside a block x[k] = a^k (x0 + (1 - a) sum_j a^-(j+1) u[j]); blocks keep a^-k finite
+    (a >= exp(-8) at the rates fitted: a^-64 <= e^512). The autopilot's 250 Hz logs make the
+    plain loop the fit's whole cost."""
+    if a < math.exp(-8.0):   # a lag far below a sample (a^-64 would overflow)
+        return _lag_loop(u, x0, a)
+    n = len(u)
+    x = np.empty(n + 1)
+    x[0] = x0
+    k = np.arange(1, block + 1, dtype=float)
+    pw = a ** k                  # a^1 .. a^block
+    inv = a ** -(k - 1.0)        # a^0 .. a^-(block-1)
+    start = 0
+    while start < n:
+        seg = u[start:start + block]
+        L = len(seg)
+        acc = np.cumsum(seg * inv[:L])
+        x[start + 1:start + 1 + L] = pw[:L] * x[start] + (1.0 - a) * pw[:L] / a * acc
+        start += L
+    return x
+
+
+def _lag_loop(u: np.ndarray, x0: float, a: float) -> np.ndarray:
+    x = np.empty(len(u) + 1)
+    x[0] = x0
+    for k in range(len(u)):
+        x[k + 1] = a * x[k] + (1.0 - a) * u[k]
+    return x
 
 
 def _fit_tau(u: np.ndarray, y: np.ndarray, dt: float, delay_s: float) -> tuple[float, float]:
