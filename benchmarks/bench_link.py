@@ -63,7 +63,7 @@ def _plant_main(port: int, conn) -> None:
     sys.path[:0] = [ROOT]
     from pymavlink.dialects.v20 import common as mavlink
 
-    from sitl_plant.mavlink_protocol import VehicleProtocol
+    from sitl_plant.mavlink_protocol import ProtocolConfig, VehicleProtocol
     from sitl_plant.plant_setup import paper_setup
     from sitl_plant.server import PlantServer, ServerConfig
 
@@ -78,7 +78,9 @@ def _plant_main(port: int, conn) -> None:
     VehicleProtocol.handle = timed_handle
     server = PlantServer(paper_setup(1), ServerConfig(
         local_base_port=0, remote_base_port=port, control_port=0, mocap=None,
-        status_interval_s=0.0))
+        status_interval_s=0.0,
+        # the link's latency, not the arming order: no mocap here to fuse
+        protocol=ProtocolConfig(px4_arming_checks=False)))
 
     def serve_pipe() -> None:
         while True:

@@ -65,7 +65,9 @@ class Console:
 
 
 def test_mavproxy_connects_and_reports_mode_and_armed_state(tmp_path):
-    with PlantProcess(1, tmp_dir=tmp_path) as plant:
+    # MAVProxy's decoding, not the arming order (MAVProxy arms in Hold; PX4 without GPS
+    # refuses that, and so does the plant by default)
+    with PlantProcess(1, args=("--no-px4-arming-checks",), tmp_dir=tmp_path) as plant:
         con = Console(_mavproxy() + [f"--master=udpin:127.0.0.1:{plant.remote_base}",
                                      "--no-state", "--default-modules=link,param,cmdlong,mode,"
                                      "arm,misc"], tmp_path)
