@@ -189,26 +189,8 @@ class Px4Bridge(PlantServer):
         self.px4_params = params
         self.sensors = [HilSensorModel(px4.noise, gravity_m_s2=setup.params.gravity_m_s2,
                                        seed=setup.params.seed * 31 + i) for i in range(n)]
-        self._stop = False
-        self._t0 = time.monotonic()
-        self._state = self.plant.state()
-        self._applied = [None] * n
-        self._sp_rx_monotonic = [None] * n
-        self.slip = SlipStats()
-        self.dropped_s = 0.0
-        self.nonfinite_states = 0
-        self.mocap_send_errors = 0
-        self._last_slip_warn = -math.inf
-        self._disturbances = list(setup.disturbances)
-        self._silenced = {}
-        self._mission_t0 = 0.0 if config.disturbance_clock == "plant" else None
-        self._truth_log = None
-        self._next_truth_t = 0.0
-        self._next_status_t = config.status_interval_s
-        self._cpu_ref = (time.process_time(), time.monotonic())
-        self._cpu_window = self._cpu_ref
+        self._init_run_state()
         self._next_gps_t = 0.0
-        self.exit_reason = ""
         self._open_truth_log()
 
     # ----------------------------------------------------------------- public
@@ -465,7 +447,7 @@ class Px4Bridge(PlantServer):
             except OSError:
                 return
             try:
-                msgs = self._gcs_mav.parse_buffer(data) or []
+                msgs = [self._gcs_mav.decode(f) for f in _heartbeat_frames(data)]
             except Exception:  # noqa: BLE001 - counted nowhere: it is only telemetry
                 continue
             for m in msgs:
@@ -489,15 +471,10 @@ class Px4Bridge(PlantServer):
 
     # ----------------------------------------------------------------- status, control
     def status(self) -> dict:
-        cpu_now, wall_now = time.process_time(), time.monotonic()
-        cpu_ref, wall_ref = self._cpu_ref
         from sitl_plant.server import _mode
 
         return {
-            "t_s": self.plant.t_s,
-            "slip": self.slip.summary(),
-            "dropped_s": self.dropped_s,
-            "cpu_fraction": (cpu_now - cpu_ref) / max(1e-9, wall_now - wall_ref),
+            **self._status_common(),
             "vehicles": [{"name": p.name, "sysid": p.sysid, "instance": p.instance,
                           "armed": p.armed, "mode": _mode(p), "heartbeats": p.heartbeats,
                           "motor_outputs": list(p.outputs), "replies": ln.replies,
@@ -508,19 +485,12 @@ class Px4Bridge(PlantServer):
                           "px4_pid": None if proc.proc is None else proc.proc.pid,
                           "px4_exit": proc.returncode}
                          for p, ln, proc in zip(self.protocols, self.links, self.px4)],
-            "mocap": None if self.mocap is None else dict(self.mocap.status(),
-                                                          send_errors=self.mocap_send_errors),
             "plant": {"nonfinite_states": self.nonfinite_states},
-            "mission_clock_t0_s": self._mission_t0,
-            "pending_disturbances": len(self._disturbances),
         }
 
     def status_line(self) -> str:
         w = self.slip.take_window()
-        cpu_now, wall_now = time.process_time(), time.monotonic()
-        c0, w0 = self._cpu_window
-        self._cpu_window = (cpu_now, wall_now)
-        cpu = (cpu_now - c0) / max(1e-9, wall_now - w0)
+        cpu = self._take_cpu_window()
         from sitl_plant.server import _mode
 
         parts = [f"t={self.plant.t_s:.1f}s step late p50={w['p50_ms']:.2f} "
@@ -539,6 +509,23 @@ class Px4Bridge(PlantServer):
             raise ValueError(f"{req.get('cmd')!r} is the stand-in's; with --px4, PX4 decides "
                              f"its mode and its radio")
         return super().handle_control(req)
+
+
+def _heartbeat_frames(data: bytes):
+    """The MAVLink 2 HEARTBEAT frames in a datagram, found by their headers without decoding
+    the rest: PX4 streams some 300 messages a second per instance to this port and only its
+    heartbeats matter here."""
+    i, n = 0, len(data)
+    while i + 12 <= n:
+        if data[i] != 0xFD:
+            i += 1
+            continue
+        length = data[i + 1]
+        end = i + 12 + length + (13 if data[i + 2] & 1 else 0)
+        if data[i + 7] == 0 and data[i + 8] == 0 and data[i + 9] == 0 and end <= n:
+            yield bytearray(data[i:end])
+        i = end
+    return
 
 
 def _open_gcs_listener() -> Optional[socket.socket]:
