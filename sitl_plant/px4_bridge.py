@@ -231,20 +231,21 @@ class Px4Bridge(PlantServer):
         try:
             for proc in self.px4:
                 proc.start()
-            self._accept_all()
+            if not self._accept_all():  # stopped while PX4 booted: nothing ran, no error
+                return self.status()
             return self._serve()
         finally:
             self.stop_px4()
             self.close()
 
-    def _accept_all(self) -> None:
+    def _accept_all(self) -> bool:
         """Wait until every PX4 has connected to its simulator port (PX4 blocks its boot
-        until then)."""
+        until then); False if stopped meanwhile."""
         deadline = time.monotonic() + self.px4_config.connect_timeout_s
         waiting = {ln.listener.fileno(): ln for ln in self.links}
         while waiting:
             if self._stop:
-                raise Px4StartError("stopped before every PX4 connected")
+                return False
             for proc in self.px4:
                 if proc.poll() is not None:
                     raise Px4StartError(proc.exit_reason())
@@ -269,6 +270,7 @@ class Px4Bridge(PlantServer):
                 self.px4[ln.index].booted = True  # it runs its boot now: SIGTERM works
                 log.info("PX4 instance %d connected on tcp %d", self.px4_config.instance_base
                          + ln.index, ln.port)
+        return True
 
     def _serve(self) -> dict:
         cfg = self.config
