@@ -23,7 +23,6 @@ instance sends), when that port is free.
 
 from __future__ import annotations
 
-import gc
 import logging
 import math
 import select
@@ -42,7 +41,7 @@ from sitl_plant.px4_airframe import NONE_IRIS, Airframe, px4_params
 from sitl_plant.px4_process import Px4Process, Px4StartError, check_build
 from sitl_plant.px4_sensors import HilSensorModel, SensorNoise
 from sitl_plant.server import (LatenessHistogram, PlantPortError, PlantServer, ServerConfig,
-                               SlipStats, _finite_state, _raise_priority, _tighten_timer_slack)
+                               _finite_state)
 
 log = logging.getLogger(__name__)
 
@@ -285,13 +284,7 @@ class Px4Bridge(PlantServer):
         natnet_fd = self._natnet_cmd.fileno() if self._natnet_cmd is not None else None
         if natnet_fd is not None:
             rlist.append(natnet_fd)
-        _tighten_timer_slack()
-        if cfg.realtime:
-            log.info("scheduling: %s", _raise_priority())
-        gc.collect()
-        gc.freeze()
-        self._t0 = time.monotonic()
-        self._cpu_ref = self._cpu_window = (time.process_time(), self._t0)
+        self._start_clock()
         k = 0
         log.info("plant running with PX4 in the loop: %s", self.setup.source)
         try:
@@ -311,17 +304,7 @@ class Px4Bridge(PlantServer):
                                             ln.timeouts)
                     pending = [ln for ln in self.links if ln.waiting]
                 if now >= deadline and not pending:
-                    late = now - deadline
-                    if late > cfg.max_catchup_s:
-                        self._t0 += late
-                        self.dropped_s += late
-                        log.warning("real-time slip: %.1f ms behind, dropped (%.3f s in all)",
-                                    1e3 * late, self.dropped_s)
-                    self.slip.add(late)
-                    if late > cfg.slip_warn_s and now - self._last_slip_warn > 5.0:
-                        self._last_slip_warn = now
-                        log.warning("real-time slip: step %.2f ms late at t=%.3f s",
-                                    1e3 * late, k * hil)
+                    self._note_lateness(now, now - deadline, k * hil, "step")
                     self._step()
                     k += 1
                     if cfg.duration_s is not None and k * hil >= cfg.duration_s:

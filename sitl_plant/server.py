@@ -371,15 +371,7 @@ class PlantServer:
         natnet_fd = self._natnet_cmd.fileno() if self._natnet_cmd is not None else None
         if natnet_fd is not None:
             rlist.append(natnet_fd)
-        _tighten_timer_slack()
-        if cfg.realtime:
-            log.info("scheduling: %s", _raise_priority())
-        # Everything built so far lives for the whole run: keep it out of the collector's
-        # scans so a full collection cannot stall a tick.
-        gc.collect()
-        gc.freeze()
-        self._t0 = time.monotonic()
-        self._cpu_ref = self._cpu_window = (time.process_time(), self._t0)
+        self._start_clock()
         k = 0  # ticks done
         next_deadline = self._t0
         log.info("plant running: %s", self.setup.source)
@@ -387,19 +379,8 @@ class PlantServer:
             while not self._stop:
                 now = time.monotonic()
                 if now >= next_deadline:
-                    late = now - next_deadline
-                    if late > cfg.max_catchup_s:
-                        # Hopelessly behind (machine stalled): drop the lost time, say so.
-                        self._t0 += late
-                        self.dropped_s += late
-                        next_deadline += late
-                        log.warning("real-time slip: %.1f ms behind, dropped (%.3f s in all)",
-                                    1e3 * late, self.dropped_s)
-                    self.slip.add(late)
-                    if late > cfg.slip_warn_s and now - self._last_slip_warn > 5.0:
-                        self._last_slip_warn = now
-                        log.warning("real-time slip: tick %.2f ms late at t=%.3f s",
-                                    1e3 * late, next_deadline - self._t0)
+                    next_deadline += self._note_lateness(now, now - next_deadline,
+                                                         next_deadline - self._t0, "tick")
                     k += 1
                     self._tick(next_deadline - self._t0)
                     next_deadline += tick
@@ -439,6 +420,36 @@ class PlantServer:
                  self.exit_reason, summary["t_s"], summary["slip"]["p99_ms"],
                  summary["slip"]["max_ms"], 100.0 * summary["cpu_fraction"])
         return summary
+
+    def _start_clock(self) -> None:
+        """Just before the loop: finer timer slack, real-time scheduling if asked, the heap
+        frozen (everything built so far lives for the whole run: a full collection must not
+        stall a tick), and time zero."""
+        _tighten_timer_slack()
+        if self.config.realtime:
+            log.info("scheduling: %s", _raise_priority())
+        gc.collect()
+        gc.freeze()
+        self._t0 = time.monotonic()
+        self._cpu_ref = self._cpu_window = (time.process_time(), self._t0)
+
+    def _note_lateness(self, now: float, late: float, t_s: float, what: str) -> float:
+        """Count how late a tick (or lockstep step) started, warn (rate-limited); further behind
+        than max_catchup_s (the machine stalled), drop the lost time and say so. Returns the
+        time dropped, s (0.0 if none)."""
+        cfg = self.config
+        dropped = 0.0
+        if late > cfg.max_catchup_s:
+            dropped = late
+            self._t0 += late
+            self.dropped_s += late
+            log.warning("real-time slip: %.1f ms behind, dropped (%.3f s in all)",
+                        1e3 * late, self.dropped_s)
+        self.slip.add(late)
+        if late > cfg.slip_warn_s and now - self._last_slip_warn > 5.0:
+            self._last_slip_warn = now
+            log.warning("real-time slip: %s %.2f ms late at t=%.3f s", what, 1e3 * late, t_s)
+        return dropped
 
     def close(self) -> None:
         for ep in self.endpoints:
