@@ -31,18 +31,14 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 
+sys.path.insert(0, str(REPO / "benchmarks"))
+
+from bench_fly import cpu_s  # noqa: E402  (utime + stime of a process, all threads)
 from fly_helpers import free_udp_ports  # noqa: E402
 from px4_rig import Px4Plant, free_instance_base, px4_mission  # noqa: E402
 
-_CLK_TCK = os.sysconf("SC_CLK_TCK")
 HOLD_S = 20.0
 MEASURE_S = 10.0
-
-
-def cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / _CLK_TCK  # utime + stime, all threads
 
 
 def _mission_for(n: int, folder: Path, base: int) -> Path:

@@ -34,7 +34,6 @@ from typing import Optional
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl_plant.control_port import ControlServer
 from sitl_plant.model import PlantParams, VehicleParams
 from sitl_plant.plant_setup import PlantSetup
 from sitl_plant.px4_airframe import NONE_IRIS, Airframe, px4_params
@@ -169,12 +168,7 @@ class Px4Bridge(PlantServer):
                 lst.setblocking(False)
                 self.links.append(_SimLink(i, port, lst))
             self._gcs = _open_gcs_listener()
-            try:
-                self.control = ControlServer(self._answer_control, port=config.control_port)
-            except OSError as exc:
-                raise PlantPortError.of(exc, "127.0.0.1", config.control_port,
-                                        "the plant's control port",
-                                        "sitl-plant --control-port") from exc
+            self._open_control()
             self._open_mocap()
         except OSError:
             self.close()

@@ -235,12 +235,7 @@ class PlantServer:
                                             f"vehicle {proto.name}'s MAVLink endpoint",
                                             setting) from exc
                 self.endpoints.append(ep)
-            try:
-                self.control = ControlServer(self._answer_control, port=config.control_port)
-            except OSError as exc:
-                raise PlantPortError.of(exc, "127.0.0.1", config.control_port,
-                                        "the plant's control port",
-                                        "sitl-plant --control-port") from exc
+            self._open_control()
         except OSError:
             self.close()
             raise
@@ -299,6 +294,15 @@ class PlantServer:
                 "multicast": self.natnet.config.multicast,
                 "up_axis": self.natnet.config.up_axis},
         }
+
+    def _open_control(self) -> None:
+        """The localhost control port (PlantPortError naming it and its flag if it fails)."""
+        port = self.config.control_port
+        try:
+            self.control = ControlServer(self._answer_control, port=port)
+        except OSError as exc:
+            raise PlantPortError.of(exc, "127.0.0.1", port, "the plant's control port",
+                                    "sitl-plant --control-port") from exc
 
     def _open_mocap(self) -> None:
         """The mocap stream's streamer and sockets (Vicon datagrams or a NatNet server)."""
