@@ -16,7 +16,9 @@ it listens on already in use), 3 (fly) two mocap senders stream the mission's bo
 but the flight log or the plant's truth log is incomplete (it stopped in flight: a full or
 failing disk; or a slow disk made it drop records that matter; the line "log stopped at
 t=...s: <reason>; N records lost" says so; a failure's own code wins over 5), 130 stopped by
-Ctrl-C or SIGTERM. Nothing is armed on 2 or 3 (fly: 2 also for a --log that cannot be opened).
+Ctrl-C or SIGTERM, 6 (fly) refused by the PX4 preflight check at connect (a vehicle's
+parameters: it says which and what to set). Nothing is armed on 2, 3 or 6 (fly: 2 also for a
+--log that cannot be opened).
 """
 
 from __future__ import annotations
@@ -246,11 +248,16 @@ def cmd_fly(args) -> int:
                      ("--log", (log_path or "flight.mcap") + ".truth.mcap" if args.sitl
                       else None, False, False))
     mission = _load_mission_or_exit(args.mission, args.gains)
+    if args.px4 and not args.sitl:
+        print("offboard fly: --px4 DIR needs --sitl (it runs PX4 SITL on the built-in plant)",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
     options = FlyOptions(log_path=args.log, report_path=args.report, ctl_port=args.ctl_port,
                          gains_path=args.gains,
                          live=_live_address_or_exit(args.live, "offboard fly"),
                          interactive=False if args.plain else None,
-                         stall_test=os.environ.get("OFFBOARD_TEST_HOOKS") == "1")
+                         stall_test=os.environ.get("OFFBOARD_TEST_HOOKS") == "1",
+                         set_px4_params=args.set_px4_params)
     if args.report and not args.log:
         options.log_path = args.report + ".mcap"
 
@@ -274,14 +281,20 @@ def cmd_fly(args) -> int:
     truth = (options.log_path or "flight.mcap") + ".truth.mcap"
     options.truth_log_path = truth
     options.sitl = True
+    px4 = {}
+    if args.px4:
+        px4 = {"px4_dir": args.px4,
+               "px4_workdir": args.px4_workdir or (options.log_path or "flight.mcap") + ".px4"}
     try:
-        with sitl_plant(args.mission, truth) as plant:
+        with sitl_plant(args.mission, truth, **px4) as plant:
             code = run_fly(mission, args.mission, options)
         if code == EXIT_OK and plant.get("returncode") == EXIT_LOG_INCOMPLETE:
             return EXIT_LOG_INCOMPLETE  # the plant has said how its truth log stopped
         return code
     except PlantStartError as exc:
         if exc.returncode == EXIT_BAD_INPUT:  # it has said why (a port of its own in use)
+            if str(exc) and "exited with" not in str(exc):
+                print(f"offboard fly --sitl --px4: {exc}; nothing armed", file=sys.stderr)
             return EXIT_BAD_INPUT
         print(f"offboard fly --sitl: {exc}; nothing armed", file=sys.stderr)
         return EXIT_FAILED
@@ -454,7 +467,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "cable-suspended load (paper: Cooperative Load Control and Transportation).",
         epilog="Exit codes: 0 ok, 1 mission failed, 2 bad input (fly: also a port in use), "
         "3 (fly) two mocap senders at start, 4 (fly) a vehicle's link lost in flight, 5 (fly) "
-        "flown, but a log is incomplete (a full or failing disk), 130 stopped by a signal.")
+        "flown, but a log is incomplete (a full or failing disk), 6 (fly) refused by the PX4 "
+        "preflight check, 130 stopped by a signal.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("sim", help="fly a mission in the in-process lockstep simulator",
@@ -506,6 +520,19 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--sitl", action="store_true",
                      help="start the built-in MAVLink plant (sitl-plant) with the same mission, "
                      "fly it, stop it")
+    fly.add_argument("--set-px4-params", action="store_true",
+                     help="write the PX4 parameters the preflight check at connect refuses "
+                     "(PARAM_SET; it says what it wrote); without it a refusal exits 6, "
+                     "nothing armed")
+    fly.add_argument("--px4", metavar="DIR",
+                     help="with --sitl: real PX4 SITL in between (docs/px4-sitl.md): the plant "
+                     "starts one PX4 per vehicle from this build folder (bin/px4, etc/) and is "
+                     "its simulator; the app talks to PX4's own ports, so vehicle i's "
+                     "connection is udpin://0.0.0.0:14540+N for PX4 instance N (N = i from the "
+                     "first vehicle's); vehicles are PX4's none_iris, 1.5 kg")
+    fly.add_argument("--px4-workdir", metavar="DIR",
+                     help="with --px4: PX4's per-vehicle folders (console, ULog) go under DIR "
+                     "(default LOG.px4)")
     fly.add_argument("--log", metavar="FILE", help="write the MCAP flight log here")
     fly.add_argument("--gains", metavar="FILE", help="a gains file (gains: and optionally control:, as offboard tune "
                      "writes it) that overrides the mission's for this run; validated like "

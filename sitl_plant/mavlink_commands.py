@@ -18,6 +18,8 @@ from sitl_plant.mavlink_common import (DEFAULT_RATES_HZ, MODE_HOLD, MODE_LAND, M
 
 log = logging.getLogger("sitl_plant.mavlink_protocol")
 
+HEALTH_FAILURES = "Resolve system health failures first"  # PX4's words for any of them
+
 
 class CommandsMixin:
     """The command half of `VehicleProtocol`: its state is the protocol's."""
@@ -82,6 +84,11 @@ class CommandsMixin:
                 return f"vehicle not level (tilt {math.degrees(tilt):.0f} deg)"
         if self.mode == MODE_LAND:
             return "in AUTO.LAND; switch to Hold or Offboard"
+        # As PX4 without GPS: no local position (vision not fused, or not for long enough),
+        # or a mode that needs a global position (Hold), and PX4 says only this
+        if self.config.px4_arming_checks and (not self.local_position_ok(t_s)
+                                              or self.mode == MODE_HOLD):
+            return HEALTH_FAILURES
         if self.mode == MODE_OFFBOARD and not self.setpoints_flowing(t_s):
             return "no offboard setpoints"
         return None
@@ -114,7 +121,7 @@ class CommandsMixin:
             if not self.setpoints_flowing(t_s):
                 return _DENIED, [self._statustext(
                     _SEV_CRITICAL, "Switching to Offboard denied: no setpoints")]
-            if int(self.params["EKF2_EV_CTRL"]) != 0 and not self.vision_ok(t_s):
+            if self.config.px4_arming_checks and not self.vision_ok(t_s):
                 return _DENIED, [self._statustext(
                     _SEV_CRITICAL, "Switching to Offboard denied: no vision pose yet")]
         elif new not in (MODE_HOLD, MODE_LAND):

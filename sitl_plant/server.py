@@ -235,34 +235,22 @@ class PlantServer:
                                             f"vehicle {proto.name}'s MAVLink endpoint",
                                             setting) from exc
                 self.endpoints.append(ep)
-            try:
-                self.control = ControlServer(self._answer_control, port=config.control_port)
-            except OSError as exc:
-                raise PlantPortError.of(exc, "127.0.0.1", config.control_port,
-                                        "the plant's control port",
-                                        "sitl-plant --control-port") from exc
+            self._open_control()
         except OSError:
             self.close()
             raise
-        self.mocap: Optional[MocapStreamer] = None
-        self._mocap_sock = None
-        self._mocap_dest = None
-        self.natnet: Optional[NatNetStreamer] = None
-        self._natnet_cmd = None
-        if isinstance(config.mocap, NatNetConfig):
-            self.mocap = self.natnet = NatNetStreamer(config.mocap, setup.vehicle_mocap_names,
-                                                      setup.load_mocap_name)
-            try:
-                self._open_natnet(config.mocap)
-            except OSError:
-                self.close()
-                raise
-        elif config.mocap is not None:
-            self.mocap = MocapStreamer(config.mocap, setup.vehicle_mocap_names,
-                                       setup.load_mocap_name)
-            self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            self._mocap_sock.setblocking(False)
-            self._mocap_dest = (config.mocap.host, int(config.mocap.port))
+        self._open_mocap()
+        self._init_run_state()
+        if setup.start == "hovering":
+            for i, proto in enumerate(self.protocols):
+                v = self._state.vehicles[i]  # the model starts at its static hover thrust
+                hover = v.thrust_n / setup.params.vehicles[i].max_thrust_n
+                proto.start_hovering(0.0, v, hover)
+        self._open_truth_log()
+
+    def _init_run_state(self) -> None:
+        """The counters, clocks and schedules of a run (after the model and edges exist)."""
+        setup, config, n = self.setup, self.config, self.setup.n_vehicles
         self._stop = False
         self._t0 = time.monotonic()
         self._state: PlantState = self.plant.state()
@@ -284,12 +272,6 @@ class PlantServer:
         self._cpu_ref = (time.process_time(), time.monotonic())  # since start or reset_slip
         self._cpu_window = self._cpu_ref  # since the last status line
         self.exit_reason = ""
-        if setup.start == "hovering":
-            for i, proto in enumerate(self.protocols):
-                v = self._state.vehicles[i]  # the model starts at its static hover thrust
-                hover = v.thrust_n / setup.params.vehicles[i].max_thrust_n
-                proto.start_hovering(0.0, v, hover)
-        self._open_truth_log()
 
     # ----------------------------------------------------------------- public
     def clock(self) -> float:
@@ -314,6 +296,38 @@ class PlantServer:
                 "multicast": self.natnet.config.multicast,
                 "up_axis": self.natnet.config.up_axis},
         }
+
+    def _open_control(self) -> None:
+        """The localhost control port (PlantPortError naming it and its flag if it fails)."""
+        port = self.config.control_port
+        try:
+            self.control = ControlServer(self._answer_control, port=port)
+        except OSError as exc:
+            raise PlantPortError.of(exc, "127.0.0.1", port, "the plant's control port",
+                                    "sitl-plant --control-port") from exc
+
+    def _open_mocap(self) -> None:
+        """The mocap stream's streamer and sockets (Vicon datagrams or a NatNet server)."""
+        setup, config = self.setup, self.config
+        self.mocap: Optional[MocapStreamer] = None
+        self._mocap_sock = None
+        self._mocap_dest = None
+        self.natnet: Optional[NatNetStreamer] = None
+        self._natnet_cmd = None
+        if isinstance(config.mocap, NatNetConfig):
+            self.mocap = self.natnet = NatNetStreamer(config.mocap, setup.vehicle_mocap_names,
+                                                      setup.load_mocap_name)
+            try:
+                self._open_natnet(config.mocap)
+            except OSError:
+                self.close()
+                raise
+        elif config.mocap is not None:
+            self.mocap = MocapStreamer(config.mocap, setup.vehicle_mocap_names,
+                                       setup.load_mocap_name)
+            self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._mocap_sock.setblocking(False)
+            self._mocap_dest = (config.mocap.host, int(config.mocap.port))
 
     def _open_natnet(self, cfg: NatNetConfig) -> None:
         cmd = self._natnet_cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -363,15 +377,7 @@ class PlantServer:
         natnet_fd = self._natnet_cmd.fileno() if self._natnet_cmd is not None else None
         if natnet_fd is not None:
             rlist.append(natnet_fd)
-        _tighten_timer_slack()
-        if cfg.realtime:
-            log.info("scheduling: %s", _raise_priority())
-        # Everything built so far lives for the whole run: keep it out of the collector's
-        # scans so a full collection cannot stall a tick.
-        gc.collect()
-        gc.freeze()
-        self._t0 = time.monotonic()
-        self._cpu_ref = self._cpu_window = (time.process_time(), self._t0)
+        self._start_clock()
         k = 0  # ticks done
         next_deadline = self._t0
         log.info("plant running: %s", self.setup.source)
@@ -379,19 +385,8 @@ class PlantServer:
             while not self._stop:
                 now = time.monotonic()
                 if now >= next_deadline:
-                    late = now - next_deadline
-                    if late > cfg.max_catchup_s:
-                        # Hopelessly behind (machine stalled): drop the lost time, say so.
-                        self._t0 += late
-                        self.dropped_s += late
-                        next_deadline += late
-                        log.warning("real-time slip: %.1f ms behind, dropped (%.3f s in all)",
-                                    1e3 * late, self.dropped_s)
-                    self.slip.add(late)
-                    if late > cfg.slip_warn_s and now - self._last_slip_warn > 5.0:
-                        self._last_slip_warn = now
-                        log.warning("real-time slip: tick %.2f ms late at t=%.3f s",
-                                    1e3 * late, next_deadline - self._t0)
+                    next_deadline += self._note_lateness(now, now - next_deadline,
+                                                         next_deadline - self._t0, "tick")
                     k += 1
                     self._tick(next_deadline - self._t0)
                     next_deadline += tick
@@ -431,6 +426,36 @@ class PlantServer:
                  self.exit_reason, summary["t_s"], summary["slip"]["p99_ms"],
                  summary["slip"]["max_ms"], 100.0 * summary["cpu_fraction"])
         return summary
+
+    def _start_clock(self) -> None:
+        """Just before the loop: finer timer slack, real-time scheduling if asked, the heap
+        frozen (everything built so far lives for the whole run: a full collection must not
+        stall a tick), and time zero."""
+        _tighten_timer_slack()
+        if self.config.realtime:
+            log.info("scheduling: %s", _raise_priority())
+        gc.collect()
+        gc.freeze()
+        self._t0 = time.monotonic()
+        self._cpu_ref = self._cpu_window = (time.process_time(), self._t0)
+
+    def _note_lateness(self, now: float, late: float, t_s: float, what: str) -> float:
+        """Count how late a tick (or lockstep step) started, warn (rate-limited); further behind
+        than max_catchup_s (the machine stalled), drop the lost time and say so. Returns the
+        time dropped, s (0.0 if none)."""
+        cfg = self.config
+        dropped = 0.0
+        if late > cfg.max_catchup_s:
+            dropped = late
+            self._t0 += late
+            self.dropped_s += late
+            log.warning("real-time slip: %.1f ms behind, dropped (%.3f s in all)",
+                        1e3 * late, self.dropped_s)
+        self.slip.add(late)
+        if late > cfg.slip_warn_s and now - self._last_slip_warn > 5.0:
+            self._last_slip_warn = now
+            log.warning("real-time slip: %s %.2f ms late at t=%.3f s", what, 1e3 * late, t_s)
+        return dropped
 
     def close(self) -> None:
         for ep in self.endpoints:
@@ -478,6 +503,12 @@ class PlantServer:
             self._event(t_s, f"{self.protocols[i].name} MAVLink output back "
                         f"({ep.silenced_dropped - self._silenced.pop(i)} messages dropped)",
                         kind="silence", vehicle=self.protocols[i].name)
+        self._edges(t_s, state)
+
+    def _edges(self, t_s: float, state: PlantState) -> None:
+        """After the model has reached t_s: the mission clock, the disturbances due, the mocap
+        frames, the true-state log and the status line."""
+        plant = self.plant
         if self._mission_t0 is None and any(p.armed and p.mode[0] == 6 for p in self.protocols):
             self._mission_t0 = t_s
             log.info("mission clock starts at plant t=%.3f s (first vehicle armed in OFFBOARD)",
@@ -581,7 +612,8 @@ class PlantServer:
                          for v, p in zip(s.vehicles, self.protocols)],
         }
 
-    def status(self) -> dict:
+    def _status_common(self) -> dict:
+        """The status fields every plant has: time, step lateness, CPU, mocap, disturbances."""
         cpu_now, wall_now = time.process_time(), time.monotonic()
         cpu_ref, wall_ref = self._cpu_ref
         return {
@@ -589,6 +621,22 @@ class PlantServer:
             "slip": self.slip.summary(),
             "dropped_s": self.dropped_s,
             "cpu_fraction": (cpu_now - cpu_ref) / max(1e-9, wall_now - wall_ref),
+            "mocap": None if self.mocap is None else dict(self.mocap.status(),
+                                                          send_errors=self.mocap_send_errors),
+            "mission_clock_t0_s": self._mission_t0,
+            "pending_disturbances": len(self._disturbances),
+        }
+
+    def _take_cpu_window(self) -> float:
+        """CPU fraction since the last status line; starts a new window."""
+        cpu_now, wall_now = time.process_time(), time.monotonic()
+        c0, w0 = self._cpu_window
+        self._cpu_window = (cpu_now, wall_now)
+        return (cpu_now - c0) / max(1e-9, wall_now - w0)
+
+    def status(self) -> dict:
+        return {
+            **self._status_common(),
             "vehicles": [dict(p.status(), local=list(e.local_address), remote=list(e.remote),
                               peers=[f"{a}:{b}" for a, b in e.peers],
                               send_errors=e.send_errors,
@@ -596,22 +644,15 @@ class PlantServer:
                               silenced_dropped=e.silenced_dropped,
                               last_setpoint_rx_monotonic_s=self._sp_rx_monotonic[i])
                          for i, (p, e) in enumerate(zip(self.protocols, self.endpoints))],
-            "mocap": None if self.mocap is None else dict(self.mocap.status(),
-                                                          send_errors=self.mocap_send_errors),
             "plant": {"rejected_targets": self.plant.rejected_targets,
                       "clamped_targets": self.plant.clamped_targets,
                       "nonfinite_states": self.nonfinite_states},
-            "mission_clock_t0_s": self._mission_t0,
-            "pending_disturbances": len(self._disturbances),
         }
 
     def status_line(self) -> str:
         """One line for stderr: slip, CPU, and per vehicle mode and bad-input counters."""
         w = self.slip.take_window()
-        cpu_now, wall_now = time.process_time(), time.monotonic()
-        c0, w0 = self._cpu_window
-        self._cpu_window = (cpu_now, wall_now)
-        cpu = (cpu_now - c0) / max(1e-9, wall_now - w0)
+        cpu = self._take_cpu_window()
         parts = [f"t={self.clock():.1f}s slip p50={w['p50_ms']:.2f} p99={w['p99_ms']:.2f} "
                  f"max={w['max_ms']:.2f} ms cpu={100 * cpu:.0f}%"]
         for p in self.protocols:

@@ -6,7 +6,7 @@ Reads top to bottom like a MAVSDK example:
 2. listen to the Vicon stream, feed the estimator;
 3. connect one `VehicleLink` (one Mavsdk instance, one link) per vehicle;
 4. wait until mocap sees every body, forward each vehicle's own pose to it;
-5. pre-stream idle setpoints, arm, start OFFBOARD on every vehicle;
+5. pre-stream idle setpoints, start OFFBOARD, arm, retried until PX4 is ready;
 6. run the outer loop at the mission's rate on absolute deadlines, their phase steered to just
    after the mocap frames' arrival: estimate -> runner -> setpoints for all vehicles, log,
    check the failsafes;
@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import gc
 import logging
 import math
@@ -63,6 +64,7 @@ from offboard.flight.mocap import mocap_missing_hint, mocap_receiver, start_moca
 from offboard.core.control import AttitudeSetpoint
 from offboard.flight.ctl import ControlServer
 from offboard.flight.link_supervisor import LinkSupervisor
+from offboard.flight.px4_thrust import px4_thrust_command
 from offboard.flight.sitl import PlantStartError, sitl_plant  # noqa: F401 - the CLI's
 from offboard.analysis.flightlog import FlightLog
 from offboard.mission.plan import flight_plan
@@ -75,6 +77,9 @@ log = logging.getLogger("offboard.flight.app")
 
 PRESTREAM_S = 1.0          # setpoints flowing before OFFBOARD (PX4 wants > 2 Hz beforehand)
 MOCAP_WAIT_S = 10.0        # every body must be seen within this before arming
+ARM_READY_TIMEOUT_S = 30.0  # OFFBOARD + arm retried this long (PX4's EKF2 settles first)
+ARM_RETRY_S = 1.5          # between tries of OFFBOARD + arm on a vehicle that denied
+ARM_CONFIRM_S = 2.0        # an accepted arm not seen in telemetry by then is tried again
 CONNECT_TIMEOUT_S = 15.0
 LOAD_LOST_LAND_S = 5.0     # hold this long without the load, then land
 VEHICLE_LOST_HOLD_S = 1.0  # hold this long when a vehicle is lost, then land together
@@ -94,6 +99,7 @@ EXIT_LINK_LOST = 4         # a vehicle's link was lost in flight (whatever else 
 EXIT_LOG_INCOMPLETE = 5    # flown and passed, but the flight log is incomplete (a disk)
 LOG_DECIMALS = 4           # the flight log's floats: 0.1 mm, 1e-4 rad (0.006 deg), below
                            # mocap noise; a two-vehicle flight 28 MB an hour, 32 with 5
+EXIT_PX4_REFUSED = 6       # refused by the PX4 preflight check (offboard.flight.preflight)
 
 
 class MocapConflict(RuntimeError):
@@ -115,6 +121,7 @@ class FlyOptions:
     # the CLI (the flight room does not import the live room)
     live_session: Optional[Callable] = None
     sitl: bool = False  # flying the built-in plant (--sitl): said in the log's /mission
+    set_px4_params: bool = False  # --set-px4-params: write what the PX4 preflight refuses
 
 
 @dataclass
@@ -184,6 +191,7 @@ class FlightApp:
         self.supervisor = LinkSupervisor(self, mission.control.link_lost_after_s)
         self._outcome: Optional[str] = None
         self._log_stop_said = False
+        self._thr_mdl_fac: dict[int, Optional[float]] = {}  # per vehicle, from the preflight
 
     # ------------------------------------------------------------------ helpers
     def mission_time(self) -> float:
@@ -257,6 +265,8 @@ class FlightApp:
                 f"offboard.flight.link.{v.name}")) for v in self.mission.vehicles]
             await asyncio.gather(*(self._connect(i, link) for i, link in enumerate(self.links)))
             self.event("connected", "all vehicles connected")
+            if not await self._preflight():
+                return EXIT_PX4_REFUSED
             await self.supervisor.read_offboard_loss()
             await self._wait_for_mocap()
             vision_task = asyncio.create_task(self._forward_vision(), name="vision")
@@ -394,6 +404,59 @@ class FlightApp:
             self.flog.write("/event", t, {"t_s": t, "kind": "failure", "text": text})
         print(f"offboard fly: {text}", file=sys.stderr, flush=True)
 
+    async def _preflight(self) -> bool:
+        """Each vehicle's PX4 parameters checked before anything is armed
+        (offboard.flight.preflight): warnings said, refusals said with what to set, False
+        if any remain. With --set-px4-params the refusals' values are written first (and
+        said), then read and checked again. Also reads THR_MDL_FAC for the thrust curve."""
+        from offboard.flight import preflight as P
+
+        async def check() -> list[list]:
+            got = await asyncio.gather(*(link.read_params(P.PARAM_TYPES)
+                                         for link in self.links))
+            for i, values in enumerate(got):
+                f = values.get("THR_MDL_FAC")
+                self._thr_mdl_fac[i] = f if f is not None and 0.0 <= f <= 1.0 else None
+            return [P.check_vehicle(name, values, P.needs_of(self.mission, i))
+                    for i, (name, values) in enumerate(zip(self.names, got))]
+
+        findings = await check()
+        if self.options.set_px4_params and any(P.fixes(f) for f in findings):
+            for link, found in zip(self.links, findings):
+                wrote = []
+                for name, value in P.fixes(found).items():
+                    try:
+                        await link.write_param(name, value, P.PARAM_TYPES[name])
+                        wrote.append(f"{name}={value:g}")
+                    except (RuntimeError, ValueError) as exc:
+                        self.event("preflight", f"{link.name}: {name} not written: {exc}")
+                if wrote:
+                    text = f"{link.name}: --set-px4-params wrote {', '.join(wrote)}"
+                    self.event("px4_params", text, vehicle=link.name, wrote=wrote)
+                    print(f"offboard fly: {text}", file=sys.stderr, flush=True)
+            findings = await check()
+        refused = [f for found in findings for f in P.refusals(found)]
+        for found in findings:
+            for f in found:
+                if not f.refuse:
+                    self.event("preflight", f"PX4 preflight warning: {f.line()}",
+                               vehicle=f.vehicle, param=f.param)
+                    print(f"offboard fly: PX4 preflight warning: {f.line()}",
+                          file=sys.stderr, flush=True)
+        if not refused:
+            self.event("preflight", "PX4 preflight check passed"
+                       + (" (with warnings)" if any(findings) else ""))
+            return True
+        for f in refused:
+            self.event("preflight", f"PX4 preflight: {f.line()}", vehicle=f.vehicle,
+                       param=f.param, value=f.value, fix=f.fix)
+        self._refuse("PX4 preflight check refused the flight, nothing armed"
+                     + "".join(f"\n  {f.line()}" for f in refused)
+                     + ("\n  (offboard fly --set-px4-params writes these)"
+                        if any(f.fix is not None for f in refused) else ""))
+        self._outcome = "refused by the PX4 preflight check, nothing armed"
+        return False
+
     async def _wait_for_mocap(self) -> None:
         deadline = self.clock() + MOCAP_WAIT_S
         while True:
@@ -446,18 +509,76 @@ class FlightApp:
             await asyncio.sleep(period)
 
     async def _take_control(self) -> None:
+        """Setpoints first, then OFFBOARD, then arm, per vehicle, retried until every vehicle
+        is armed in OFFBOARD or ARM_READY_TIMEOUT_S has passed (a RuntimeError then).
+
+        This order, not arm-then-OFFBOARD, because without GPS PX4 denies arming in the mode
+        it boots in (Hold needs a global position) and allows it in OFFBOARD, which needs a
+        setpoint stream but no global position (FACTS.md, "A sequence that arms without
+        GPS"). Retried, because PX4 denies arming until EKF2 has settled on the mocap (3-5 s
+        after boot: "Resolve system health failures first"); a denial before that is not a
+        failure. A vehicle that disarmed itself meanwhile (COM_DISARM_PRFLT: armed too long
+        on the ground) is armed again. Thrust 0: armed in OFFBOARD the motors idle.
+        """
+        from offboard.flight.link import LinkError
+
         idle = [AttitudeSetpoint(0.0, 0.0, v.yaw_rad, 0.0) for v in self.plan.vehicles]
-        t_end = self.clock() + PRESTREAM_S
-        while self.clock() < t_end:  # PX4 and MAVSDK want setpoints before OFFBOARD
-            for link, sp in zip(self.links, idle):
-                await link.send_attitude(sp)
-            await asyncio.sleep(self.period_s)
-        await asyncio.gather(*(link.arm() for link in self.links))
-        self.event("armed", "all vehicles armed")
-        for link, sp in zip(self.links, idle):
-            await link.send_attitude(sp)
-        await asyncio.gather(*(link.start_offboard() for link in self.links))
-        self.event("offboard", "all vehicles in OFFBOARD")
+
+        async def stream(duration_s: float) -> None:
+            t_end = self.clock() + duration_s
+            while self.clock() < t_end:
+                for link, sp in zip(self.links, idle):
+                    await link.send_attitude(sp)
+                await asyncio.sleep(self.period_s)
+
+        async def engage(link) -> Optional[str]:
+            """One try: None when armed in OFFBOARD, else why not (the vehicle's answer)."""
+            snap = link.snapshot()
+            try:
+                if not snap.is_offboard:
+                    await link.start_offboard()
+                if not snap.armed:
+                    await link.arm()
+            except LinkError as exc:
+                return str(exc)
+            return None
+
+        def confirmed(i: int) -> bool:
+            snap = self.links[i].snapshot()
+            return bool(snap.armed) and snap.is_offboard
+
+        await stream(PRESTREAM_S)  # PX4 and MAVSDK want setpoints before OFFBOARD
+        deadline = self.clock() + ARM_READY_TIMEOUT_S
+        acked: dict[int, float] = {}   # vehicle -> when PX4 last accepted OFFBOARD and arm
+        why: dict[int, str] = {}
+        retries = 0
+        while True:
+            now = self.clock()
+            # telemetry reports an accepted arm up to a heartbeat (1 s) later: wait for it,
+            # and try again only if it has not come by then (or the vehicle disarmed since)
+            todo = [i for i in range(len(self.links)) if not confirmed(i) and
+                    (i not in acked or now - acked[i] > ARM_CONFIRM_S)]
+            if not todo and all(confirmed(i) for i in range(len(self.links))):
+                break
+            if todo:
+                got = await asyncio.gather(*(engage(self.links[i]) for i in todo))
+                for i, w in zip(todo, got):
+                    if w is None:
+                        acked[i] = self.clock()
+                        why.pop(i, None)
+                    else:
+                        acked.pop(i, None)
+                        if not why and not retries:
+                            self.event("arming", f"arming denied, retried until "
+                                       f"{ARM_READY_TIMEOUT_S:g} s: {w}")
+                        why[i] = w
+                retries += bool(why)
+            if self.clock() > deadline:
+                raise RuntimeError(f"not armed in OFFBOARD within {ARM_READY_TIMEOUT_S:g} s: "
+                                   + "; ".join(why.values() or ["not reported armed"]))
+            await stream(ARM_RETRY_S if why else 0.1)
+        self.event("armed", f"all vehicles armed in OFFBOARD ({retries} denied tr"
+                   f"{'y' if retries == 1 else 'ies'} before)")
 
     async def _control_loop(self) -> int:
         self.t0 = self.clock()
@@ -520,12 +641,21 @@ class FlightApp:
         e = (next_t - a - MOCAP_LEAD_S + 0.5 * p) % p - 0.5 * p
         return next_t - max(-MOCAP_STEP_S, min(MOCAP_STEP_S, MOCAP_GAIN * e))
 
+    def _to_px4(self, i: int, sp: AttitudeSetpoint) -> AttitudeSetpoint:
+        """The setpoint with its thrust on vehicle i's PX4 thrust curve (THR_MDL_FAC read at
+        the preflight; not read: sent as it is). See offboard.flight.px4_thrust."""
+        f = self._thr_mdl_fac.get(i)
+        if f is None:
+            return sp
+        return dataclasses.replace(sp, thrust=px4_thrust_command(
+            sp.thrust, self.plan.vehicles[i].hover_thrust, f))
+
     async def _send(self, tick) -> None:
         for i, (link, sp) in enumerate(zip(self.links, tick.setpoints)):
             if i in self._abandoned:
                 continue
             try:
-                await link.send_attitude(sp)
+                await link.send_attitude(self._to_px4(i, sp))
             except ValueError as exc:  # nothing sent: MAVSDK resends the last one
                 self.event("error", str(exc))
 
@@ -684,7 +814,7 @@ class FlightApp:
             if i in self._abandoned or not stream:
                 continue
             with contextlib.suppress(Exception):
-                await link.send_attitude(idle[i])
+                await link.send_attitude(self._to_px4(i, idle[i]))
         deadline = self.clock() + DISARM_TIMEOUT_S
         pending = set(range(len(self.links)))
         while pending and self.clock() < deadline:
