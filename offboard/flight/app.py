@@ -619,9 +619,15 @@ class FlightApp:
 
     def _to_px4(self, i: int, sp: AttitudeSetpoint) -> AttitudeSetpoint:
         """The setpoint with its thrust on vehicle i's PX4 thrust curve (THR_MDL_FAC read at
-        the preflight; not read: sent as it is). See offboard.flight.px4_thrust."""
+        the preflight; not read: sent as it is). See offboard.flight.px4_thrust.
+
+        A thrust at or below the mission's limits.thrust_min is idle (on the ground, landing's
+        end), not a force asked for: sent as it is, since PX4's land detector reads the
+        command (it sees a landing in OFFBOARD attitude only under MPC_MANTHR_MIN + 0.01, and
+        the curve would lift 0.05 to 0.19 for a 0.75 hover: never disarmed, seen through
+        PX4)."""
         f = self._thr_mdl_fac.get(i)
-        if f is None:
+        if f is None or sp.thrust <= self.plan.vehicles[i].limits.thrust_min:
             return sp
         return dataclasses.replace(sp, thrust=px4_thrust_command(
             sp.thrust, self.plan.vehicles[i].hover_thrust, f))
