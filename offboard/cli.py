@@ -309,7 +309,7 @@ def cmd_identify(args) -> int:
 
     try:
         _results, written = run_identify(args.log, args.out, args.plot, args.mocap_latency_s,
-                                         say=print)
+                                         say=print, ulog_paths=args.ulog)
     except LogError as exc:
         print(f"offboard identify: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -518,6 +518,10 @@ def build_parser() -> argparse.ArgumentParser:
             "mission record or is too short."))
     ident.add_argument("log", help="flight log (.mcap)")
     ident.add_argument("--out", metavar="RIG.yaml", help="write the estimates here")
+    ident.add_argument("--ulog", action="append", default=[], metavar="FILE.ulg",
+                       help="PX4's own log of the flight, one per vehicle in the mission's "
+                       "order (repeatable): hover thrust and attitude time constant from "
+                       "PX4's attitude at the autopilot's rate, beside the MCAP's")
     ident.add_argument("--plot", metavar="DIR", help="figures: the fitted model over the log")
     ident.add_argument("--mocap-latency-s", type=float, default=None, metavar="S",
                        help="the mocap system's own delay before a sample is stamped "

@@ -81,13 +81,68 @@ def write_rig(path: str, mission, results: dict, log_path: str) -> None:
     os.replace(tmp, path)
 
 
+def identify_ulogs(ulog_paths, results: dict, s: I.FlightSeries, d: I.Declared,
+                   mission) -> list[dict]:
+    """Vehicle i's figures from PX4's own log (ulog_paths[i], in the mission's vehicle
+    order) at the autopilot's rate (offboard.analysis.identify_ulog). LogError on a bad
+    ULog or more ULogs than vehicles."""
+    from offboard.analysis.identify_ulog import autopilot_series, read_ulog, ulog_offset_s
+
+    if len(ulog_paths) > s.n_vehicles:
+        raise LogError(f"{len(ulog_paths)} ULogs for {s.n_vehicles} vehicle(s): one per "
+                       "vehicle, in the mission's order")
+    out = []
+    for i, path in enumerate(ulog_paths):
+        try:
+            track = read_ulog(path)
+        except ValueError as exc:
+            raise LogError(str(exc)) from None
+        offset = ulog_offset_s(s, i, track)
+        ser = autopilot_series(s, i, track, offset, d.hover_thrust[i])
+        one = I.Declared((d.vehicle_mass_kg[i],), (d.hover_thrust[i],),
+                         d.load_mass_kg / s.n_vehicles, (d.cable_lengths_m[i],), 0.0,
+                         d.gravity_m_s2)
+        out.append({"path": path, "rate_hz": track.rate_hz, "offset_s": offset,
+                    "thr_mdl_fac": track.thr_mdl_fac,
+                    "hover_thrust": I.hover_thrust(ser, one, 0),
+                    "attitude_time_constant_s": I.attitude_time_constant(ser, 0)})
+    return out
+
+
+def ulog_lines(px4: list[dict], results: dict, mission) -> list[str]:
+    """Each ULog's figures beside the MCAP's."""
+    lines = []
+    for i, r in enumerate(px4):
+        lines.append(f"{mission.vehicles[i].name}, from PX4's ULog ({r['rate_hz']:.0f} Hz "
+                     f"attitude, clock offset {r['offset_s']:+.3f} s, THR_MDL_FAC "
+                     f"{r['thr_mdl_fac']:g}) beside the MCAP's (control rate):")
+        for key, digits in (("hover_thrust", 3), ("attitude_time_constant_s", 3)):
+            a, b = r[key], results["vehicles"][i][key]
+            fa = (f"({a.reason})" if isinstance(a, I.Missing) else
+                  f"{a.value:.{digits}f} [{a.interval[0]:.{digits}f}, {a.interval[1]:.{digits}f}]")
+            fb = (f"({b.reason})" if isinstance(b, I.Missing) else
+                  f"{b.value:.{digits}f} [{b.interval[0]:.{digits}f}, {b.interval[1]:.{digits}f}]")
+            lines.append(f"  {key:28s} PX4 {fa}   MCAP {fb}")
+        tau = r["attitude_time_constant_s"]
+        if isinstance(tau, I.Estimate):
+            lines.append(f"  {'':28s} (PX4: lag {tau.extra['lag_s']:.3f} s + delay "
+                         f"{tau.extra['delay_s']:.3f} s, no measurement delay)")
+    return lines
+
+
 def run_identify(log_path: str, out_path: Optional[str], plot_dir: Optional[str],
                  mocap_latency_s: Optional[float] = None,
-                 say: Callable[[str], None] = print) -> tuple[dict, list[str]]:
+                 say: Callable[[str], None] = print,
+                 ulog_paths=()) -> tuple[dict, list[str]]:
     """Identify, write RIG.yaml and figures; returns (results, written paths). LogError
-    before anything is written."""
+    before anything is written. ``ulog_paths``: PX4's own logs, one per vehicle in order:
+    their figures at the autopilot's rate beside the MCAP's (results["px4"])."""
     results, s, d, mission = identify_log(log_path, mocap_latency_s)
+    if ulog_paths:
+        results["px4"] = identify_ulogs(list(ulog_paths), results, s, d, mission)
     for line in summary_lines(results, mission):
+        say(line)
+    for line in ulog_lines(results.get("px4", []), results, mission):
         say(line)
     written = []
     if out_path:
