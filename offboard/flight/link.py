@@ -810,10 +810,12 @@ class VehicleLink:
         EKF2_EV_CTRL bit 3 (EV yaw) EKF2 takes its heading from the mocap. Without a
         magnetometer (SYS_HAS_MAG 0, EKF2_MAG_TYPE 5, what a mocap lab should set: steel
         and motors indoors bend the field) that is the only heading and it is right by
-        construction. With one, EKF2 fuses EV yaw in its place while bit 3 is set, so the
-        two do not fight; without bit 3 EKF2 would align to magnetic north and read the
-        mocap's NED position rotated by the room's angle to it, which is why the preflight
-        check (:mod:`offboard.flight.preflight`) insists on bit 3 either way.
+        construction. With one fused, EV yaw takes the heading while bit 3 is set (measured,
+        PX4 SIH, mocap frame turned 90 deg from north: PX4's yaw 179 deg = the mocap's, the
+        magnetometer's 90 ignored); without bit 3 PX4 follows the magnetometer (92 deg) and
+        still arms, so the app's attitude setpoints, in the mocap's frame, would be turned by
+        the room's angle to north. Hence the preflight check
+        (:mod:`offboard.flight.preflight`) refuses a missing bit 3 either way.
 
         ``t_us`` is the capture time in microseconds. Non-finite input raises ValueError and
         sends nothing. Costs tens of microseconds; independent of the setpoint path.

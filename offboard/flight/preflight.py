@@ -16,7 +16,10 @@ parameter          set         why
 =================  ==========  ==========================================================
 EKF2_EV_CTRL       15          bits 0, 1, 3 (horizontal, vertical position, yaw) must be on,
                                or EKF2 ignores the mocap this app forwards: no local
-                               position, no heading, no arming. Refused without them (bit 2,
+                               position, no heading, no arming. Without bit 3 and with a
+                               magnetometer PX4 arms but heads by magnetic north (measured:
+                               92 deg against the mocap's 180), turning every attitude
+                               setpoint by the room's angle. Refused without them (bit 2,
                                velocity, is harmless: the app sends no velocity).
 EKF2_HGT_REF       3 (vision)  1 (GPS) or 2 (range) with neither: no height reference,
                                refused; 0 (baro) flies, but EKF2's height then follows the
