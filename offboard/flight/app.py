@@ -4,7 +4,10 @@ Reads top to bottom like a MAVSDK example:
 
 1. load the mission (bad file: exit 2, nothing armed), open the flight log;
 2. listen to the Vicon stream, feed the estimator;
-3. connect one `VehicleLink` (one Mavsdk instance, one link) per vehicle;
+3. connect one `VehicleLink` (one Mavsdk instance, one link) per vehicle; the PX4 preflight
+   check reads each vehicle's parameters (`offboard.flight.preflight`): a refusal exits 6,
+   nothing armed (`--set-px4-params` writes the values first); THR_MDL_FAC sets the thrust
+   curve (`offboard.flight.px4_thrust`);
 4. wait until mocap sees every body, forward each vehicle's own pose to it;
 5. pre-stream idle setpoints, start OFFBOARD, arm, retried until PX4 is ready;
 6. run the outer loop at the mission's rate on absolute deadlines, their phase steered to just
