@@ -70,6 +70,7 @@ def test_preflight_refuses_set_px4_params_fixes_and_the_app_arms_without_gps(px4
                 break
             time.sleep(0.2)
         assert armed_at is not None, plant.tail()
+        time.sleep(3.0)   # the app sees it in PX4's telemetry (heartbeats at 1 Hz), says so
         p.send_signal(signal.SIGINT)   # land (what the flight does next is not this test's)
         _, err = p.communicate(timeout=60)
         assert "q1: --set-px4-params wrote EKF2_EV_CTRL=15" in err, err
