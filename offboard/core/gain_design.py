@@ -1,0 +1,570 @@
+"""Outer-loop gains designed from the declared rig (``gains: auto``), and their predicted figures.
+
+Pure: numbers in, numbers out (numpy only, no I/O, no clock). World ENU, SI units.
+The derivation is in docs/architecture.md ("Gains from the rig").
+
+Model (per horizontal axis, linearised about hover; the same for x and y):
+
+* the vehicle of mass ``m_Q`` carries its share ``m = m_L / n`` of the load on a pendulum of
+  effective length ``l`` (``L`` for one vehicle; ``L cos(alpha)`` for the formation's swing
+  mode across its axis, where every cable leans ``alpha`` from the vertical);
+* eq. 14 turns the commanded acceleration ``u`` into a tilt setpoint
+  ``phi_sp = k_h m_Q u / ((m_Q + m) g)``; ``k_h`` (declared over true hover thrust) is 1 on the
+  declared rig. The inner loop (PX4's attitude P, rate PID, motor lag: the transfer function of
+  :func:`sitl_plant.autopilot.attitude_p_for`, time constant ``tau_att``) makes the tilt;
+* ``m_Q x'' = (m_Q + m) g phi + m g theta`` (the cable pulls the vehicle towards the load) and
+  ``l theta'' = -g theta - x''`` (theta the load's angle under the vehicle, rho = l theta);
+* eq. 13 + 16 on what the mocap saw ``latency_s`` ago, updated at ``rate_hz`` and held (ZOH):
+  ``u = -kp x - ki int(x) - kd x' + kp_load rho + kd_load rho'``, clamped to the horizontal
+  acceleration (or the tilt) limit.
+
+It is lifted exactly to one control period (sub-steps of a quarter period for the delay) and
+the design searches kp, kd, kp_load, kd_load (ki a fixed share of kp, z gains the shipped ones)
+for the smallest worst-case swing settle over the variations the tuner draws
+(:data:`VARIATIONS`), with every variation stable and damped, and the step arriving no later
+than the shipped gains' would on the same rig.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Optional, Sequence
+
+import numpy as np
+
+__all__ = ["Rig", "HorizontalGains", "Prediction", "Variation", "VARIATIONS", "SHIPPED",
+           "predict", "design", "DesignResult"]
+
+G = 9.81
+POKE_DEG = 15.0
+STEP_M = 2.0 * math.sqrt(2.0)       # the paper's step (1, 1) -> (-1, -1) m
+SETTLE_DEG = 1.0
+DESIGN_MARGIN = 0.9                 # the design settles under 0.9 deg (the tuner's margin)
+SUBSTEPS = 4                        # per control period, for the fractional delay
+KI_SHARE = 0.19                     # ki_xy = KI_SHARE * kp_xy (the shipped 0.3 / 1.6)
+# PX4-like rate loop of sitl_plant.autopilot.AutopilotGains (roll): rate P, I, D
+RATE_P, RATE_I, RATE_D = 28.0, 5.0, 0.05
+# the design's targets, in T_pend, on the declared rig (the issue's 1.3 / 2.0 with margin)
+POKE_TARGET_T, STEP_TARGET_T = 1.1, 1.7
+MIN_DAMPING = 0.12                  # every variation's closed loop at least this damped
+
+
+@dataclass(frozen=True)
+class Rig:
+    """What the design knows about the rig (the mission's declared values).
+
+    n_vehicles; vehicle_mass_kg (each; the lightest for several); load_mass_kg;
+    cable_length_m (mean); half_angle_rad (0 for one vehicle); hover_thrust;
+    attitude_time_constant_s (the inner loop, PX4-like); motor_time_constant_s;
+    latency_s (mocap pose to the controller); rate_hz (the control loop, = mocap rate);
+    accel_limit_m_s2 (horizontal; the tilt limit folded in, `accel_limit`);
+    load_drag_n_s_m: the load's air drag, linearised (the plant's default drag at a swing's
+    0.2 m/s: 0.003 + 2 * 0.006 * 0.1 N s/m, rounded).
+    """
+
+    n_vehicles: int = 1
+    vehicle_mass_kg: float = 0.5
+    load_mass_kg: float = 0.022
+    cable_length_m: float = 1.0
+    half_angle_rad: float = 0.0
+    hover_thrust: float = 0.5
+    attitude_time_constant_s: float = 0.125
+    motor_time_constant_s: float = 0.02
+    latency_s: float = 0.01
+    rate_hz: float = 50.0
+    accel_limit_m_s2: float = 5.0
+    load_drag_n_s_m: float = 0.004
+
+    @property
+    def pendulum_length_m(self) -> float:
+        """The swing mode's length: L, or L cos(alpha) across a formation's axis."""
+        return self.cable_length_m * math.cos(self.half_angle_rad)
+
+    @property
+    def period_s(self) -> float:
+        """T_pend = 2 pi sqrt(L / g), on the cable length (as the tuner and reports use)."""
+        return 2.0 * math.pi * math.sqrt(self.cable_length_m / G)
+
+
+def accel_limit(max_horizontal_accel_m_s2: float, tilt_max_deg: float, vehicle_mass_kg: float,
+                load_share_kg: float) -> float:
+    """The horizontal acceleration the vehicle can be commanded: the outer loop's own limit,
+    or what the tilt limit leaves (eq. 14: tan(tilt) (m_Q + m) g / m_Q), whichever is less."""
+    tilt = math.tan(math.radians(tilt_max_deg)) * (vehicle_mass_kg + load_share_kg) * G \
+        / vehicle_mass_kg
+    return min(max_horizontal_accel_m_s2, tilt)
+
+
+@dataclass(frozen=True)
+class HorizontalGains:
+    """The horizontal part of eq. 13 and eq. 16 (x and y alike)."""
+
+    kp: float
+    kd: float
+    ki: float
+    kp_load: float
+    kd_load: float
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.kp, self.kd, self.ki, self.kp_load, self.kd_load])
+
+
+SHIPPED = HorizontalGains(kp=1.6, kd=3.7, ki=0.3, kp_load=7.0, kd_load=0.95)
+"""The schema's default (the paper's rig's) horizontal gains, for comparison."""
+
+
+@dataclass(frozen=True)
+class Variation:
+    """A rig as it may really be, relative to the declared: the tuner's draws' ranges."""
+
+    name: str
+    load_factor: float = 1.0
+    cable_factor: float = 1.0
+    hover_offset: float = 0.0
+    inner_loop_speed: float = 1.0
+    latency_add_s: float = 0.0
+
+
+VARIATIONS: tuple[Variation, ...] = (
+    Variation("declared"),
+    Variation("heavy, slow, late", 1.3, 1.05, 0.05, 0.7, 0.020),
+    Variation("light, fast", 0.7, 0.95, -0.05, 1.5, 0.0),
+    Variation("heavy, short, fast, late", 1.3, 0.95, -0.05, 1.5, 0.020),
+    Variation("light, long, slow, late", 0.7, 1.05, 0.05, 0.7, 0.020),
+)
+"""Corners of the tuner's draws (offboard.studies.tune.draws.UNKNOWNS): load mass x0.7-1.3,
+cables x0.95-1.05, hover thrust +-0.05, inner loop x0.7-1.5 as fast, latency +0-20 ms."""
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """What the model predicts for one set of gains on one rig.
+
+    damping: the swing mode's damping ratio (< 0: it grows); min_damping: the least damped
+    closed-loop pole's; stable; poke_settle_T / step_settle_T: a 15 deg poke / the paper's
+    2.83 m step, time until the swing stays under 1 deg, in T_pend (inf: not in 10 T_pend);
+    step_arrive_s: the load within 10 cm of the goal for good after the step, s;
+    peak_swing_deg: the largest swing of either; delay_margin_s: how much more delay the loop
+    takes before it goes unstable (0: unstable already).
+    """
+
+    damping: float
+    min_damping: float
+    stable: bool
+    poke_settle_T: float
+    step_settle_T: float
+    step_arrive_s: float
+    peak_swing_deg: float
+    delay_margin_s: float
+
+
+# ------------------------------------------------------------------------------ the model
+
+def _expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential (scaling and squaring with a Taylor series; numpy only)."""
+    norm = float(np.abs(a).sum(axis=1).max()) if a.size else 0.0
+    k = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
+    x = a / (2.0 ** k)
+    out = np.eye(a.shape[0])
+    term = np.eye(a.shape[0])
+    for i in range(1, 14):
+        term = term @ x / i
+        out = out + term
+    for _ in range(k):
+        out = out @ out
+    return out
+
+
+def _inner_loop(tau_att_s: float, tau_motor_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """State space (A, B, C) of tilt / tilt setpoint: attitude P 1/tau_att, the rate PID,
+    the motor lag (sitl_plant.autopilot.attitude_p_for's transfer function)."""
+    kp = 1.0 / tau_att_s
+    den = np.array([tau_motor_s, 1.0 + RATE_D, RATE_P, RATE_I + RATE_P * kp, RATE_I * kp])
+    num = np.array([0.0, 0.0, 0.0, kp * RATE_P, kp * RATE_I])
+    den, num = den / den[0], num / den[0]
+    n = 4
+    a = np.zeros((n, n))
+    a[0, :] = -den[1:]
+    a[1:, :-1] = np.eye(n - 1)
+    b = np.zeros(n)
+    b[0] = 1.0
+    c = num[1:]
+    return a, b, c
+
+
+@dataclass(frozen=True)
+class _Lifted:
+    """One control period, exactly: S' = P S + Q u, u = F S before the clamp.
+
+    The plant, the delay and the hold do not depend on the gains: `rows` are the measured
+    [x, x', rho, rho'] over S, and F = -kp x - kd x' - ki z + kp_load rho + kd_load rho'."""
+
+    p: np.ndarray
+    q: np.ndarray
+    rows: np.ndarray
+    length_m: float   # pendulum length l (rho = l theta)
+
+    def f(self, gains: HorizontalGains) -> np.ndarray:
+        r = self.rows
+        f = -gains.kp * r[0] - gains.kd * r[1] + gains.kp_load * r[2] + gains.kd_load * r[3]
+        f[-1] -= gains.ki
+        return f
+
+    def closed(self, gains: HorizontalGains) -> np.ndarray:
+        return self.p + np.outer(self.q, self.f(gains))
+
+
+_LIFT_CACHE: dict = {}
+
+
+def _lift(rig: Rig, var: Variation, extra_delay_s: float = 0.0,
+          slots: Optional[int] = None) -> _Lifted:
+    key = (rig, var, round(extra_delay_s, 6), slots)
+    hit = _LIFT_CACHE.get(key)
+    if hit is None:
+        if len(_LIFT_CACHE) > 512:
+            _LIFT_CACHE.clear()
+        hit = _LIFT_CACHE[key] = _build_lift(rig, var, extra_delay_s, slots)
+    return hit
+
+
+def _build_lift(rig: Rig, var: Variation, extra_delay_s: float,
+                slots: Optional[int]) -> _Lifted:
+    m_q = rig.vehicle_mass_kg
+    m = rig.load_mass_kg * var.load_factor / rig.n_vehicles
+    m_decl = rig.load_mass_kg / rig.n_vehicles
+    ell = rig.pendulum_length_m * var.cable_factor
+    k_h = rig.hover_thrust / min(0.95, max(0.05, rig.hover_thrust + var.hover_offset))
+    ag, bg, cg = _inner_loop(rig.attitude_time_constant_s / var.inner_loop_speed,
+                             rig.motor_time_constant_s)
+    # continuous plant: [x, v, theta, omega, inner loop (4)], input u (commanded accel)
+    n = 8
+    a = np.zeros((n, n))
+    b = np.zeros(n)
+    a[0, 1] = 1.0
+    a_v = np.zeros(n)                   # x'' as a row over the state
+    a_v[4:] = (m_q + m) * G / m_q * cg
+    a_v[2] = m / m_q * G
+    a[1] = a_v
+    a[2, 3] = 1.0
+    a[3] = -a_v / ell
+    a[3, 2] -= G / ell
+    drag = rig.load_drag_n_s_m / max(m * rig.n_vehicles, 1e-6)   # on the load's velocity
+    a[3, 1] -= drag / ell                                          # x_L' = x' + l theta'
+    a[3, 3] -= drag
+    a[4:, 4:] = ag
+    b[4:] = bg * k_h * m_q / ((m_q + m_decl) * G)   # eq. 14 uses the declared load
+    period = 1.0 / rig.rate_hz
+    h = period / SUBSTEPS
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n], aug[:n, n] = a * h, b * h
+    e = _expm(aug)
+    ad, bd = e[:n, :n], e[:n, n]
+    # the delay in sub-steps: the measured state is the plant's `q` sub-steps ago
+    q = int(round((rig.latency_s + var.latency_add_s + extra_delay_s) / h))
+    back = -(-q // SUBSTEPS)            # periods back
+    at = (-q) % SUBSTEPS                # the sub-step of that period it was taken at
+    n_slots = back if slots is None else max(slots, back)
+    c = np.zeros((4, n))                # measured outputs [x, v, rho, rho'] of the plant
+    c[0, 0] = c[1, 1] = 1.0
+    c[2, 2] = c[3, 3] = ell
+    ns = n + 4 * n_slots + 1            # plant, slots, integrator
+    iz = ns - 1
+    y = np.zeros((4, ns))
+    if back == 0:
+        y[:, :n] = c
+    else:
+        k0 = n + 4 * (back - 1)
+        y[:, k0:k0 + 4] = np.eye(4)
+    # period map on [S, u]: tick (integrator), then SUBSTEPS plant steps with a record
+    tot = ns + 1
+    tick = np.eye(tot)
+    tick[iz, :ns] += period * y[0]
+    step = np.eye(tot)
+    step[:n, :n] = ad
+    step[:n, ns] = bd
+    rec = np.eye(tot)
+    if n_slots > 0:
+        rec[n:n + 4 * n_slots, n:n + 4 * n_slots] = 0.0
+        rec[n:n + 4, :n] = c
+        if n_slots > 1:
+            rec[n + 4:n + 4 * n_slots, n:n + 4 * (n_slots - 1)] = np.eye(4 * (n_slots - 1))
+    mp = tick
+    for i in range(SUBSTEPS):
+        if back > 0 and i == at:
+            mp = rec @ mp
+        mp = step @ mp
+    return _Lifted(mp[:ns, :ns], mp[:ns, ns], y, ell)
+
+
+def _slots_for(rig: Rig, var: Variation, extra: float = 0.0) -> int:
+    h = 1.0 / rig.rate_hz / SUBSTEPS
+    q = int(round((rig.latency_s + var.latency_add_s + extra) / h))
+    return -(-q // SUBSTEPS)
+
+
+def _damping(lift: _Lifted, gains: HorizontalGains, period_s: float
+             ) -> tuple[float, float, bool]:
+    """(swing mode damping, least damping, stable) of a lifted loop with these gains."""
+    z, v = np.linalg.eig(lift.closed(gains))
+    stable = bool(np.all(np.abs(z) < 1.0 - 1e-9))
+    nz = np.abs(z) > 1e-9
+    s = np.full(z.shape, -1e3 + 0j)
+    s[nz] = np.log(z[nz]) / period_s
+    zeta = np.where(np.abs(s) > 1e-9, -s.real / np.maximum(np.abs(s), 1e-12), 1.0)
+    least = float(zeta.min())
+    # the swing mode: the oscillatory pole whose eigenvector moves rho most against x
+    ell = lift.length_m
+    rho = np.abs(v[2]) * ell
+    x = np.abs(v[0])
+    share = rho / (rho + x + 1e-12)
+    osc = (s.imag > 0.2) & (np.abs(s) < 60.0)
+    if not osc.any():
+        return least, least, stable
+    k = int(np.argmax(np.where(osc, share, -1.0)))
+    return float(zeta[k]), least, stable
+
+
+def _simulate(lifts: Sequence[_Lifted], gains: HorizontalGains, rig: Rig,
+              var_cables: Sequence[float], duration_s: float, a_max: float,
+              clamp_s: float = 1.2, stride: int = 5
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fly a poke and a step on each lifted loop (batched): the clamp and the integrator's
+    zone while anything may saturate (`clamp_s`), then the linear loop `stride` periods at a
+    time.
+
+    Returns (times_s, swing_deg (2B, K), load_error_m (2B, K)): rows 0..B-1 the pokes,
+    B..2B-1 the steps."""
+    nb = len(lifts)
+    ns = lifts[0].p.shape[0]
+    period = 1.0 / rig.rate_hz
+    p = np.stack([lf.p for lf in lifts] * 2)
+    q = np.stack([lf.q for lf in lifts] * 2)
+    f = np.stack([lf.f(gains) for lf in lifts] * 2)
+    ell = np.array([lf.length_m for lf in lifts] * 2)
+    cable = np.array(list(var_cables) * 2) * rig.cable_length_m
+    s = np.zeros((2 * nb, ns))
+    # a poke: the load moving, the vehicle still (sized on the shortest cable, as sim_setup)
+    v0 = np.sqrt(2.0 * G * cable[:nb] * (1.0 - math.cos(math.radians(POKE_DEG))))
+    s[:nb, 3] = v0 / ell[:nb]
+    s[nb:, 0] = -STEP_M                  # a step: the reference jumps by STEP_M
+    iz = ns - 1
+    k_clamp = int(round(clamp_s / period))
+    k_total = int(round(duration_s / period))
+    times, swings, errs = [], [], []
+    zone = 0.3 / math.sqrt(2.0)          # integral_zone_m, per axis of a diagonal step
+    for k in range(k_clamp):
+        u = np.clip((f * s).sum(axis=1), -a_max, a_max)
+        hold = np.abs(s[:, 0]) > zone
+        z_before = s[:, iz].copy()
+        s = np.matmul(p, s[:, :, None])[:, :, 0] + q * u[:, None]
+        s[hold, iz] = z_before[hold]
+        times.append((k + 1) * period)
+        swings.append(s[:, 2])
+        errs.append(s[:, 0] + ell * s[:, 2])
+    m1 = p + q[:, :, None] * f[:, None, :]
+    m = m1
+    for _ in range(stride - 1):
+        m = np.matmul(m1, m)
+    for k in range(k_clamp, k_total, stride):
+        s = np.matmul(m, s[:, :, None])[:, :, 0]
+        times.append((k + stride) * period)
+        swings.append(s[:, 2])
+        errs.append(s[:, 0] + ell * s[:, 2])
+    with np.errstate(over="ignore", invalid="ignore"):
+        sw = np.degrees(np.abs(np.array(swings).T) * (ell / cable)[:, None])
+        err = np.abs(np.array(errs).T)
+    return np.array(times), sw, err
+
+
+def _last_over(t: np.ndarray, x: np.ndarray, limit: float) -> float:
+    """Time after which every sample of x stays under `limit` (inf: the last is over)."""
+    over = np.nonzero(~(x < limit))[0]
+    if over.size == 0:
+        return 0.0
+    k = int(over[-1])
+    return math.inf if k == len(t) - 1 else float(t[k])
+
+
+def _settles(rig: Rig, variations: Sequence[Variation], gains: HorizontalGains,
+             threshold_deg: float, duration_s: float):
+    """Per variation: (poke settle s, step settle s, step arrival s, peak swing deg)."""
+    slots = max(_slots_for(rig, v) for v in variations)
+    lifts = [_lift(rig, v, slots=slots) for v in variations]
+    share = rig.load_mass_kg / rig.n_vehicles
+    t, sw, err = _simulate(lifts, gains, rig, [v.cable_factor for v in variations],
+                           duration_s, rig.accel_limit_m_s2)
+    nb = len(variations)
+    out = []
+    for i in range(nb):
+        poke, step = sw[i], sw[nb + i]
+        if not (np.all(np.isfinite(poke)) and np.all(np.isfinite(step))):
+            out.append((math.inf, math.inf, math.inf, math.inf))
+            continue
+        out.append((_last_over(t, poke, threshold_deg), _last_over(t, step, threshold_deg),
+                    _last_over(t, err[nb + i], 0.1), float(max(poke.max(), step.max()))))
+    return out
+
+
+def delay_margin_s(rig: Rig, gains: HorizontalGains, var: Variation = VARIATIONS[0],
+                   limit_s: float = 0.3) -> float:
+    """How much more delay than declared the loop takes before it goes unstable, s (to the
+    model's sub-step, a quarter period; 0 if it is unstable as declared)."""
+    period = 1.0 / rig.rate_hz
+    h = period / SUBSTEPS
+
+    def stable(k: int) -> bool:
+        return _damping(_build_lift(rig, var, k * h, None), gains, period)[2]
+
+    if not stable(0):
+        return 0.0
+    lo, hi = 0, int(round(limit_s / h))
+    if stable(hi):
+        return limit_s
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if stable(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo * h
+
+
+def predict(rig: Rig, gains: HorizontalGains, var: Variation = VARIATIONS[0]) -> Prediction:
+    """The model's figures for `gains` on `rig` (as declared, or as `var` has it)."""
+    period = 1.0 / rig.rate_hz
+    zeta, least, stable = _damping(_lift(rig, var), gains, period)
+    tp = rig.period_s
+    poke, step, arrive, peak = _settles(rig, [var], gains, SETTLE_DEG, 10.0 * tp)[0]
+    return Prediction(zeta, least, stable, poke / tp if stable else math.inf,
+                      step / tp if stable else math.inf, arrive, peak,
+                      delay_margin_s(rig, gains, var))
+
+
+# ------------------------------------------------------------------------------ the design
+
+@dataclass(frozen=True)
+class DesignResult:
+    gains: HorizontalGains
+    cost: float
+    evaluations: int
+    robust_damping: float   # the least damping over the variations
+
+
+_LOW = np.log([0.3, 0.5, 0.05, 0.05])     # kp, kd, kp_load, kd_load
+_HIGH = np.log([8.0, 10.0, 20.0, 6.0])
+
+
+def _from_x(x: np.ndarray) -> HorizontalGains:
+    kp, kd, kpl, kdl = np.exp(np.clip(x, _LOW, _HIGH))
+    return HorizontalGains(kp=float(kp), kd=float(kd), ki=float(KI_SHARE * kp),
+                           kp_load=float(kpl), kd_load=float(kdl))
+
+
+def _robust_damping(rig: Rig, gains: HorizontalGains, variations: Sequence[Variation]
+                    ) -> float:
+    """The least damping ratio over the variations (swing mode and every other pole);
+    below 0 by how much the least stable grows."""
+    period = 1.0 / rig.rate_hz
+    worst = math.inf
+    for v in variations:
+        zeta, least, stable = _damping(_lift(rig, v), gains, period)
+        worst = min(worst, zeta, least)
+    return worst
+
+
+def _window_s(rig: Rig) -> float:
+    return min(4.0 * rig.period_s, 2.5 * rig.period_s + 3.0)
+
+
+def _cost(rig: Rig, gains: HorizontalGains, refs: tuple[float, float, float],
+          variations: Sequence[Variation]) -> float:
+    robust = _robust_damping(rig, gains, variations)
+    if robust <= 0.0:
+        return 100.0 - 100.0 * robust
+    penalty = 20.0 * max(0.0, MIN_DAMPING - robust)
+    tp = rig.period_s
+    res = _settles(rig, variations[:3], gains, DESIGN_MARGIN * SETTLE_DEG, _window_s(rig))
+    items = []
+    for i, (poke, step, arrive, peak) in enumerate(res):
+        f = 1.0 if i == 0 else 2.0                 # the draws against twice the targets
+        items.append(min(poke, 8 * tp) / tp / (POKE_TARGET_T * f))
+        items.append(min(step, 8 * tp) / tp / (STEP_TARGET_T * f))
+        if i == 0:   # no worse than the shipped gains where they are on target, and
+            # arriving no later (no creeping to a quiet step)
+            for got, ref, target in zip((poke, step, arrive), refs,
+                                        (POKE_TARGET_T * tp, STEP_TARGET_T * tp, math.inf)):
+                if ref <= target:
+                    items.append(max(0.0, min(got, 4 * ref) / max(ref, 0.1 * tp) - 1.05)
+                                 * 5.0)
+    return float(max(items) + 0.2 * np.mean(items) + penalty)
+
+
+def _nelder_mead(fun, x0: np.ndarray, step: float, iters: int) -> tuple[np.ndarray, float, int]:
+    n = len(x0)
+    pts = [x0] + [x0 + step * np.eye(n)[i] for i in range(n)]
+    vals = [fun(p) for p in pts]
+    evals = len(pts)
+    for _ in range(iters):
+        order = np.argsort(vals)
+        pts = [pts[i] for i in order]
+        vals = [vals[i] for i in order]
+        c = np.mean(pts[:-1], axis=0)
+        xr = c + (c - pts[-1])
+        fr = fun(xr)
+        evals += 1
+        if fr < vals[0]:
+            xe = c + 2.0 * (c - pts[-1])
+            fe = fun(xe)
+            evals += 1
+            pts[-1], vals[-1] = (xe, fe) if fe < fr else (xr, fr)
+        elif fr < vals[-2]:
+            pts[-1], vals[-1] = xr, fr
+        else:
+            xc = c + 0.5 * (pts[-1] - c)
+            fc = fun(xc)
+            evals += 1
+            if fc < vals[-1]:
+                pts[-1], vals[-1] = xc, fc
+            else:
+                for i in range(1, len(pts)):
+                    pts[i] = pts[0] + 0.5 * (pts[i] - pts[0])
+                    vals[i] = fun(pts[i])
+                    evals += 1
+    k = int(np.argmin(vals))
+    return pts[k], vals[k], evals
+
+
+_SEED_GRID = [np.log([kp, kd, kpl, kdl])
+              for kp in (0.8, 1.6, 3.0) for kd in (2.0, 3.7, 6.0)
+              for kpl in (0.3, 2.0, 7.0) for kdl in (0.3, 0.95, 2.0)]
+
+
+def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
+           iterations: int = 18) -> DesignResult:
+    """Horizontal gains of eq. 13/16 for `rig`, robust over `variations` (see the module
+    docstring). Deterministic; well under a second.
+
+    First the most robustly damped of a coarse grid (eigenvalues only), then a simplex search
+    of the settle cost from the best few of them."""
+    poke, step, arrive, _ = _settles(rig, variations[:1], SHIPPED, DESIGN_MARGIN * SETTLE_DEG,
+                                     _window_s(rig))[0]
+    refs = (poke, step, min(arrive, 2.0 * rig.period_s + 2.0))
+    evals = 0
+
+    def fun(x):
+        return _cost(rig, _from_x(x), refs, variations)
+
+    damped = sorted(_SEED_GRID, key=lambda x: -_robust_damping(rig, _from_x(x), variations))
+    evals += len(_SEED_GRID)
+    seeds = damped[:2] + [np.log([SHIPPED.kp, SHIPPED.kd, SHIPPED.kp_load, SHIPPED.kd_load])]
+    vals = [fun(x) for x in seeds]
+    evals += len(seeds)
+    k = int(np.argmin(vals))
+    x, v, n = _nelder_mead(fun, seeds[k], 0.3, iterations)
+    evals += n
+    if v > vals[k]:
+        x, v = seeds[k], vals[k]
+    g = _from_x(x)
+    return DesignResult(g, float(v), evals, _robust_damping(rig, g, variations))
