@@ -24,6 +24,9 @@ mocap:
   host: 0.0.0.0
   port: 51001
 
+# the paper rig's gains (the schema's defaults), as the paper's figures are flown;
+# `gains: auto`, or no `gains:` at all, designs them from the rig (docs/tuning.md)
+gains: {}
 tasks:
   - kind: takeoff
     height_m: 1.0

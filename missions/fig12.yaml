@@ -34,6 +34,9 @@ control:
   # A 2.8 m step with the swing free can swing the load past the default 45 deg limit.
   swing_limit_deg: 60
 
+# the paper rig's gains (the schema's defaults), as the paper's figures are flown;
+# `gains: auto`, or no `gains:` at all, designs them from the rig (docs/tuning.md)
+gains: {}
 tasks:
   - kind: takeoff
     height_m: 1.0

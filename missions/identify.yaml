@@ -21,6 +21,9 @@ load:
   mass_kg: 0.022
   cable_lengths_m: [1.0]
 
+# the paper rig's gains (the schema's defaults), as the paper's figures are flown;
+# `gains: auto`, or no `gains:` at all, designs them from the rig (docs/tuning.md)
+gains: {}
 tasks:
   - kind: takeoff
     height_m: 1.0

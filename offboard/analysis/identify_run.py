@@ -70,7 +70,8 @@ def write_rig(path: str, mission, results: dict, log_path: str) -> None:
     doc = rig_document(mission, results, log_path)
     head = ("# offboard identify: the rig as its flight log shows it.\n"
             "# vehicles/load use the field names of the mission (vehicles[i].hover_thrust,\n"
-            "# load.cable_lengths_m) and of sim.truth (attitude_time_constant_s,\n"
+            "# load.cable_lengths_m, vehicles[i].attitude_time_constant_s: what `gains: auto`\n"
+            "# designs for) and of sim.truth (attitude_time_constant_s,\n"
             "# drag_n_s2_m2): paste them into the mission, or under `sim: truth:` to simulate\n"
             "# the rig, or pass this file to `offboard tune MISSION --rig THIS`.\n"
             "# identified: each estimate's standard error, 95 % interval and data windows.\n")

@@ -105,9 +105,11 @@ class HorizontalGains:
     ki: float
     kp_load: float
     kd_load: float
+    cable_pull_feedback: float = 0.0
 
     def as_array(self) -> np.ndarray:
-        return np.array([self.kp, self.kd, self.ki, self.kp_load, self.kd_load])
+        return np.array([self.kp, self.kd, self.ki, self.kp_load, self.kd_load,
+                         self.cable_pull_feedback])
 
 
 SHIPPED = HorizontalGains(kp=1.6, kd=3.7, ki=0.3, kp_load=7.0, kd_load=0.95)
@@ -204,10 +206,12 @@ class _Lifted:
     q: np.ndarray
     rows: np.ndarray
     length_m: float   # pendulum length l (rho = l theta)
+    pull_per_rho: float   # eq. 14's pull compensation per metre of rho, m/s^2 / m
 
     def f(self, gains: HorizontalGains) -> np.ndarray:
         r = self.rows
-        f = -gains.kp * r[0] - gains.kd * r[1] + gains.kp_load * r[2] + gains.kd_load * r[3]
+        kp_load = gains.kp_load - gains.cable_pull_feedback * self.pull_per_rho
+        f = -gains.kp * r[0] - gains.kd * r[1] + kp_load * r[2] + gains.kd_load * r[3]
         f[-1] -= gains.ki
         return f
 
@@ -295,7 +299,9 @@ def _build_lift(rig: Rig, var: Variation, extra_delay_s: float,
         if back > 0 and i == at:
             mp = rec @ mp
         mp = step @ mp
-    return _Lifted(mp[:ns, :ns], mp[:ns, ns], y, ell)
+    # cable_pull_feedback: eq. 14 adds m g c_h / c_z with c the measured cable, -m g rho / l
+    # for the vehicle's force m_Q u: as if kp_load were smaller by (m / m_Q) g / l
+    return _Lifted(mp[:ns, :ns], mp[:ns, ns], y, ell, m_decl / m_q * G / ell)
 
 
 def _slots_for(rig: Rig, var: Variation, extra: float = 0.0) -> int:
@@ -328,12 +334,12 @@ def _damping(lift: _Lifted, gains: HorizontalGains, period_s: float
 
 def _simulate(lifts: Sequence[_Lifted], gains: HorizontalGains, rig: Rig,
               var_cables: Sequence[float], duration_s: float, a_max: float,
-              clamp_s: float = 1.2, stride: int = 5
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fly a poke and a step on each lifted loop (batched): the clamp and the integrator's
-    zone while anything may saturate (`clamp_s`), then the linear loop `stride` periods at a
-    time.
+              stride: int = 5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fly a poke and a step on each lifted loop (batched).
 
+    One period at a time while the clamp acts on any row; then `stride` periods at a time,
+    each row with the integrator held while its error is outside the integral zone
+    (integral_zone_m, per axis of the diagonal step) and running inside it.
     Returns (times_s, swing_deg (2B, K), load_error_m (2B, K)): rows 0..B-1 the pokes,
     B..2B-1 the steps."""
     nb = len(lifts)
@@ -345,37 +351,54 @@ def _simulate(lifts: Sequence[_Lifted], gains: HorizontalGains, rig: Rig,
     ell = np.array([lf.length_m for lf in lifts] * 2)
     cable = np.array(list(var_cables) * 2) * rig.cable_length_m
     s = np.zeros((2 * nb, ns))
-    # a poke: the load moving, the vehicle still (sized on the shortest cable, as sim_setup)
+    # a poke: the load moving, the vehicle still (sized as sim_setup sizes swing_deg)
     v0 = np.sqrt(2.0 * G * cable[:nb] * (1.0 - math.cos(math.radians(POKE_DEG))))
     s[:nb, 3] = v0 / ell[:nb]
     s[nb:, 0] = -STEP_M                  # a step: the reference jumps by STEP_M
     iz = ns - 1
-    k_clamp = int(round(clamp_s / period))
     k_total = int(round(duration_s / period))
     times, swings, errs = [], [], []
-    zone = 0.3 / math.sqrt(2.0)          # integral_zone_m, per axis of a diagonal step
-    for k in range(k_clamp):
-        u = np.clip((f * s).sum(axis=1), -a_max, a_max)
+    zone = 0.3 / math.sqrt(2.0)
+    k = 0
+
+    def record():
+        times.append(k * period)
+        swings.append(s[:, 2])
+        errs.append(s[:, 0] + ell * s[:, 2])
+
+    while k < k_total:   # the clamp, one period at a time
+        u_lin = (f * s).sum(axis=1)
+        u = np.clip(u_lin, -a_max, a_max)
+        if np.all(u == u_lin):
+            break
         hold = np.abs(s[:, 0]) > zone
         z_before = s[:, iz].copy()
         s = np.matmul(p, s[:, :, None])[:, :, 0] + q * u[:, None]
         s[hold, iz] = z_before[hold]
-        times.append((k + 1) * period)
-        swings.append(s[:, 2])
-        errs.append(s[:, 0] + ell * s[:, 2])
-    m1 = p + q[:, :, None] * f[:, None, :]
-    m = m1
-    for _ in range(stride - 1):
-        m = np.matmul(m1, m)
-    for k in range(k_clamp, k_total, stride):
-        s = np.matmul(m, s[:, :, None])[:, :, 0]
-        times.append((k + stride) * period)
-        swings.append(s[:, 2])
-        errs.append(s[:, 0] + ell * s[:, 2])
+        k += 1
+        record()
+    m_on = p + q[:, :, None] * f[:, None, :]
+    m_off = m_on.copy()
+    m_off[:, iz, :] = 0.0
+    m_off[:, iz, iz] = 1.0               # the integrator held
+    m_on, m_off = _power(m_on, stride), _power(m_off, stride)
+    while k < k_total:
+        inside = np.abs(s[:, 0]) <= zone
+        s = np.where(inside[:, None], np.matmul(m_on, s[:, :, None])[:, :, 0],
+                     np.matmul(m_off, s[:, :, None])[:, :, 0])
+        k += stride
+        record()
     with np.errstate(over="ignore", invalid="ignore"):
         sw = np.degrees(np.abs(np.array(swings).T) * (ell / cable)[:, None])
         err = np.abs(np.array(errs).T)
     return np.array(times), sw, err
+
+
+def _power(m: np.ndarray, k: int) -> np.ndarray:
+    out = m
+    for _ in range(k - 1):
+        out = np.matmul(m, out)
+    return out
 
 
 def _last_over(t: np.ndarray, x: np.ndarray, limit: float) -> float:
@@ -452,34 +475,51 @@ class DesignResult:
     robust_damping: float   # the least damping over the variations
 
 
-_LOW = np.log([0.3, 0.5, 0.05, 0.05])     # kp, kd, kp_load, kd_load
-_HIGH = np.log([8.0, 10.0, 20.0, 6.0])
+# the search space: log kp, kd, kp_load, kd_load; cable_pull_feedback 0..1 as it is
+_LOW = np.array([*np.log([0.3, 0.5, 0.05, 0.05]), 0.0])
+_HIGH = np.array([*np.log([8.0, 10.0, 20.0, 6.0]), 1.0])
+
+
+def _to_x(g: HorizontalGains) -> np.ndarray:
+    return np.array([*np.log([g.kp, g.kd, max(g.kp_load, 0.05), g.kd_load]),
+                     g.cable_pull_feedback])
 
 
 def _from_x(x: np.ndarray) -> HorizontalGains:
-    kp, kd, kpl, kdl = np.exp(np.clip(x, _LOW, _HIGH))
+    x = np.clip(x, _LOW, _HIGH)
+    kp, kd, kpl, kdl = np.exp(x[:4])
     return HorizontalGains(kp=float(kp), kd=float(kd), ki=float(KI_SHARE * kp),
-                           kp_load=float(kpl), kd_load=float(kdl))
+                           kp_load=float(kpl), kd_load=float(kdl),
+                           cable_pull_feedback=float(x[4]))
 
 
 def _robust_damping(rig: Rig, gains: HorizontalGains, variations: Sequence[Variation]
                     ) -> float:
-    """The least damping ratio over the variations (swing mode and every other pole);
-    below 0 by how much the least stable grows."""
+    """The least damping ratio of any closed-loop pole over the variations; below 0 by how
+    much the least stable one grows."""
     period = 1.0 / rig.rate_hz
     worst = math.inf
     for v in variations:
-        zeta, least, stable = _damping(_lift(rig, v), gains, period)
-        worst = min(worst, zeta, least)
+        z = np.linalg.eigvals(_lift(rig, v).closed(gains))
+        r = np.abs(z)
+        if r.max() >= 1.0:
+            return -float(np.log(r.max()))
+        s = np.log(z[r > 1e-9]) / period
+        worst = min(worst, float((-s.real / np.maximum(np.abs(s), 1e-12)).min()))
     return worst
 
 
 def _window_s(rig: Rig) -> float:
-    return min(4.0 * rig.period_s, 2.5 * rig.period_s + 3.0)
+    """How long the design flies its poke and step: past the targets and the arrival."""
+    return min(2.5 * rig.period_s + 6.0, 16.0)
 
 
 def _cost(rig: Rig, gains: HorizontalGains, refs: tuple[float, float, float],
           variations: Sequence[Variation]) -> float:
+    """The design's objective: the largest of the settle items against their targets (the
+    declared rig against the targets, the variations against twice them) plus a fifth of
+    their mean; not worse than the shipped gains where those are on target, and the step
+    arriving no later than theirs; a penalty below MIN_DAMPING over every variation."""
     robust = _robust_damping(rig, gains, variations)
     if robust <= 0.0:
         return 100.0 - 100.0 * robust
@@ -487,17 +527,17 @@ def _cost(rig: Rig, gains: HorizontalGains, refs: tuple[float, float, float],
     tp = rig.period_s
     res = _settles(rig, variations[:3], gains, DESIGN_MARGIN * SETTLE_DEG, _window_s(rig))
     items = []
+    cap = _window_s(rig) + tp
     for i, (poke, step, arrive, peak) in enumerate(res):
         f = 1.0 if i == 0 else 2.0                 # the draws against twice the targets
-        items.append(min(poke, 8 * tp) / tp / (POKE_TARGET_T * f))
-        items.append(min(step, 8 * tp) / tp / (STEP_TARGET_T * f))
-        if i == 0:   # no worse than the shipped gains where they are on target, and
-            # arriving no later (no creeping to a quiet step)
-            for got, ref, target in zip((poke, step, arrive), refs,
-                                        (POKE_TARGET_T * tp, STEP_TARGET_T * tp, math.inf)):
+        items.append(min(poke, cap) / tp / (POKE_TARGET_T * f))
+        items.append(min(step, cap) / tp / (STEP_TARGET_T * f))
+        if i == 0:
+            for got, ref, target in zip((poke, step), refs[:2],
+                                        (POKE_TARGET_T * tp, STEP_TARGET_T * tp)):
                 if ref <= target:
-                    items.append(max(0.0, min(got, 4 * ref) / max(ref, 0.1 * tp) - 1.05)
-                                 * 5.0)
+                    items.append(max(0.0, min(got, cap) / max(ref, 0.1 * tp) - 1.03) * 40.0)
+            items.append(max(0.0, min(arrive, cap) / refs[2] - 1.1) * 3.0)
     return float(max(items) + 0.2 * np.mean(items) + penalty)
 
 
@@ -536,35 +576,34 @@ def _nelder_mead(fun, x0: np.ndarray, step: float, iters: int) -> tuple[np.ndarr
     return pts[k], vals[k], evals
 
 
-_SEED_GRID = [np.log([kp, kd, kpl, kdl])
-              for kp in (0.8, 1.6, 3.0) for kd in (2.0, 3.7, 6.0)
-              for kpl in (0.3, 2.0, 7.0) for kdl in (0.3, 0.95, 2.0)]
+_SEED_GRID = [np.array([*np.log([kp, kd, kpl, 1.0]), f])
+              for kp in (0.8, 1.8) for kd in (1.8, 3.7)
+              for kpl in (0.4, 2.5, 7.0) for f in (0.0, 1.0)]
 
 
 def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
-           iterations: int = 18) -> DesignResult:
+           iterations: int = 36) -> DesignResult:
     """Horizontal gains of eq. 13/16 for `rig`, robust over `variations` (see the module
     docstring). Deterministic; well under a second.
 
-    First the most robustly damped of a coarse grid (eigenvalues only), then a simplex search
-    of the settle cost from the best few of them."""
+    The cost over a coarse grid (and the shipped gains), then a simplex search from the
+    best of them; the shipped gains unless something beats them."""
     poke, step, arrive, _ = _settles(rig, variations[:1], SHIPPED, DESIGN_MARGIN * SETTLE_DEG,
                                      _window_s(rig))[0]
-    refs = (poke, step, min(arrive, 2.0 * rig.period_s + 2.0))
+    refs = (poke, step, arrive if math.isfinite(arrive) else _window_s(rig))
     evals = 0
 
     def fun(x):
         return _cost(rig, _from_x(x), refs, variations)
 
-    damped = sorted(_SEED_GRID, key=lambda x: -_robust_damping(rig, _from_x(x), variations))
-    evals += len(_SEED_GRID)
-    seeds = damped[:2] + [np.log([SHIPPED.kp, SHIPPED.kd, SHIPPED.kp_load, SHIPPED.kd_load])]
+    shipped = _to_x(SHIPPED)
+    seeds = [shipped] + _SEED_GRID
     vals = [fun(x) for x in seeds]
     evals += len(seeds)
     k = int(np.argmin(vals))
-    x, v, n = _nelder_mead(fun, seeds[k], 0.3, iterations)
+    x, v, n = _nelder_mead(fun, seeds[k], 0.25, iterations)
     evals += n
     if v > vals[k]:
         x, v = seeds[k], vals[k]
-    g = _from_x(x)
+    g = SHIPPED if np.allclose(x, shipped) else _from_x(x)
     return DesignResult(g, float(v), evals, _robust_damping(rig, g, variations))

@@ -65,7 +65,7 @@ def plant_params(mission) -> PlantParams:
 
     `sim.truth` is what the rig really is where it differs from what the mission declares (the
     controller's `flight_plan` keeps the declared values): per vehicle its mass, hover thrust,
-    attitude time constant (the inner loop's attitude P gain is set from it,
+    attitude time constant (else the vehicle's declared one) (the inner loop's attitude P gain is set from it,
     `sitl_plant.autopilot.attitude_p_for`) and motor lag; the load's mass, cable lengths and
     quadratic drag.
     """
@@ -77,9 +77,9 @@ def plant_params(mission) -> PlantParams:
                            hover_thrust=_pick(t, "hover_thrust", v.hover_thrust))
         if t is not None and t.motor_time_constant_s is not None:
             vp = replace(vp, motor_time_constant_s=t.motor_time_constant_s)
-        if t is not None and t.attitude_time_constant_s is not None:
-            vp = replace(vp, autopilot=vp.autopilot.with_attitude_time_constant(
-                t.attitude_time_constant_s))
+        tau = _pick(t, "attitude_time_constant_s", v.attitude_time_constant_s)
+        if tau != vp.autopilot.attitude_time_constant_s:
+            vp = replace(vp, autopilot=vp.autopilot.with_attitude_time_constant(tau))
         vehicles.append(vp)
     tl = truth.load
     load = LoadParams(mass_kg=_pick(tl, "mass_kg", mission.load.mass_kg))

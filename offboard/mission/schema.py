@@ -121,6 +121,12 @@ class Vehicle(_Model):
     hover_thrust: Number = Field(..., ge=0.05, le=0.95, **_doc(
         "Normalised thrust that hovers the vehicle without the load: PX4 MPC_THR_HOVER."))
     limits: Limits = Field(default_factory=Limits, **_doc("Controller limits.", type_="mapping"))
+    attitude_time_constant_s: Number = Field(0.125, ge=0.04, le=1.0, **_doc(
+        "Time constant of the inner loop's roll and pitch response to an attitude setpoint "
+        "(the mean delay of its step response: about the time to 63 %); `offboard identify` "
+        "measures it. `gains: auto` designs for it; the simulators fly it unless sim.truth "
+        "says otherwise. Default 0.125: PX4's MC_ROLL_P / MC_PITCH_P 8 (1 / 8 s).",
+        unit="s", range_="0.04..1"))
     yaw_deg: Number | None = Field(None, ge=-360, le=360, **_doc(
         "Heading to hold, degrees counter-clockwise from world +x (ENU); omitted = the heading "
         "the vehicle has when the mission starts."))
@@ -423,7 +429,12 @@ class Mission(_Model):
         "The quadrotors (1..8); their order is the order of load.cable_lengths_m.",
         type_="list of mappings"))
     load: Load = Field(..., **_doc("The suspended load.", type_="mapping"))
-    gains: Gains = Field(default_factory=Gains, **_doc("Outer-loop gains.", type_="mapping"))
+    gains: Gains | Literal["auto"] = Field("auto", **_doc(
+        "Outer-loop gains: `auto` (also when omitted) designs eq. 13/16's horizontal gains "
+        "from the declared rig (vehicles, load, cables, formation, limits, control rate, "
+        "sim.mocap.latency_s, attitude_time_constant_s; docs/tuning.md), the rest as the "
+        "defaults below; a mapping gives them (what it omits: the defaults below, the paper's "
+        "rig's). `offboard gains MISSION` prints both.", type_="auto | mapping"))
     control: Control = Field(default_factory=Control, **_doc(
         "Loop rate, failsafes, failure criteria.", type_="mapping"))
     mocap: Mocap = Field(default_factory=Mocap, **_doc("Motion capture.", type_="mapping"))
@@ -432,14 +443,29 @@ class Mission(_Model):
     sim: Sim = Field(default_factory=Sim, **_doc("Simulator only.", type_="mapping"))
 
     _timeline: tuple[TaskTiming, ...] = PrivateAttr(default=())
+    _gains_auto: bool = PrivateAttr(default=False)
 
     @model_validator(mode="after")
     def _cross_check(self) -> "Mission":
+        if isinstance(self.gains, str):          # "auto": designed from the declared rig
+            from offboard.mission.auto_gains import designed_gains
+
+            try:
+                designed = designed_gains(self)
+            except (ValueError, ArithmeticError, IndexError, ZeroDivisionError):
+                designed = Gains()               # the cross-checks below say what is wrong
+            object.__setattr__(self, "gains", designed)
+            self._gains_auto = True
         timeline, problems = _analyse(self)
         if problems:
             raise MissionError([Issue(loc, message) for loc, message in problems])
         self._timeline = timeline
         return self
+
+    @property
+    def gains_auto(self) -> bool:
+        """True when the gains were designed from the rig (`gains: auto` or none named)."""
+        return self._gains_auto
 
     @property
     def vehicle_names(self) -> tuple[str, ...]:

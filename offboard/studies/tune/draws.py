@@ -150,7 +150,7 @@ def with_draw(data: dict, draw: Draw) -> dict:
         hover = t.hover_thrust if t is not None and t.hover_thrust is not None else \
             v.hover_thrust
         tc = t.attitude_time_constant_s if t is not None and \
-            t.attitude_time_constant_s is not None else ATTITUDE_TIME_CONSTANT_S
+            t.attitude_time_constant_s is not None else v.attitude_time_constant_s
         entry = {} if t is None else t.model_dump(exclude_none=True)
         entry["hover_thrust"] = min(0.95, max(0.05, hover + _at(draw.hover_thrust_offset, i)))
         entry["attitude_time_constant_s"] = min(1.0, max(0.04, tc / _at(draw.inner_loop_speed,
