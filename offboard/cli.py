@@ -240,6 +240,7 @@ def cmd_ctl(args) -> int:
 
 
 def cmd_check(args) -> int:
+    from offboard.mission.auto_gains import warnings_for
     from offboard.mission.loader import MissionError, load_mission
 
     bad = 0
@@ -252,7 +253,32 @@ def cmd_check(args) -> int:
         except MissionError as exc:
             bad += 1
             print(exc, file=sys.stderr)
+            continue
+        for text in warnings_for(m):  # a warning leaves the exit code as it is
+            print(f"{path}: warning: {text}")
     return EXIT_BAD_INPUT if bad else EXIT_OK
+
+
+def cmd_gains(args) -> int:
+    import os
+
+    from offboard.mission.auto_gains import comparison, gains_file_text
+
+    mission = _load_mission_or_exit(args.mission)
+    lines, designed = comparison(mission)
+    print("\n".join(lines))
+    if args.out:
+        try:
+            parent = os.path.dirname(args.out)
+            if parent:
+                os.makedirs(parent, exist_ok=True)
+            with open(args.out, "w") as f:
+                f.write(gains_file_text(mission, designed))
+        except OSError as exc:
+            print(f"offboard gains: {args.out}: {exc.strerror}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        print(f"wrote {args.out}", file=sys.stderr)
+    return EXIT_OK
 
 
 def cmd_paper(args) -> int:
@@ -505,6 +531,19 @@ def build_parser() -> argparse.ArgumentParser:
                            "the field and what was expected.")
     check.add_argument("missions", nargs="+", help="mission YAML files")
     check.set_defaults(func=cmd_check)
+
+    gains = sub.add_parser(
+        "gains", help="the gains `gains: auto` designs for a mission's rig, and their "
+        "predicted figures",
+        description="Design eq. 13/16's horizontal gains from MISSION's declared rig (what "
+        "`gains: auto` flies) and print them beside the mission's own (or, for a mission on "
+        "`gains: auto`, the defaults) with the predicted swing damping, the settle of a "
+        "15 deg poke and of the paper's step in T_pend and the delay margin (docs/tuning.md).")
+    gains.add_argument("mission", help="mission YAML file")
+    gains.add_argument("--out", metavar="FILE",
+                       help="write the designed gains as a gains file (offboard sim|fly "
+                       "MISSION --gains FILE)")
+    gains.set_defaults(func=cmd_gains)
 
     pap = sub.add_parser("paper", help="run the paper's experiments and studies beyond it, "
                          "write report.md and figures",

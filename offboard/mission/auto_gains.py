@@ -85,10 +85,71 @@ def warnings_for(mission) -> list[str]:
     auto = gd.predict(rig, design_for(mission).gains)
     g = mission.gains
     what = "unstable" if not own.stable else f"swing damping {own.damping:.2f}"
-    return [f"gains.kp_load {g.kp_load[0]:g}, kd_load {g.kd_load[0]:g} on L "
-            f"{rig.cable_length_m:g} m with {1000 * rig.latency_s:.0f} ms latency: predicted "
-            f"{what}, settle {_t(own.poke_settle_T)} T_pend; `gains: auto` predicts "
-            f"{auto.damping:.2f}, {_t(auto.poke_settle_T)} T_pend"]
+    return [f"gains.kp_load {g.kp_load[0]:g} on L {rig.cable_length_m:g} m with "
+            f"{1000 * rig.latency_s:.0f} ms latency: predicted {what}, settle "
+            f"{_t(own.poke_settle_T)} T_pend; `gains: auto` predicts {auto.damping:.2f}, "
+            f"{_t(auto.poke_settle_T)} T_pend"]
+
+
+_ROWS = (("kp", "gains.kp (x, y)", "1/s^2"), ("kd", "gains.kd (x, y)", "1/s"),
+         ("ki", "gains.ki (x, y)", "1/s^3"), ("kp_load", "gains.kp_load", "1/s^2"),
+         ("kd_load", "gains.kd_load", "1/s"),
+         ("cable_pull_feedback", "gains.cable_pull_feedback", "-"))
+
+
+def comparison(mission) -> tuple[list[str], gd.HorizontalGains]:
+    """`offboard gains`: the designed gains and their predicted figures beside the mission's
+    own (for `gains: auto`, beside the schema's defaults, the paper rig's). Returns (lines,
+    the designed gains)."""
+    rig = rig_of(mission)
+    result = design_for(mission)
+    ours = result.gains
+    if mission.gains_auto:
+        other, other_name = gd.SHIPPED, "defaults"
+    else:
+        other, other_name = horizontal_of(mission.gains), "mission"
+    p_ours, p_other = gd.predict(rig, ours), gd.predict(rig, other)
+    lines = [f"rig: {rig.n_vehicles} vehicle(s) of {rig.vehicle_mass_kg:g} kg, load "
+             f"{rig.load_mass_kg:g} kg on {rig.cable_length_m:g} m (T_pend "
+             f"{rig.period_s:.2f} s), latency {1000 * rig.latency_s:.0f} ms at "
+             f"{rig.rate_hz:g} Hz, inner loop {rig.attitude_time_constant_s:g} s, horizontal "
+             f"acceleration <= {rig.accel_limit_m_s2:.2g} m/s^2",
+             f"mission gains: {'auto (designed)' if mission.gains_auto else 'as declared'}; "
+             f"designed in {result.evaluations} evaluations",
+             "", f"{'':28s} {'designed':>10s} {other_name:>10s}"]
+    for attr, label, unit in _ROWS:
+        lines.append(f"{label + ' [' + unit + ']':28s} {getattr(ours, attr):10.4g} "
+                     f"{getattr(other, attr):10.4g}")
+    lines.append("predicted (lockstep-sim model, declared rig):")
+    for label, fn in (("swing damping ratio", lambda p: f"{p.damping:.2f}"),
+                      ("15 deg poke settle [T_pend]", lambda p: _t2(p.poke_settle_T)),
+                      ("2.83 m step settle [T_pend]", lambda p: _t2(p.step_settle_T)),
+                      ("step arrival (10 cm) [s]", lambda p: _t2(p.step_arrive_s)),
+                      ("delay margin [ms]", lambda p: f"{1000 * p.delay_margin_s:.0f}")):
+        lines.append(f"  {label:26s} {fn(p_ours):>10s} {fn(p_other):>10s}")
+    lines.append(f"  {'least damping, draws':26s} {result.robust_damping:10.2f} "
+                 f"{gd._robust_damping(rig, other, gd.VARIATIONS):10.2f}")
+    return lines, ours
+
+
+def gains_file_text(mission, designed: gd.HorizontalGains) -> str:
+    """A gains file (`--gains`) with the designed horizontal gains (z as the mission has it)."""
+    import yaml
+
+    g = mission.gains
+    body = {"gains": {
+        "kp": [_r(designed.kp), _r(designed.kp), float(g.kp[2])],
+        "kd": [_r(designed.kd), _r(designed.kd), float(g.kd[2])],
+        "ki": [_r(designed.ki), _r(designed.ki), float(g.ki[2])],
+        "kp_load": [_r(designed.kp_load)] * 2, "kd_load": [_r(designed.kd_load)] * 2,
+        "cable_pull_feedback": _r(designed.cable_pull_feedback)}}
+    head = (f"# offboard gains {mission.name}: designed from the declared rig (gains: auto)\n"
+            "# Paste into the mission or pass with: offboard sim|fly MISSION --gains FILE\n")
+    return head + yaml.safe_dump(body, sort_keys=False, default_flow_style=None)
+
+
+def _t2(x: float) -> str:
+    return "never" if not math.isfinite(x) else f"{x:.2f}"
 
 
 def _t(x: float) -> str:
