@@ -537,7 +537,7 @@ def _cost(rig: Rig, gains: HorizontalGains, refs: tuple[float, float, float],
                                         (POKE_TARGET_T * tp, STEP_TARGET_T * tp)):
                 if ref <= target:
                     items.append(max(0.0, min(got, cap) / max(ref, 0.1 * tp) - 1.03) * 40.0)
-            items.append(max(0.0, min(arrive, cap) / refs[2] - 1.1) * 3.0)
+            items.append(max(0.0, min(arrive, cap) / refs[2] - 1.1) * 8.0)
     return float(max(items) + 0.2 * np.mean(items) + penalty)
 
 

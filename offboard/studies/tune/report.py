@@ -327,7 +327,8 @@ def render(ctx: dict) -> str:
         L.append(f"{ctx['n_held_out']} draws per scenario that the search never saw "
                  f"({ctx['held_what']}); settle in pendulum periods T_pend = 2 pi sqrt(L/g) = "
                  f"{ctx['t_pend']:.2f} s, circles as RMS error over the radius. "
-                 f"Mission gains: {ctx['held_fail_default']}; tuned: {ctx['held_fail_tuned']}.")
+                 f"Mission gains: {ctx['held_fail_default']}; tuned: {ctx['held_fail_tuned']}."
+                 + (f" {ctx['values_note']}." if ctx.get("values_note") else ""))
         L.append("")
         L.append(comparison_table(ctx["held_rows"], ctx["agg_name"]))
         L.append("")

@@ -86,6 +86,30 @@ def _with_start(data: dict, path: str):
     return with_gains(data, overrides, gains_file=path, gains_located=located)
 
 
+def _designed_values(data: dict) -> dict:
+    """The search point of the mission with `gains: auto` (its rig's designed gains)."""
+    from offboard.mission.loader import Mission
+
+    return space.mission_values(Mission.model_validate(dict(data, gains="auto")))
+
+
+HEIGHT_TOLERANCE = 0.10      # the tuned held-out height error may exceed the mission's by 10 %
+HEIGHT_TOLERANCE_M = 0.02    # plus 2 cm (noise)
+Z_PARAMS = ("kp_z", "kd_z", "ki_z")
+
+
+def worst_height_m(flights) -> float:
+    """The largest height error over a candidate's flights, m (0 without any)."""
+    return max((float(f.raw["height"]["height_error_m"]) for f in flights
+                if "height" in f.raw), default=0.0)
+
+
+def height_traded(reference_m: float, tuned_m: float) -> bool:
+    """True when the tuned gains hold height worse than the reference by more than the
+    tolerance (the tuner scores the swing first; the height must not pay for it)."""
+    return tuned_m > reference_m * (1.0 + HEIGHT_TOLERANCE) + HEIGHT_TOLERANCE_M
+
+
 def _how(opts: TuneOptions) -> str:
     """The flags that change what the search scores or where it starts, for gains.yaml."""
     parts = []
@@ -127,6 +151,8 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
     start = space.mission_values(mission)
     starts = tuple((path, space.mission_values(_with_start(data, path)))
                    for path in opts.start_paths)   # MissionError: the caller exits 2
+    if not mission.gains_auto:   # the gains designed from the rig are a start as well
+        starts += (("gains: auto", _designed_values(data)),)
     ranges = space.ranges_for(start, [v for _, v in starts])
     say(f"scenarios for {mission.name}: flying each once with the mission's gains")
     scenarios = tuple(scenarios_for(data, seed=opts.seed))
@@ -211,6 +237,12 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
         held = None
         if not interrupted:
             held = _final_flights(executor, setup, values, opts, ctx, out, figures, say)
+            if held.get("z_reverted"):
+                values = held["values"]
+                ctx["gains_table"] = rep.gains_table(start, values, ranges)
+                note += "; z gains the mission's (the tuned ones traded the height hold)"
+                write_gains(values, best.number if best else None,
+                            best.value if best else None, note)
         text = rep.render(ctx)
         report_path = out / "report.md"
         verify = None
@@ -241,6 +273,19 @@ def _final_flights(executor, setup: Setup, values: dict, opts: TuneOptions, ctx:
                          draw_factor=setup.draw_factor)
     names = setup.scenario_names
     (sd, fd), (st, ft) = res["default"], res["tuned"]
+    z_reverted = False
+    h_ref, h_tuned = worst_height_m(fd), worst_height_m(ft)
+    if height_traded(h_ref, h_tuned):
+        # the search scores the swing; its z gains drift where the declared rig does not
+        # care. The height loop is the mission's again, flown on the same held-out draws.
+        back = dict(values, **{k: setup.start[k] for k in Z_PARAMS})
+        say(f"held-out height error {h_tuned:.2f} m against the mission's {h_ref:.2f} m: "
+            f"the mission's z gains instead")
+        st, ft = fly_candidates(executor, setup.scenarios, held_draws, {"tuned": back},
+                                opts.quantile, draw_factor=setup.draw_factor)["tuned"]
+        values, z_reverted = back, True
+        ctx["values_note"] = (f"z gains the mission's: the tuned ones held the height within "
+                              f"{h_tuned:.2f} m on held-out draws, the mission's {h_ref:.2f} m")
     ctx["held_rows"] = rep.comparison_rows(fd, ft, names, opts.quantile)
     ctx["held_fail_default"] = rep.failures_line(fd)
     ctx["held_fail_tuned"] = rep.failures_line(ft)
@@ -266,7 +311,8 @@ def _final_flights(executor, setup: Setup, values: dict, opts: TuneOptions, ctx:
         ctx["fig_scenarios"].append(name)
     say(f"held-out check and figures: {time.perf_counter() - t0:.1f} s")
     return {"default_score": sd.value, "tuned_score": st.value, "default_ok": sd.ok,
-            "tuned_ok": st.ok, "rows": ctx["held_rows"],
+            "tuned_ok": st.ok, "rows": ctx["held_rows"], "z_reverted": z_reverted,
+            "values": values, "height_m": {"mission": h_ref, "tuned": worst_height_m(ft)},
             "pids": sorted({f.pid for f in fd + ft}),
             "draws": [d.as_dict() for d in held_draws],
             "per_search_draw": ctx["per_draw_rows"]}
