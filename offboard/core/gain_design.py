@@ -475,9 +475,10 @@ class DesignResult:
     robust_damping: float   # the least damping over the variations
 
 
-# the search space: log kp, kd, kp_load, kd_load; cable_pull_feedback 0..1 as it is
+# the search space: log kp, kd, kp_load, kd_load; cable_pull_feedback 0..PULL_MAX as it is
+PULL_MAX = 0.0
 _LOW = np.array([*np.log([0.3, 0.5, 0.05, 0.05]), 0.0])
-_HIGH = np.array([*np.log([8.0, 10.0, 20.0, 6.0]), 1.0])
+_HIGH = np.array([*np.log([8.0, 10.0, 20.0, 6.0]), PULL_MAX])
 
 
 def _to_x(g: HorizontalGains) -> np.ndarray:
@@ -576,9 +577,9 @@ def _nelder_mead(fun, x0: np.ndarray, step: float, iters: int) -> tuple[np.ndarr
     return pts[k], vals[k], evals
 
 
-_SEED_GRID = [np.array([*np.log([kp, kd, kpl, 1.0]), f])
+_SEED_GRID = [np.array([*np.log([kp, kd, kpl, kdl]), 0.0])
               for kp in (0.8, 1.8) for kd in (1.8, 3.7)
-              for kpl in (0.4, 2.5, 7.0) for f in (0.0, 1.0)]
+              for kpl in (0.4, 2.5, 7.0) for kdl in (0.5, 1.3)]
 
 
 def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,

@@ -2,7 +2,8 @@
 
 The edge between a validated mission and the pure design (:mod:`offboard.core.gain_design`):
 what the mission declares (vehicles, load, formation, limits, the control rate, the mocap
-latency of `sim.mocap.latency_s`, the inner loop's `attitude_time_constant_s`) becomes a
+latency `mocap.latency_s` (else `sim.mocap.latency_s`), the inner loop's
+`attitude_time_constant_s`) becomes a
 `Rig`; the designed horizontal gains fill eq. 13/16's x/y entries of a `Gains` whose other
 fields (z gains, integral limits, the pull feedback, the offset estimate) are the schema's
 defaults. Designs are cached per rig (the tuner validates the same rig many times).
@@ -37,8 +38,14 @@ def rig_of(mission) -> gd.Rig:
                   half_angle_rad=math.radians(load.formation_half_angle_deg) if n > 1 else 0.0,
                   hover_thrust=float(sum(v.hover_thrust for v in vs) / n),
                   attitude_time_constant_s=tau, motor_time_constant_s=MOTOR_TIME_CONSTANT_S,
-                  latency_s=float(mission.sim.mocap.latency_s),
+                  latency_s=float(declared_latency_s(mission)),
                   rate_hz=float(mission.control.rate_hz), accel_limit_m_s2=float(limit))
+
+
+def declared_latency_s(mission) -> float:
+    """The mocap latency the design assumes: mocap.latency_s, else sim.mocap.latency_s."""
+    lat = mission.mocap.latency_s
+    return float(mission.sim.mocap.latency_s if lat is None else lat)
 
 
 @lru_cache(maxsize=256)

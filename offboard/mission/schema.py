@@ -329,6 +329,11 @@ class Mocap(_Model):
         "NatNet server and ports (source natnet only).", type_="mapping"))
     rate_hz: Number = Field(50.0, ge=1, le=1000, **_doc(
         "Frame rate Tracker or Motive streams at (the paper: 50 Hz)."))
+    latency_s: Number | None = Field(None, ge=0, le=0.5, **_doc(
+        "Delay from a pose to the ground station (Tracker or Motive plus the network), s: "
+        "what `gains: auto` designs for. Omitted = sim.mocap.latency_s (the simulated "
+        "stream's). The tuner's draws add up to 20 ms to the simulated one, not to this.",
+        unit="s", range_="0..0.5"))
     stale_after_s: Number = Field(0.1, ge=0.02, le=2, **_doc(
         "A body not seen for this long is stale and the runner's failsafe acts; must exceed "
         "one frame, 1/rate_hz."))

@@ -163,6 +163,11 @@ def with_draw(data: dict, draw: Draw) -> dict:
     load["cable_lengths_m"] = [min(5.0, max(0.2, L * _at(draw.cable_factor, i)))
                                for i, L in enumerate(lengths)]
     out = copy.deepcopy(data)
+    # the latency the controller's `gains: auto` designs for is the declared one, whatever
+    # the draw's simulated stream has
+    from offboard.mission.auto_gains import declared_latency_s
+
+    out["mocap"] = dict(out.get("mocap") or {}, latency_s=declared_latency_s(m))
     sim = dict(out.get("sim") or {})
     sim["truth"] = {"vehicles": vehicles, "load": load}
     mocap = dict(sim.get("mocap") or {})
