@@ -1,0 +1,185 @@
+"""gains: auto: the linearised model's physics, the design's speed, the mission wiring, and
+predicted against flown in the lockstep sim on a few rigs (the full sweep:
+`python -m offboard.studies.tune.designed`)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from offboard.core import gain_design as gd
+from offboard.mission import auto_gains
+from offboard.mission.loader import Mission, parse_mission
+from sitl_plant.autopilot import AutopilotGains
+
+ISSUE_RIG = gd.Rig(vehicle_mass_kg=0.6, cable_length_m=0.5, load_mass_kg=0.05, latency_s=0.025)
+
+BASE = """\
+name: t
+vehicles:
+  - {name: q1, mocap_body: quad1, connection: "udpin://0.0.0.0:14540", mass_kg: 0.6,
+     hover_thrust: 0.5}
+load: {mocap_body: load, mass_kg: 0.05, cable_lengths_m: [0.5]}
+tasks:
+  - {kind: takeoff, height_m: 1.0}
+  - {kind: hold, position_m: [0, 0, 1.0], duration_s: 10, swing_control: on}
+  - {kind: land}
+sim:
+  mocap: {latency_s: 0.025}
+"""
+
+
+# ------------------------------------------------------------------------ the model
+
+def test_the_inner_loop_model_is_the_plants_with_its_time_constant_as_mean_delay():
+    ap = AutopilotGains()
+    assert (gd.RATE_P, gd.RATE_I, gd.RATE_D) == (ap.rate_p[0], ap.rate_i[0], ap.rate_d[0])
+    for tau in (0.08, 0.125, 0.2):
+        a, b, c = gd._inner_loop(tau, 0.02)
+        inv = np.linalg.inv(a)
+        dc = -c @ inv @ b                      # H(0)
+        slope = -c @ inv @ inv @ b             # H'(0)
+        assert dc == pytest.approx(1.0, abs=1e-9)
+        assert -slope / dc == pytest.approx(tau, rel=1e-9)   # mean delay = 1 / attitude P
+
+
+def test_without_feedback_the_swing_is_the_pendulum_on_a_free_vehicle():
+    """Zero gains: the lifted loop's oscillatory pole is sqrt(g / l (1 + m / m_Q)) (the
+    vehicle recoils), undamped but for the load's drag."""
+    rig = gd.Rig(vehicle_mass_kg=0.5, load_mass_kg=0.2, cable_length_m=0.8, load_drag_n_s_m=0.0)
+    zero = gd.HorizontalGains(0.0, 0.0, 0.0, 0.0, 0.0)
+    lift = gd._build_lift(rig, gd.VARIATIONS[0], 0.0, None)
+    z = np.linalg.eigvals(lift.closed(zero))
+    w = np.abs(np.angle(z)) * rig.rate_hz
+    expect = math.sqrt(9.81 / 0.8 * (1 + 0.2 / 0.5))
+    k = int(np.argmin(np.abs(w - expect)))
+    assert w[k] == pytest.approx(expect, rel=1e-6) and abs(z[k]) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_delay_costs_damping_and_margin_and_the_sign_of_eq16_damps():
+    g = gd.SHIPPED
+    near = gd.predict(gd.Rig(cable_length_m=0.5, latency_s=0.01), g)
+    late = gd.predict(gd.Rig(cable_length_m=0.5, latency_s=0.03), g)
+    assert late.damping < near.damping and late.delay_margin_s < near.delay_margin_s
+    assert near.delay_margin_s - late.delay_margin_s == pytest.approx(0.02, abs=0.006)
+    rig = gd.Rig()
+    undamped = gd.HorizontalGains(1.6, 3.7, 0.3, 0.0, 0.05)
+    damped = gd.HorizontalGains(1.6, 3.7, 0.3, 0.0, 1.5)
+    assert gd.predict(rig, damped).damping > gd.predict(rig, undamped).damping + 0.1
+
+
+def test_the_design_is_fast_deterministic_and_beats_the_shipped_gains_where_they_are_poor():
+    gd._LIFT_CACHE.clear()
+    t0 = time.process_time()
+    a = gd.design(ISSUE_RIG)
+    spent = time.process_time() - t0
+    assert spent < 1.0, spent
+    assert gd.design(ISSUE_RIG).gains == a.gains
+    ours, shipped = gd.predict(ISSUE_RIG, a.gains), gd.predict(ISSUE_RIG, gd.SHIPPED)
+    assert ours.stable and a.robust_damping > 0.05
+    assert ours.damping > 2 * shipped.damping and ours.poke_settle_T < 0.6 * shipped.poke_settle_T
+    assert ours.delay_margin_s > shipped.delay_margin_s + 0.03
+
+
+# ------------------------------------------------------------------------ the mission
+
+def test_no_gains_or_auto_is_designed_an_empty_mapping_the_defaults_a_mapping_kept():
+    none = parse_mission(BASE)
+    auto = parse_mission(BASE + "gains: auto\n")
+    empty = parse_mission(BASE + "gains: {}\n")
+    given = parse_mission(BASE + "gains: {kp_load: 3}\n")
+    assert none.gains_auto and auto.gains_auto and not empty.gains_auto
+    assert none.gains == auto.gains == auto_gains.designed_gains(auto)
+    h = gd.design(auto_gains.rig_of(auto)).gains
+    assert auto.gains.kp[:2] == (pytest.approx(h.kp, rel=1e-3),) * 2
+    assert auto.gains.kp[2] == empty.gains.kp[2] == 3.0      # z as the defaults
+    assert empty.gains.kp_load == (7.0, 7.0) and given.gains.kp_load == (3.0, 3.0)
+    assert given.gains.kd == empty.gains.kd
+
+
+def test_the_rig_the_design_sees_is_the_declared_one():
+    m = parse_mission(BASE.replace("hover_thrust: 0.5}", "hover_thrust: 0.5,\n"
+                                   "     attitude_time_constant_s: 0.2}")
+                      + "mocap: {latency_s: 0.03}\n")
+    rig = auto_gains.rig_of(m)
+    assert (rig.attitude_time_constant_s, rig.latency_s, rig.cable_length_m) == (0.2, 0.03, 0.5)
+    two = auto_gains.rig_of(parse_mission(BASE.replace("latency_s: 0.025", "latency_s: 0.02")))
+    assert two.latency_s == 0.02   # sim.mocap's when mocap.latency_s is not declared
+    from offboard.mission.plan import plant_params
+
+    assert plant_params(m).vehicles[0].autopilot.attitude_p[0] == pytest.approx(5.0)
+
+
+def test_a_draw_does_not_reach_the_design():
+    """The draws add simulated latency; the controller still designs for the declared one."""
+    from offboard.mission.yaml_lines import load_located
+    from offboard.studies.tune.draws import held_out_draws, with_draw
+
+    data = load_located(BASE).data
+    declared = Mission.model_validate(data)
+    for draw in held_out_draws(3, 1, 0):
+        m = Mission.model_validate(with_draw(data, draw))
+        assert m.sim.mocap.latency_s > 0.025 and m.gains == declared.gains
+
+
+def test_offboard_gains_writes_a_loadable_file_and_check_warns(tmp_path, capsys):
+    from offboard.cli import main
+    from offboard.mission.gains_file import load_mission_with_gains
+
+    path = tmp_path / "m.yaml"
+    path.write_text(BASE + "gains: {kp_load: 7}\n")
+    out = tmp_path / "g" / "gains.yaml"
+    assert main(["gains", str(path), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "designed" in text and "swing damping ratio" in text and "delay margin" in text
+    flown = load_mission_with_gains(str(path), str(out))
+    designed = auto_gains.designed_gains(parse_mission(BASE))
+    assert flown.gains.kp == designed.kp and flown.gains.kd_load == designed.kd_load
+    assert main(["check", str(path)]) == 0
+    line = [x for x in capsys.readouterr().out.splitlines() if "warning" in x]
+    assert len(line) == 1 and "gains.kp_load 7 on L 0.5 m with 25 ms latency" in line[0]
+    assert "`gains: auto` predicts" in line[0]
+    path.write_text(BASE)
+    assert main(["check", str(path)]) == 0
+    assert "warning" not in capsys.readouterr().out
+
+
+def test_the_tuner_does_not_keep_gains_that_trade_the_height_hold():
+    from offboard.studies.tune.run import height_traded
+
+    assert not height_traded(0.12, 0.13) and not height_traded(0.12, 0.15)
+    assert height_traded(0.12, 0.51)
+
+
+# ------------------------------------------------------------------------ flown
+
+FLOWN_RIGS = [   # (label, RigSpec fields): the issue's two rigs, not in the repository
+    ("issue: n1 0.6 kg, L 0.5 m, 50 g, 25 ms", dict(n_vehicles=1, cable_length_m=0.5,
+                                                   load_mass_kg=0.05, latency_s=0.025,
+                                                   vehicle_mass_kg=0.6)),
+    ("issue: n2 0.7 kg, L 0.6 m, 0.12 kg, 20 ms", dict(n_vehicles=2, cable_length_m=0.6,
+                                                      load_mass_kg=0.12, latency_s=0.02,
+                                                      vehicle_mass_kg=0.7)),
+]
+
+
+@pytest.mark.parametrize("label,spec", FLOWN_RIGS, ids=[r[0] for r in FLOWN_RIGS])
+def test_predicted_settle_is_flown_and_designed_beats_shipped(label, spec):
+    from offboard.studies.tune.designed import RigSpec, fly_rig, predicted
+
+    rig = RigSpec(**spec)
+    p_auto, _, _ = predicted(rig, "auto")
+    p_ship, _, _ = predicted(rig, {})
+    auto = fly_rig(rig, "auto")[0]
+    ship = fly_rig(rig, {})[0]
+    assert not auto.failures and not ship.failures
+    # a settle time is a cliff (a last peak just over 1 deg adds half a period): 0.5 T_pend
+    assert auto.poke_T == pytest.approx(p_auto.poke_settle_T, abs=0.5)
+    assert auto.step_T == pytest.approx(p_auto.step_settle_T, abs=0.5)
+    # the model orders the gains as the sim does: the shipped ones are slower on this rig
+    assert p_ship.poke_settle_T > p_auto.poke_settle_T and ship.poke_T > auto.poke_T
+    assert ship.step_T > auto.step_T
+    assert auto.height_m < 0.05
