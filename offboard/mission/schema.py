@@ -20,10 +20,12 @@ its data path. :func:`offboard.mission.loader.load_mission` adds the file, line 
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal, Union
 
 from pydantic import (
+    Discriminator,
     Field,
+    Tag,
     PrivateAttr,
     model_validator,
 )
@@ -425,6 +427,19 @@ class Sim(_Model):
 # --------------------------------------------------------------------------------------------
 
 
+def _gains_branch(value) -> str:
+    """Which of `gains:`'s forms to validate (one only, so an error names one): a mapping, or
+    anything else against "auto"."""
+    return "mapping" if isinstance(value, (dict, Gains)) else "gains"
+
+
+# "gains" as the tag of the literal: the loader drops a tag that is not a key of the data, and
+# the literal's error then sits on `gains` itself
+GainsOrAuto = Annotated[Union[Annotated[Gains, Tag("mapping")],
+                              Annotated[Literal["auto"], Tag("gains")]],
+                        Discriminator(_gains_branch)]
+
+
 class Mission(_Model):
     """A validated mission: frozen, defaults filled, cross-checked."""
 
@@ -434,7 +449,7 @@ class Mission(_Model):
         "The quadrotors (1..8); their order is the order of load.cable_lengths_m.",
         type_="list of mappings"))
     load: Load = Field(..., **_doc("The suspended load.", type_="mapping"))
-    gains: Gains | Literal["auto"] = Field("auto", **_doc(
+    gains: GainsOrAuto = Field("auto", **_doc(
         "Outer-loop gains: `auto` (also when omitted) designs eq. 13/16's horizontal gains "
         "from the declared rig (vehicles, load, cables, formation, limits, control rate, "
         "sim.mocap.latency_s, attitude_time_constant_s; docs/tuning.md), the rest as the "
