@@ -31,6 +31,8 @@ from offboard.studies.paper.specs import (
     paper_specs,
     robust_specs,
     shaper_specs,
+    designed_paper_specs,
+    designed_robust_specs,
     tuned_paper_specs,
     tuned_robust_specs,
 )
@@ -42,6 +44,7 @@ from offboard.studies.paper.tables import (
     mocap_breakpoints,
     mocap_rows,
     mocap_table,
+    designed_table,
     robust_rows,
     robust_table,
     tuned_paper_table,
@@ -238,8 +241,8 @@ def run_paper(out_dir: str | os.PathLike, quick: bool = False, jobs: int = 1,
     specs = [] if paper_results is not None else paper_specs(missions_dir)
     robust = robust_specs(sw, missions_dir)
     tuned_dir = tuned_dir or Path(missions_dir) / "tuned"
-    specs += tuned_paper_specs(missions_dir, tuned_dir)
-    specs += robust + tuned_robust_specs(robust, tuned_dir) + \
+    specs += tuned_paper_specs(missions_dir, tuned_dir) + designed_paper_specs(missions_dir)
+    specs += robust + tuned_robust_specs(robust, tuned_dir) + designed_robust_specs(robust) + \
         shaper_specs(sw, missions_dir, keep) + mocap_specs(sw, missions_dir)
     if cluster:
         with executor_for(jobs, cluster) as ex:
@@ -255,10 +258,13 @@ def run_paper(out_dir: str | os.PathLike, quick: bool = False, jobs: int = 1,
     paper = {r.spec.run_id: r for r in by_group.get("paper", [])}
     records = {k: r.record for k, r in paper.items()}
     tuned_records = {r.spec.labels["figure"]: r.record for r in by_group.get("paper-tuned", [])}
+    designed_records = {r.spec.labels["figure"]: r.record
+                        for r in by_group.get("paper-designed", [])}
     figs = _paper_figures(out, paper) if progress is None else _timed(
         progress, "figures: paper experiments", lambda: _paper_figures(out, paper))
     rob = robust_rows([r.record for r in by_group.get("robust", [])],
-                      [r.record for r in by_group.get("robust-tuned", [])])
+                      [r.record for r in by_group.get("robust-tuned", [])],
+                      [r.record for r in by_group.get("robust-designed", [])])
     shp = shaper_rows([r.record for r in by_group.get("shaper", [])])
     moc = mocap_rows([r.record for r in by_group.get("mocap", [])])
     traces: dict[float, dict] = {}
@@ -276,7 +282,8 @@ def run_paper(out_dir: str | os.PathLike, quick: bool = False, jobs: int = 1,
     wall = time.perf_counter() - t_start
     text = render_report(records, rob, shp, moc, sw, quick=quick, runs=len(results), jobs=jobs,
                          wall_s=wall, figures=[Path(f).name for f in figs],
-                         realtime=paper_results is not None, tuned_records=tuned_records)
+                         realtime=paper_results is not None, tuned_records=tuned_records,
+                         designed_records=designed_records)
     report_path = out / "report.md"
     report_path.write_text(text)
     failed = [r.spec.run_id for r in results if not r.record.get("ok", False)]
@@ -342,7 +349,8 @@ def _only(record: dict, kind: str, on: bool) -> dict:
 
 def render_report(records: dict[str, dict], rob: list, shp: list, moc: list, sw: Sweeps, *,
                   quick: bool, runs: int, jobs: int, wall_s: float, figures: Sequence[str],
-                  realtime: bool = False, tuned_records: Optional[dict] = None) -> str:
+                  realtime: bool = False, tuned_records: Optional[dict] = None,
+                  designed_records: Optional[dict] = None) -> str:
     main, _ = main_table(records)
     winners = shaper_winners(shp)
     nominal = shp[0]["nominal_cable_m"] if shp else float("nan")
@@ -379,6 +387,11 @@ def render_report(records: dict[str, dict], rob: list, shp: list, moc: list, sw:
         parts += ["The paper's rig with tuned gains: the same missions flown (lockstep) with "
                   "the gains `offboard tune` found for them (`missions/tuned/<figNN>.yaml`, its "
                   "header says how), beside the shipped gains above.", "", tuned_md, ""]
+    if designed_records:
+        designed_md, _ = tuned_paper_table(records, designed_records, "Designed", "designed")
+        parts += ["The paper's rig with designed gains: the missions with a controlled settle "
+                  "claim flown with `gains: auto` (designed from the rig, docs/tuning.md), "
+                  "beside the shipped gains above.", "", designed_md, ""]
     parts += ["Circles in detail (after the first turn; theory: steady circle, eqs. 18-23 "
               "corrected, for the cable geometry of the mission):", "", circle_table(records), ""]
     parts += ["Figures: " + ", ".join(f"[{f}]({f})" for f in figures
@@ -407,6 +420,11 @@ def render_report(records: dict[str, dict], rob: list, shp: list, moc: list, sw:
         robust_summary(rob),
         "",
         robust_table(rob),
+        "",
+        "Designed: the same runs with `gains: auto` (designed from each point's rig, "
+        "docs/tuning.md), beside the shipped and the tuned gains:",
+        "",
+        designed_table(rob),
         "",
         "![robustness](robustness.png)",
         "",

@@ -172,6 +172,30 @@ def tuned_paper_specs(missions_dir: Path = MISSIONS_DIR, tuned_dir: Path = TUNED
     return [s for s in specs if s is not None]
 
 
+def designed_spec(spec: RunSpec, group: str) -> RunSpec:
+    """`spec` again as `<run_id>-designed` with `gains: auto` (designed from its rig)."""
+    data = dict(copy.deepcopy(spec.mission_data), gains="auto")
+    return RunSpec(f"{spec.run_id}-designed", group, mission_data=data,
+                   labels=dict(spec.labels, gains="auto"))
+
+
+def designed_robust_specs(robust: Sequence[RunSpec]) -> list[RunSpec]:
+    """The robustness runs again with `gains: auto`."""
+    return [designed_spec(s, "robust-designed") for s in robust]
+
+
+def designed_paper_specs(missions_dir: Path = MISSIONS_DIR) -> list[RunSpec]:
+    """The paper's missions with a controlled settle claim again with `gains: auto` (the paper's
+    rig's designed gains)."""
+    from offboard.studies.paper.claims import CLAIMS
+
+    names = [n for n in PAPER_MISSIONS
+             if any(c.figure == n and c.kind == "settle" and c.group.endswith("_controlled")
+                    for c in CLAIMS)]
+    return [designed_spec(RunSpec(n, "paper", mission_data=mission_data(n, missions_dir),
+                                  labels={"figure": n}), "paper-designed") for n in names]
+
+
 SHAPER_CONFIGS = (  # (key, label, swing control, ZV shaper)
     ("free", "free (neither)", False, False),
     ("zv", "ZV shaper", False, True),

@@ -101,10 +101,12 @@ TUNED_PAPER_HEAD = ("Experiment", "Paper reports", "Shipped gains: settle [s]",
                     "[deg]", "Tuned run")
 
 
-def tuned_paper_table(records: dict[str, dict], tuned: dict[str, dict]) -> tuple[str, list]:
+def tuned_paper_table(records: dict[str, dict], tuned: dict[str, dict], label: str = "Tuned",
+                      suffix: str = "tuned") -> tuple[str, list]:
     """The paper's settle claims flown with the shipped gains and with the tuned ones of
     `missions/tuned/<figNN>.yaml` (`tuned`: figure -> that run's record); rows only for the
-    figures that have tuned gains."""
+    figures that have tuned gains. label/suffix: the other gains' name in the head and the
+    run id suffix (`Designed`, `designed` for `gains: auto`)."""
     rows, out = [], []
     for c in CLAIMS:
         if c.kind != "settle" or c.figure not in tuned:
@@ -118,8 +120,10 @@ def tuned_paper_table(records: dict[str, dict], tuned: dict[str, dict]) -> tuple
                      fmt(b["settle_s"], ".2f", b["censored"]),
                      fmt(ratio, ".2f", a["censored"] or b["censored"]),
                      f"{fmt(a['peak_swing_deg'], '.1f')} / {fmt(b['peak_swing_deg'], '.1f')}",
-                     f"`{c.figure}-tuned`"))
-    return _md_table(TUNED_PAPER_HEAD, rows), out
+                     f"`{c.figure}-{suffix}`"))
+    head = tuple(h.replace("Tuned", label).replace("tuned", label.lower())
+                 for h in TUNED_PAPER_HEAD)
+    return _md_table(head, rows), out
 
 
 def circle_table(records: dict[str, dict]) -> str:
@@ -156,11 +160,17 @@ def _robust_parts(rec: dict) -> tuple:
     return poke, step, _status(rec, poke, step)
 
 
-def robust_rows(records: Sequence[dict], tuned: Sequence[dict] = ()) -> list[dict]:
+def _point(r: dict) -> tuple:
+    lab = r["spec"]["labels"]
+    return lab["vehicles"], lab["cable_m"], lab["load_kg"]
+
+
+def robust_rows(records: Sequence[dict], tuned: Sequence[dict] = (),
+                designed: Sequence[dict] = ()) -> list[dict]:
     """One row per grid point; `tuned`: the same points flown with the gains `offboard tune`
-    found for them (matched by vehicles, cable and load)."""
-    by_point = {(r["spec"]["labels"]["vehicles"], r["spec"]["labels"]["cable_m"],
-                 r["spec"]["labels"]["load_kg"]): r for r in tuned}
+    found for them, `designed`: with `gains: auto` (matched by vehicles, cable and load)."""
+    by_point = {_point(r): r for r in tuned}
+    by_design = {_point(r): r for r in designed}
     rows = []
     for rec in records:
         lab = rec["spec"]["labels"]
@@ -168,7 +178,12 @@ def robust_rows(records: Sequence[dict], tuned: Sequence[dict] = ()) -> list[dic
         row = {"run": rec["spec"]["run"], "vehicles": lab["vehicles"],
                "cable_m": lab["cable_m"], "load_kg": lab["load_kg"], "poke": poke,
                "step": step, "status": status, "failures": rec.get("failures", []),
-               "tuned": None}
+               "tuned": None, "designed": None}
+        d = by_design.get(_point(rec))
+        if d is not None:
+            dp, ds, dst = _robust_parts(d)
+            row["designed"] = {"run": d["spec"]["run"], "poke": dp, "step": ds, "status": dst,
+                               "failures": d.get("failures", [])}
         t = by_point.get((lab["vehicles"], lab["cable_m"], lab["load_kg"]))
         if t is not None:
             tp, ts, tst = _robust_parts(t)
@@ -204,6 +219,26 @@ def robust_table(rows: Sequence[dict]) -> str:
          g(r["poke"], "peak_swing_deg", ".1f"), g(r["step"], "settle_s", ".2f"),
          g(r["step"], "peak_swing_deg", ".1f"), r["status"], f"`{r['run']}`") + tuned(r)
         for r in rows])
+
+
+DESIGNED_HEAD = ("Vehicles", "Cable [m]", "Load [kg]", "Shipped: poke / step [s]",
+                 "Designed: poke / step [s]", "Designed: status", "Tuned: poke / step [s]",
+                 "Designed run")
+
+
+def designed_table(rows: Sequence[dict]) -> str:
+    """Shipped, designed (`gains: auto`) and tuned gains on each grid point: settle times."""
+    def pair(x):
+        if x is None:
+            return "-"
+        return " / ".join(fmt(settle_or_window(x[k]), ".2f", x[k] is None or
+                              x[k]["settle_s"] is None) for k in ("poke", "step"))
+
+    return _md_table(DESIGNED_HEAD, [
+        (r["vehicles"], f"{r['cable_m']:g}", f"{r['load_kg']:g}", pair(r),
+         pair(r.get("designed")), (r.get("designed") or {}).get("status", "-"),
+         pair(r.get("tuned")), f"`{r['designed']['run']}`" if r.get("designed") else "-")
+        for r in rows if r.get("designed")])
 
 
 def settle_or_window(x) -> Optional[float]:

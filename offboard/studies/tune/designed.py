@@ -24,7 +24,7 @@ from typing import Optional, Sequence
 
 from offboard.studies.tune.draws import Draw, held_out_draws, pendulum_period_s, search_draws
 
-THREE_VEHICLE_POKE_DEG = 7.0   # three cables hold the load: 15 deg slackens one (scenarios.py)
+THREE_VEHICLE_POKE_DEG = 5.0   # three cables hold the load: 15 deg slackens one (scenarios.py)
 
 
 @dataclass(frozen=True)
@@ -113,12 +113,16 @@ def _fly(data: dict, draw: Draw) -> Flown:
                  list(f.failures))
 
 
-def fly_rig(rig: RigSpec, gains="auto", held_out: int = 0, seed: int = 0) -> list[Flown]:
-    """The declared rig, then `held_out` of the tuner's held-out draws."""
+def fly_rig(rig: RigSpec, gains="auto", held_out: int = 0, seed: int = 0,
+            pool=None) -> list[Flown]:
+    """The declared rig, then `held_out` of the tuner's held-out draws (on `pool`, an
+    executor with `map`, if given)."""
     data = rig_mission(rig, gains)
     draws = search_draws(1, rig.n_vehicles, seed)[:1] + held_out_draws(held_out,
                                                                        rig.n_vehicles, seed)
-    return [_fly(data, d) for d in draws]
+    if pool is None:
+        return [_fly(data, d) for d in draws]
+    return list(pool.map(_fly, [data] * len(draws), draws))
 
 
 def predicted(rig: RigSpec, gains="auto"):
@@ -153,7 +157,11 @@ def main(argv=None) -> int:
     ap.add_argument("--held-out", type=int, default=12, help="held-out draws per rig")
     ap.add_argument("--quick", action="store_true", help="the issue's two rigs only")
     ap.add_argument("--rigs", choices=("all", "grid", "new"), default="all")
+    ap.add_argument("--jobs", type=int, default=2, help="parallel flights")
     args = ap.parse_args(argv)
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
     rigs = [PAPER_RIG]
     if args.rigs in ("all", "grid"):
         rigs += list(GRID) + list(GRID_LATE)
@@ -165,7 +173,7 @@ def main(argv=None) -> int:
         print(rig.label, flush=True)
         for name, gains in (("designed", "auto"), ("shipped", {})):
             p, h, spent = predicted(rig, gains)
-            flights = fly_rig(rig, gains, args.held_out)
+            flights = fly_rig(rig, gains, args.held_out, pool=pool)
             print(f"  {name:8s} kp {h.kp:.3g} kd {h.kd:.3g} kp_load {h.kp_load:.3g} kd_load "
                   f"{h.kd_load:.3g}" + (f" (designed in {spent:.2f} s)" if gains == "auto"
                                         else ""))
