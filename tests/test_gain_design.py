@@ -183,3 +183,16 @@ def test_predicted_settle_is_flown_and_designed_beats_shipped(label, spec):
     assert p_ship.poke_settle_T > p_auto.poke_settle_T and ship.poke_T > auto.poke_T
     assert ship.step_T > auto.step_T
     assert auto.height_m < 0.05
+
+
+def test_designed_gains_fly_the_tuners_held_out_draws_of_the_issue_rig():
+    """The issue's first rig: the shipped gains never settle some held-out pokes (and swung
+    past 45 deg on 2 of 12 in the issue); the designed ones fly every draw and settle each."""
+    from offboard.studies.tune.designed import RigSpec, fly_rig
+
+    rig = RigSpec(1, 0.5, 0.05, 0.025, 0.6)
+    auto = fly_rig(rig, "auto", held_out=4)
+    ship = fly_rig(rig, {}, held_out=4)
+    assert all(not f.failures for f in auto)
+    worst = max(f.poke_T for f in auto[1:])
+    assert worst < 3.0 and worst < max(f.poke_T for f in ship[1:])

@@ -28,7 +28,7 @@ than the shipped gains' would on the same rig.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
