@@ -19,10 +19,11 @@ Model (per horizontal axis, linearised about hover; the same for x and y):
   acceleration (or the tilt) limit.
 
 It is lifted exactly to one control period (sub-steps of a quarter period for the delay) and
-the design searches kp, kd, kp_load, kd_load (ki a fixed share of kp, z gains the shipped ones)
-for the smallest worst-case swing settle over the variations the tuner draws
-(:data:`VARIATIONS`), with every variation stable and damped, and the step arriving no later
-than the shipped gains' would on the same rig.
+the design searches kp, kd, kp_load, kd_load (ki a fixed share of kp; z gains and
+cable_pull_feedback are not designed) for the smallest swing settle on the declared rig and
+on the variations the tuner draws (:data:`VARIATIONS`), every variation stable and damped,
+no worse than the shipped gains where those are on target and the step arriving at most 10 %
+later than with them.
 """
 
 from __future__ import annotations
