@@ -93,6 +93,25 @@ def _designed_values(data: dict) -> dict:
     return space.mission_values(Mission.model_validate(dict(data, gains="auto")))
 
 
+NEIGHBOURS = (  # (label, parameter, factor): flown right after the designed gains
+    ("kd_load x1.3", "kd_load", 1.3), ("kd_load x0.75", "kd_load", 0.75),
+    ("kp_load x2", "kp_load", 2.0), ("kp x1.25", "kp_xy", 1.25), ("kd x0.8", "kd_xy", 0.8),
+    ("lead x1.5", "feedforward_lead_s", 1.5))
+
+
+def neighbours(values: dict) -> list[tuple[str, dict]]:
+    """The designed gains with one parameter moved each (`NEIGHBOURS`): the model's optimum is
+    near, not at, the simulator's, and a short budget finds little by sampling the whole
+    space (a 60-trial TPE search of the issue's first rig ruled out its first 15 candidates,
+    all worse than the designed gains on the declared rig)."""
+    out = []
+    for label, name, factor in NEIGHBOURS:
+        v = dict(values)
+        v[name] = values[name] * factor
+        out.append((label, v))
+    return out
+
+
 HEIGHT_TOLERANCE = 0.10      # the tuned held-out height error may exceed the mission's by 10 %
 HEIGHT_TOLERANCE_M = 0.02    # plus 2 cm (noise)
 Z_PARAMS = ("kp_z", "kd_z", "ki_z")
@@ -151,8 +170,10 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
     start = space.mission_values(mission)
     starts = tuple((path, space.mission_values(_with_start(data, path)))
                    for path in opts.start_paths)   # MissionError: the caller exits 2
+    designed = start if mission.gains_auto else _designed_values(data)
     if not mission.gains_auto:   # the gains designed from the rig are a start as well
-        starts += (("gains: auto", _designed_values(data)),)
+        starts += (("gains: auto", designed),)
+    starts += tuple((f"gains: auto, {label}", v) for label, v in neighbours(designed))
     ranges = space.ranges_for(start, [v for _, v in starts])
     say(f"scenarios for {mission.name}: flying each once with the mission's gains")
     scenarios = tuple(scenarios_for(data, seed=opts.seed))
