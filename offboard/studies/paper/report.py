@@ -241,7 +241,9 @@ def run_paper(out_dir: str | os.PathLike, quick: bool = False, jobs: int = 1,
     specs = [] if paper_results is not None else paper_specs(missions_dir)
     robust = robust_specs(sw, missions_dir)
     tuned_dir = tuned_dir or Path(missions_dir) / "tuned"
-    specs += tuned_paper_specs(missions_dir, tuned_dir) + designed_paper_specs(missions_dir)
+    specs += tuned_paper_specs(missions_dir, tuned_dir)
+    if not quick:   # the paper's missions with gains: auto; --quick keeps to its grid
+        specs += designed_paper_specs(missions_dir)
     specs += robust + tuned_robust_specs(robust, tuned_dir) + designed_robust_specs(robust) + \
         shaper_specs(sw, missions_dir, keep) + mocap_specs(sw, missions_dir)
     if cluster:
