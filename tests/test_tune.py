@@ -476,8 +476,8 @@ def test_cluster_address_checked_before_anything_runs(tmp_path, capsys):
 @pytest.mark.fixed_ports
 def test_verify_flies_the_tuned_mission_in_real_time_beside_lockstep(tmp_path):
     mpath = tmp_path / "rig.yaml"
-    mpath.write_text("\n".join(x for x in BAD_RIG.splitlines()
-                               if not x.startswith("gains:")))  # the shipped gains
+    mpath.write_text("\n".join("gains: {}" if x.startswith("gains:") else x
+                               for x in BAD_RIG.splitlines()))  # the shipped gains
     out = tmp_path / "out"
     p = subprocess.run([sys.executable, "-m", "offboard.cli", "tune", str(mpath), "--out",
                         str(out), "--budget", "3", "--jobs", "1", "--draws", "1",

@@ -478,7 +478,11 @@ class DesignResult:
 
 # the search space: log kp, kd, kp_load, kd_load; cable_pull_feedback 0..PULL_MAX as it is
 PULL_MAX = 0.0
-_LOW = np.array([*np.log([0.3, 0.5, 0.05, 0.05]), 0.0])
+# kp_xy at least KP_MIN: the position loop also holds a formation against what the model does
+# not have (its in-plane pull, a load set down while landing): n2 L 2 m 0.2 kg at 40 ms, kp
+# 0.85 let a vehicle out of the geofence while landing on 2 of 6 held-out draws
+KP_MIN = 1.2
+_LOW = np.array([*np.log([KP_MIN, 0.5, 0.05, 0.05]), 0.0])
 _HIGH = np.array([*np.log([8.0, 10.0, 20.0, 6.0]), PULL_MAX])
 
 
@@ -579,7 +583,7 @@ def _nelder_mead(fun, x0: np.ndarray, step: float, iters: int) -> tuple[np.ndarr
 
 
 _SEED_GRID = [np.array([*np.log([kp, kd, kpl, kdl]), 0.0])
-              for kp in (0.8, 1.8) for kd in (1.8, 3.7)
+              for kp in (KP_MIN, 2.2) for kd in (1.8, 3.7)
               for kpl in (0.4, 2.5, 7.0) for kdl in (0.5, 1.3)]
 
 
