@@ -112,6 +112,9 @@ def neighbours(values: dict) -> list[tuple[str, dict]]:
     return out
 
 
+NEIGHBOURS_FROM_BUDGET = 30   # a smaller budget is the mission's and the designed gains' alone
+
+
 HEIGHT_TOLERANCE = 0.10      # the tuned held-out height error may exceed the mission's by 10 %
 HEIGHT_TOLERANCE_M = 0.02    # plus 2 cm (noise)
 Z_PARAMS = ("kp_z", "kd_z", "ki_z")
@@ -173,7 +176,8 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
     designed = start if mission.gains_auto else _designed_values(data)
     if not mission.gains_auto:   # the gains designed from the rig are a start as well
         starts += (("gains: auto", designed),)
-    starts += tuple((f"gains: auto, {label}", v) for label, v in neighbours(designed))
+    if opts.budget >= NEIGHBOURS_FROM_BUDGET:
+        starts += tuple((f"gains: auto, {label}", v) for label, v in neighbours(designed))
     ranges = space.ranges_for(start, [v for _, v in starts])
     say(f"scenarios for {mission.name}: flying each once with the mission's gains")
     scenarios = tuple(scenarios_for(data, seed=opts.seed))
