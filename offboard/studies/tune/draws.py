@@ -129,9 +129,6 @@ def held_out_draws(n: int, n_vehicles: int, seed: int) -> list[Draw]:
     return latin_draws(n, n_vehicles, np.random.default_rng([seed, 2]), "held-out ")
 
 
-ATTITUDE_TIME_CONSTANT_S = 0.125  # the plant's default inner loop (attitude P gain 8)
-
-
 def with_draw(data: dict, draw: Draw) -> dict:
     """The mission data with the draw flown: written into `sim.truth` (relative to the truth
     the mission already states, else to what it declares) and the simulated mocap, wind and
