@@ -255,6 +255,8 @@ def test_quick_runs_and_writes_everything(quick):
     # and each paper mission with tuned gains (missions/tuned/<figNN>.yaml)
     n_expected += sum((ROOT / "missions" / "tuned" / f"{n}.yaml").exists()
                       for n in paper.PAPER_MISSIONS)
+    # and each grid point once more with gains: auto (the paper's missions only in the full run)
+    n_expected += len(paper.robust_specs(sw))
     assert len(runs) == n_expected
     for p in (out / "runs").glob("*.json"):
         assert p.stat().st_mtime >= t0 - 1  # written by this invocation
@@ -408,6 +410,13 @@ def test_robustness_section(quick):
         _check_row_parts(row, col, (td.get("steps") or [None])[0],
                          (("Tuned: step settle [s]", "settle_s"),))
         assert (row[col["Tuned: status"]] == "FAILED") == (not trec["ok"])
+    designed = next(t for t in tables if t[0] == list(paper.DESIGNED_HEAD))
+    dcol = {h: i for i, h in enumerate(designed[0])}
+    for row in designed[1:]:   # gains: auto on each grid point, flown and checked
+        drec = runs[row[dcol["Designed run"]].strip("`")]
+        assert drec["spec"]["labels"]["gains"] == "auto"
+        assert (row[dcol["Designed: status"]] == "FAILED") == (not drec["ok"])
+    assert len(designed) - 1 == len(rows)
     assert "![robustness](robustness.png)" in md
 
 
