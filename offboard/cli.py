@@ -320,6 +320,7 @@ def cmd_ctl(args) -> int:
 
 
 def cmd_check(args) -> int:
+    from offboard.mission.auto_gains import warnings_for
     from offboard.mission.loader import MissionError, load_mission
 
     bad = 0
@@ -332,7 +333,32 @@ def cmd_check(args) -> int:
         except MissionError as exc:
             bad += 1
             print(exc, file=sys.stderr)
+            continue
+        for text in warnings_for(m):  # a warning leaves the exit code as it is
+            print(f"{path}: warning: {text}")
     return EXIT_BAD_INPUT if bad else EXIT_OK
+
+
+def cmd_gains(args) -> int:
+    import os
+
+    from offboard.mission.auto_gains import comparison, gains_file_text
+
+    mission = _load_mission_or_exit(args.mission)
+    lines, designed = comparison(mission)
+    print("\n".join(lines))
+    if args.out:
+        try:
+            parent = os.path.dirname(args.out)
+            if parent:
+                os.makedirs(parent, exist_ok=True)
+            with open(args.out, "w") as f:
+                f.write(gains_file_text(mission, designed))
+        except OSError as exc:
+            print(f"offboard gains: {args.out}: {exc.strerror}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        print(f"wrote {args.out}", file=sys.stderr)
+    return EXIT_OK
 
 
 def cmd_paper(args) -> int:
@@ -630,6 +656,19 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("missions", nargs="+", help="mission YAML files")
     check.set_defaults(func=cmd_check)
 
+    gains = sub.add_parser(
+        "gains", help="the gains `gains: auto` designs for a mission's rig, and their "
+        "predicted figures",
+        description="Design eq. 13/16's horizontal gains from MISSION's declared rig (what "
+        "`gains: auto` flies) and print them beside the mission's own (or, for a mission on "
+        "`gains: auto`, the defaults) with the predicted swing damping, the settle of a "
+        "15 deg poke and of the paper's step in T_pend and the delay margin (docs/tuning.md).")
+    gains.add_argument("mission", help="mission YAML file")
+    gains.add_argument("--out", metavar="FILE",
+                       help="write the designed gains as a gains file (offboard sim|fly "
+                       "MISSION --gains FILE)")
+    gains.set_defaults(func=cmd_gains)
+
     pap = sub.add_parser("paper", help="run the paper's experiments and studies beyond it, "
                          "write report.md and figures",
                          description="Run the shipped fig07-fig14 missions (lockstep unless "
@@ -657,13 +696,15 @@ def build_parser() -> argparse.ArgumentParser:
         "known exactly",
         description="Search gains.kp, kd, ki (x/y and z), kp_load, kd_load, "
         "cable_pull_feedback, load_offset_adapt_s and control.feedforward_lead_s for MISSION's "
-        "rig with Optuna (TPE or CMA-ES). Each "
+        "rig with Optuna (TPE or CMA-ES), starting from the mission's gains and the ones "
+        "`gains: auto` designs for its rig. Each "
         "candidate flies "
         "the mission's own pokes, steps and circles (else a standard battery: two pokes, a 1 m "
         "step, a circle) in lockstep on draws of what is not known exactly (load mass +-30 %, "
         "cables +-5 %, hover thrust +-0.05, inner loop 0.7-1.5x, mocap latency +20 ms, noise "
         "x2, 5 % dropout, 0.5 m/s gusts) and scores the worst; a failure on any draw rules it "
-        "out. Writes DIR/gains.yaml (kept current while searching; paste into the mission or "
+        "out; tuned gains that hold the height worse than the mission's on held-out draws "
+        "get the mission's z gains back. Writes DIR/gains.yaml (kept current while searching; paste into the mission or "
         "pass with --gains), DIR/report.md with figures (mission gains against tuned per "
         "scenario, the optimisation history, a check on held-out draws) and DIR/study.db; "
         "DIR/gains-passed-over.yaml when a better-scoring candidate was passed over for being "

@@ -129,9 +129,6 @@ def held_out_draws(n: int, n_vehicles: int, seed: int) -> list[Draw]:
     return latin_draws(n, n_vehicles, np.random.default_rng([seed, 2]), "held-out ")
 
 
-ATTITUDE_TIME_CONSTANT_S = 0.125  # the plant's default inner loop (attitude P gain 8)
-
-
 def with_draw(data: dict, draw: Draw) -> dict:
     """The mission data with the draw flown: written into `sim.truth` (relative to the truth
     the mission already states, else to what it declares) and the simulated mocap, wind and
@@ -150,7 +147,7 @@ def with_draw(data: dict, draw: Draw) -> dict:
         hover = t.hover_thrust if t is not None and t.hover_thrust is not None else \
             v.hover_thrust
         tc = t.attitude_time_constant_s if t is not None and \
-            t.attitude_time_constant_s is not None else ATTITUDE_TIME_CONSTANT_S
+            t.attitude_time_constant_s is not None else v.attitude_time_constant_s
         entry = {} if t is None else t.model_dump(exclude_none=True)
         entry["hover_thrust"] = min(0.95, max(0.05, hover + _at(draw.hover_thrust_offset, i)))
         entry["attitude_time_constant_s"] = min(1.0, max(0.04, tc / _at(draw.inner_loop_speed,
@@ -163,6 +160,11 @@ def with_draw(data: dict, draw: Draw) -> dict:
     load["cable_lengths_m"] = [min(5.0, max(0.2, L * _at(draw.cable_factor, i)))
                                for i, L in enumerate(lengths)]
     out = copy.deepcopy(data)
+    # the latency the controller's `gains: auto` designs for is the declared one, whatever
+    # the draw's simulated stream has
+    from offboard.mission.auto_gains import declared_latency_s
+
+    out["mocap"] = dict(out.get("mocap") or {}, latency_s=declared_latency_s(m))
     sim = dict(out.get("sim") or {})
     sim["truth"] = {"vehicles": vehicles, "load": load}
     mocap = dict(sim.get("mocap") or {})
