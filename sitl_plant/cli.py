@@ -224,10 +224,11 @@ def _run(argv: list[str]) -> int:
                 mocap = MocapConfig(
                     host=_first(args.mocap_host, setup.mocap_host, "127.0.0.1"),
                     port=_first(args.mocap_port, setup.mocap_port, 51001), **common)
-        if args.px4 and args.mission:
-            from sitl_plant.px4_airframe import check_mission_mass
+        if args.px4:
+            from sitl_plant.px4_airframe import NONE_IRIS
 
-            check_mission_mass([v.mass_kg for v in setup.params.vehicles])
+            for v in setup.params.vehicles:  # each vehicle's rotors sized for it, or a clear error
+                NONE_IRIS.for_vehicle(v.mass_kg, v.hover_thrust, setup.params.gravity_m_s2)
         config = ServerConfig(
             tick_s=args.tick, bind_host=args.bind_host,
             local_base_port=_first(args.local_base_port, None, 14580),

@@ -3,11 +3,11 @@
 Pure numbers. The simulated body must be the one PX4's control allocation is configured for,
 so this is PX4's own 10016 airframe, not the paper's 0.5 kg FPV250: its rotor geometry and
 coefficients (`CA_ROTOR*` as `param show` reads them from that build, FACTS.md), the iris mass
-(1.5 kg) and inertia, a 0.03 s motor lag. PX4's shipped gains fly it (a 10 deg roll step:
+(1.5 kg) and inertia, a 0.03 s motor lag, sized for each mission's vehicle
+(`Airframe.for_vehicle`: its mass and hover thrust set the rotors' CT, which PX4 is told). PX4's shipped gains fly it (a 10 deg roll step:
 10-90 % rise 352 ms, no overshoot); the plant sets faster roll/pitch gains
 (`INNER_LOOP_PARAMS`: 184 ms, no overshoot, as the paper's inner loop; measured by
-tests/test_px4_bridge.py, docs/px4-sitl.md). A mission flown through it must declare vehicles
-of this mass (`check_mission_mass`).
+tests/test_px4_bridge.py, docs/px4-sitl.md).
 
 Also here: the parameters the plant sets when it starts PX4 for a mocap-only flight (the lab's
 PX4, configured), `MOCAP_ONLY_PARAMS`.
@@ -17,7 +17,7 @@ Frames: PX4's body FRD for the rotor table; `Airframe.wrench` returns the model'
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 
@@ -53,6 +53,37 @@ class Airframe:
         """Motor output (0..1, every rotor alike) that holds the bare vehicle: thrust is CT u^2,
         so sqrt(m g / sum CT), 0.752 for the iris (PX4's MPC_THR_HOVER 0.5 assumes linear)."""
         return (self.mass_kg * gravity_m_s2 / self.max_thrust_n) ** 0.5
+
+    def for_vehicle(self, mass_kg: float, hover_output: float,
+                    gravity_m_s2: float = 9.81) -> "Airframe":
+        """This airframe's geometry and PX4 configuration, sized for a vehicle of `mass_kg` that
+        hovers (bare) at motor output `hover_output`: each rotor's CT so that sum CT u_h^2 =
+        m g, and the inertia scaled with CT, so that a motor output gives the same angular
+        acceleration as on this airframe: PX4's rate and attitude gains, tuned for it, give
+        the same attitude response (the 10 deg step of docs/px4-sitl.md) on any mission's
+        vehicle. The mass is the mission's; what the mission does not declare (inertia, arm
+        lengths) follows from PX4's configured airframe. ValueError for a hover output PX4
+        could not fly (outside 0.2..0.9)."""
+        if not 0.2 <= hover_output <= 0.9:
+            raise ValueError(f"hover_thrust {hover_output:g}: --px4 sizes PX4's {self.name} "
+                             f"rotors for it, and needs 0.2..0.9 (the motor output that holds "
+                             f"the bare vehicle; the iris's own is "
+                             f"{self.hover_output(gravity_m_s2):.3f})")
+        if not mass_kg > 0.0:
+            raise ValueError(f"mass {mass_kg:g} kg: must be above 0")
+        ct = mass_kg * gravity_m_s2 / (len(self.rotors) * hover_output ** 2)
+        k = ct / (self.max_thrust_n / len(self.rotors))
+        return replace(self, mass_kg=float(mass_kg),
+                       inertia_kg_m2=tuple(k * i for i in self.inertia_kg_m2),
+                       rotors=tuple(replace(r, ct_n=ct) for r in self.rotors))
+
+    def px4_params(self, gravity_m_s2: float = 9.81) -> dict:
+        """What PX4 must be told of this airframe: each rotor's thrust coefficient
+        (CA_ROTORi_CT) and the hover output (MPC_THR_HOVER: PX4's own modes, the Land
+        failsafe among them, start from it)."""
+        out = {f"CA_ROTOR{i}_CT": round(r.ct_n, 4) for i, r in enumerate(self.rotors)}
+        out["MPC_THR_HOVER"] = round(self.hover_output(gravity_m_s2), 4)
+        return out
 
     def wrench(self, outputs: Sequence[float]) -> tuple[float, tuple[float, float, float]]:
         """(collective thrust N, moment N m body FLU) of motor outputs u_i (clamped to 0..1).
@@ -112,15 +143,3 @@ def px4_params(gps: bool, mag: bool, extra: dict | None = None) -> dict:
     out.update(MAG_ON_PARAMS if mag else MAG_OFF_PARAMS)
     out.update(extra or {})
     return out
-
-
-def check_mission_mass(masses_kg: Sequence[float], airframe: Airframe = NONE_IRIS,
-                       tolerance_kg: float = 0.01) -> None:
-    """Refuse a mission whose vehicles are not the airframe PX4 flies (a clear error)."""
-    for i, m in enumerate(masses_kg):
-        if abs(float(m) - airframe.mass_kg) > tolerance_kg:
-            raise ValueError(
-                f"vehicle {i + 1}: mass {float(m):g} kg, but --px4 simulates PX4's "
-                f"{airframe.name} ({airframe.sys_autostart}), {airframe.mass_kg:g} kg: set the "
-                f"mission's vehicles[{i}].mass_kg to {airframe.mass_kg:g} (and hover_thrust "
-                f"to the airframe's, see docs/px4-sitl.md)")

@@ -80,15 +80,21 @@ class Px4Config:
                              f"sends to 14540+N only for N <= 9)")
 
 
-def px4_setup(setup: PlantSetup, airframe: Airframe = NONE_IRIS) -> PlantSetup:
-    """The setup with every vehicle made the airframe's body (mass, inertia, motor lag); the
-    rest (cables, load, wind, names, mocap, disturbances) stays the mission's."""
-    vps = tuple(replace(vp, mass_kg=airframe.mass_kg, inertia_kg_m2=airframe.inertia_kg_m2,
-                        motor_time_constant_s=airframe.motor_time_constant_s,
-                        hover_thrust=airframe.hover_output(setup.params.gravity_m_s2))
-                for vp in setup.params.vehicles)
+def px4_setup(setup: PlantSetup, airframe: Airframe = NONE_IRIS
+              ) -> tuple[PlantSetup, tuple[Airframe, ...]]:
+    """The setup with every vehicle made a body of the airframe sized for it (its mass and
+    hover thrust as the mission, or its sim.truth, has them; the airframe's geometry, motor lag
+    and the inertia that keeps PX4's tuned attitude response: `Airframe.for_vehicle`), and
+    those airframes; the rest (cables, load, wind, names, mocap, disturbances) stays the
+    mission's."""
+    g = setup.params.gravity_m_s2
+    frames = tuple(airframe.for_vehicle(vp.mass_kg, vp.hover_thrust, g)
+                   for vp in setup.params.vehicles)
+    vps = tuple(replace(vp, inertia_kg_m2=af.inertia_kg_m2,
+                        motor_time_constant_s=af.motor_time_constant_s)
+                for vp, af in zip(setup.params.vehicles, frames))
     params: PlantParams = replace(setup.params, vehicles=vps)
-    return replace(setup, params=params, start="on_ground")
+    return replace(setup, params=params, start="on_ground"), frames
 
 
 class _Px4View:
@@ -134,7 +140,7 @@ class Px4Bridge(PlantServer):
     def __init__(self, setup: PlantSetup, config: ServerConfig, px4: Px4Config):
         self.px4_config = px4
         self.px4_dir = check_build(px4.px4_dir)
-        setup = px4_setup(setup, px4.airframe)
+        setup, self.airframes = px4_setup(setup, px4.airframe)
         self.setup = setup
         self.config = config
         self.plant = setup.build_plant()
@@ -175,9 +181,11 @@ class Px4Bridge(PlantServer):
             raise
         root = Path(px4.workdir) if px4.workdir else _default_workdir(config.truth_log_path)
         params = px4_params(px4.gps, px4.mag, px4.params)
+        g = setup.params.gravity_m_s2
         self.px4 = [Px4Process(self.px4_dir, base + i, root / setup.vehicle_names[i],
-                               px4.airframe.sys_autostart, params, px4.private_tmp,
-                               nice=-10 if config.realtime else 0)
+                               px4.airframe.sys_autostart,
+                               {**self.airframes[i].px4_params(g), **params},
+                               px4.private_tmp, nice=-10 if config.realtime else 0)
                     for i in range(n)]
         self.px4_params = params
         self.sensors = [HilSensorModel(px4.noise, gravity_m_s2=setup.params.gravity_m_s2,
@@ -339,9 +347,8 @@ class Px4Bridge(PlantServer):
     # ----------------------------------------------------------------- the lockstep step
     def _step(self) -> None:
         plant = self.plant
-        af = self.px4_config.airframe
         for i, view in enumerate(self.protocols):
-            thrust, moment = af.wrench(view.outputs)
+            thrust, moment = self.airframes[i].wrench(view.outputs)
             plant.set_wrench(i, thrust, moment)
         v0 = [v.velocity_m_s for v in self._state.vehicles]
         plant.step_n(self._steps_per_hil)

@@ -60,20 +60,15 @@ def _pid_alive(pid: int) -> bool:
 def px4_mission(src: Path, dst: Path, base: int, mocap_port: int, *, tasks=None,
                 disturbances=None, control=None) -> Path:
     """A copy of mission `src` for PX4 in the loop: vehicle i is PX4 instance base+i
-    (udpin://127.0.0.1:14540+base+i), a none_iris (1.5 kg, hover output 0.752), its lowest
-    thrust 0.005 (PX4 detects a landing in OFFBOARD attitude only while the command is under
-    MPC_MANTHR_MIN + 0.01 = 0.09, and refuses to disarm before; the app's thrust curve sends
-    a linear thrust t as 0.752 sqrt(t / 0.752), so t must stay under 0.011: 0.005 is 0.061),
-    mocap on 127.0.0.1:mocap_port; `tasks`,
+    (udpin://127.0.0.1:14540+base+i), its vehicles as the mission declares them (the plant
+    sizes PX4's iris for each: px4_airframe.Airframe.for_vehicle), mocap on
+    127.0.0.1:mocap_port; `tasks`,
     `disturbances` (sim) and `control` (merged) replace the mission's where given."""
     import yaml
 
     m = yaml.safe_load(Path(src).read_text())
     for i, v in enumerate(m["vehicles"]):
         v["connection"] = f"udpin://127.0.0.1:{14540 + base + i}"
-        v["mass_kg"] = 1.5
-        v["hover_thrust"] = 0.752
-        v.setdefault("limits", {})["thrust_min"] = 0.005
     m["mocap"].update(host="127.0.0.1", port=mocap_port)
     if tasks is not None:
         m["tasks"] = tasks

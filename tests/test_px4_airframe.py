@@ -8,7 +8,7 @@ import math
 import pytest
 
 from sitl_plant.model import Plant, PlantParams, VehicleParams
-from sitl_plant.px4_airframe import NONE_IRIS, check_mission_mass, px4_params
+from sitl_plant.px4_airframe import NONE_IRIS, px4_params
 from sitl_plant.px4_sensors import HilSensorModel, SensorNoise, pressure_hpa
 
 QUIET = SensorNoise(0.0, 0.0, 0.0, 0.0)
@@ -40,10 +40,25 @@ def test_rotor_moments_have_the_physical_signs():
     assert NONE_IRIS.wrench([2.0, -1.0, math.nan, 1.0])[0] == pytest.approx(2 * 6.5)
 
 
-def test_mission_mass_must_be_the_airframe_and_params_per_choice():
-    check_mission_mass([1.5, 1.5])
-    with pytest.raises(ValueError, match="vehicles\\[1\\].mass_kg to 1.5"):
-        check_mission_mass([1.5, 0.5])
+def test_airframe_sized_for_the_mission_vehicle_and_params_per_choice():
+    """The paper's 0.5 kg vehicle hovering at 0.5: rotors of CT m g / (4 u_h^2), the same
+    angular acceleration per motor output as the iris (inertia scaled with CT, so PX4's
+    tuned gains give the iris's attitude response), and PX4 told CT and the hover output."""
+    paper = NONE_IRIS.for_vehicle(0.5, 0.5, 9.81)
+    assert paper.mass_kg == 0.5 and paper.hover_output(9.81) == pytest.approx(0.5)
+    assert paper.rotors[0].ct_n == pytest.approx(0.5 * 9.81 / (4 * 0.25))
+    assert NONE_IRIS.for_vehicle(1.5, NONE_IRIS.hover_output(9.81), 9.81).rotors[0].ct_n == \
+        pytest.approx(6.5)
+    u = [0.55, 0.45, 0.5, 0.5]  # a roll command: the angular acceleration is the iris's
+    for a, b in ((paper, NONE_IRIS),):
+        ma, mb = a.wrench(u)[1], b.wrench(u)[1]
+        for k in range(3):
+            assert ma[k] / a.inertia_kg_m2[k] == pytest.approx(mb[k] / b.inertia_kg_m2[k])
+    assert paper.px4_params(9.81) == {"CA_ROTOR0_CT": 4.905, "CA_ROTOR1_CT": 4.905,
+                                      "CA_ROTOR2_CT": 4.905, "CA_ROTOR3_CT": 4.905,
+                                      "MPC_THR_HOVER": 0.5}
+    with pytest.raises(ValueError, match="hover_thrust 0.95"):
+        NONE_IRIS.for_vehicle(0.5, 0.95, 9.81)
     p = px4_params(gps=False, mag=False, extra={"COM_OF_LOSS_T": 2.0, "MC_ROLL_P": 7.0})
     assert p["EKF2_EV_CTRL"] == 15 and p["EKF2_HGT_REF"] == 3 and p["SYS_HAS_GPS"] == 0
     assert p["SYS_HAS_MAG"] == 0 and p["EKF2_MAG_TYPE"] == 5 and p["COM_OF_LOSS_T"] == 2.0

@@ -21,7 +21,12 @@ import pytest
 from fly_helpers import free_udp_ports, read_topics
 from px4_client import Px4OffboardClient
 from px4_rig import REPO, Px4Plant
+from sitl_plant.model import VehicleParams
 from sitl_plant.px4_airframe import NONE_IRIS
+
+# `--vehicles 1` flies the model's default vehicle (the paper's 0.5 kg, hover 0.5): PX4's iris
+# sized for it
+SIZED = NONE_IRIS.for_vehicle(VehicleParams().mass_kg, VehicleParams().hover_thrust, 9.81)
 
 pytestmark = pytest.mark.px4
 
@@ -37,7 +42,8 @@ def flight(px4_dir, tmp_path_factory):
     out = {"plant": plant}
     with plant:
         st0 = plant.wait_connected()
-        client = Px4OffboardClient(plant.base, plant.control_port)
+        client = Px4OffboardClient(plant.base, plant.control_port,
+                                   mass_kg=SIZED.mass_kg + 0.022, max_thrust_n=SIZED.max_thrust_n)
         try:
             out["arm_s"] = client.arm_offboard(YAW_NED)
             client.fly(6.0, lambda t: (0.0, client.hold_thrust(HOVER_Z_M), YAW_NED))
@@ -81,12 +87,12 @@ def test_lockstep_runs_in_real_time(flight):
     assert flight["rc"] == 0
 
 
-def test_arms_in_offboard_without_gps_and_hovers_at_the_iris_output(flight):
+def test_arms_in_offboard_without_gps_and_hovers_at_the_sized_output(flight):
     assert flight["arm_s"] < 20.0
     v = flight["hover_status"]["vehicles"][0]
     assert v["armed"] and v["mode"] == "OFFBOARD", v
-    # thrust CT u^2 on four rotors holds the 1.5 kg body and the 22 g load hanging under it
-    expect = math.sqrt((NONE_IRIS.mass_kg + 0.022) * 9.81 / NONE_IRIS.max_thrust_n)
+    # thrust CT u^2 on four rotors holds the 0.5 kg body and the 22 g load hanging under it
+    expect = math.sqrt((SIZED.mass_kg + 0.022) * 9.81 / SIZED.max_thrust_n)
     u = np.mean(v["motor_outputs"])
     assert abs(u - expect) < 0.04, (u, expect)
     mono, z, _roll, _modes = _series(flight)
@@ -139,22 +145,27 @@ def test_px4_console_and_ulog_in_the_vehicle_folder_and_none_left(flight):
     assert flight["plant"].leftover_px4() == []
 
 
-def test_bad_build_and_wrong_mass_refused(tmp_path, px4_dir):
+def test_bad_build_and_unflyable_hover_refused(tmp_path, px4_dir):
+    """A folder without bin/px4, and a vehicle whose hover thrust no rotor sizing can fly
+    (0.95: PX4 would have no thrust left to control with): exit 2, before any PX4 starts."""
+    import yaml
+
     env_cmd = [sys.executable, "-m", "sitl_plant.cli", "--control-port", "0", "--duration", "1"]
     r = subprocess.run(env_cmd + ["--px4", str(tmp_path)], capture_output=True, text=True,
                        cwd=REPO, timeout=30)
     assert r.returncode == 2 and "bin/px4" in r.stderr, r.stderr
-    mission = REPO / "missions" / "fig07.yaml"
-    if not mission.exists():
-        pytest.skip("no fig07 mission")
+    m = yaml.safe_load((REPO / "missions" / "fig07.yaml").read_text())
+    m["vehicles"][0]["hover_thrust"] = 0.95
+    mission = tmp_path / "heavy.yaml"
+    mission.write_text(yaml.safe_dump(m, sort_keys=False))
     r = subprocess.run(env_cmd + ["--mission", str(mission), "--px4", str(px4_dir)],
                        capture_output=True, text=True, cwd=REPO, timeout=30)
-    assert r.returncode == 2 and "mass" in r.stderr and "1.5" in r.stderr, r.stderr
+    assert r.returncode == 2 and "hover_thrust 0.95" in r.stderr, r.stderr
 
 
 def test_fly_px4_refuses_what_cannot_work_nothing_armed(tmp_path, px4_dir):
-    """`offboard fly --sitl --px4`: connections that are not PX4's ports, a mission mass that
-    is not the airframe's, --px4 without --sitl: exit 2 with what to write, before any PX4."""
+    """`offboard fly --sitl --px4`: connections that are not PX4's ports, --px4 without --sitl:
+    exit 2 with what to write, before any PX4."""
     import yaml
 
     def fly(mission, *extra):
@@ -169,8 +180,6 @@ def test_fly_px4_refuses_what_cannot_work_nothing_armed(tmp_path, px4_dir):
     bad.write_text(yaml.safe_dump(m, sort_keys=False))
     r = fly(bad, "--sitl", "--px4", str(px4_dir))
     assert r.returncode == 2 and "udpin://0.0.0.0:14541" in r.stderr, r.stderr[-2000:]
-    r = fly(REPO / "missions" / "fig07.yaml", "--sitl", "--px4", str(px4_dir))
-    assert r.returncode == 2 and "mass" in r.stderr, r.stderr[-2000:]
     r = fly(REPO / "missions" / "fig07.yaml", "--px4", str(px4_dir))
     assert r.returncode == 2 and "--sitl" in r.stderr, r.stderr[-2000:]
 

@@ -1,7 +1,7 @@
 """`offboard identify LOG --ulog PX4.ulg` on a real PX4 ULog (one PX4 boot): a short fig07
 hold with a poke flown through `offboard fly --sitl --px4`, then identified from the MCAP
 (50 Hz mocap) and from PX4's own log (its attitude at 250 Hz). The hover thrust both find is
-the airframe's (none_iris: sqrt(m g / 4 CT) = 0.752, THR_MDL_FAC 0), the two attitude time
+the mission's (fig07's 0.5, for which the plant sizes PX4's iris rotors; THR_MDL_FAC 0), the two attitude time
 constants agree, and PX4's rate gives the tighter figure."""
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ import sys
 import pytest
 
 from px4_rig import REPO
-from sitl_plant.px4_airframe import NONE_IRIS
 from test_px4_fly_e2e import LAND, TAKEOFF, _fly_sitl_px4
 
 pytestmark = [pytest.mark.px4, pytest.mark.timeout(240)]
@@ -37,7 +36,7 @@ def test_identify_takes_px4s_ulog_beside_the_mcap(px4_dir, tmp_path):
     px4, mcap = results["px4"][0], results["vehicles"][0]
     assert 200.0 < px4["rate_hz"] < 300.0          # the autopilot's rate, not the mocap's
     assert px4["thr_mdl_fac"] == 0.0
-    hover = NONE_IRIS.hover_output()
+    hover = 0.5  # fig07's vehicles[0].hover_thrust
     for est in (px4["hover_thrust"], mcap["hover_thrust"]):
         assert isinstance(est, Estimate) and est.value == pytest.approx(hover, abs=0.01)
     a, b = px4["attitude_time_constant_s"], mcap["attitude_time_constant_s"]

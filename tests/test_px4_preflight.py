@@ -27,8 +27,6 @@ WRONG = "q1: EKF2_EV_CTRL=0: PX4 ignores the mocap this app forwards; set 15"
 def _mission(path: Path, base: int, mocap_port: int) -> Path:
     text = (REPO / "missions" / "fig07.yaml").read_text()
     text = text.replace("udpin://0.0.0.0:14540", f"udpin://0.0.0.0:{14540 + base}")
-    text = text.replace("mass_kg: 0.5 ", "mass_kg: 1.5 ")        # PX4's none_iris
-    text = text.replace("hover_thrust: 0.5 ", "hover_thrust: 0.752 ")
     text = text.replace("port: 51001", f"port: {mocap_port}")
     path.write_text(text)
     return path

@@ -817,8 +817,11 @@ class FlightApp:
         await self._wait_landed_and_disarm(stream=True)
 
     async def _wait_landed_and_disarm(self, stream: bool) -> None:
-        idle = [AttitudeSetpoint(0.0, 0.0, v.yaw_rad, v.limits.thrust_min)
-                for v in self.plan.vehicles]
+        # landed: no thrust at all, not limits.thrust_min. PX4 sees a landing in OFFBOARD
+        # attitude only while the command is under MPC_MANTHR_MIN + 0.01 (0.09) and refuses
+        # to disarm before ("Disarming denied: not landed"): the default thrust_min 0.1 left
+        # every PX4 vehicle armed on the floor
+        idle = [AttitudeSetpoint(0.0, 0.0, v.yaw_rad, 0.0) for v in self.plan.vehicles]
         for i, link in enumerate(self.links):
             if i in self._abandoned or not stream:
                 continue
