@@ -6,7 +6,7 @@ nothing written; a log cut short (no /end record) is read as far as it goes, say
 report's "complete": false, never "ok": true; figure titles "cut at t s") and exits 1.
 Outputs (--report, --log, --out, --plot) are checked before anything runs: one that cannot be
 written exits 2 with one line naming the option. Missions, gains and rig files must be
-regular files of at most 4 MB (offboard.paths).
+regular files of at most 4 MB (offboard.mission.paths).
 
 Exit codes: 0 mission flown and passed, 1 mission failed (crash, swing over the limit, slack
 cable, geofence, did not finish, a failsafe in flight; `tune`: the tuned gains failed a
@@ -59,7 +59,7 @@ def _gains_record(path: str | None) -> dict:
 
 def _text_of(path: str) -> str:
     """A mission or gains file's text, as validated just before (read with a bound)."""
-    from offboard.paths import read_bounded
+    from offboard.mission.paths import read_bounded
 
     return read_bounded(path).decode("utf-8-sig")
 
@@ -67,7 +67,7 @@ def _text_of(path: str) -> str:
 def _outputs_or_exit(command: str, *outputs) -> None:
     """Each (option, path, is_folder, makes_parents) output checked before any run: one
     that cannot be written is one line naming the option, exit 2, nothing flown."""
-    from offboard.paths import check_outputs
+    from offboard.mission.paths import check_outputs
 
     line = check_outputs(command, outputs)
     if line is not None:
@@ -484,7 +484,7 @@ def cmd_tune(args) -> int:
 GUIDES = {"sim": "docs/simulate.md", "report": "docs/simulate.md", "plot": "docs/simulate.md",
           "paper": "docs/simulate.md", "check": "docs/missions.md", "fly": "docs/first-flight.md",
           "ctl": "docs/first-flight.md", "replay": "docs/live-view.md",
-          "identify": "docs/identify.md", "tune": "docs/tuning.md"}
+          "identify": "docs/identify.md", "tune": "docs/tuning.md", "gains": "docs/tuning.md"}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,6 +13,7 @@ import pytest
 from offboard.core import gain_design as gd
 from offboard.mission import auto_gains
 from offboard.mission.loader import Mission, parse_mission
+from offboard.mission.schema import Gains
 from sitl_plant.autopilot import AutopilotGains
 
 ISSUE_RIG = gd.Rig(vehicle_mass_kg=0.6, cable_length_m=0.5, load_mass_kg=0.05, latency_s=0.025)
@@ -92,7 +93,7 @@ def test_no_gains_or_auto_is_designed_an_empty_mapping_the_defaults_a_mapping_ke
     empty = parse_mission(BASE + "gains: {}\n")
     given = parse_mission(BASE + "gains: {kp_load: 3}\n")
     assert none.gains_auto and auto.gains_auto and not empty.gains_auto
-    assert none.gains == auto.gains == auto_gains.designed_gains(auto)
+    assert none.gains == auto.gains == auto_gains.designed_gains(auto, Gains)
     h = gd.design(auto_gains.rig_of(auto)).gains
     assert auto.gains.kp[:2] == (pytest.approx(h.kp, rel=1e-3),) * 2
     assert auto.gains.kp[2] == empty.gains.kp[2] == 3.0      # z as the defaults
@@ -136,7 +137,7 @@ def test_offboard_gains_writes_a_loadable_file_and_check_warns(tmp_path, capsys)
     text = capsys.readouterr().out
     assert "designed" in text and "swing damping ratio" in text and "delay margin" in text
     flown = load_mission_with_gains(str(path), str(out))
-    designed = auto_gains.designed_gains(parse_mission(BASE))
+    designed = auto_gains.designed_gains(parse_mission(BASE), Gains)
     assert flown.gains.kp == designed.kp and flown.gains.kd_load == designed.kd_load
     assert main(["check", str(path)]) == 0
     line = [x for x in capsys.readouterr().out.splitlines() if "warning" in x]

@@ -21,7 +21,7 @@ from offboard.analysis.logread import (CUT_TOLERANCE_S, NotAFlightLog, planned_d
                                        read_status)
 from offboard.cli import main
 from offboard.mission.fields import MissionError
-from offboard.paths import output_problem
+from offboard.mission.paths import output_problem
 
 REPO = Path(__file__).resolve().parents[1]
 

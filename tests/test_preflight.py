@@ -8,7 +8,7 @@ import pytest
 
 from offboard.flight.preflight import (PARAM_TYPES, MissionNeeds, check_vehicle, fixes,
                                        needs_of, refusals)
-from offboard.flight.px4_thrust import output_of_command, px4_thrust_command
+from offboard.core.px4_thrust import output_of_command, px4_thrust_command
 from offboard.mission.loader import load_mission
 
 NEEDS = MissionNeeds(hover_thrust=0.5, mocap_delay_ms=20.0)

@@ -68,8 +68,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Iterator, Optional
 
-RECORD_TOPICS = ("/mission", "/tick", "/truth", "/event", "/status", "/plant", "/end")
-END_TOPIC = "/end"
+from offboard.analysis.logread import END_TOPIC, RECORD_TOPICS
+
 LOG_FORMAT = "2"  # 1: mission time as log time, mcap writer; 2: wall clock as log time
 WRITER_POLL_S = 0.05  # the writer takes the queue this often (a batch, not a wake-up a record)
 QUEUE_BYTES = 16 << 20  # about a minute of a two-vehicle flight with its scene, uncompressed

@@ -7,7 +7,7 @@ latency and sample age. PX4's ULog has its own estimate (``vehicle_attitude``, g
 logged at 20 Hz). The figures from the ULog use the app's own setpoints (the MCAP's, 50 Hz,
 held between ticks: what PX4 received) against PX4's attitude at its rate, and PX4's received
 collective thrust (put back on the controller's linear scale through THR_MDL_FAC, see
-:mod:`offboard.flight.px4_thrust`) for the hover thrust.
+:mod:`offboard.core.px4_thrust`) for the hover thrust.
 
 Clocks: the ULog counts from PX4's boot. Its offset to mission time is found by matching
 PX4's roll and pitch against the mocap's (cross-correlation over a grid, then 1 ms steps),
@@ -22,7 +22,7 @@ from typing import Optional
 import numpy as np
 
 from offboard.analysis.identify import FlightSeries, roll_pitch_rad
-from offboard.flight.px4_thrust import output_of_command
+from offboard.core.px4_thrust import output_of_command
 
 __all__ = ["UlogTrack", "read_ulog", "ulog_offset_s", "autopilot_series"]
 

@@ -29,7 +29,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Iterator, Optional
 
-from offboard.analysis.flightlog import END_TOPIC, RECORD_TOPICS
+RECORD_TOPICS = ("/mission", "/tick", "/truth", "/event", "/status", "/plant", "/end")
+END_TOPIC = "/end"  # the last record of a finished log (offboard.analysis.flightlog.close)
 
 CUT_TOLERANCE_S = 0.5  # a log ending this much before its planned end was cut short
 RECORD_LIMIT_BYTES = 256 << 20  # a record this long is corruption (chunks are 4 MB)
@@ -118,7 +119,7 @@ class LogReader:
     nothing of ours was read."""
 
     def __init__(self, path: str):
-        from offboard.paths import InputError, open_regular
+        from offboard.mission.paths import InputError, open_regular
 
         self.path = str(path)
         try:

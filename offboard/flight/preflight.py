@@ -47,7 +47,7 @@ EKF2_EV_DELAY      latency ms  the mocap's delay to PX4 (sim.mocap.latency_s plu
 MPC_THR_HOVER      hover       PX4's own modes (the Land failsafe) start from it; more than
                                0.05 off the mission's hover_thrust they sag or climb first
                                (warning).
-THR_MDL_FAC        (read)      the thrust curve: :mod:`offboard.flight.px4_thrust` maps the
+THR_MDL_FAC        (read)      the thrust curve: :mod:`offboard.core.px4_thrust` maps the
                                app's thrust onto PX4's command with it.
 =================  ==========  ==========================================================
 

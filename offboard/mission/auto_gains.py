@@ -57,15 +57,15 @@ def design_for(mission) -> gd.DesignResult:
     return _design(rig_of(mission))
 
 
-def designed_gains(mission):
-    """The schema's `Gains` with eq. 13/16's horizontal gains designed for the mission's rig."""
-    from offboard.mission.schema import Gains
-
+def designed_gains(mission, gains_cls):
+    """A `gains_cls` (the schema's `Gains`: passed in, since the schema calls this while it
+    validates a mission) with eq. 13/16's horizontal gains designed for the mission's rig."""
     h = design_for(mission).gains
-    d = Gains()
-    return Gains(kp=(_r(h.kp), _r(h.kp), d.kp[2]), kd=(_r(h.kd), _r(h.kd), d.kd[2]),
-                 ki=(_r(h.ki), _r(h.ki), d.ki[2]), kp_load=(_r(h.kp_load),) * 2,
-                 kd_load=(_r(h.kd_load),) * 2, cable_pull_feedback=_r(h.cable_pull_feedback))
+    d = gains_cls()
+    return gains_cls(kp=(_r(h.kp), _r(h.kp), d.kp[2]), kd=(_r(h.kd), _r(h.kd), d.kd[2]),
+                     ki=(_r(h.ki), _r(h.ki), d.ki[2]), kp_load=(_r(h.kp_load),) * 2,
+                     kd_load=(_r(h.kd_load),) * 2,
+                     cable_pull_feedback=_r(h.cable_pull_feedback))
 
 
 def horizontal_of(gains) -> gd.HorizontalGains:

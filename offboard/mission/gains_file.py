@@ -26,7 +26,7 @@ GAINS_SECTIONS = ("gains", "control")
 
 
 def _read_text(path: str) -> str:
-    from offboard.paths import InputError, read_bounded
+    from offboard.mission.paths import InputError, read_bounded
 
     try:
         raw = read_bounded(path)

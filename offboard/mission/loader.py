@@ -109,7 +109,7 @@ __all__ = [
 def load_mission(path: str | FilePath) -> Mission:
     """Read and validate a mission file. Raises :class:`MissionError` (every problem, each with
     file, line, column and field path)."""
-    from offboard.paths import InputError, read_bounded
+    from offboard.mission.paths import InputError, read_bounded
 
     name = str(path)
     try:

@@ -18,7 +18,7 @@ from offboard.mission.fields import Issue, MissionError
 
 def load_rig(path: str) -> dict:
     """The rig file's vehicles/load sections; MissionError naming the file on bad input."""
-    from offboard.paths import InputError, read_bounded
+    from offboard.mission.paths import InputError, read_bounded
 
     try:
         doc = yaml.safe_load(read_bounded(path).decode("utf-8-sig"))

@@ -357,7 +357,7 @@ class Mocap(_Model):
 
 
 class Log(_Model):
-    """The flight log's file (`offboard fly --log`, `offboard sim --log`)."""
+    """The flight log's file (`offboard fly MISSION --log FILE`, `offboard sim MISSION --log FILE`)."""
 
     scene_rate_hz: Number = Field(5.0, ge=0, le=50, **_doc(
         "How often, per second of mission time, the log file gets the 3D scene (what moves: "
@@ -488,7 +488,7 @@ class Mission(_Model):
             from offboard.mission.auto_gains import designed_gains
 
             try:
-                designed = designed_gains(self)
+                designed = designed_gains(self, Gains)
             except (ValueError, ArithmeticError, IndexError, ZeroDivisionError):
                 designed = Gains()               # the cross-checks below say what is wrong
             object.__setattr__(self, "gains", designed)
