@@ -220,13 +220,12 @@ def test_every_subcommand_help_names_a_guide_that_exists():
 
     top = build_parser()
     subs = next(a for a in top._actions if isinstance(a, argparse._SubParsersAction))
-    pending = {"docs/tuning.md"}  # written on the tuning branch; drop once merged
     missing = []
     for name, parser in [("offboard", top)] + sorted(subs.choices.items()):
         m = re.search(r"Guide: (docs/[\w.-]+\.md|README\.md)", parser.epilog or "")
         if m is None:
             missing.append(f"{name}: no 'Guide: docs/x.md' in its epilog")
-        elif not (ROOT / m.group(1)).exists() and m.group(1) not in pending:
+        elif not (ROOT / m.group(1)).exists():
             missing.append(f"{name}: {m.group(1)} does not exist")
     assert not missing, "\n".join(missing)
 
