@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -25,6 +26,15 @@ from typing import Callable, Optional
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+
+# As root (CI, this machine), the flight and the plant run as a lab would run them on a shared
+# PC: the plant with --realtime (SCHED_FIFO 10) and the app at SCHED_FIFO 5. The suite runs
+# CPU-bound tests and PX4 SITL (at real-time priority) beside these flights; a starved app
+# misses its 100 ms mocap staleness limit ("load not seen by mocap", seen at load 9-12), which
+# is not what these tests test. Unprivileged: as they are.
+_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0 and shutil.which("chrt") is not None
+REALTIME_APP = ["chrt", "-f", "5"] if _ROOT else []
+REALTIME_PLANT = ["--realtime"] if _ROOT else []
 
 
 # ports: the plant tests' helper (one implementation)
@@ -139,7 +149,7 @@ class FlyRig:
         cmd = [sys.executable, "-m", "sitl_plant.cli", "--mission", str(self.mission_path),
                "--local-base-port", "0", "--control-port", "0", "--ready-file", str(ready),
                "--truth-log", str(self.truth_path), "--status-interval", "5",
-               *self.plant_args]
+               *REALTIME_PLANT, *self.plant_args]
         err = open(self.plant_err, "w")
         self._files.append(err)
         self.plant_proc = subprocess.Popen(cmd, cwd=REPO, stdin=subprocess.DEVNULL,
@@ -160,7 +170,8 @@ class FlyRig:
         raise TimeoutError("sitl-plant not ready:\n" + self.plant_err.read_text())
 
     def fly_command(self, mission: Optional[Path] = None) -> list[str]:
-        return [sys.executable, "-m", "offboard.cli", "fly", str(mission or self.mission_path),
+        return [*REALTIME_APP, sys.executable, "-m", "offboard.cli", "fly",
+                str(mission or self.mission_path),
                 "--log", str(self.log_path), "--report", str(self.report_path),
                 "--ctl-port", str(self.ctl_port), "--plain", "--log-level", "INFO",
                 *self.fly_args]

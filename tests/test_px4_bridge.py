@@ -147,7 +147,7 @@ def test_px4_console_and_ulog_in_the_vehicle_folder_and_none_left(flight):
 
 def test_bad_build_and_unflyable_hover_refused(tmp_path, px4_dir):
     """A folder without bin/px4, and a vehicle whose hover thrust no rotor sizing can fly
-    (0.95: PX4 would have no thrust left to control with): exit 2, before any PX4 starts."""
+    (0.15: rotors sized for it would lift 44 times the vehicle): exit 2, before any PX4 starts."""
     import yaml
 
     env_cmd = [sys.executable, "-m", "sitl_plant.cli", "--control-port", "0", "--duration", "1"]
@@ -155,12 +155,12 @@ def test_bad_build_and_unflyable_hover_refused(tmp_path, px4_dir):
                        cwd=REPO, timeout=30)
     assert r.returncode == 2 and "bin/px4" in r.stderr, r.stderr
     m = yaml.safe_load((REPO / "missions" / "fig07.yaml").read_text())
-    m["vehicles"][0]["hover_thrust"] = 0.95
+    m["vehicles"][0]["hover_thrust"] = 0.15
     mission = tmp_path / "heavy.yaml"
     mission.write_text(yaml.safe_dump(m, sort_keys=False))
     r = subprocess.run(env_cmd + ["--mission", str(mission), "--px4", str(px4_dir)],
                        capture_output=True, text=True, cwd=REPO, timeout=30)
-    assert r.returncode == 2 and "hover_thrust 0.95" in r.stderr, r.stderr
+    assert r.returncode == 2 and "hover_thrust 0.15" in r.stderr, r.stderr
 
 
 def test_fly_px4_refuses_what_cannot_work_nothing_armed(tmp_path, px4_dir):

@@ -376,9 +376,10 @@ def _rss_mb() -> float:
 
 
 def test_flight_log_writer_memory_for_an_hour_of_ticks(tmp_path):
-    """The MCAP writer (measured as this process's resident memory) keeps an index entry per
+    """The MCAP writer (measured as the Python heap it holds, tracemalloc: the process's
+    resident memory also counts what the allocator keeps of freed records) keeps an index entry per
     chunk for the summary, and a chunk is closed every flush_interval_s: an hour of 50 Hz
-    ticks and 1 Hz status costs under 1.5 MB (foxglove-sdk's writer: 2.1 MB with a chunk every
+    ticks and 1 Hz status (3600 chunks) costs under 1.0 MB of Python heap (foxglove-sdk's writer: 2.1 MB with a chunk every
     0.5 s and message indexes; mcap's, a dataclass a chunk: 2.0 MB; packed: 0.4 MB)."""
     from offboard.analysis.flightlog import FlightLog
 
@@ -387,20 +388,30 @@ def test_flight_log_writer_memory_for_an_hour_of_ticks(tmp_path):
                "vehicles": [{"setpoint": [0.01, 0.02, 0.0, 0.5], "ref_m": [0.5, 0.0, 2.0],
                              "rho_ref_m": [-0.5, 0.0, -0.87], "est_m": [0.5, 0.0, 2.0]}] * 2,
                "loop": {"late_ms": 0.1, "overruns": 0}}
+    import tracemalloc
+
     rss = {}
-    with FlightLog(str(tmp_path / "hour.mcap")) as log:
-        for k in range(180_000):
+    tracemalloc.start()
+    # an hour's 3600 chunks (one a second of mission time) from a tenth of its ticks: a chunk
+    # every 0.1 s of mission time, what each chunk leaves behind is the same
+    with FlightLog(str(tmp_path / "hour.mcap"), flush_interval_s=0.1) as log:
+        for k in range(18_000):
             t = 0.02 * k
             payload["load_est_m"][0] = 1e-3 * (k % 997)
             log.write("/tick", t, payload)
             if k % 50 == 0:
                 log.write("/status", t, {"ticks": k})
-            if k == 3000:
-                rss["minute"] = _rss_mb()
-        rss["hour"] = _rss_mb()
-    assert rss["hour"] - rss["minute"] < 1.5, rss
+            if k % 300 == 0:  # paced as a flight is, so the queue holds no backlog, which
+                log.wait_written(60.0)  # would count as growth
+            if k == 600:
+                rss["minute"] = tracemalloc.get_traced_memory()[0] / 1e6
+        log.wait_written(60.0)
+        rss["hour"] = tracemalloc.get_traced_memory()[0] / 1e6
+    tracemalloc.stop()
+    print(f"flight log writer: {rss['hour'] - rss['minute']:.2f} MB for an hour of chunks")
+    assert rss["hour"] - rss["minute"] < 1.0, rss
     n = sum(1 for topic, _t, _m in read_log(str(tmp_path / "hour.mcap")) if topic == "/tick")
-    assert n == 180_000
+    assert n == 18_000
 
 
 def test_log_queue_with_a_disk_that_takes_nothing_for_an_hour_stays_at_its_bound():
