@@ -85,6 +85,20 @@ def test_the_design_is_fast_deterministic_and_beats_the_shipped_gains_where_they
     assert ours.delay_margin_s > shipped.delay_margin_s + 0.03
 
 
+def test_the_shipped_gains_are_kept_where_the_model_says_they_do_the_job():
+    """The paper's rig (the shipped gains on target, every variation damped over 0.03): the
+    design is the shipped gains (flown: poke 0.72, step 0.93 T_pend; a design the model
+    preferred flew 0.76 / 1.65). Where they are off target (the issue's rig) or only just
+    stable on a variation (L 1.5 m, 0.2 kg, 30 ms: least damping 0.026), it is designed."""
+    paper = gd.design(gd.Rig())
+    assert paper.gains == gd.SHIPPED and paper.evaluations == 1
+    assert gd.design(ISSUE_RIG).gains != gd.SHIPPED
+    marginal = gd.Rig(vehicle_mass_kg=0.8, load_mass_kg=0.2, cable_length_m=1.5, latency_s=0.03,
+                      accel_limit_m_s2=gd.accel_limit(5.0, 35.0, 0.8, 0.2))
+    assert 0.0 < gd._robust_damping(marginal, gd.SHIPPED, gd.VARIATIONS) < gd.SHIPPED_MIN_DAMPING
+    assert gd.design(marginal).gains != gd.SHIPPED
+
+
 # ------------------------------------------------------------------------ the mission
 
 def test_no_gains_or_auto_is_designed_an_empty_mapping_the_defaults_a_mapping_kept():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import textwrap
 from pathlib import Path
 
@@ -681,7 +682,10 @@ def test_fuzz_mutations_raise_only_mission_error(text):
             assert line.startswith("fuzz.yaml:")
             assert issue.file == "fuzz.yaml"
             if issue.line is not None:
-                assert 1 <= issue.line <= text.count("\n") + 1
+                # lines as YAML counts them (a lone \r, NEL, LS and PS break a line too, as
+                # in an editor: hypothesis found a quoted scalar cut after a lone \r)
+                breaks = len(re.findall("\r\n|[\r\n\x85\u2028\u2029]", text))
+                assert 1 <= issue.line <= breaks + 1
     else:
         assert isinstance(mission, Mission)
 

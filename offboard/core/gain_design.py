@@ -19,8 +19,9 @@ Model (per horizontal axis, linearised about hover; the same for x and y):
   acceleration (or the tilt) limit.
 
 It is lifted exactly to one control period (sub-steps of a quarter period for the delay) and
-the design searches kp, kd, kp_load, kd_load (ki a fixed share of kp; z gains and
-cable_pull_feedback are not designed) for the smallest swing settle on the declared rig and
+the design keeps the shipped gains where the model says they do the job
+(`_shipped_suffice`: it is pessimistic about their large kp_load), else searches kp, kd,
+kp_load, kd_load (ki a fixed share of kp; z gains and cable_pull_feedback are not designed) for the smallest swing settle on the declared rig and
 on the variations the tuner draws (:data:`VARIATIONS`), every variation stable and damped,
 no worse than the shipped gains where those are on target and the step arriving at most 10 %
 later than with them.
@@ -49,6 +50,7 @@ RATE_P, RATE_I, RATE_D = 28.0, 5.0, 0.05
 # the design's targets, in T_pend, on the declared rig (the issue's 1.3 / 2.0 with margin)
 POKE_TARGET_T, STEP_TARGET_T = 1.1, 1.7
 MIN_DAMPING = 0.12                  # every variation's closed loop at least this damped
+SHIPPED_MIN_DAMPING = 0.03          # the shipped gains kept only this damped on every variation
 
 
 @dataclass(frozen=True)
@@ -587,13 +589,34 @@ _SEED_GRID = [np.array([*np.log([kp, kd, kpl, kdl]), 0.0])
               for kpl in (0.4, 2.5, 7.0) for kdl in (0.5, 1.3)]
 
 
+def _shipped_suffice(rig: Rig, refs: tuple[float, float, float],
+                     variations: Sequence[Variation]) -> bool:
+    """The shipped gains are kept where the model says they do the job: on target (poke and
+    step, under 0.9 deg) on the declared rig and stable on every variation.
+
+    Why not let the search beat them there: the model is pessimistic about a large K_pL (it
+    predicts the paper's rig's shipped step at 1.40 T_pend, the lockstep sim flies 0.93; the
+    issue's first rig 3.52 against 2.30), so a design it prefers can fly worse than the gains
+    the paper's figures were flown with (the paper's rig: designed 0.87 / 1.17 T_pend against
+    the shipped 0.72 / 0.93). Where the shipped gains are predicted off target or unstable
+    on a variation (short cables, long latency, heavy loads) the model's ordering holds in
+    the sim, and the design is what flies. The margin: where the shipped gains' least damping
+    over the variations is under it (0.010-0.026: L 2 m, 0.2 kg at 40 ms; 1.5 m, 0.2 kg at
+    30 ms) the design flew the held-out draws better (worst step 1.30 against 2.08 T_pend)."""
+    tp = rig.period_s
+    if refs[0] > POKE_TARGET_T * tp or refs[1] > STEP_TARGET_T * tp:
+        return False
+    return _robust_damping(rig, SHIPPED, variations) >= SHIPPED_MIN_DAMPING
+
+
 def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
            iterations: int = 36) -> DesignResult:
     """Horizontal gains of eq. 13/16 for `rig`, robust over `variations` (see the module
     docstring). Deterministic; well under a second.
 
-    The cost over a coarse grid (and the shipped gains), then a simplex search from the
-    best of them; the shipped gains unless something beats them."""
+    The shipped gains where they suffice (:func:`_shipped_suffice`); else the cost over a
+    coarse grid (and the shipped gains), then a simplex search from the best of them, the
+    shipped gains unless something beats them."""
     poke, step, arrive, _ = _settles(rig, variations[:1], SHIPPED, DESIGN_MARGIN * SETTLE_DEG,
                                      _window_s(rig))[0]
     refs = (poke, step, arrive if math.isfinite(arrive) else _window_s(rig))
@@ -603,6 +626,8 @@ def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
         return _cost(rig, _from_x(x), refs, variations)
 
     shipped = _to_x(SHIPPED)
+    if _shipped_suffice(rig, refs, variations):
+        return DesignResult(SHIPPED, fun(shipped), 1, _robust_damping(rig, SHIPPED, variations))
     seeds = [shipped] + _SEED_GRID
     vals = [fun(x) for x in seeds]
     evals += len(seeds)
