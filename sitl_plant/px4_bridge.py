@@ -37,7 +37,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_plant.model import PlantParams, VehicleParams
 from sitl_plant.plant_setup import PlantSetup
 from sitl_plant.px4_airframe import NONE_IRIS, Airframe, px4_params
-from sitl_plant.px4_process import Px4Process, Px4StartError, check_build
+from sitl_plant.px4_process import Px4Process, Px4StartError, check_build, px4_cpus
 from sitl_plant.px4_sensors import HilSensorModel, SensorNoise
 from sitl_plant.server import (LatenessHistogram, PlantPortError, PlantServer, ServerConfig,
                                _finite_state)
@@ -185,7 +185,8 @@ class Px4Bridge(PlantServer):
         self.px4 = [Px4Process(self.px4_dir, base + i, root / setup.vehicle_names[i],
                                px4.airframe.sys_autostart,
                                {**self.airframes[i].px4_params(g), **params},
-                               px4.private_tmp, nice=-10 if config.realtime else 0)
+                               px4.private_tmp, nice=-10 if config.realtime else 0,
+                               cpus=px4_cpus() if config.realtime else None)
                     for i in range(n)]
         self.px4_params = params
         self.sensors = [HilSensorModel(px4.noise, gravity_m_s2=setup.params.gravity_m_s2,

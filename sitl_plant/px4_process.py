@@ -71,12 +71,28 @@ def _die_with_parent() -> None:
         pass
 
 
+def px4_cpus() -> Optional[set]:
+    """The CPU PX4 is confined to with --realtime: the last one we may use, if there are two
+    or more. As root PX4 puts its threads at SCHED_FIFO 40-98 (hpwork 98, commander 90),
+    above the plant (10) and a ground station beside it; busy (booting, several instances) on
+    every CPU it starved them (flights of the built-in plant beside the PX4 tests lost their
+    mocap for over 100 ms). On one CPU it keeps its own priorities, which its timing depends
+    on (all at one SCHED_FIFO 3, setpoints reached its controller later: identify's attitude
+    time constant 0.143 s from the MCAP against 0.115 from its ULog), and the other CPUs
+    always have room for the plant and the ground station. None: no confinement."""
+    try:
+        allowed = sorted(os.sched_getaffinity(0))
+    except (OSError, AttributeError):
+        return None
+    return {allowed[-1]} if len(allowed) >= 2 else None
+
+
 class Px4Process:
     """One PX4 SITL instance: `start()`, `booted` once its simulator link is up, `stop()`."""
 
     def __init__(self, px4_dir: Path, instance: int, workdir: Path, airframe_id: int,
                  params: dict, private_tmp: bool = False, env: Optional[dict] = None,
-                 nice: int = 0):
+                 nice: int = 0, cpus: Optional[set] = None):
         self.px4_dir = Path(px4_dir)
         self.instance = int(instance)
         self.workdir = Path(workdir).resolve()
@@ -85,6 +101,7 @@ class Px4Process:
         self.private_tmp = bool(private_tmp)
         self._env = env
         self.nice = int(nice)  # < 0 (root): PX4 ahead of a busy machine's other work
+        self.cpus = set(cpus) if cpus else None  # PX4 confined to these CPUs (px4_cpus)
         self.proc: Optional[subprocess.Popen] = None
         self.booted = False
         self.returncode: Optional[int] = None
@@ -125,6 +142,11 @@ class Px4Process:
             try:
                 os.nice(self.nice)
             except OSError:
+                pass
+        if self.cpus:
+            try:
+                os.sched_setaffinity(0, self.cpus)
+            except (OSError, AttributeError):
                 pass
 
     def _command_shims(self) -> Optional[Path]:

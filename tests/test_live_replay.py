@@ -90,5 +90,7 @@ def test_replay_serves_the_scene_of_a_log_at_its_pace(logs, which):
            zip([x for x in c.messages if x[0] == "/control"], c.json_of("/control"))]
     (rx0, t0), (rx1, t1) = ctl[0], ctl[-1]
     assert (t1 - t0) / (rx1 - rx0) == pytest.approx(pace, rel=0.35)
-    assert wall < 8.0 / pace + 6.0
+    # the pace is asserted above; this only says the replay ends (11.0 s was seen on the busy
+    # machine while PX4 SITL ran at real-time priority beside it)
+    assert wall < 8.0 / pace + 12.0
     assert any(line.startswith("replayed") for line in lines)
