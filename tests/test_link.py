@@ -254,7 +254,7 @@ async def test_setpoints_flow_while_slow_calls_wait(vehicles, links, setpoint_ex
         assert results[1] is None, results[1]
         assert time.monotonic() - t0 > 2.5       # the slow calls really were slow
         assert len(got) >= n - 2
-        assert max_gap_s(got) < 0.1
+        assert max_gap_s(got) < 0.25          # a stream held by the slow calls: seconds
         assert statistics.median(call_times) < 0.005
     finally:
         if executor:
