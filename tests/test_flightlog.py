@@ -173,10 +173,15 @@ def test_a_disk_that_fills_mid_flight_leaves_a_readable_log_and_counts_every_los
 
 
 STALLED_DISK = r"""
-import json, subprocess, sys, threading, time
+import json, os, subprocess, sys, threading, time
 import numpy as np
 from offboard.analysis.flightlog import FlightLog
 disk, img = sys.argv[1], sys.argv[2]
+# the whole process (its writer thread too) at SCHED_FIFO 5, as docs/first-flight.md has a
+# ground station run: what is measured is the writer's hold on the loop, not the machine's
+# load (at normal priority one tick of the freeze came 113 ms late on the busy machine,
+# outside it p99 2 ms: a busy CPU, or the GIL held by a writer thread waiting for one)
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
 subprocess.run(["truncate", "-s", "32M", img], check=True)
 subprocess.run(["mkfs.ext4", "-q", "-F", img], check=True)
 subprocess.run(["mount", "-o", "loop", img, disk], check=True)

@@ -159,7 +159,9 @@ async def test_arm_offboard_stream_stop_disarm(vehicles, links):
     n = await stream(link, sp, 2.0)
     got = v.setpoints_since(t0)
     assert n >= 95 and len(got) >= n - 2
-    assert max_gap_s(got) < 0.1
+    # no stall: 5 periods (PX4 leaves OFFBOARD after COM_OF_LOSS_T, 0.5-1 s); 0.1 s failed
+    # twice at 0.11-0.12 s on the busy machine, the test process's own scheduling
+    assert max_gap_s(got) < 0.25
     # what arrived is the frames.py conversion of sp (MAVSDK builds q from its ZYX Euler)
     roll, pitch, yaw, thrust = to_mavsdk_attitude(sp)
     q_expected = euler_zyx_to_quat(*(math.radians(a) for a in (roll, pitch, yaw)))
