@@ -232,6 +232,28 @@ def cmd_plot(args) -> int:
     return _said_cut("offboard plot", contents.status)
 
 
+GROUND_STATION_FIFO = 5  # under sitl-plant --realtime's 10, above everything ordinary
+
+
+def _ask_realtime() -> str:
+    """`offboard fly --realtime`: the whole ground station (its threads, MAVSDK's server and a
+    --sitl plant start after this and inherit it) at SCHED_FIFO 5, else nice -10, else as it
+    is; says which. A starved ground station misses the 100 ms mocap staleness limit and
+    lands (seen on a busy machine at normal priority)."""
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(GROUND_STATION_FIFO))
+        return f"real-time priority (SCHED_FIFO {GROUND_STATION_FIFO})"
+    except (OSError, AttributeError) as exc:
+        why = getattr(exc, "strerror", None) or str(exc)
+    try:
+        os.nice(-10)
+        return f"no real-time priority ({why}): nice -10"
+    except OSError as exc:
+        return f"no real-time priority ({why}) and no nice -10 ({exc.strerror}): flying as it is"
+
+
 def cmd_fly(args) -> int:
     import logging
     import os
@@ -248,6 +270,8 @@ def cmd_fly(args) -> int:
                      ("--log", (log_path or "flight.mcap") + ".truth.mcap" if args.sitl
                       else None, False, False))
     mission = _load_mission_or_exit(args.mission, args.gains)
+    if args.realtime:
+        print(f"offboard fly: {_ask_realtime()}", file=sys.stderr)
     if args.px4 and not args.sitl:
         print("offboard fly: --px4 DIR needs --sitl (it runs PX4 SITL on the built-in plant)",
               file=sys.stderr)
@@ -286,7 +310,8 @@ def cmd_fly(args) -> int:
         px4 = {"px4_dir": args.px4,
                "px4_workdir": args.px4_workdir or (options.log_path or "flight.mcap") + ".px4"}
     try:
-        with sitl_plant(args.mission, truth, **px4) as plant:
+        with sitl_plant(args.mission, truth, extra_args=("--realtime",) if args.realtime else (),
+                        **px4) as plant:
             code = run_fly(mission, args.mission, options)
         if code == EXIT_OK and plant.get("returncode") == EXIT_LOG_INCOMPLETE:
             return EXIT_LOG_INCOMPLETE  # the plant has said how its truth log stopped
@@ -560,6 +585,10 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--px4-workdir", metavar="DIR",
                      help="with --px4: PX4's per-vehicle folders (console, ULog) go under DIR "
                      "(default LOG.px4)")
+    fly.add_argument("--realtime", action="store_true",
+                     help="run the ground station at real-time priority (SCHED_FIFO 5; root or "
+                          "CAP_SYS_NICE, else nice -10), and a --sitl plant with --realtime: a "
+                          "busy machine must not starve the 100 ms mocap staleness limit")
     fly.add_argument("--log", metavar="FILE", help="write the MCAP flight log here")
     fly.add_argument("--gains", metavar="FILE", help="a gains file (gains: and optionally control:, as offboard tune "
                      "writes it) that overrides the mission's for this run; validated like "

@@ -218,6 +218,7 @@ late, at = np.array(late), np.array(at)
 inside = (at >= frozen["t0"]) & (at <= frozen["t1"])
 ticks = [m["k"] for topic, _t, m in __import__("offboard.analysis.flightlog", fromlist=["x"]).read_log(disk + "/f.mcap") if topic == "/tick"]
 print(json.dumps({"late_in_ms": 1e3 * late[inside].max(), "n_in": int(inside.sum()),
+                  "late_in_2nd_ms": 1e3 * float(np.sort(late[inside])[-2]),
                   "late_out_p99_ms": 1e3 * float(np.percentile(late[~inside], 99)),
                   "flushed_in_freeze_s": frozen["flushed_in_freeze"],
                   "freeze_from_s": frozen["t0"] - t0, "ticks": ticks,
@@ -244,7 +245,12 @@ def test_a_disk_stalled_for_2s_does_not_delay_a_50hz_loop_and_its_records_arrive
     # the writer was held: nothing after the freeze's start reached the disk during it
     assert res["flushed_in_freeze_s"] <= res["freeze_from_s"] + 0.05
     assert res["n_in"] >= 95  # the loop ticked on through the freeze (2 s at 50 Hz)
-    # no tick of the freeze later than the machine's usual jitter (a busy machine: margin)
-    assert res["late_in_ms"] < max(5.0, 3 * res["late_out_p99_ms"])
+    # the writer does not hold the loop: held, every tick of the 2 s freeze would be late, by
+    # up to the whole freeze. At most one tick of it later than the machine's usual jitter
+    # (a busy machine: margin), and that one well under PX4's 0.5 s offboard timeout: once in
+    # eight runs of the busy suite one came 105 ms late at SCHED_FIFO 5, the rest of that
+    # freeze within 0.6 ms: not the writer's hold, which would delay them all)
+    assert res["late_in_2nd_ms"] < max(5.0, 3 * res["late_out_p99_ms"])
+    assert res["late_in_ms"] < 250.0
     # every record of those 2 s is in the log once the disk came back (the queue held them)
     assert res["ticks"] == list(range(250)) and res["dropped"] == {} and res["summary"] is None

@@ -33,8 +33,8 @@ def realtime_support() -> tuple[bool, str]:
 def fly_realtime(out_dir: Path, missions_dir: Path = MISSIONS_DIR,
                  progress: Optional[Callable[[str], None]] = None,
                  names: Sequence[str] = PAPER_MISSIONS) -> list[RunResult]:
-    """Fly the paper's missions one after the other with `offboard fly MISSION --sitl --plain
-    --log LOG` (the plant writes its truth to LOG.truth.mcap), then rebuild each report and its
+    """Fly the paper's missions one after the other with `offboard fly MISSION --sitl --realtime
+    --plain --log LOG` (the plant writes its truth to LOG.truth.mcap), then rebuild each report and its
     trace from the flight log and the plant's truth, as `offboard fly --report` does."""
     from offboard.analysis.logread import mark_report
     from offboard.analysis.logtrace import load_flown
@@ -53,7 +53,7 @@ def fly_realtime(out_dir: Path, missions_dir: Path = MISSIONS_DIR,
                 stale.unlink()
         w0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-m", "offboard.cli", "fly", spec.mission_path,
-                               "--sitl", "--plain", "--log", str(log)],
+                               "--sitl", "--realtime", "--plain", "--log", str(log)],
                               stdin=subprocess.DEVNULL, capture_output=True, text=True)
         wall = time.perf_counter() - w0
         mission = load_mission(spec.mission_path)
