@@ -286,6 +286,13 @@ class FlyRig:
                 f"---- sitl-plant stderr ----\n{rd(self.plant_err)}")
 
     # -------------------------------------------------------------- stop
+    def stop_plant(self) -> Optional[int]:
+        """Stop the plant (SIGINT) so its truth log is whole: while it runs, the file holds only
+        the chunks flushed so far (one a second), and a landing in the last second is not in
+        it yet (test_fly_e2e's partner test, 2 of 3 suite runs: "vehicle 1 never back on the
+        ground" with the landing 0.7 s before the end)."""
+        return _terminate(self.plant_proc, signal.SIGINT, 15)
+
     def stop(self) -> None:
         if self.fly_proc is not None and self.fly_proc.poll() is None:
             _terminate(self.fly_proc, signal.SIGKILL, 5)

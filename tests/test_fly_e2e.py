@@ -114,6 +114,7 @@ def ended_safely(rig: FlyRig, code: int, failsafe: str | None = None,
     for v in truth["vehicles"]:
         assert v["armed"] is False and v["on_ground"], (v, rig.tail())
     assert truth["load"]["position_m"][2] < 0.1, truth["load"]
+    rig.stop_plant()  # the truth log whole for what the test reads of it next
     raw = rig.log_path.read_bytes()
     assert raw.endswith(MCAP_MAGIC), "flight log not closed (no MCAP footer)"
     evs = events(rig.log_path)

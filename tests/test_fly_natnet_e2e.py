@@ -63,6 +63,7 @@ def _hold(rig: FlyRig) -> dict:
     from offboard.analysis.logtrace import load_log
     from offboard.analysis.report import build_report
 
+    rig.stop_plant()  # its truth log whole (fly_helpers.FlyRig.stop_plant)
     c = load_log(str(rig.log_path), truth_path=str(rig.truth_path))
     assert c.source == "truth"
     rep = build_report("e2e", ["q1"], c.trace, c.events, c.disturbances, [], c.t_end_s,
