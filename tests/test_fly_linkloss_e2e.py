@@ -204,6 +204,7 @@ def test_one_radio_silenced_partner_lands_link_back_course_stands_px4_lands_it(t
         truth = rig.truth()
         for v in truth["vehicles"]:
             assert v["armed"] is False and v["on_ground"], v
+        rig.stop_plant()  # its truth log whole for the touchdowns (FlyRig.stop_plant)
         down = touchdowns(rig, land["t_s"])
         assert [e for e in evs if e["kind"] == "disarmed"], [e["text"] for e in evs]
         assert not [e for e in evs if e["kind"] in ("failure", "link_still_lost")]
