@@ -320,16 +320,22 @@ def _fence_entity(ts, setup: SceneSetup) -> Optional[SceneEntity]:
                              color=Color(r=1.0, g=0.3, b=0.3, a=0.6))])
 
 
-def _trail_entity(ts, load_path: Sequence, ref_path: Sequence) -> Optional[SceneEntity]:
+def _path_lines(load_points: Sequence, ref_points: Sequence) -> list:
+    """The load's path (amber) and its reference's (green) as line strips, where long enough."""
     lines = []
-    if len(load_path) >= 2:
+    if len(load_points) >= 2:
         lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.006,
-                                   points=list(map(point3, load_path)),
+                                   points=list(map(point3, load_points)),
                                    color=Color(r=0.95, g=0.75, b=0.1, a=0.8)))
-    if len(ref_path) >= 2:
+    if len(ref_points) >= 2:
         lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.004,
-                                   points=list(map(point3, ref_path)),
+                                   points=list(map(point3, ref_points)),
                                    color=Color(r=0.1, g=0.9, b=0.4, a=0.6)))
+    return lines
+
+
+def _trail_entity(ts, load_path: Sequence, ref_path: Sequence) -> Optional[SceneEntity]:
+    lines = _path_lines(load_path, ref_path)
     if not lines:
         return None
     return SceneEntity(timestamp=ts, frame_id=WORLD, id="load_path", lines=lines)
@@ -422,15 +428,7 @@ def trail_segments(log_time_ns: int, k: int, load_points: Sequence, ref_points: 
     """The newest piece of the load's path and its reference's, for the log: entity
     load_path/k, lines through the points since the last piece, gone after `lifetime_s` (the
     viewer keeps the trail; the log carries each point once, not the whole trail again)."""
-    lines = []
-    if len(load_points) >= 2:
-        lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.006,
-                                   points=list(map(point3, load_points)),
-                                   color=Color(r=0.95, g=0.75, b=0.1, a=0.8)))
-    if len(ref_points) >= 2:
-        lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.004,
-                                   points=list(map(point3, ref_points)),
-                                   color=Color(r=0.1, g=0.9, b=0.4, a=0.6)))
+    lines = _path_lines(load_points, ref_points)
     if not lines:
         return []
     return [SceneEntity(timestamp=timestamp(log_time_ns), frame_id=WORLD,
