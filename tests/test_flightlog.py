@@ -177,11 +177,13 @@ import json, os, subprocess, sys, threading, time
 import numpy as np
 from offboard.analysis.flightlog import FlightLog
 disk, img = sys.argv[1], sys.argv[2]
-# the whole process (its writer thread too) at SCHED_FIFO 5, as docs/first-flight.md has a
-# ground station run: what is measured is the writer's hold on the loop, not the machine's
-# load (at normal priority one tick of the freeze came 113 ms late on the busy machine,
-# outside it p99 2 ms: a busy CPU, or the GIL held by a writer thread waiting for one)
-os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
+# the whole process (its writer thread too) at SCHED_FIFO 20: above what the rest of the suite
+# runs (flights' apps at 5, plants at 10; PX4 at 40-98 is confined to the last CPU), so what
+# is measured is the writer's hold on the loop, not the machine's load. At 5, beside the
+# suite, 34 runs saw the loop held up to 114 ms inside the freeze and 106 ms outside it (the
+# other tests' processes at the same priority, which SCHED_FIFO does not preempt); at 50,
+# 33 runs: 0.44 ms inside, 3.5 ms outside.
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
 subprocess.run(["truncate", "-s", "32M", img], check=True)
 subprocess.run(["mkfs.ext4", "-q", "-F", img], check=True)
 subprocess.run(["mount", "-o", "loop", img, disk], check=True)
@@ -218,8 +220,8 @@ late, at = np.array(late), np.array(at)
 inside = (at >= frozen["t0"]) & (at <= frozen["t1"])
 ticks = [m["k"] for topic, _t, m in __import__("offboard.analysis.flightlog", fromlist=["x"]).read_log(disk + "/f.mcap") if topic == "/tick"]
 print(json.dumps({"late_in_ms": 1e3 * late[inside].max(), "n_in": int(inside.sum()),
-                  "late_in_2nd_ms": 1e3 * float(np.sort(late[inside])[-2]),
                   "late_out_p99_ms": 1e3 * float(np.percentile(late[~inside], 99)),
+                  "late_out_max_ms": 1e3 * float(late[~inside].max()),
                   "flushed_in_freeze_s": frozen["flushed_in_freeze"],
                   "freeze_from_s": frozen["t0"] - t0, "ticks": ticks,
                   "dropped": log.dropped, "summary": log.summary()}))
@@ -241,14 +243,14 @@ def test_a_disk_stalled_for_2s_does_not_delay_a_50hz_loop_and_its_records_arrive
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout.strip().splitlines()[-1])
     print(f"FIGURE stalled disk: late in the 2 s freeze max {res['late_in_ms']:.2f} ms over "
-          f"{res['n_in']} ticks; outside p99 {res['late_out_p99_ms']:.2f} ms")
+          f"{res['n_in']} ticks; outside max {res['late_out_max_ms']:.2f} ms, p99 "
+          f"{res['late_out_p99_ms']:.2f} ms")
     # the writer was held: nothing after the freeze's start reached the disk during it
     assert res["flushed_in_freeze_s"] <= res["freeze_from_s"] + 0.05
     assert res["n_in"] >= 95  # the loop ticked on through the freeze (2 s at 50 Hz)
-    # held by the writer, the loop would be late by up to the whole 2 s freeze. Measured:
-    # within 0.6 ms of it in most runs, but in 2 of 8 runs of the busy suite one stall of
-    # 0.10-0.23 s inside the freeze (SCHED_FIFO 5; cause not found, issue 27's note): bounded
-    # here under PX4's COM_OF_LOSS_T (1 s) with margin, not at the machine's jitter
-    assert res["late_in_ms"] < 500.0
+    # held by the writer, the loop would be late by up to the whole 2 s freeze; it must be no
+    # later in the freeze than the machine's own jitter outside it (half a period at least)
+    jitter_ms = max(10.0, 2.0 * res["late_out_max_ms"])
+    assert res["late_in_ms"] < jitter_ms, res
     # every record of those 2 s is in the log once the disk came back (the queue held them)
     assert res["ticks"] == list(range(250)) and res["dropped"] == {} and res["summary"] is None
