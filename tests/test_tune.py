@@ -142,6 +142,20 @@ def test_the_mission_gains_are_a_point_of_the_search_and_gains_yaml_validates(tm
     assert space.mission_values(tuned) == pytest.approx(values)
 
 
+def test_a_candidate_flies_on_a_mission_that_says_gains_auto():
+    """`gains: auto` in the mission (the tuner's own start among them): a candidate's gains
+    replace the design, the rest are the schema's defaults (this raised "dictionary update
+    sequence element #0" before the trial's first flight)."""
+    data = dict(_data(), gains="auto")
+    auto = Mission.model_validate(data)
+    values = dict(space.mission_values(auto), kp_xy=2.5, kd_load=1.25)
+    flown = Mission.model_validate(space.with_values(data, values))
+    assert not flown.gains_auto
+    assert flown.gains.kp[:2] == (2.5, 2.5) and flown.gains.kd_load == (1.25, 1.25)
+    assert flown.gains.integral_limit_m_s2 == auto.gains.integral_limit_m_s2
+    assert space.mission_values(flown) == pytest.approx(values)
+
+
 # ------------------------------------------------------------------------------ scoring
 
 

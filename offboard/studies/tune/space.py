@@ -107,7 +107,10 @@ def with_values(mission_data: dict, values: Optional[dict[str, float]]) -> dict:
     if values is None:
         return d
     for key, entries in sections(values).items():
-        cur = dict(d.get(key) or {})
+        cur = d.get(key)
+        # `gains: auto` (or none): the candidate names every gain the design would, the rest
+        # are the schema's defaults either way
+        cur = dict(cur) if isinstance(cur, dict) else {}
         cur.update(entries)
         d[key] = cur
     return d
