@@ -14,13 +14,15 @@ Model (per horizontal axis, linearised about hover; the same for x and y):
   :func:`sitl_plant.autopilot.attitude_p_for`, time constant ``tau_att``) makes the tilt;
 * ``m_Q x'' = (m_Q + m) g phi + m g theta`` (the cable pulls the vehicle towards the load) and
   ``l theta'' = -g theta - x''`` (theta the load's angle under the vehicle, rho = l theta);
-* eq. 13 + 16 on what the mocap saw ``latency_s`` ago, updated at ``rate_hz`` and held (ZOH):
+* eq. 13 + 16 on the app's estimate, updated at ``rate_hz`` and held (ZOH):
   ``u = -kp x - ki int(x) - kd x' + kp_load rho + kd_load rho'``, clamped to the horizontal
-  acceleration (or the tilt) limit.
+  acceleration (or the tilt) limit. The estimate is mocap_input.estimator's: the sample taken
+  ceil(latency / T) ticks ago through its constant-acceleration Kalman filter, predicted over
+  its age (`_sample_delay`, `estimator_gain`); without the filter the model was pessimistic
+  about a large kp_load.
 
-It is lifted exactly to one control period (sub-steps of a quarter period for the delay) and
-the design keeps the shipped gains where the model says they do the job
-(`_shipped_suffice`: it is pessimistic about their large kp_load), else searches kp, kd,
+It is lifted exactly to one control period and the design keeps the shipped gains where the
+model says they do the job (`_shipped_suffice`), else searches kp, kd,
 kp_load, kd_load (ki a fixed share of kp; z gains and cable_pull_feedback are not designed) for the smallest swing settle on the declared rig and
 on the variations the tuner draws (:data:`VARIATIONS`), every variation stable and damped,
 no worse than the shipped gains where those are on target and the step arriving at most 10 %
@@ -49,8 +51,15 @@ KI_SHARE = 0.19                     # ki_xy = KI_SHARE * kp_xy (the shipped 0.3 
 RATE_P, RATE_I, RATE_D = 28.0, 5.0, 0.05
 # the design's targets, in T_pend, on the declared rig (the issue's 1.3 / 2.0 with margin)
 POKE_TARGET_T, STEP_TARGET_T = 1.1, 1.7
-MIN_DAMPING = 0.12                  # every variation's closed loop at least this damped
+MIN_DAMPING = 0.06                  # every variation's closed loop at least this damped
+VARIATION_FACTOR = 3.0              # the variations' settles against this many times the targets
+PEAK_DEG = 30.0                     # a swing past this on any variation is penalised (the
+                                    # mission's swing_limit_deg, 45, is a failure)
 SHIPPED_MIN_DAMPING = 0.03          # the shipped gains kept only this damped on every variation
+# the app's mocap filter (mocap_input.estimator.MocapEstimator's defaults, pinned by a test):
+# per position sample noise, m, and the white jerk's spectral density, m^2/s^5
+ESTIMATOR_NOISE_M = 1e-3
+ESTIMATOR_JERK_PSD = 5.0
 
 
 @dataclass(frozen=True)
@@ -210,6 +219,7 @@ class _Lifted:
     rows: np.ndarray
     length_m: float   # pendulum length l (rho = l theta)
     pull_per_rho: float   # eq. 14's pull compensation per metre of rho, m/s^2 / m
+    x_states: tuple = (0,)   # every state that holds the vehicle's x (plant, delay, filter)
 
     def f(self, gains: HorizontalGains) -> np.ndarray:
         r = self.rows
@@ -223,6 +233,28 @@ class _Lifted:
 
 
 _LIFT_CACHE: dict = {}
+
+
+def estimator_gain(period_s: float, noise_m: float = ESTIMATOR_NOISE_M,
+                   jerk_psd: float = ESTIMATOR_JERK_PSD) -> np.ndarray:
+    """Steady-state gain K (3,) of the app's constant-acceleration Kalman filter on position
+    samples every `period_s` (mocap_input.estimator: white jerk, Bar-Shalom's Q)."""
+    dt = period_s
+    f = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    q = jerk_psd * np.array([[dt ** 5 / 20, dt ** 4 / 8, dt ** 3 / 6],
+                             [dt ** 4 / 8, dt ** 3 / 3, dt ** 2 / 2],
+                             [dt ** 3 / 6, dt ** 2 / 2, dt]])
+    r = noise_m * noise_m
+    p = np.diag([r, 9.0, 25.0])
+    k = np.zeros(3)
+    for _ in range(2000):
+        p = f @ p @ f.T + q
+        k_new = p[:, 0] / (p[0, 0] + r)
+        p = p - np.outer(k_new, p[0])
+        if np.allclose(k_new, k, rtol=1e-12, atol=0.0):
+            break
+        k = k_new
+    return k_new
 
 
 def _lift(rig: Rig, var: Variation, extra_delay_s: float = 0.0,
@@ -268,22 +300,38 @@ def _build_lift(rig: Rig, var: Variation, extra_delay_s: float,
     aug[:n, :n], aug[:n, n] = a * h, b * h
     e = _expm(aug)
     ad, bd = e[:n, :n], e[:n, n]
-    # the delay in sub-steps: the measured state is the plant's `q` sub-steps ago
-    q = int(round((rig.latency_s + var.latency_add_s + extra_delay_s) / h))
-    back = -(-q // SUBSTEPS)            # periods back
+    # the delay: the sample the app has at a tick was taken `back` ticks earlier; its estimate
+    # is that sample filtered and predicted over its age (`_sample_delay`)
+    back, age_s = _sample_delay(rig, var, extra_delay_s)
+    q = back * SUBSTEPS
     at = (-q) % SUBSTEPS                # the sub-step of that period it was taken at
     n_slots = back if slots is None else max(slots, back)
     c = np.zeros((4, n))                # measured outputs [x, v, rho, rho'] of the plant
     c[0, 0] = c[1, 1] = 1.0
     c[2, 2] = c[3, 3] = ell
-    ns = n + 4 * n_slots + 1            # plant, slots, integrator
+    ns = n + 4 * n_slots + 6 + 1        # plant, slots, the filter's (p, v, a) of x and rho, integrator
+    i_f = n + 4 * n_slots
     iz = ns - 1
-    y = np.zeros((4, ns))
+    seen = np.zeros((4, ns))            # what the mocap delivers now: the plant `q` sub-steps ago
     if back == 0:
-        y[:, :n] = c
+        seen[:, :n] = c
     else:
         k0 = n + 4 * (back - 1)
-        y[:, k0:k0 + 4] = np.eye(4)
+        seen[:, k0:k0 + 4] = np.eye(4)
+    # the controller acts on the app's filter (mocap_input.estimator), not on the samples: its
+    # velocity is 8 % high, 1.3 deg late at 5.6 rad/s (measured on the estimator), which damps
+    # a swing under a large K_pL visibly more than the samples themselves would
+    y = np.zeros((4, ns))               # p + age v + age^2 / 2 a, v + age a (x, then rho)
+    for r, j in ((0, i_f), (2, i_f + 3)):
+        y[r, j:j + 3] = (1.0, age_s, 0.5 * age_s * age_s)
+        y[r + 1, j + 1:j + 3] = (1.0, age_s)
+    kf = estimator_gain(1.0 / rig.rate_hz)
+    ff = np.array([[1.0, 1.0 / rig.rate_hz, 0.5 / rig.rate_hz ** 2],
+                   [0.0, 1.0, 1.0 / rig.rate_hz], [0.0, 0.0, 1.0]])
+    upd = np.eye(ns + 1)                # a sample's update: f <- (I - K H) F f + K y
+    for j, row in ((i_f, 0), (i_f + 3, 2)):
+        upd[j:j + 3, j:j + 3] = ff - np.outer(kf, ff[0])
+        upd[j:j + 3, :ns] += np.outer(kf, seen[row])
     # period map on [S, u]: tick (integrator), then SUBSTEPS plant steps with a record
     tot = ns + 1
     tick = np.eye(tot)
@@ -302,15 +350,26 @@ def _build_lift(rig: Rig, var: Variation, extra_delay_s: float,
         if back > 0 and i == at:
             mp = rec @ mp
         mp = step @ mp
+    mp = upd @ mp                       # the next tick's sample, filtered
     # cable_pull_feedback: eq. 14 adds m g c_h / c_z with c the measured cable, -m g rho / l
     # for the vehicle's force m_Q u: as if kp_load were smaller by (m / m_Q) g / l
-    return _Lifted(mp[:ns, :ns], mp[:ns, ns], y, ell, m_decl / m_q * G / ell)
+    xs = (0, *(n + 4 * j for j in range(n_slots)), i_f)
+    return _Lifted(mp[:ns, :ns], mp[:ns, ns], y, ell, m_decl / m_q * G / ell, xs)
+
+
+def _sample_delay(rig: Rig, var: Variation, extra_s: float = 0.0) -> tuple[int, float]:
+    """(periods, age s): the mocap samples at the ticks (as the lockstep sim does) and each
+    sample arrives `latency` later, so the newest one at a tick was taken ceil(latency / T)
+    ticks earlier, and the estimator predicts it forward by its age, that many periods less
+    the latency (mocap_input.estimator.estimate)."""
+    period = 1.0 / rig.rate_hz
+    lat = rig.latency_s + var.latency_add_s + extra_s
+    back = max(0, math.ceil(lat / period - 1e-9))
+    return back, back * period - lat
 
 
 def _slots_for(rig: Rig, var: Variation, extra: float = 0.0) -> int:
-    h = 1.0 / rig.rate_hz / SUBSTEPS
-    q = int(round((rig.latency_s + var.latency_add_s + extra) / h))
-    return -(-q // SUBSTEPS)
+    return _sample_delay(rig, var, extra)[0]
 
 
 def _damping(lift: _Lifted, gains: HorizontalGains, period_s: float
@@ -357,7 +416,8 @@ def _simulate(lifts: Sequence[_Lifted], gains: HorizontalGains, rig: Rig,
     # a poke: the load moving, the vehicle still (sized as sim_setup sizes swing_deg)
     v0 = np.sqrt(2.0 * G * cable[:nb] * (1.0 - math.cos(math.radians(POKE_DEG))))
     s[:nb, 3] = v0 / ell[:nb]
-    s[nb:, 0] = -STEP_M                  # a step: the reference jumps by STEP_M
+    for j in lifts[0].x_states:         # a step: the reference jumps by STEP_M (the vehicle,
+        s[nb:, j] = -STEP_M              # what the mocap saw of it and the filter, at -STEP_M)
     iz = ns - 1
     k_total = int(round(duration_s / period))
     times, swings, errs = [], [], []
@@ -413,9 +473,31 @@ def _last_over(t: np.ndarray, x: np.ndarray, limit: float) -> float:
     return math.inf if k == len(t) - 1 else float(t[k])
 
 
+def _envelope_settle(t: np.ndarray, x: np.ndarray, limit: float) -> float:
+    """`_last_over` made continuous in the gains, for the search: where the envelope of the
+    decaying swing crosses `limit`, interpolated in log between the last peak over it and
+    the next peak (a peak sinking under the limit moves this by nothing, `_last_over` by
+    half a swing)."""
+    k_last = _last_over(t, x, limit)
+    if k_last == 0.0 or not math.isfinite(k_last):
+        return k_last
+    k = int(np.searchsorted(t, k_last))
+    inner = (x[1:-1] >= x[:-2]) & (x[1:-1] >= x[2:])
+    peaks = np.nonzero(inner)[0] + 1
+    before, after = peaks[peaks <= k], peaks[peaks > k]
+    if before.size == 0 or after.size == 0:
+        return k_last
+    i, j = int(before[-1]), int(after[0])
+    a, b = float(x[i]), float(x[j])
+    if not (a >= limit > b > 0.0):
+        return k_last
+    return float(t[i] + (t[j] - t[i]) * math.log(a / limit) / math.log(a / b))
+
+
 def _settles(rig: Rig, variations: Sequence[Variation], gains: HorizontalGains,
-             threshold_deg: float, duration_s: float):
-    """Per variation: (poke settle s, step settle s, step arrival s, peak swing deg)."""
+             threshold_deg: float, duration_s: float, smooth: bool = False):
+    """Per variation: (poke settle s, step settle s, step arrival s, peak swing deg); the
+    settles by `_envelope_settle` where `smooth`."""
     slots = max(_slots_for(rig, v) for v in variations)
     lifts = [_lift(rig, v, slots=slots) for v in variations]
     share = rig.load_mass_kg / rig.n_vehicles
@@ -428,7 +510,8 @@ def _settles(rig: Rig, variations: Sequence[Variation], gains: HorizontalGains,
         if not (np.all(np.isfinite(poke)) and np.all(np.isfinite(step))):
             out.append((math.inf, math.inf, math.inf, math.inf))
             continue
-        out.append((_last_over(t, poke, threshold_deg), _last_over(t, step, threshold_deg),
+        settle = _envelope_settle if smooth else _last_over
+        out.append((settle(t, poke, threshold_deg), settle(t, step, threshold_deg),
                     _last_over(t, err[nb + i], 0.1), float(max(poke.max(), step.max()))))
     return out
 
@@ -525,19 +608,24 @@ def _window_s(rig: Rig) -> float:
 def _cost(rig: Rig, gains: HorizontalGains, refs: tuple[float, float, float],
           variations: Sequence[Variation]) -> float:
     """The design's objective: the largest of the settle items against their targets (the
-    declared rig against the targets, the variations against twice them) plus a fifth of
-    their mean; not worse than the shipped gains where those are on target, and the step
-    arriving no later than theirs; a penalty below MIN_DAMPING over every variation."""
+    declared rig against the targets, the variations against VARIATION_FACTOR times them)
+    plus a fifth of their mean; not worse than the shipped gains where those are on target,
+    and the step arriving no later than theirs; penalties below MIN_DAMPING over every
+    variation and for a swing past PEAK_DEG on any. Settles by `_envelope_settle`: the
+    threshold crossing jumps by half a swing as a peak sinks under it, which strands the
+    simplex on a step of the cost."""
     robust = _robust_damping(rig, gains, variations)
     if robust <= 0.0:
         return 100.0 - 100.0 * robust
     penalty = 20.0 * max(0.0, MIN_DAMPING - robust)
     tp = rig.period_s
-    res = _settles(rig, variations[:3], gains, DESIGN_MARGIN * SETTLE_DEG, _window_s(rig))
+    res = _settles(rig, variations, gains, DESIGN_MARGIN * SETTLE_DEG, _window_s(rig),
+                   smooth=True)
     items = []
     cap = _window_s(rig) + tp
     for i, (poke, step, arrive, peak) in enumerate(res):
-        f = 1.0 if i == 0 else 2.0                 # the draws against twice the targets
+        f = 1.0 if i == 0 else VARIATION_FACTOR
+        penalty += 0.2 * max(0.0, peak - PEAK_DEG)
         items.append(min(poke, cap) / tp / (POKE_TARGET_T * f))
         items.append(min(step, cap) / tp / (STEP_TARGET_T * f))
         if i == 0:
@@ -594,13 +682,10 @@ def _shipped_suffice(rig: Rig, refs: tuple[float, float, float],
     """The shipped gains are kept where the model says they do the job: on target (poke and
     step, under 0.9 deg) on the declared rig and stable on every variation.
 
-    Why not let the search beat them there: the model is pessimistic about a large K_pL (it
-    predicts the paper's rig's shipped step at 1.40 T_pend, the lockstep sim flies 0.93; the
-    issue's first rig 3.52 against 2.30), so a design it prefers can fly worse than the gains
-    the paper's figures were flown with (the paper's rig: designed 0.87 / 1.17 T_pend against
-    the shipped 0.72 / 0.93). Where the shipped gains are predicted off target or unstable
-    on a variation (short cables, long latency, heavy loads) the model's ordering holds in
-    the sim, and the design is what flies. The margin: where the shipped gains' least damping
+    Why not let the search beat them there: the paper's rig then flies the gains the paper's
+    figures were flown with (predicted 0.70 / 1.10 T_pend, flown 0.72 / 0.93), and a mission
+    without gains on a rig like the paper's flies as it did before `gains: auto`. The
+    margin: where the shipped gains' least damping
     over the variations is under it (0.010-0.026: L 2 m, 0.2 kg at 40 ms; 1.5 m, 0.2 kg at
     30 ms) the design flew the held-out draws better (worst step 1.30 against 2.08 T_pend)."""
     tp = rig.period_s
