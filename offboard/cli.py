@@ -780,8 +780,8 @@ def build_parser() -> argparse.ArgumentParser:
                       "can be started from); repeatable")
     tune.add_argument("--sampler", choices=SAMPLERS, default="tpe",
                       help="Optuna's sampler: tpe (default; looks wide) or cmaes (CMA-ES from "
-                      "the mission's own gains; follows the slope near them, e.g. to go on "
-                      "from a TPE study with --study)")
+                      "the mission's own gains in small steps: refines them, e.g. the gains "
+                      "`gains: auto` designs on a short budget, or a TPE study with --study)")
     tune.set_defaults(func=cmd_tune)
     ap.epilog += " Guide: README.md; real vehicles: docs/first-flight.md."
     for name, parser in sub.choices.items():

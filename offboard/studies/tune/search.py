@@ -137,11 +137,18 @@ class Progress:
                 f"{self.rate_per_min():.1f} trials/min")
 
 
+# CMA-ES's first step, a fraction of each (normalised) range. Optuna's default, a sixth, is a
+# global search: 60 trials from `gains: auto` on the issue-26 rig ruled out 56 as worse on the
+# declared rig and handed the designed gains back; at a fiftieth 30 were ruled out and the
+# tuned gains beat the designed on the held-out draws (score 1.510 against 1.525)
+CMAES_STEP = 0.02
+
+
 def make_sampler(name: str, seed: int, start: dict):
     """TPE (multivariate, a constant liar for the trials in flight; 10 random trials first),
-    or CMA-ES started at the mission's own gains (`cmaes` package; its step a sixth of each
-    range; the trials in flight are one generation). CMA-ES follows the slope near the start;
-    TPE looks wider. The search space is the same either way."""
+    or CMA-ES started at the mission's own gains (`cmaes` package; its first step
+    `CMAES_STEP` of each range; the trials in flight are one generation). CMA-ES refines near
+    the start; TPE looks wider. The search space is the same either way."""
     import optuna
 
     if name == "tpe":
@@ -154,8 +161,8 @@ def make_sampler(name: str, seed: int, start: dict):
             # x0 is deprecated from Optuna 4.9 (to be removed in 6) with nothing in its place
             warnings.simplefilter("ignore", FutureWarning)
             try:
-                return optuna.samplers.CmaEsSampler(x0=dict(start), seed=seed,
-                                                    n_startup_trials=1,
+                return optuna.samplers.CmaEsSampler(x0=dict(start), sigma0=CMAES_STEP,
+                                                    seed=seed, n_startup_trials=1,
                                                     warn_independent_sampling=False)
             except TypeError:  # an Optuna without x0: CMA-ES from the ranges' centre
                 return optuna.samplers.CmaEsSampler(seed=seed, n_startup_trials=1,
