@@ -249,8 +249,9 @@ def test_a_disk_stalled_for_2s_does_not_delay_a_50hz_loop_and_its_records_arrive
     assert res["flushed_in_freeze_s"] <= res["freeze_from_s"] + 0.05
     assert res["n_in"] >= 95  # the loop ticked on through the freeze (2 s at 50 Hz)
     # held by the writer, the loop would be late by up to the whole 2 s freeze; it must be no
-    # later in the freeze than the machine's own jitter outside it (half a period at least)
-    jitter_ms = max(10.0, 2.0 * res["late_out_max_ms"])
+    # later in the freeze than the machine's own jitter outside it, or a period. At FIFO 20
+    # beside a full suite, 30 runs: inside at most 5.4 ms (two over 1 ms), outside up to 32 ms
+    jitter_ms = max(20.0, 2.0 * res["late_out_max_ms"])
     assert res["late_in_ms"] < jitter_ms, res
     # every record of those 2 s is in the log once the disk came back (the queue held them)
     assert res["ticks"] == list(range(250)) and res["dropped"] == {} and res["summary"] is None

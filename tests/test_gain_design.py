@@ -192,9 +192,13 @@ def test_predicted_settle_is_flown_and_designed_beats_shipped(label, spec):
     auto = fly_rig(rig, "auto")[0]
     ship = fly_rig(rig, {})[0]
     assert not auto.failures and not ship.failures
-    # a settle time is a cliff (a last peak just over 1 deg adds half a period): 0.5 T_pend
-    assert auto.poke_T == pytest.approx(p_auto.poke_settle_T, abs=0.5)
-    assert auto.step_T == pytest.approx(p_auto.step_settle_T, abs=0.5)
+    # a settle time is a cliff (a last peak just over 1 deg adds half a period); the model has
+    # the app's mocap filter and delay, and flies within 0.1 T_pend of these (0.25 allowed)
+    assert auto.poke_T == pytest.approx(p_auto.poke_settle_T, abs=0.25)
+    assert auto.step_T == pytest.approx(p_auto.step_settle_T, abs=0.25)
+    assert ship.poke_T == pytest.approx(p_ship.poke_settle_T, abs=0.4)
+    # the targets, no tuning: a 15 deg poke in 1.3 T_pend, the step in 2.0
+    assert auto.poke_T <= 1.3 and auto.step_T <= 2.0
     # the model orders the gains as the sim does: the shipped ones are slower on this rig
     assert p_ship.poke_settle_T > p_auto.poke_settle_T and ship.poke_T > auto.poke_T
     assert ship.step_T > auto.step_T
