@@ -100,6 +100,25 @@ def test_the_shipped_gains_are_kept_where_the_model_says_they_do_the_job():
     assert gd.design(marginal).gains != gd.SHIPPED
 
 
+def test_where_the_design_misses_the_targets_it_holds_the_variations_looser(monkeypatch):
+    """A slow inner loop (0.16 s) on 0.7 m with 30 ms: designed against the variations as
+    strictly as elsewhere, the step is predicted at 2.32 T_pend; held looser (their settles
+    against 4x the targets, damped 0.05) it is on target and still stable on every one
+    (flown: 1.31 / 1.81 T_pend, no held-out draw failed)."""
+    slow = gd.Rig(vehicle_mass_kg=0.5, cable_length_m=0.7, load_mass_kg=0.1, latency_s=0.03,
+                  attitude_time_constant_s=0.16)
+    t0 = time.process_time()
+    looser = gd.design(slow)
+    assert time.process_time() - t0 < 1.0
+    p = gd.predict(slow, looser.gains)
+    assert p.poke_settle_T <= 1.3 and p.step_settle_T <= 2.0 and looser.robust_damping > 0.0
+    monkeypatch.setattr(gd, "RELAXED_FACTOR", gd.VARIATION_FACTOR)
+    monkeypatch.setattr(gd, "RELAXED_MIN_DAMPING", gd.MIN_DAMPING)
+    strict = gd.design(slow)
+    assert gd.predict(slow, strict.gains).step_settle_T > 2.0
+    assert strict.robust_damping > looser.robust_damping
+
+
 # ------------------------------------------------------------------------ the mission
 
 def test_no_gains_or_auto_is_designed_an_empty_mapping_the_defaults_a_mapping_kept():

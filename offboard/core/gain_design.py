@@ -55,6 +55,10 @@ MIN_DAMPING = 0.06                  # every variation's closed loop at least thi
 VARIATION_FACTOR = 3.0              # the variations' settles against this many times the targets
 PEAK_DEG = 30.0                     # a swing past this on any variation is penalised (the
                                     # mission's swing_limit_deg, 45, is a failure)
+# where the design above misses the targets on the declared rig: once more with the variations
+# held looser (their settles against 4x the targets, damped 0.05), kept if on target there
+RELAXED_FACTOR, RELAXED_MIN_DAMPING = 4.0, 0.05
+POKE_GOAL_T, STEP_GOAL_T = 1.3, 2.0  # the issue's targets, predicted at 1 deg
 SHIPPED_MIN_DAMPING = 0.03          # the shipped gains kept only this damped on every variation
 # the app's mocap filter (mocap_input.estimator.MocapEstimator's defaults, pinned by a test):
 # per position sample noise, m, and the white jerk's spectral density, m^2/s^5
@@ -606,25 +610,26 @@ def _window_s(rig: Rig) -> float:
 
 
 def _cost(rig: Rig, gains: HorizontalGains, refs: tuple[float, float, float],
-          variations: Sequence[Variation]) -> float:
+          variations: Sequence[Variation], factor: float = VARIATION_FACTOR,
+          min_damping: float = MIN_DAMPING) -> float:
     """The design's objective: the largest of the settle items against their targets (the
-    declared rig against the targets, the variations against VARIATION_FACTOR times them)
+    declared rig against the targets, the variations against `factor` times them)
     plus a fifth of their mean; not worse than the shipped gains where those are on target,
-    and the step arriving no later than theirs; penalties below MIN_DAMPING over every
+    and the step arriving no later than theirs; penalties below `min_damping` over every
     variation and for a swing past PEAK_DEG on any. Settles by `_envelope_settle`: the
     threshold crossing jumps by half a swing as a peak sinks under it, which strands the
     simplex on a step of the cost."""
     robust = _robust_damping(rig, gains, variations)
     if robust <= 0.0:
         return 100.0 - 100.0 * robust
-    penalty = 20.0 * max(0.0, MIN_DAMPING - robust)
+    penalty = 20.0 * max(0.0, min_damping - robust)
     tp = rig.period_s
     res = _settles(rig, variations, gains, DESIGN_MARGIN * SETTLE_DEG, _window_s(rig),
                    smooth=True)
     items = []
     cap = _window_s(rig) + tp
     for i, (poke, step, arrive, peak) in enumerate(res):
-        f = 1.0 if i == 0 else VARIATION_FACTOR
+        f = 1.0 if i == 0 else factor
         penalty += 0.2 * max(0.0, peak - PEAK_DEG)
         items.append(min(poke, cap) / tp / (POKE_TARGET_T * f))
         items.append(min(step, cap) / tp / (STEP_TARGET_T * f))
@@ -701,25 +706,46 @@ def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
 
     The shipped gains where they suffice (:func:`_shipped_suffice`); else the cost over a
     coarse grid (and the shipped gains), then a simplex search from the best of them, the
-    shipped gains unless something beats them."""
+    shipped gains unless something beats them. Where that misses the targets on the declared
+    rig, the search once more with the variations held looser (RELAXED_*), taken if it is on
+    target there and stable on every variation (a slow inner loop with 30 ms: the step 2.32
+    T_pend predicted, 1.79 looser)."""
     poke, step, arrive, _ = _settles(rig, variations[:1], SHIPPED, DESIGN_MARGIN * SETTLE_DEG,
                                      _window_s(rig))[0]
     refs = (poke, step, arrive if math.isfinite(arrive) else _window_s(rig))
-    evals = 0
-
-    def fun(x):
-        return _cost(rig, _from_x(x), refs, variations)
-
     shipped = _to_x(SHIPPED)
     if _shipped_suffice(rig, refs, variations):
-        return DesignResult(SHIPPED, fun(shipped), 1, _robust_damping(rig, SHIPPED, variations))
+        return DesignResult(SHIPPED, _cost(rig, SHIPPED, refs, variations), 1,
+                            _robust_damping(rig, SHIPPED, variations))
+    g, v, evals = _search(rig, refs, variations, iterations, VARIATION_FACTOR, MIN_DAMPING)
+    if not _on_goal(rig, g):
+        g2, v2, n2 = _search(rig, refs, variations, iterations, RELAXED_FACTOR,
+                             RELAXED_MIN_DAMPING)
+        evals += n2
+        if _on_goal(rig, g2) and _robust_damping(rig, g2, variations) > 0.0:
+            g, v = g2, v2
+    return DesignResult(g, float(v), evals, _robust_damping(rig, g, variations))
+
+
+def _search(rig: Rig, refs: tuple[float, float, float], variations: Sequence[Variation],
+            iterations: int, factor: float, min_damping: float
+            ) -> tuple[HorizontalGains, float, int]:
+    """The coarse grid and the shipped gains, then the simplex from the best of them."""
+    def fun(x):
+        return _cost(rig, _from_x(x), refs, variations, factor, min_damping)
+
+    shipped = _to_x(SHIPPED)
     seeds = [shipped] + _SEED_GRID
     vals = [fun(x) for x in seeds]
-    evals += len(seeds)
     k = int(np.argmin(vals))
     x, v, n = _nelder_mead(fun, seeds[k], 0.25, iterations)
-    evals += n
     if v > vals[k]:
         x, v = seeds[k], vals[k]
     g = SHIPPED if np.allclose(x, shipped) else _from_x(x)
-    return DesignResult(g, float(v), evals, _robust_damping(rig, g, variations))
+    return g, float(v), len(seeds) + n
+
+
+def _on_goal(rig: Rig, gains: HorizontalGains) -> bool:
+    """Predicted on the issue's targets on the declared rig (poke and step, 1 deg)."""
+    poke, step, _a, _p = _settles(rig, VARIATIONS[:1], gains, SETTLE_DEG, _window_s(rig))[0]
+    return poke <= POKE_GOAL_T * rig.period_s and step <= STEP_GOAL_T * rig.period_s
