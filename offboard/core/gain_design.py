@@ -704,16 +704,21 @@ def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
     """Horizontal gains of eq. 13/16 for `rig`, robust over `variations` (see the module
     docstring). Deterministic; well under a second.
 
-    The shipped gains where they suffice (:func:`_shipped_suffice`); else the cost over a
+    The shipped gains for three vehicles or more, and where they suffice
+    (:func:`_shipped_suffice`); else the cost over a
     coarse grid (and the shipped gains), then a simplex search from the best of them, the
     shipped gains unless something beats them. Where that misses the targets on the declared
     rig, the search once more with the variations held looser (RELAXED_*), taken if it is on
     target there and stable on every variation (a slow inner loop with 30 ms: the step 2.32
     T_pend predicted, 1.79 looser)."""
+    if rig.n_vehicles >= 3:
+        # three taut cables or more fix the load to the vehicles' formation: no pendulum to
+        # model (a 5 deg poke slackens a cable instead). The shipped gains flew every 3-vehicle
+        # rig tried; a design on the pendulum model slackened a cable in a step (L 1.9 m, 27 ms)
+        return DesignResult(SHIPPED, 0.0, 0, _robust_damping(rig, SHIPPED, variations))
     poke, step, arrive, _ = _settles(rig, variations[:1], SHIPPED, DESIGN_MARGIN * SETTLE_DEG,
                                      _window_s(rig))[0]
     refs = (poke, step, arrive if math.isfinite(arrive) else _window_s(rig))
-    shipped = _to_x(SHIPPED)
     if _shipped_suffice(rig, refs, variations):
         return DesignResult(SHIPPED, _cost(rig, SHIPPED, refs, variations), 1,
                             _robust_damping(rig, SHIPPED, variations))

@@ -86,6 +86,8 @@ def warnings_for(mission) -> list[str]:
     if getattr(mission, "gains_auto", False):
         return []
     rig = rig_of(mission)
+    if rig.n_vehicles >= 3:   # the load held by three cables: no pendulum for the model
+        return []
     own = gd.predict(rig, horizontal_of(mission.gains))
     if own.stable and own.damping >= POOR_DAMPING and own.poke_settle_T <= SLOW_SETTLE_T:
         return []
