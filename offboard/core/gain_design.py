@@ -59,6 +59,9 @@ PEAK_DEG = 30.0                     # a swing past this on any variation is pena
 # held looser (their settles against 4x the targets, damped 0.05), kept if on target there
 RELAXED_FACTOR, RELAXED_MIN_DAMPING = 4.0, 0.05
 POKE_GOAL_T, STEP_GOAL_T = 1.3, 2.0  # the issue's targets, predicted at 1 deg
+GOAL_MARGIN = 0.95                  # the looser search where the design is predicted past this
+                                    # share of a target (flown within 0.1 T_pend of predicted: L
+                                    # 0.57 m, 0.127 kg, 11 ms, step predicted 1.98 T_pend, flown 2.01)
 SHIPPED_MIN_DAMPING = 0.03          # the shipped gains kept only this damped on every variation
 # the app's mocap filter (mocap_input.estimator.MocapEstimator's defaults, pinned by a test):
 # per position sample noise, m, and the white jerk's spectral density, m^2/s^5
@@ -708,9 +711,9 @@ def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
     (:func:`_shipped_suffice`); else the cost over a
     coarse grid (and the shipped gains), then a simplex search from the best of them, the
     shipped gains unless something beats them. Where that misses the targets on the declared
-    rig, the search once more with the variations held looser (RELAXED_*), taken if it is on
-    target there and stable on every variation (a slow inner loop with 30 ms: the step 2.32
-    T_pend predicted, 1.79 looser)."""
+    rig (past GOAL_MARGIN of one), the search once more with the variations held looser
+    (RELAXED_*), taken if it is nearer the targets there and stable on every variation (a slow
+    inner loop with 30 ms: the step 2.32 T_pend predicted, 1.79 looser)."""
     if rig.n_vehicles >= 3:
         # three taut cables or more fix the load to the vehicles' formation: no pendulum to
         # model (a 5 deg poke slackens a cable instead). The shipped gains flew every 3-vehicle
@@ -723,11 +726,12 @@ def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
         return DesignResult(SHIPPED, _cost(rig, SHIPPED, refs, variations), 1,
                             _robust_damping(rig, SHIPPED, variations))
     g, v, evals = _search(rig, refs, variations, iterations, VARIATION_FACTOR, MIN_DAMPING)
-    if not _on_goal(rig, g):
+    off = _off_goal(rig, g)
+    if off > GOAL_MARGIN:
         g2, v2, n2 = _search(rig, refs, variations, iterations, RELAXED_FACTOR,
                              RELAXED_MIN_DAMPING)
         evals += n2
-        if _on_goal(rig, g2) and _robust_damping(rig, g2, variations) > 0.0:
+        if _off_goal(rig, g2) < off and _robust_damping(rig, g2, variations) > 0.0:
             g, v = g2, v2
     return DesignResult(g, float(v), evals, _robust_damping(rig, g, variations))
 
@@ -750,7 +754,9 @@ def _search(rig: Rig, refs: tuple[float, float, float], variations: Sequence[Var
     return g, float(v), len(seeds) + n
 
 
-def _on_goal(rig: Rig, gains: HorizontalGains) -> bool:
-    """Predicted on the issue's targets on the declared rig (poke and step, 1 deg)."""
+def _off_goal(rig: Rig, gains: HorizontalGains) -> float:
+    """The declared rig's predicted poke and step settle (1 deg) against the issue's targets,
+    the worse of the two ratios (1: on target)."""
     poke, step, _a, _p = _settles(rig, VARIATIONS[:1], gains, SETTLE_DEG, _window_s(rig))[0]
-    return poke <= POKE_GOAL_T * rig.period_s and step <= STEP_GOAL_T * rig.period_s
+    tp = rig.period_s
+    return max(poke / (POKE_GOAL_T * tp), step / (STEP_GOAL_T * tp))
