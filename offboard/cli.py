@@ -778,10 +778,11 @@ def build_parser() -> argparse.ArgumentParser:
                       help="also fly these gains first (a gains.yaml, e.g. from an earlier "
                       "tune: a study scored by another objective cannot be resumed, its gains "
                       "can be started from); repeatable")
-    tune.add_argument("--sampler", choices=SAMPLERS, default="tpe",
-                      help="Optuna's sampler: tpe (default; looks wide) or cmaes (CMA-ES from "
-                      "the mission's own gains in small steps: refines them, e.g. the gains "
-                      "`gains: auto` designs on a short budget, or a TPE study with --study)")
+    tune.add_argument("--sampler", choices=("auto",) + tuple(SAMPLERS), default="auto",
+                      help="Optuna's sampler: tpe (looks wide) or cmaes (CMA-ES from the "
+                      "mission's own gains in small steps: refines them, or a TPE study with "
+                      "--study); auto (default): cmaes for a mission on `gains: auto` (the "
+                      "designed gains are close to the best already), tpe otherwise")
     tune.set_defaults(func=cmd_tune)
     ap.epilog += " Guide: README.md; real vehicles: docs/first-flight.md."
     for name, parser in sub.choices.items():

@@ -142,6 +142,15 @@ def test_the_mission_gains_are_a_point_of_the_search_and_gains_yaml_validates(tm
     assert space.mission_values(tuned) == pytest.approx(values)
 
 
+def test_the_sampler_refines_designed_gains_and_looks_wide_from_others():
+    from offboard.studies.tune.run import sampler_for
+
+    assert sampler_for("auto", gains_auto=True) == "cmaes"
+    assert sampler_for("auto", gains_auto=False) == "tpe"
+    assert sampler_for("tpe", gains_auto=True) == "tpe"
+    assert sampler_for("cmaes", gains_auto=False) == "cmaes"
+
+
 def test_a_candidate_flies_on_a_mission_that_says_gains_auto():
     """`gains: auto` in the mission (the tuner's own start among them): a candidate's gains
     replace the design, the rest are the schema's defaults (this raised "dictionary update

@@ -39,7 +39,7 @@ class TuneOptions:
     held_out_draws: int = 12
     quantile: float = 1.0
     rig_path: Optional[str] = None  # --rig RIG.yaml: offboard identify's estimates as sim.truth
-    sampler: str = "tpe"            # one of offboard.studies.tune.SAMPLERS
+    sampler: str = "auto"           # one of offboard.studies.tune.SAMPLERS, or "auto"
     draw_factor: float = DRAW_TARGET_FACTOR  # --draw-factor: a draw against this times the targets
     start_paths: tuple = ()         # --start FILE...: gains files flown first, after the mission's
 
@@ -84,6 +84,15 @@ def _with_start(data: dict, path: str):
 
     overrides, located = read_gains_file(path)
     return with_gains(data, overrides, gains_file=path, gains_located=located)
+
+
+def sampler_for(requested: str, gains_auto: bool) -> str:
+    """--sampler auto: CMA-ES in small steps from a mission on `gains: auto` (the designed gains
+    are near the best the simulator flies: 60 TPE trials from them on the issue-26 rig found
+    nothing better, 60 CMA-ES trials did), TPE's wider look from any other mission's gains."""
+    if requested != "auto":
+        return requested
+    return "cmaes" if gains_auto else "tpe"
 
 
 def _designed_values(data: dict) -> dict:
@@ -185,8 +194,9 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
     setup = Setup(mission.name, scenarios, draws, opts.quantile, ranges, start,
                   opts.draw_factor, starts)
     storage = opts.study or f"sqlite:///{(out / 'study.db').resolve()}"
+    sampler = sampler_for(opts.sampler, mission.gains_auto)
     study = make_study(storage, _study_name(mission.name), setup, opts.seed,
-                       resume=opts.study is not None, sampler_name=opts.sampler)
+                       resume=opts.study is not None, sampler_name=sampler)
     gains_path = out / "gains.yaml"
 
     def write_gains(values: dict, trial, sc_value, note: str) -> None:
@@ -205,7 +215,7 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
     where = (f"Dask cluster {opts.cluster} ({executor.workers} workers)" if opts.cluster
              else f"{executor.workers} local process{'es' if executor.workers > 1 else ''}")
     say(f"{len(scenarios)} scenario(s) x {len(draws)} draws per trial on {where}; "
-        f"budget {opts.budget} trials; study {storage}")
+        f"budget {opts.budget} trials; sampler {sampler}; study {storage}")
     interrupted = False
     t0 = time.perf_counter()
     trials_here = 0
