@@ -757,8 +757,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="resume the study in this Optuna storage, e.g. "
                       "sqlite:///out/tune/study.db (default: a new study in DIR/study.db)")
     tune.add_argument("--verify", action="store_true",
-                      help="then fly the tuned mission with `offboard fly --sitl` in real time "
-                      "and put its figures beside the lockstep ones (DIR/verify/)")
+                      help="then fly the tuned mission with `offboard fly --sitl --realtime` "
+                      "in real time and put its figures beside the lockstep ones "
+                      "(DIR/verify/)")
     tune.add_argument("--draws", type=int, default=6, metavar="N",
                       help="search draws per scenario: the declared rig, then a Latin "
                       "hypercube over the unknowns (default 6)")

@@ -157,8 +157,13 @@ async def test_arm_offboard_stream_stop_disarm(vehicles, links):
     await wait_for(lambda: link.snapshot().is_offboard)
     t0 = time.monotonic()
     n = await stream(link, sp, 2.0)
+    t_end = time.monotonic()
+    await asyncio.sleep(0.2)            # the last ones through MAVSDK's server and loopback
     got = v.setpoints_since(t0)
-    assert n >= 95 and len(got) >= n - 2
+    # none lost: every one sent arrived by the stream's end but those still in flight then (up
+    # to 100 ms of them: 95 of 99 were in at the end once on the busy machine). Counted to the
+    # end, not after: once the stream stops MAVSDK resends the last one at 20 Hz
+    assert n >= 95 and len([s for s in got if s.t_s <= t_end]) >= n - 5
     # no stall: 5 periods (PX4 leaves OFFBOARD after COM_OF_LOSS_T, 0.5-1 s); 0.1 s failed
     # twice at 0.11-0.12 s on the busy machine, the test process's own scheduling
     assert max_gap_s(got) < 0.25

@@ -77,11 +77,14 @@ def verify_tuned(mission_path: str, data: dict, values: dict, out: Path,
     for stale in (log, Path(str(log) + ".truth.mcap"), report):
         if stale.exists():
             stale.unlink()
-    say(f"verify: flying {mpath} with offboard fly --sitl in real time "
+    say(f"verify: flying {mpath} with offboard fly --sitl --realtime in real time "
         f"(about {mission.duration_s or 0:.0f} s)")
     w0 = time.perf_counter()
+    # --realtime: the flight at real-time priority where allowed (else nice), as a ground
+    # station should fly; starved beside a busy test suite a poke was left swinging past
+    # the window (the real-time poke censored, the lockstep one settled in 1.28 s)
     proc = subprocess.run([sys.executable, "-m", "offboard.cli", "fly", str(mpath), "--sitl",
-                           "--plain", "--log", str(log), "--report", str(report),
+                           "--realtime", "--plain", "--log", str(log), "--report", str(report),
                            "--ctl-port", str(ctl_port)],
                           stdin=subprocess.DEVNULL, capture_output=True, text=True)
     wall = time.perf_counter() - w0
