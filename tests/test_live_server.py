@@ -161,8 +161,12 @@ def test_viewer_sees_the_scene_and_switches_swing_control_and_lands(live_sim):
 
 def test_stuck_viewer_does_not_slow_the_flight(live_sim):
     """A viewer that subscribes to everything and then never reads: the sim keeps its pace
-    (1x), the SDK drops the viewer's oldest messages, the session counts it."""
-    sim = live_sim(hold_s=14, extra=("--pace", "1"))
+    (1x), the SDK drops the viewer's oldest messages, the session counts it.
+
+    40 s of mission: the server's socket buffer grows to 4 MB on loopback (tcp_wmem), which
+    holds about 15 s of everything (270 kB/s) before the SDK's outbox fills; with 20 s the
+    outbox filled in most runs but not in one of seven suite runs ("fell behind 0 times")."""
+    sim = live_sim(hold_s=34, extra=("--pace", "1"))
 
     async def stuck():
         import websockets
@@ -185,7 +189,7 @@ def test_stuck_viewer_does_not_slow_the_flight(live_sim):
     finally:
         client.ws.transport.abort()
         loop.close()
-    assert wall < 20 * 1.25 + 2, f"20 s of mission took {wall:.1f} s with a stuck viewer"
+    assert wall < 40 * 1.25 + 2, f"40 s of mission took {wall:.1f} s with a stuck viewer"
     summary = [ln for ln in sim.stderr if ln.startswith("live view:") and "fell behind" in ln]
     assert summary, "".join(sim.stderr)
     behind = int(re.search(r"fell behind (\d+) time", summary[0]).group(1))
