@@ -127,7 +127,10 @@ async def _receive(cmd_port, data_port, plant):
     samples = []
     try:
         t0 = loop.time()
-        while loop.time() - t0 < 2.5:
+        # 2.5 s, and on until the load is seen again (up to 2 s more: the occlusion is in plant
+        # time, which a busy machine holds back; once it was still on at the 2.5 s sample)
+        while loop.time() - t0 < 2.5 or (samples[-1]["load_stale"]
+                                          and loop.time() - t0 < 4.5):
             await asyncio.sleep(0.02)
             if bad and loop.time() - t0 > 0.5:
                 sender.sendto(bad.pop(), (nn.DEFAULT_MULTICAST_GROUP, data_port))
