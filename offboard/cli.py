@@ -240,18 +240,9 @@ def _ask_realtime() -> str:
     --sitl plant start after this and inherit it) at SCHED_FIFO 5, else nice -10, else as it
     is; says which. A starved ground station misses the 100 ms mocap staleness limit and
     lands (seen on a busy machine at normal priority)."""
-    import os
+    from sitl_plant.priority import raise_priority
 
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(GROUND_STATION_FIFO))
-        return f"real-time priority (SCHED_FIFO {GROUND_STATION_FIFO})"
-    except (OSError, AttributeError) as exc:
-        why = getattr(exc, "strerror", None) or str(exc)
-    try:
-        os.nice(-10)
-        return f"no real-time priority ({why}): nice -10"
-    except OSError as exc:
-        return f"no real-time priority ({why}) and no nice -10 ({exc.strerror}): flying as it is"
+    return raise_priority(GROUND_STATION_FIFO)
 
 
 def cmd_fly(args) -> int:

@@ -31,11 +31,13 @@ from sitl_plant.mavlink_protocol import ProtocolConfig, VehicleProtocol
 from sitl_plant.mavlink_vehicle import VehicleEndpoint
 from sitl_plant.mocap_stream import MocapConfig, MocapStreamer
 from sitl_plant.natnet_stream import NatNetConfig, NatNetStreamer
+from sitl_plant.priority import raise_priority
 from sitl_plant.model import AttitudeTarget, PlantState
 from sitl_plant.plant_setup import (PX4_SITL_LOCAL_BASE_PORT, PX4_SITL_REMOTE_BASE_PORT,
                                     PlantSetup)
 
 log = logging.getLogger(__name__)
+PLANT_FIFO = 10  # sitl-plant --realtime: above the ground station's 5 (offboard fly --realtime)
 
 
 @dataclass(frozen=True)
@@ -433,7 +435,7 @@ class PlantServer:
         stall a tick), and time zero."""
         _tighten_timer_slack()
         if self.config.realtime:
-            log.info("scheduling: %s", _raise_priority())
+            log.info("scheduling: %s", raise_priority(PLANT_FIFO))
         gc.collect()
         gc.freeze()
         self._t0 = time.monotonic()
@@ -822,22 +824,6 @@ def _tighten_timer_slack() -> None:
             ctypes.CDLL(None, use_errno=True).prctl(29, 1000, 0, 0, 0)  # PR_SET_TIMERSLACK
     except Exception:  # noqa: BLE001 - an optimisation only
         pass
-
-
-def _raise_priority() -> str:
-    """SCHED_FIFO priority 10 if allowed, else nice -10, else nothing; says which."""
-    import os
-
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-        return "SCHED_FIFO 10"
-    except (AttributeError, OSError, PermissionError):
-        pass
-    try:
-        os.nice(-10)
-        return "nice -10"
-    except OSError as exc:
-        return f"normal (no permission for more: {exc})"
 
 
 def _pick(seq, i):

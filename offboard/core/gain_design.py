@@ -45,7 +45,7 @@ POKE_DEG = 15.0
 STEP_M = 2.0 * math.sqrt(2.0)       # the paper's step (1, 1) -> (-1, -1) m
 SETTLE_DEG = 1.0
 DESIGN_MARGIN = 0.9                 # the design settles under 0.9 deg (the tuner's margin)
-SUBSTEPS = 4                        # per control period, for the fractional delay
+SUBSTEPS = 4                        # per control period: delay_margin_s's resolution
 KI_SHARE = 0.19                     # ki_xy = KI_SHARE * kp_xy (the shipped 0.3 / 1.6)
 # PX4-like rate loop of sitl_plant.autopilot.AutopilotGains (roll): rate P, I, D
 RATE_P, RATE_I, RATE_D = 28.0, 5.0, 0.05
@@ -60,8 +60,8 @@ PEAK_DEG = 30.0                     # a swing past this on any variation is pena
 RELAXED_FACTOR, RELAXED_MIN_DAMPING = 4.0, 0.05
 POKE_GOAL_T, STEP_GOAL_T = 1.3, 2.0  # the issue's targets, predicted at 1 deg
 GOAL_MARGIN = 0.95                  # the looser search where the design is predicted past this
-                                    # share of a target (flown within 0.1 T_pend of predicted: L
-                                    # 0.57 m, 0.127 kg, 11 ms, step predicted 1.98 T_pend, flown 2.01)
+                                    # share of a target (flown within 0.1 T_pend of predicted:
+                                    # L 0.57 m, 0.127 kg, 11 ms, step 1.98 T_pend, flown 2.01)
 SHIPPED_MIN_DAMPING = 0.03          # the shipped gains kept only this damped on every variation
 # the app's mocap filter (mocap_input.estimator.MocapEstimator's defaults, pinned by a test):
 # per position sample noise, m, and the white jerk's spectral density, m^2/s^5
@@ -242,12 +242,17 @@ class _Lifted:
 _LIFT_CACHE: dict = {}
 
 
+def _ca_transition(dt: float) -> np.ndarray:
+    """The constant-acceleration model's (p, v, a) transition over `dt` (the estimator's F)."""
+    return np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+
+
 def estimator_gain(period_s: float, noise_m: float = ESTIMATOR_NOISE_M,
                    jerk_psd: float = ESTIMATOR_JERK_PSD) -> np.ndarray:
     """Steady-state gain K (3,) of the app's constant-acceleration Kalman filter on position
     samples every `period_s` (mocap_input.estimator: white jerk, Bar-Shalom's Q)."""
     dt = period_s
-    f = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    f = _ca_transition(dt)
     q = jerk_psd * np.array([[dt ** 5 / 20, dt ** 4 / 8, dt ** 3 / 6],
                              [dt ** 4 / 8, dt ** 3 / 3, dt ** 2 / 2],
                              [dt ** 3 / 6, dt ** 2 / 2, dt]])
@@ -310,16 +315,14 @@ def _build_lift(rig: Rig, var: Variation, extra_delay_s: float,
     # the delay: the sample the app has at a tick was taken `back` ticks earlier; its estimate
     # is that sample filtered and predicted over its age (`_sample_delay`)
     back, age_s = _sample_delay(rig, var, extra_delay_s)
-    q = back * SUBSTEPS
-    at = (-q) % SUBSTEPS                # the sub-step of that period it was taken at
     n_slots = back if slots is None else max(slots, back)
     c = np.zeros((4, n))                # measured outputs [x, v, rho, rho'] of the plant
     c[0, 0] = c[1, 1] = 1.0
     c[2, 2] = c[3, 3] = ell
-    ns = n + 4 * n_slots + 6 + 1        # plant, slots, the filter's (p, v, a) of x and rho, integrator
+    ns = n + 4 * n_slots + 6 + 1        # plant, slots, filter (p, v, a of x, rho), integrator
     i_f = n + 4 * n_slots
     iz = ns - 1
-    seen = np.zeros((4, ns))            # what the mocap delivers now: the plant `q` sub-steps ago
+    seen = np.zeros((4, ns))            # what the mocap delivers now: the plant `back` ticks ago
     if back == 0:
         seen[:, :n] = c
     else:
@@ -332,9 +335,8 @@ def _build_lift(rig: Rig, var: Variation, extra_delay_s: float,
     for r, j in ((0, i_f), (2, i_f + 3)):
         y[r, j:j + 3] = (1.0, age_s, 0.5 * age_s * age_s)
         y[r + 1, j + 1:j + 3] = (1.0, age_s)
-    kf = estimator_gain(1.0 / rig.rate_hz)
-    ff = np.array([[1.0, 1.0 / rig.rate_hz, 0.5 / rig.rate_hz ** 2],
-                   [0.0, 1.0, 1.0 / rig.rate_hz], [0.0, 0.0, 1.0]])
+    kf = estimator_gain(period)
+    ff = _ca_transition(period)
     upd = np.eye(ns + 1)                # a sample's update: f <- (I - K H) F f + K y
     for j, row in ((i_f, 0), (i_f + 3, 2)):
         upd[j:j + 3, j:j + 3] = ff - np.outer(kf, ff[0])
@@ -354,7 +356,7 @@ def _build_lift(rig: Rig, var: Variation, extra_delay_s: float,
             rec[n + 4:n + 4 * n_slots, n:n + 4 * (n_slots - 1)] = np.eye(4 * (n_slots - 1))
     mp = tick
     for i in range(SUBSTEPS):
-        if back > 0 and i == at:
+        if back > 0 and i == 0:         # the sample is taken on the tick
             mp = rec @ mp
         mp = step @ mp
     mp = upd @ mp                       # the next tick's sample, filtered
