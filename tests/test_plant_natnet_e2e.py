@@ -16,7 +16,7 @@ import natnet as nnpkg
 from mocap_input import natnet as nn
 from mocap_input.estimator import MocapEstimator
 from mocap_input.natnet_receiver import NatNetReceiver
-from fly_helpers import read_topics
+from fly_helpers import REALTIME_PLANT, read_topics
 from test_plant_e2e_helpers import PlantProcess, free_udp_ports
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(90)]
@@ -29,9 +29,11 @@ def yup(p):
 
 def natnet_plant(tmp_path, *extra, n=2):
     cmd_port = free_udp_ports(1)
+    # --realtime (root) as the flights' plants: at normal priority beside the busy suite it
+    # sent 4 frames in 0.3 s once (50 Hz: 15), and once its occlusion ran late in wall time
     plant = PlantProcess(n, tmp_dir=tmp_path, args=(
         "--mocap", "natnet", "--natnet-command-port", str(cmd_port), "--start", "hovering",
-        *extra))
+        *REALTIME_PLANT, *extra))
     return plant, cmd_port
 
 
