@@ -26,7 +26,8 @@ from pathlib import Path
 
 import pytest
 
-from fly_helpers import REPO, events, free_udp_ports, mission_yaml, read_topics, udp_request
+from fly_helpers import (REALTIME_APP, REPO, events, free_udp_ports, mission_yaml, read_topics,
+                         udp_request)
 from mocap_input.vicon import encode_frame
 from suite_deps import need_module
 
@@ -81,7 +82,10 @@ class Flight:
 
     def start(self, **kw) -> "Flight":
         self._files = [open(self.out, "w"), open(self.err, "w")]
-        self.proc = subprocess.Popen(self.command(**kw), cwd=REPO, stdin=subprocess.DEVNULL,
+        # at real-time priority (root), the plant it starts too, as the suite's other flights:
+        # at normal priority one stalled past the watchdog's 200 ms beside the busy suite
+        self.proc = subprocess.Popen([*REALTIME_APP, *self.command(**kw)], cwd=REPO,
+                                     stdin=subprocess.DEVNULL,
                                      stdout=self._files[0], stderr=self._files[1],
                                      env=dict(os.environ, PYTHONUNBUFFERED="1"))
         return self
