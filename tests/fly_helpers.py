@@ -28,12 +28,16 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 # As root (CI, this machine), the flight and the plant run as a lab would run them on a shared
-# PC: the plant with --realtime (SCHED_FIFO 10) and the app at SCHED_FIFO 5. The suite runs
-# CPU-bound tests and PX4 SITL (at real-time priority) beside these flights; a starved app
-# misses its 100 ms mocap staleness limit ("load not seen by mocap", seen at load 9-12), which
-# is not what these tests test. Unprivileged: as they are.
+# PC: the plant with --realtime (SCHED_FIFO 10) and the app with --realtime (SCHED_FIFO 5). The
+# suite runs CPU-bound tests and PX4 SITL (at real-time priority) beside these flights; a starved
+# app misses its 100 ms mocap staleness limit ("load not seen by mocap", seen at load 9-12),
+# which is not what these tests test. The app's own flag, not `chrt -f 5` in front of it: the
+# flag raises it after its imports and the mission's gain design, half a second of CPU that at
+# SCHED_FIFO 5 held another flight's loop, at the same priority, 617 ms (its watchdog landed it;
+# FIFO does not share a CPU among equals, and PX4's threads held the other). Unprivileged: as
+# they are.
 _ROOT = hasattr(os, "geteuid") and os.geteuid() == 0 and shutil.which("chrt") is not None
-REALTIME_APP = ["chrt", "-f", "5"] if _ROOT else []
+REALTIME_APP = ["--realtime"] if _ROOT else []
 REALTIME_PLANT = ["--realtime"] if _ROOT else []
 
 
@@ -170,8 +174,8 @@ class FlyRig:
         raise TimeoutError("sitl-plant not ready:\n" + self.plant_err.read_text())
 
     def fly_command(self, mission: Optional[Path] = None) -> list[str]:
-        return [*REALTIME_APP, sys.executable, "-m", "offboard.cli", "fly",
-                str(mission or self.mission_path),
+        return [sys.executable, "-m", "offboard.cli", "fly", str(mission or self.mission_path),
+                *REALTIME_APP,
                 "--log", str(self.log_path), "--report", str(self.report_path),
                 "--ctl-port", str(self.ctl_port), "--plain", "--log-level", "INFO",
                 *self.fly_args]

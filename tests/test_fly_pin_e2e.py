@@ -84,7 +84,7 @@ class Flight:
         self._files = [open(self.out, "w"), open(self.err, "w")]
         # at real-time priority (root), the plant it starts too, as the suite's other flights:
         # at normal priority one stalled past the watchdog's 200 ms beside the busy suite
-        self.proc = subprocess.Popen([*REALTIME_APP, *self.command(**kw)], cwd=REPO,
+        self.proc = subprocess.Popen([*self.command(**kw), *REALTIME_APP], cwd=REPO,
                                      stdin=subprocess.DEVNULL,
                                      stdout=self._files[0], stderr=self._files[1],
                                      env=dict(os.environ, PYTHONUNBUFFERED="1"))

@@ -34,11 +34,12 @@ LAND = {"kind": "land", "duration_s": 6, "swing_control": "on"}
 
 
 def _fly_cmd(mission, folder, ctl_port, *extra):
-    # as root, the app in real time below the plant (SCHED_FIFO 5; the plant has 10): on this
-    # busy machine a starved app misses its 100 ms mocap staleness limit (seen at nice -10:
-    # its loop p99 15-24 ms late, "load not seen by mocap"), which is not what is tested here
-    nice = ["chrt", "-f", "5"] if os.geteuid() == 0 else []
-    return [*nice, sys.executable, "-m", "offboard.cli", "fly", str(mission), "--log",
+    # as root, the app in real time below the plant (--realtime: SCHED_FIFO 5 once loaded; the
+    # plant has 10, and with --sitl gets --realtime, PX4 on a CPU of its own): on this busy
+    # machine a starved app misses its 100 ms mocap staleness limit (seen at nice -10: its loop
+    # p99 15-24 ms late, "load not seen by mocap"), which is not what is tested here
+    nice = ["--realtime"] if os.geteuid() == 0 else []
+    return [sys.executable, "-m", "offboard.cli", "fly", str(mission), *nice, "--log",
             str(folder / "flight.mcap"), "--report", str(folder / "report.json"), "--ctl-port",
             str(ctl_port), "--plain", "--log-level", "INFO", *extra]
 
