@@ -448,6 +448,13 @@ class Px4Bridge(PlantServer):
                 cm = int(m.custom_mode)
                 view.mode = ((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
 
+    def _mission_starts(self) -> bool:
+        # without the GCS port (another plant has it) PX4's mode is unknown: the first arming
+        # (the app arms in OFFBOARD), read off the actuator outputs' armed flag
+        if self._gcs is None:
+            return any(p.armed for p in self.protocols)
+        return super()._mission_starts()
+
     @property
     def _gcs_mav(self):
         mav = getattr(self, "_gcs_parser", None)

@@ -507,11 +507,15 @@ class PlantServer:
                         kind="silence", vehicle=self.protocols[i].name)
         self._edges(t_s, state)
 
+    def _mission_starts(self) -> bool:
+        """The mission's first task starts once a vehicle is armed in OFFBOARD."""
+        return any(p.armed and p.mode[0] == 6 for p in self.protocols)
+
     def _edges(self, t_s: float, state: PlantState) -> None:
         """After the model has reached t_s: the mission clock, the disturbances due, the mocap
         frames, the true-state log and the status line."""
         plant = self.plant
-        if self._mission_t0 is None and any(p.armed and p.mode[0] == 6 for p in self.protocols):
+        if self._mission_t0 is None and self._mission_starts():
             self._mission_t0 = t_s
             log.info("mission clock starts at plant t=%.3f s (first vehicle armed in OFFBOARD)",
                      t_s)

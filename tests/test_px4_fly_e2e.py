@@ -125,6 +125,38 @@ def test_two_vehicles_step_and_circle_through_px4(px4_dir, tmp_path):
     assert rc == 0, text[-3000:]
 
 
+def test_gcs_port_taken_mission_clock_starts_at_arming_and_pokes_fire(px4_dir, tmp_path):
+    """UDP 14550 held by someone else (another plant, a ground-control program): the plant
+    cannot read PX4's mode, so the mission clock starts at PX4's first arming (its actuator
+    outputs' armed flag) and the mission's disturbances still fire on time."""
+    import socket
+
+    tasks = [TAKEOFF, {"kind": "hold", "name": "poked", "position_m": [0, 0, 1.0],
+                       "duration_s": 8, "swing_control": "on"}, LAND]
+    pokes = [{"at_s": 9, "body": "load", "swing_deg": 10, "direction_deg": 0}]
+    taker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        taker.bind(("127.0.0.1", 14550))
+    except OSError as exc:
+        pytest.skip(f"udp 14550 in use already: {exc}")
+    try:
+        rc, report, ts, text = _fly_sitl_px4(px4_dir, tmp_path, "fig07.yaml", 1, tasks=tasks,
+                                             disturbances=pokes)
+    finally:
+        taker.close()
+    assert "PX4's mode is not followed" in text
+    assert "mission clock starts" in text, text[-3000:]
+    (poke,) = report["disturbances"]
+    kicks = [e for e in ts.events if e.get("kind") == "disturbance"]
+    print(f"GCS port taken: poke at mission t={poke.get('t_s')}, peak "
+          f"{poke['peak_swing_deg']:.1f} deg, settles in {poke['settle_s']} s")
+    assert len(kicks) == 1 and poke["peak_swing_deg"] > 6.0, (kicks, poke)
+    # the app's clock starts once it has heard every vehicle armed, 0.5 s after PX4 armed
+    assert 8.0 <= poke["t_s"] <= 9.2, poke
+    _landed_disarmed(ts, text)
+    assert rc == 0, text[-3000:]
+
+
 class _AppOnPx4:
     """A PX4 plant started by the test and `offboard fly` (no --sitl) against it, so the test
     can kill the app and still watch the plant's truth."""
