@@ -146,8 +146,8 @@ def _run_parser() -> argparse.ArgumentParser:
     run.add_argument("--load-position", default=None, metavar="X,Y,Z",
                      help="load start position, m (hovering default 0,0,1)")
     run.add_argument("--disturbance-clock", choices=("offboard", "plant"), default="offboard",
-                     help="sim disturbance times count from the first arming in OFFBOARD "
-                     "(default) or from the plant's start")
+                     help="sim disturbance times count from the moment every vehicle is armed "
+                     "in OFFBOARD (default) or from the plant's start")
     run.add_argument("--tick", type=float, default=0.002, metavar="S", help="loop period (0.002)")
     run.add_argument("--duration", type=float, default=None, metavar="S",
                      help="stop by itself after S seconds")

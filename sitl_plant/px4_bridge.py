@@ -449,10 +449,10 @@ class Px4Bridge(PlantServer):
                 view.mode = ((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
 
     def _mission_starts(self) -> bool:
-        # without the GCS port (another plant has it) PX4's mode is unknown: the first arming
-        # (the app arms in OFFBOARD), read off the actuator outputs' armed flag
+        # without the GCS port (another plant has it) PX4's mode is unknown: the first time
+        # all are armed (the app arms in OFFBOARD), read off the actuator outputs' armed flag
         if self._gcs is None:
-            return any(p.armed for p in self.protocols)
+            return all(p.armed for p in self.protocols)
         return super()._mission_starts()
 
     @property
@@ -529,7 +529,7 @@ def _open_gcs_listener() -> Optional[socket.socket]:
     except OSError as exc:
         s.close()
         log.warning("udp %d (PX4's GCS port) is in use (%s): PX4's mode is not followed; the "
-                    "mission clock starts at the first arming", GCS_PORT, exc.strerror)
+                    "mission clock starts once every PX4 is armed", GCS_PORT, exc.strerror)
         return None
     s.setblocking(False)
     return s

@@ -58,9 +58,9 @@ class ServerConfig:
     slip_warn_s: a tick later than this is warned about (rate-limited).
     max_catchup_s: further behind than this, the lost time is dropped.
     duration_s: stop by itself after this long (None: until stopped).
-    disturbance_clock: "offboard": the sim disturbances' times count from the first time a
-        vehicle is armed in OFFBOARD (the mission's first task starts then); "plant": from
-        the plant's start.
+    disturbance_clock: "offboard": the sim disturbances' times count from the first time
+        every vehicle is armed in OFFBOARD (the mission's first task starts then); "plant":
+        from the plant's start.
     peer_timeout_s: a MAVLink peer silent this long stops getting telemetry.
     realtime: ask the OS for real-time scheduling (SCHED_FIFO 10, else nice -10) so other
         processes on a busy machine cannot delay ticks; needs root or CAP_SYS_NICE.
@@ -508,8 +508,10 @@ class PlantServer:
         self._edges(t_s, state)
 
     def _mission_starts(self) -> bool:
-        """The mission's first task starts once a vehicle is armed in OFFBOARD."""
-        return any(p.armed and p.mode[0] == 6 for p in self.protocols)
+        """The mission's first task starts once every vehicle is armed in OFFBOARD, as the
+        app's does (one armed while another's OFFBOARD was denied and retried had put the
+        disturbances 1.7 s early on the app's clock)."""
+        return all(p.armed and p.mode[0] == 6 for p in self.protocols)
 
     def _edges(self, t_s: float, state: PlantState) -> None:
         """After the model has reached t_s: the mission clock, the disturbances due, the mocap
@@ -517,7 +519,7 @@ class PlantServer:
         plant = self.plant
         if self._mission_t0 is None and self._mission_starts():
             self._mission_t0 = t_s
-            log.info("mission clock starts at plant t=%.3f s (first vehicle armed in OFFBOARD)",
+            log.info("mission clock starts at plant t=%.3f s (every vehicle armed in OFFBOARD)",
                      t_s)
         if self._disturbances and self._mission_t0 is not None:
             tm = t_s - self._mission_t0

@@ -239,8 +239,8 @@ def fly_full_mission(tmp_path, n: int) -> dict:
         assert switch["on"] is True and SWITCH_AT_S <= switch["t_s"] < SWITCH_AT_S + 1.0
 
         # the poke: by hand once the app's clock passed POKE_AT_S, or from the plant at ITS
-        # mission time POKE_AT_S, counted from its first vehicle in OFFBOARD: ahead of the
-        # app's clock (started once every OFFBOARD was acknowledged) by that round trip
+        # mission time POKE_AT_S, counted from its vehicles all armed in OFFBOARD: ahead of
+        # the app's clock (started once every arming was acknowledged) by that round trip
         poke = plant_event(rig, "(control port)" if n == 1 else "disturbance at mission t=7")
         poke_t = rig.mission_time_of(poke)
         if n == 1:

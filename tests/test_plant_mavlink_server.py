@@ -341,3 +341,43 @@ def test_silence_stops_one_vehicles_output_for_a_while_it_still_obeys():
         assert back and back[-1].get_type() == "HEARTBEAT"
         assert back[-1].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         assert ctl(server, "status")["vehicles"][0]["silenced"] is False
+
+
+def test_mission_clock_starts_once_every_vehicle_is_armed_in_offboard():
+    """The disturbances' clock starts when the app's mission does: every vehicle armed in
+    OFFBOARD. One armed while the other's OFFBOARD is still to come (denied, retried) does not
+    start it: that had put a two-vehicle flight's poke 1.7 s early on the app's clock."""
+    level = [1.0, 0.0, 0.0, 0.0]
+    stop = threading.Event()
+
+    def stream(c, target):  # both streamed all along, as the app does
+        while not stop.is_set():
+            c.send(mavlink.MAVLink_set_attitude_target_message(0, target, 1, 7, level, 0, 0, 0,
+                                                               0.3))
+            time.sleep(0.02)
+
+    with running(2) as (server, (c1, c2)):
+        assert c1.recv(1.5, want="HEARTBEAT") and c2.recv(1.5, want="HEARTBEAT")
+        streams = [threading.Thread(target=stream, args=(c, i + 1), daemon=True)
+                   for i, c in enumerate((c1, c2))]
+        for th in streams:
+            th.start()
+        try:
+            time.sleep(1.0)
+            c1.command(mavlink.MAV_CMD_DO_SET_MODE, 129, 6, 0, target=1)
+            c1.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=1)
+            assert wait_until(lambda: ctl(server, "status")["vehicles"][0]["armed"], 2.0)
+            time.sleep(0.5)
+            st = ctl(server, "status")
+            assert st["vehicles"][0]["mode"] == "OFFBOARD" and not st["vehicles"][1]["armed"]
+            assert st["mission_clock_t0_s"] is None, st
+            c2.command(mavlink.MAV_CMD_DO_SET_MODE, 129, 6, 0, target=2)
+            c2.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=2)
+            assert wait_until(lambda: ctl(server, "status")["mission_clock_t0_s"] is not None,
+                              2.0)
+            st = ctl(server, "status")
+            assert all(v["armed"] and v["mode"] == "OFFBOARD" for v in st["vehicles"]), st
+        finally:
+            stop.set()
+            for th in streams:
+                th.join(1)

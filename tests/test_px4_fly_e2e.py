@@ -127,7 +127,7 @@ def test_two_vehicles_step_and_circle_through_px4(px4_dir, tmp_path):
 
 def test_gcs_port_taken_mission_clock_starts_at_arming_and_pokes_fire(px4_dir, tmp_path):
     """UDP 14550 held by someone else (another plant, a ground-control program): the plant
-    cannot read PX4's mode, so the mission clock starts at PX4's first arming (its actuator
+    cannot read PX4's mode, so the mission clock starts once PX4 is armed (its actuator
     outputs' armed flag) and the mission's disturbances still fire on time."""
     import socket
 

@@ -7,7 +7,7 @@ is reported in tens of MB.
 
 The plant's truth is put beside the app's ticks on CLOCK_MONOTONIC when both logs carry it
 (the app's /clock: mission time 0; each truth row and plant event: mono_s), else on the plant's
-own mission clock (from its first vehicle in OFFBOARD: ahead of the app's by the OFFBOARD
+own mission clock (from its vehicles all armed in OFFBOARD: ahead of the app's by the arm
 command's round trip, and apart from it by any time the plant dropped after a stall).
 """
 
