@@ -200,3 +200,19 @@ def test_a_load_on_the_floor_in_flight_switches_swing_control_off_and_says_so():
     up = [runner.update(t + (10 + k) * DT, hover) for k in range(20)]
     assert up[-1].swing_on
     assert "the load is in the air again" in [e["text"] for tk in up for e in tk.events]
+
+
+def test_circle_errors_measured_after_the_first_turn_or_after_the_spin_up_of_a_single_turn():
+    """The report's circle error window: from the end of the first revolution (the paper's
+    steady circle); a circle of one turn has none after it, so from its spin-up's end (it was
+    from the task's end: an empty window reported as 0 m, which the tuner scored as perfect)."""
+    from offboard.core.runner import _first_revolution_s
+    from offboard.core.trajectories import Circle
+
+    one = Circle((0, 0), 1.0, 0.6, 1.0, revolutions=1, spin_up_s=4.0)
+    assert _first_revolution_s(one) == pytest.approx(4.0)
+    two = Circle((0, 0), 1.0, 0.6, 1.0, revolutions=2, spin_up_s=4.0)
+    t1 = _first_revolution_s(two)
+    phase = two.phase_rad
+    assert 4.0 < t1 < two.duration_s
+    assert abs(phase(t1)[0] - phase(0.0)[0]) == pytest.approx(2 * math.pi, abs=1e-6)

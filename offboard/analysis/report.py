@@ -18,7 +18,7 @@ direction itself (the failure check's swing_limit_deg is on that one).
 Settle: from the waypoint reference's arrival (waypoint segments), a poke, or the segment start,
 until the swing stays under 1 deg for the rest of the window; None if it never does.
 Circle errors are taken after the first revolution (spin-up included), as the paper's figures
-show the steady circle.
+show the steady circle; a circle of one revolution or less, after its spin-up.
 """
 
 from __future__ import annotations

@@ -419,14 +419,17 @@ class _Timed:
 
 
 def _first_revolution_s(trajectory) -> float:
-    """Task time at which a circle has turned once (spin-up included); 0 for other tasks."""
+    """Task time at which a circle has turned once (spin-up included), where its errors are
+    measured from; a circle of one turn or less: from the end of its spin-up (from its end it
+    had no error window, reported as 0 m, which the tuner scored as perfect tracking). 0 for
+    other tasks."""
     phase = getattr(trajectory, "phase_rad", None)
     if phase is None:
         return 0.0
     p0 = phase(0.0)[0]
     lo, hi = 0.0, trajectory.duration_s
-    if abs(phase(hi)[0] - p0) < 2.0 * math.pi:
-        return hi
+    if abs(phase(hi)[0] - p0) <= 2.0 * math.pi + 1e-6:
+        return min(float(trajectory.spin_up_s), 0.5 * hi)
     for _ in range(40):  # bisection: the phase is monotonic
         mid = 0.5 * (lo + hi)
         if abs(phase(mid)[0] - p0) < 2.0 * math.pi:
