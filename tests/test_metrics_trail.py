@@ -207,3 +207,26 @@ def test_slack_field_is_validated():
     with pytest.raises(MissionError, match=r":14:3: control.slack_fail_after_s: expected a "
                                            r"number > 0, got 0"):
         parse_mission(text, "m.yaml")
+
+
+def test_slack_in_the_take_off_is_reported_not_failed():
+    """As the load is picked up its cables come taut one by one (three vehicles on cables a
+    few % off their declared lengths bounce it for up to 0.7 s): slack in the take-off is a
+    slack event, not a failure. The same throw as above, in the take-off with the load up."""
+    text = _HEAD.format(name="lift", tasks="""  - kind: takeoff
+    height_m: 1.0
+    duration_s: 8
+  - kind: hold
+    name: hold
+    duration_s: 3
+    swing_control: on
+""", start="0, 0, 0", sim="  disturbances:\n    - {at_s: 6.0, body: load, impulse_n_s: [0, 0, 0.04]}\n",
+        control="").replace("  start: hovering\n  start_position_m: [0, 0, 0]\n", "")
+    m = parse_mission(text)
+    r = LockstepSim(flight_plan(m), plant_params(m), sim_config(m)).run()
+    rep = build_report(m.name, m.vehicle_names, r.trace, r.events, r.disturbances, r.failures,
+                       r.sim_time_s, r.wall_time_s)
+    thrown = [e for e in rep["slack"] if 6.0 <= e["t_s"] < 7.0]
+    assert rep["ok"], rep["failures"]
+    assert thrown and thrown[0]["duration_s"] > 0.3 and not thrown[0]["failed"], rep["slack"]
+    assert rep["segments"][0]["kind"] == "takeoff" and rep["segments"][0]["slack_s"] > 0.3

@@ -282,7 +282,8 @@ class Control(_Model):
         "(the vertical at hover for one vehicle)."))
     allow_slack_in_flight: Flag = Field(False, **_doc(
         "false: a slack cable while airborne fails the mission (the swing law assumes taut "
-        "cables); true: tolerate it (aggressive steps)."))
+        "cables), outside the take-off, where the cables come taut one by one as the load is "
+        "picked up (reported there, not failed); true: tolerate it (aggressive steps)."))
     slack_fail_after_s: Number = Field(0.2, gt=0, le=10, **_doc(
         "A cable slack in flight fails the mission (allow_slack_in_flight false) only once it "
         "stays slack this long: a short bump (a three-vehicle rig, a gust) is reported as a "

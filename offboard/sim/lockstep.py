@@ -334,7 +334,12 @@ class LockstepSim:
                 if slack_since[i] is None:
                     slack_since[i] = t
                     self._slack_failed[i] = False
+                # not in the take-off: as the load is picked up its cables come taut one by
+                # one (three vehicles on cables 5 % off their declared lengths: slack up to
+                # 0.7 s at lift-off on half the tuner's draws, with any gains; swing control
+                # is off there); reported as slack events all the same
                 if (not cfg.allow_slack_in_flight and not self._slack_failed[i]
+                        and tick.task_kind != "takeoff"
                         and t - slack_since[i] >= cfg.slack_fail_after_s - 1e-9):
                     self._slack_failed[i] = True
                     self._fail(failed, f"slack{i}", t, f"cable {i} slack in flight for "
