@@ -744,7 +744,8 @@ def test_three_vehicles_get_pokes_their_cables_take():
     """Three cables hold the load with no free pendulum mode: the battery's 15 deg poke slackens
     one for good (every candidate would fail), so the battery pokes smaller, says so, and the
     mission's gains fly it with no slack near a failure."""
-    from offboard.studies.tune.scenarios import POKE_DEG, SLACK_MARGIN
+    from offboard.studies.tune.draws import search_draws
+    from offboard.studies.tune.scenarios import POKE_DEG, SIZING_DRAWS, SLACK_MARGIN
 
     data = _data(THREE_RIG)
     pokes = scenarios_for(data)[0]
@@ -757,6 +758,10 @@ def test_three_vehicles_get_pokes_their_cables_take():
     assert f.ok, f.failures
     assert max((e["duration_s"] for e in f.record["slack"]), default=0.0) <= SLACK_MARGIN * 0.2
     assert set(f.items) == {"poke1", "poke2", "height"}
+    # sized on search draws too (a lighter load, other cables): none fails with these gains
+    for d in search_draws(SIZING_DRAWS, 3, 0)[1:]:
+        f = fly(Job((0, 0, 0), pokes.mission_data, d.as_dict(), pokes.pendulum_period_s))
+        assert f.ok, (d.name, f.failures)
 
 
 @pytest.mark.parametrize("kp_z", [1.0, 6.0])

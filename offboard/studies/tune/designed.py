@@ -1,8 +1,8 @@
 """`gains: auto` flown: designed against shipped gains on rigs, in lockstep, declared and drawn.
 
 A rig (`RigSpec`: vehicles, their mass, cable, load, mocap latency) becomes the robustness
-study's mission (a 15 deg poke while holding, then the paper's 2.83 m step, swing control on,
-hovering start; `grid.grid_mission`) with the mission's own swing limit (45 deg) and the gains
+study's mission (a 15 deg poke while holding, sized down for three vehicles as the tuner's
+are, then the paper's 2.83 m step, swing control on, hovering start; `grid.grid_mission`) with the mission's own swing limit (45 deg) and the gains
 to fly (`auto`, `{}` the shipped ones, or a mapping). `fly_rig` flies it on the declared rig
 and on the tuner's held-out draws and returns settle times in T_pend, arrivals, height errors
 and failures.
@@ -24,7 +24,6 @@ from typing import Optional, Sequence
 
 from offboard.studies.tune.draws import Draw, held_out_draws, pendulum_period_s, search_draws
 
-THREE_VEHICLE_POKE_DEG = 5.0   # three cables hold the load: 15 deg slackens one (scenarios.py)
 
 
 @dataclass(frozen=True)
@@ -75,9 +74,6 @@ def rig_mission(rig: RigSpec, gains="auto") -> dict:
     d["control"]["swing_limit_deg"] = 45.0
     sim = d["sim"]
     sim["mocap"] = dict(sim.get("mocap") or {}, latency_s=rig.latency_s)
-    if rig.n_vehicles >= 3:
-        sim["disturbances"] = [dict(x, swing_deg=THREE_VEHICLE_POKE_DEG)
-                               for x in sim["disturbances"]]
     d["gains"] = copy.deepcopy(gains)
     d["name"] = f"rig-{rig.label.replace(' ', '-')}"
     return d
@@ -113,11 +109,39 @@ def _fly(data: dict, draw: Draw) -> Flown:
                  list(f.failures))
 
 
+def with_sized_pokes(data: dict, seed: int = 0) -> tuple[dict, Optional[float]]:
+    """Three or more vehicles: their cables hold the load with no free pendulum, and a poke
+    slackens one whatever the gains, more the larger it is. Sized as the tuner sizes its pokes
+    (`scenarios.largest_poke_deg`, with the shipped gains): (mission data, poke deg, None for
+    no poke). One or two vehicles: as they are."""
+    from offboard.studies.tune.scenarios import POKE_DEG, largest_poke_deg
+
+    if len(data["vehicles"]) < 3:
+        return data, POKE_DEG
+
+    def poked(deg, gains=None):
+        d = copy.deepcopy(data)
+        d["sim"]["disturbances"] = [dict(x, swing_deg=deg) for x in d["sim"]["disturbances"]]
+        if gains is not None:
+            d["gains"] = gains
+        return d
+
+    t_pend = pendulum_period_s(sum(data["load"]["cable_lengths_m"]) /
+                               len(data["load"]["cable_lengths_m"]))
+    deg = largest_poke_deg(lambda x: poked(x, {}), t_pend, seed)
+    if deg is None:
+        d = copy.deepcopy(data)
+        d["sim"]["disturbances"] = []
+        return d, None
+    return poked(deg), deg
+
+
 def fly_rig(rig: RigSpec, gains="auto", held_out: int = 0, seed: int = 0,
             pool=None) -> list[Flown]:
     """The declared rig, then `held_out` of the tuner's held-out draws (on `pool`, an
-    executor with `map`, if given)."""
-    data = rig_mission(rig, gains)
+    executor with `map`, if given). Three or more vehicles: pokes sized by
+    `with_sized_pokes`."""
+    data, _deg = with_sized_pokes(rig_mission(rig, gains), seed)
     draws = search_draws(1, rig.n_vehicles, seed)[:1] + held_out_draws(held_out,
                                                                        rig.n_vehicles, seed)
     if pool is None:

@@ -37,6 +37,10 @@ LAND_S = 6.0
 POKE_DEG = 15.0
 SMALLER_POKES_DEG = (10.0, 7.0, 5.0, 3.0)
 SLACK_MARGIN = 0.5
+# three or more vehicles: a poke is sized on the declared rig and on this many search draws
+# (the declared one among them), as a poke that only the declared rig flies without slack
+# failed 1-4 of 6 held-out draws whatever the gains (a lighter load, other cables)
+SIZING_DRAWS = 4
 
 
 @dataclass(frozen=True)
@@ -208,6 +212,34 @@ def _slackens(probe, limit: float) -> Optional[str]:
     return None
 
 
+def poke_flies(data: dict, t_pend_s: float, seed: int = 0) -> Optional[str]:
+    """Why the pokes of mission `data` (its own gains) slacken a cable too long for a tune
+    (`_slackens`) on the declared rig or, three or more vehicles, on any of the first
+    SIZING_DRAWS search draws; None if they do not."""
+    from offboard.mission.loader import Mission
+    from offboard.studies.tune.draws import search_draws
+    from offboard.studies.tune.evaluate import Job, fly
+
+    n = len(data["vehicles"])
+    limit = float(Mission.model_validate(data).control.slack_fail_after_s)
+    for draw in search_draws(SIZING_DRAWS if n >= 3 else 1, n, seed):
+        f = fly(Job((0, 0, 0), data, draw.as_dict(), t_pend_s, keep_trace=True,
+                    skip_final_land=True))
+        why = _slackens(f, limit)
+        if why is not None:
+            return why if draw.name == "declared" else f"{why} ({draw.name})"
+    return None
+
+
+def largest_poke_deg(make, t_pend_s: float, seed: int = 0) -> Optional[float]:
+    """The largest of POKE_DEG and SMALLER_POKES_DEG whose mission `make(deg)` flies its pokes
+    without a cable slack too long (`poke_flies`), or None."""
+    for deg in (POKE_DEG,) + SMALLER_POKES_DEG:
+        if poke_flies(make(deg), t_pend_s, seed) is None:
+            return deg
+    return None
+
+
 def _pokes_that_fly(data: dict, s: Scenario, probe, seed: int):
     """(scenario, probe) with the largest poke the mission's own gains fly on the declared rig
     without slackening a cable too long (`_slackens`): POKE_DEG, else the largest of
@@ -217,12 +249,15 @@ def _pokes_that_fly(data: dict, s: Scenario, probe, seed: int):
 
     limit = float(Mission.model_validate(s.mission_data).control.slack_fail_after_s)
     why = _slackens(probe, limit)
+    if why is None and len(data["vehicles"]) >= 3:
+        why = poke_flies(s.mission_data, s.pendulum_period_s, seed)
     if why is None:
         return s, probe
-    for deg in SMALLER_POKES_DEG:
-        smaller = pokes_scenario(data, deg)
-        p = _probe(smaller, seed)
-        if _slackens(p, limit) is None:
-            return replace(smaller, description=f"{smaller.description} ({POKE_DEG:g} deg "
-                                                f"pokes slacken a cable of this rig: {why})"), p
-    return None, None
+    deg = largest_poke_deg(lambda x: pokes_scenario(data, x).mission_data, s.pendulum_period_s,
+                           seed)
+    if deg is None:
+        return None, None
+    smaller = pokes_scenario(data, deg)
+    return replace(smaller, description=f"{smaller.description} ({POKE_DEG:g} deg pokes "
+                                        f"slacken a cable of this rig: {why})"), \
+        _probe(smaller, seed)
