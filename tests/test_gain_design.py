@@ -235,3 +235,33 @@ def test_designed_gains_fly_the_tuners_held_out_draws_of_the_issue_rig():
     assert all(not f.failures for f in auto)
     worst = max(f.poke_T for f in auto[1:])
     assert worst < 3.0 and worst < max(f.poke_T for f in ship[1:])
+
+
+def test_three_vehicles_fly_eq16_softer_and_the_formation_does_not_drift(tmp_path, capsys):
+    """Three cables fix the load to the formation: `gains: auto` is the shipped gains with
+    kp_load 3. On cables a few % apart (a held-out draw: 0.968/1.023/0.963, hover thrust
+    -0.05/+0.01/+0.05 on 0.46) the shipped kp_load 7 pulled each cable towards a direction the others'
+    did not allow, and a vehicle drifted 1 m out of the study's geofence in 2.5 s."""
+    from offboard.cli import main
+    from offboard.studies.tune.designed import RigSpec, _fly, rig_mission, with_sized_pokes
+    from offboard.studies.tune.draws import held_out_draws
+
+    rig = RigSpec(3, 1.79, 0.065, 0.013, 0.56, 0.46, 0.15)
+    m = Mission.model_validate(rig_mission(rig))
+    assert auto_gains.design_for(m).gains == gd.FORMATION
+    assert gd.FORMATION.kp_load == 3.0 and gd.FORMATION.kd_load == gd.SHIPPED.kd_load
+    draw = held_out_draws(6, 3, 0)[1]   # as `python -m offboard.studies.tune.designed` flies it
+    assert draw.name == "held-out 2" and max(draw.cable_factor) - min(draw.cable_factor) > 0.05
+    data, deg = with_sized_pokes(rig_mission(rig, "auto"))
+    assert deg is None   # even a 3 deg poke slackens a cable of this light-load rig
+    auto, shipped = _fly(data, draw), _fly(dict(data, gains={}), draw)
+    print(f"three vehicles, held-out 2: auto {auto.failures[:1]}, shipped {shipped.failures[:1]}")
+    assert any("geofence" in f for f in shipped.failures), shipped.failures
+    assert not auto.failures, auto.failures
+    path = tmp_path / "m3.yaml"
+    import yaml
+
+    path.write_text(yaml.safe_dump(rig_mission(rig), sort_keys=False))
+    assert main(["gains", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "three vehicles or more" in text and "swing damping ratio" not in text

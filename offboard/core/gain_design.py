@@ -32,13 +32,13 @@ later than with them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional, Sequence
 
 import numpy as np
 
 __all__ = ["Rig", "HorizontalGains", "Prediction", "Variation", "VARIATIONS", "SHIPPED",
-           "predict", "design", "DesignResult"]
+           "FORMATION", "predict", "design", "DesignResult"]
 
 G = 9.81
 POKE_DEG = 15.0
@@ -133,6 +133,12 @@ class HorizontalGains:
 
 SHIPPED = HorizontalGains(kp=1.6, kd=3.7, ki=0.3, kp_load=7.0, kd_load=0.95)
 """The schema's default (the paper's rig's) horizontal gains, for comparison."""
+FORMATION = replace(SHIPPED, kp_load=3.0)
+"""Three vehicles or more: the shipped gains with eq. 16's P at 3. Their cables fix the load to
+the formation, and on cables a few % apart each vehicle's P pulls its own cable towards a
+direction the others do not allow: at 7 a formation drifted into the geofence (a vehicle 1 m
+out in 2-3 s) on 3 of 42 flights of six rigs (held-out draws, lockstep sim), at 3 on none;
+failed flights 10 -> 5 of 42 (what is left: a cable slack in the 2.83 m raw step)."""
 
 
 @dataclass(frozen=True)
@@ -709,7 +715,7 @@ def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
     """Horizontal gains of eq. 13/16 for `rig`, robust over `variations` (see the module
     docstring). Deterministic; well under a second.
 
-    The shipped gains for three vehicles or more, and where they suffice
+    FORMATION for three vehicles or more, the shipped gains where they suffice
     (:func:`_shipped_suffice`); else the cost over a
     coarse grid (and the shipped gains), then a simplex search from the best of them, the
     shipped gains unless something beats them. Where that misses the targets on the declared
@@ -718,9 +724,9 @@ def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
     inner loop with 30 ms: the step 2.32 T_pend predicted, 1.79 looser)."""
     if rig.n_vehicles >= 3:
         # three taut cables or more fix the load to the vehicles' formation: no pendulum to
-        # model (a 5 deg poke slackens a cable instead). The shipped gains flew every 3-vehicle
-        # rig tried; a design on the pendulum model slackened a cable in a step (L 1.9 m, 27 ms)
-        return DesignResult(SHIPPED, 0.0, 0, _robust_damping(rig, SHIPPED, variations))
+        # model (a poke slackens a cable instead); a design on the pendulum model slackened a
+        # cable in a step (L 1.9 m, 27 ms). FORMATION: the shipped gains, eq. 16's P softer
+        return DesignResult(FORMATION, 0.0, 0, _robust_damping(rig, FORMATION, variations))
     poke, step, arrive, _ = _settles(rig, variations[:1], SHIPPED, DESIGN_MARGIN * SETTLE_DEG,
                                      _window_s(rig))[0]
     refs = (poke, step, arrive if math.isfinite(arrive) else _window_s(rig))

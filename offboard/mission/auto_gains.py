@@ -129,6 +129,12 @@ def comparison(mission) -> tuple[list[str], gd.HorizontalGains]:
     for attr, label, unit in _ROWS:
         lines.append(f"{label + ' [' + unit + ']':28s} {getattr(ours, attr):10.4g} "
                      f"{getattr(other, attr):10.4g}")
+    if rig.n_vehicles >= 3:
+        lines += ["three vehicles or more: their cables fix the load to the formation, no "
+                  "pendulum to design for;", "designed = the defaults with gains.kp_load 3 "
+                  "(docs/architecture.md); no prediction: `offboard sim` or `offboard tune` "
+                  "fly it"]
+        return lines, ours
     lines.append("predicted (lockstep-sim model, declared rig):")
     for label, fn in (("swing damping ratio", lambda p: f"{p.damping:.2f}"),
                       ("15 deg poke settle [T_pend]", lambda p: _t2(p.poke_settle_T)),
