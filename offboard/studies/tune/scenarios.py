@@ -4,7 +4,8 @@
 while swing control is on, a step waypoint with swing control on, a circle), it is the one
 scenario: its own tasks and pokes, its own start. Otherwise the standard battery on the
 mission's rig (its vehicles, load, gains, control, mocap and `sim:` noise, latency and wind),
-each starting hovering at the mission's working height:
+each starting hovering at the mission's working height (three or more vehicles: taking off
+there and holding 3 s first, `_variant`):
 
 - ``pokes``: a hold with swing control on and a 15 deg poke of the load in two directions,
   `window_s` after each: one vehicle along x and y; more vehicles across the formation's axis
@@ -34,6 +35,8 @@ from typing import Optional
 from offboard.studies.tune.draws import pendulum_period_s
 
 LAND_S = 6.0
+LIFT_S = 8.0      # three or more vehicles: the battery's take-off without one in the mission
+SETTLE_S = 3.0    # and its hold before what is scored
 POKE_DEG = 15.0
 SMALLER_POKES_DEG = (10.0, 7.0, 5.0, 3.0)
 SLACK_MARGIN = 0.5
@@ -74,14 +77,38 @@ def _working_height(data: dict) -> float:
     return float(start[2]) if start else 1.0
 
 
+def _lift_s(data: dict) -> float:
+    """Three or more vehicles: how long the battery's flights take off and settle before what
+    they score (the mission's own take-off, else LIFT_S, then SETTLE_S)."""
+    t = _first(data, "takeoff")
+    return float(t.get("duration_s", LIFT_S)) if t is not None else LIFT_S
+
+
 def _variant(base: dict, name: str, tasks: list, start_m, disturbances=()) -> dict:
+    """`base` flying `tasks` from a hover at `start_m` (the load's position), `disturbances`
+    at their mission times. Three or more vehicles take off there instead and hold SETTLE_S
+    first (the disturbances later by as much): started hovering on a draw's cables, a few %
+    off the declared lengths, the vehicles start where those cables put them, centimetres
+    off their references, and three cables that hold the load slackened as the controller
+    took them there (a third of the held-out draws failed in the first second, whatever the
+    gains), which a flight that takes off never sees."""
     d = copy.deepcopy(base)
     d["name"] = name
     d.pop("description", None)
-    d["tasks"] = tasks
     sim = dict(d.get("sim") or {})
-    sim.update({"start": "hovering", "start_position_m": [float(c) for c in start_m],
-                "initial_swing_deg": 0.0, "disturbances": list(disturbances)})
+    x, y, z = (float(c) for c in start_m)
+    if len(d["vehicles"]) >= 3:
+        lift = _lift_s(base)
+        tasks = [{"kind": "takeoff", "name": "lift", "height_m": z, "duration_s": lift},
+                 {"kind": "hold", "name": "settle", "duration_s": SETTLE_S,
+                  "swing_control": True}] + list(tasks)
+        disturbances = [dict(dd, at_s=float(dd["at_s"]) + lift + SETTLE_S)
+                        for dd in disturbances]
+        sim.update({"start": "on_ground", "start_position_m": [x, y, 0.0]})
+    else:
+        sim.update({"start": "hovering", "start_position_m": [x, y, z]})
+    d["tasks"] = tasks
+    sim.update({"initial_swing_deg": 0.0, "disturbances": list(disturbances)})
     d["sim"] = sim
     return d
 
