@@ -237,11 +237,43 @@ def test_designed_gains_fly_the_tuners_held_out_draws_of_the_issue_rig():
     assert worst < 3.0 and worst < max(f.poke_T for f in ship[1:])
 
 
-def test_three_vehicles_fly_eq16_softer_and_the_formation_does_not_drift(tmp_path, capsys):
+def test_three_vehicles_accelerate_no_harder_than_keeps_every_cable_taut(monkeypatch):
+    """The load follows the formation only while a + g e3 stays inside the cables' cone
+    (inscribed half-angle b, tan b = tan(alpha) cos(pi / n)): the plan holds each vehicle's
+    horizontal acceleration to 0.85 g tan b for three vehicles or more. A 2.83 m raw step on a
+    light load at the declared 5 m/s^2 slackened a cable (a held-out draw); at the cap, not."""
+    from offboard.core.formation import taut_accel_limit_m_s2
+    from offboard.mission.plan import flight_plan
+    from offboard.studies.tune.designed import RigSpec, _fly, rig_mission, with_sized_pokes
+    from offboard.studies.tune.draws import held_out_draws
+
+    a3 = taut_accel_limit_m_s2(3, math.radians(30))
+    assert a3 == pytest.approx(0.85 * 9.81 * math.tan(math.radians(30)) * 0.5)
+    assert taut_accel_limit_m_s2(2, 0.5) == math.inf == taut_accel_limit_m_s2(1, 0.0)
+    assert taut_accel_limit_m_s2(4, math.radians(30)) > a3
+    rig = RigSpec(3, 0.99, 0.039, 0.023, 0.54, 0.51, 0.125)
+    data, _deg = with_sized_pokes(rig_mission(rig))
+    m = Mission.model_validate(data)
+    assert m.load.formation_half_angle_deg == 30
+    assert all(v.limits.max_horizontal_accel_m_s2 == pytest.approx(a3)
+               for v in flight_plan(m).vehicles)
+    two = Mission.model_validate(rig_mission(RigSpec(2, 0.99, 0.039)))
+    assert all(v.limits.max_horizontal_accel_m_s2 == 5.0 for v in flight_plan(two).vehicles)
+    draw = held_out_draws(6, 3, 0)[3]
+    capped = _fly(data, draw)
+    assert not capped.failures, capped.failures
+    monkeypatch.setattr("offboard.mission.plan.taut_accel_limit_m_s2",
+                        lambda n, a: math.inf)   # as before the cap
+    uncapped = _fly(data, draw)
+    assert any("slack in flight" in f for f in uncapped.failures), uncapped.failures
+    assert capped.arrive_s < uncapped.arrive_s + 0.3
+
+
+def test_three_vehicles_fly_eq16_softer_and_the_step_arrives(tmp_path, capsys):
     """Three cables fix the load to the formation: `gains: auto` is the shipped gains with
-    kp_load 3. On cables a few % apart (a held-out draw: 0.968/1.023/0.963, hover thrust
-    -0.05/+0.01/+0.05 on 0.46) the shipped kp_load 7 pulled each cable towards a direction the others'
-    did not allow, and a vehicle drifted 1 m out of the study's geofence in 2.5 s."""
+    kp_load 3. On cables a few % apart each vehicle's P pulls its own cable towards a
+    direction the others' do not allow; at the shipped 7 the study's 2.83 m step arrived in
+    11.6 s on this draw (7.1-7.3 s at 3 on every draw of nine rigs)."""
     from offboard.cli import main
     from offboard.studies.tune.designed import RigSpec, _fly, rig_mission, with_sized_pokes
     from offboard.studies.tune.draws import held_out_draws
@@ -250,14 +282,15 @@ def test_three_vehicles_fly_eq16_softer_and_the_formation_does_not_drift(tmp_pat
     m = Mission.model_validate(rig_mission(rig))
     assert auto_gains.design_for(m).gains == gd.FORMATION
     assert gd.FORMATION.kp_load == 3.0 and gd.FORMATION.kd_load == gd.SHIPPED.kd_load
-    draw = held_out_draws(6, 3, 0)[1]   # as `python -m offboard.studies.tune.designed` flies it
-    assert draw.name == "held-out 2" and max(draw.cable_factor) - min(draw.cable_factor) > 0.05
-    data, deg = with_sized_pokes(rig_mission(rig, "auto"))
-    assert deg is None   # even a 3 deg poke slackens a cable of this light-load rig
+    draw = held_out_draws(6, 3, 0)[0]   # as `python -m offboard.studies.tune.designed` flies it
+    assert max(draw.cable_factor) - min(draw.cable_factor) > 0.05
+    data, _deg = with_sized_pokes(rig_mission(rig, "auto"))
     auto, shipped = _fly(data, draw), _fly(dict(data, gains={}), draw)
-    print(f"three vehicles, held-out 2: auto {auto.failures[:1]}, shipped {shipped.failures[:1]}")
-    assert any("geofence" in f for f in shipped.failures), shipped.failures
-    assert not auto.failures, auto.failures
+    print(f"three vehicles, {draw.name}: step arrives in {auto.arrive_s} s (auto), "
+          f"{shipped.arrive_s} s (shipped)")
+    assert not auto.failures and not shipped.failures, (auto.failures, shipped.failures)
+    assert auto.arrive_s < 8.0
+    assert shipped.arrive_s is None or shipped.arrive_s > auto.arrive_s + 2.0
     path = tmp_path / "m3.yaml"
     import yaml
 

@@ -379,6 +379,22 @@ def _load_and_axis(formation: Formation, trajectory: Trajectory, t_s: float, axi
 # Circle feasibility (steady state, eq. 18 at full omega).
 
 
+TAUT_MARGIN = 0.85
+
+
+def taut_accel_limit_m_s2(n_vehicles: int, half_angle_rad: float,
+                          gravity_m_s2: float = GRAVITY_M_S2) -> float:
+    """Three vehicles or more: the largest horizontal acceleration of the formation, in its
+    worst direction, that keeps every cable taut, times TAUT_MARGIN, m/s^2 (inf for one or
+    two, whose load swings instead). The load follows only while a + g e3 stays inside the
+    cables' cone, whose inscribed half-angle b has tan b = tan(alpha) cos(pi / n): 2.83 m/s^2
+    for three at 30 deg. A 2.83 m step at the default 5 m/s^2 slackened a cable on 6 of 18
+    held-out draws of three light-load rigs (lockstep sim), at 2.5 on none, 0.12 s later."""
+    if n_vehicles < 3:
+        return math.inf
+    return TAUT_MARGIN * gravity_m_s2 * math.tan(half_angle_rad) * math.cos(math.pi / n_vehicles)
+
+
 def circle_tilt_rad(radius_m: float, omega_rad_s: float,
                     gravity_m_s2: float = GRAVITY_M_S2) -> float:
     """beta = atan(r omega^2 / g): tilt of the cable cone from the vertical, rad."""

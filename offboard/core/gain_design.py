@@ -136,9 +136,10 @@ SHIPPED = HorizontalGains(kp=1.6, kd=3.7, ki=0.3, kp_load=7.0, kd_load=0.95)
 FORMATION = replace(SHIPPED, kp_load=3.0)
 """Three vehicles or more: the shipped gains with eq. 16's P at 3. Their cables fix the load to
 the formation, and on cables a few % apart each vehicle's P pulls its own cable towards a
-direction the others do not allow: at 7 a formation drifted into the geofence (a vehicle 1 m
-out in 2-3 s) on 3 of 42 flights of six rigs (held-out draws, lockstep sim), at 3 on none;
-failed flights 10 -> 5 of 42 (what is left: a cable slack in the 2.83 m raw step)."""
+direction the others do not allow: nine rigs, 7 flights each (declared, 6 held-out draws),
+the 2.83 m step's worst arrival 7.1-7.3 s at 3 against 7.6-11.6 s (once never) at 7, no
+failure with either (lockstep sim; started hovering, before the take-off starts and the
+acceleration cap, 7 drifted a formation into the geofence on 3 of 42 flights, 3 on none)."""
 
 
 @dataclass(frozen=True)

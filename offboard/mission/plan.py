@@ -12,7 +12,7 @@ from dataclasses import replace
 from sitl_plant.model import LoadParams, PlantParams, VehicleParams, WindParams
 
 from offboard.core.control import PositionPidGains, SwingPdGains, VehicleLimits
-from offboard.core.formation import Formation
+from offboard.core.formation import Formation, taut_accel_limit_m_s2
 from offboard.core.runner import FlightPlan, TaskSpec, VehicleSpec
 
 _TASK_FIELDS = {
@@ -28,13 +28,24 @@ def _task_name(task, index: int) -> str:
     return task.name or f"{task.kind}{index}"
 
 
+def horizontal_accel_limit_m_s2(mission, declared_m_s2: float) -> float:
+    """A vehicle's horizontal acceleration bound: as declared, and for three vehicles or more
+    no more than keeps every cable taut (`formation.taut_accel_limit_m_s2`)."""
+    n = len(mission.vehicles)
+    if n < 3:
+        return float(declared_m_s2)
+    taut = taut_accel_limit_m_s2(n, math.radians(mission.load.formation_half_angle_deg))
+    return float(min(declared_m_s2, max(taut, 0.1)))
+
+
 def flight_plan(mission) -> FlightPlan:
     vehicles = []
     for v in mission.vehicles:
         lim = v.limits
         limits = VehicleLimits(tilt_max_deg=lim.tilt_max_deg, thrust_min=lim.thrust_min,
                                thrust_max=lim.thrust_max,
-                               max_horizontal_accel_m_s2=lim.max_horizontal_accel_m_s2,
+                               max_horizontal_accel_m_s2=horizontal_accel_limit_m_s2(
+                                   mission, lim.max_horizontal_accel_m_s2),
                                max_vertical_accel_m_s2=lim.max_vertical_accel_m_s2)
         yaw = math.radians(v.yaw_deg) if v.yaw_deg is not None else 0.0
         vehicles.append(VehicleSpec(v.name, v.mass_kg, v.hover_thrust, limits, yaw))

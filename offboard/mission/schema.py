@@ -99,7 +99,10 @@ class Limits(_Model):
         "with MPC_ACC_HOR_MAX; here it bounds the controller's output). "
         "With a heavy load this, not tilt_max_deg, can bound a step: one vehicle, 0.5 m "
         "cable, 0.2 kg load, the best gains of a 600-trial tune: the paper's step settles in "
-        "1.55 T_pend at 5, 1.51 at 6, 1.48 at 7 (where the 35 deg tilt takes over)."))
+        "1.55 T_pend at 5, 1.51 at 6, 1.48 at 7 (where the 35 deg tilt takes over). Three "
+        "vehicles or more: also no more than 0.85 g tan(formation_half_angle_deg) cos(180 deg "
+        "/ n), past which the formation's acceleration slackens a cable (2.4 m/s^2 for three "
+        "at 30 deg)."))
     max_vertical_accel_m_s2: Number = Field(4.0, ge=0.1, le=8.8, **_doc(
         "Largest vertical acceleration the outer loop commands, up or down, m/s^2 (below g, so "
         "the thrust always points up)."))

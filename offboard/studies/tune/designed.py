@@ -76,6 +76,10 @@ def rig_mission(rig: RigSpec, gains="auto") -> dict:
     sim["mocap"] = dict(sim.get("mocap") or {}, latency_s=rig.latency_s)
     d["gains"] = copy.deepcopy(gains)
     d["name"] = f"rig-{rig.label.replace(' ', '-')}"
+    if rig.n_vehicles >= 3:   # taking off first, as the tuner's battery does (scenarios._variant)
+        from offboard.studies.tune.scenarios import _variant
+
+        d = _variant(d, d["name"], d["tasks"], sim["start_position_m"], sim["disturbances"])
     return d
 
 
