@@ -352,7 +352,27 @@ def cmd_check(args) -> int:
             continue
         for text in warnings_for(m):  # a warning leaves the exit code as it is
             print(f"{path}: warning: {text}")
+        for text in _plan_notes(m):
+            print(f"{path}: note: {text}")
     return EXIT_BAD_INPUT if bad else EXIT_OK
+
+
+def _plan_notes(mission) -> list[str]:
+    """What the flight plan holds tighter than the mission declares (three vehicles or more:
+    the horizontal acceleration that keeps every cable taut)."""
+    from offboard.mission.plan import horizontal_accel_limit_m_s2
+
+    held_by: dict[tuple, list[str]] = {}
+    for v in mission.vehicles:
+        declared = float(v.limits.max_horizontal_accel_m_s2)
+        held = horizontal_accel_limit_m_s2(mission, declared)
+        if held < declared:
+            held_by.setdefault((declared, held), []).append(v.name)
+    return [f"limits.max_horizontal_accel_m_s2 {declared:g} of {', '.join(names)}: held to "
+            f"{held:.2g} m/s^2, past which {len(mission.vehicles)} vehicles' acceleration "
+            f"slackens a cable (formation_half_angle_deg "
+            f"{mission.load.formation_half_angle_deg:g})"
+            for (declared, held), names in held_by.items()]
 
 
 def cmd_gains(args) -> int:

@@ -237,7 +237,8 @@ def test_designed_gains_fly_the_tuners_held_out_draws_of_the_issue_rig():
     assert worst < 3.0 and worst < max(f.poke_T for f in ship[1:])
 
 
-def test_three_vehicles_accelerate_no_harder_than_keeps_every_cable_taut(monkeypatch):
+def test_three_vehicles_accelerate_no_harder_than_keeps_every_cable_taut(monkeypatch, tmp_path,
+                                                                         capsys):
     """The load follows the formation only while a + g e3 stays inside the cables' cone
     (inscribed half-angle b, tan b = tan(alpha) cos(pi / n)): the plan holds each vehicle's
     horizontal acceleration to 0.85 g tan b for three vehicles or more. A 2.83 m raw step on a
@@ -267,6 +268,16 @@ def test_three_vehicles_accelerate_no_harder_than_keeps_every_cable_taut(monkeyp
     uncapped = _fly(data, draw)
     assert any("slack in flight" in f for f in uncapped.failures), uncapped.failures
     assert capped.arrive_s < uncapped.arrive_s + 0.3
+    monkeypatch.undo()
+    import yaml
+
+    from offboard.cli import main
+
+    path = tmp_path / "three.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    assert main(["check", str(path)]) == 0
+    notes = [x for x in capsys.readouterr().out.splitlines() if ": note: " in x]
+    assert len(notes) == 1 and "held to 2.4 m/s^2" in notes[0] and "q1, q2, q3" in notes[0]
 
 
 def test_three_vehicles_fly_eq16_softer_and_the_step_arrives(tmp_path, capsys):
