@@ -28,12 +28,11 @@ def rig_of(mission) -> gd.Rig:
     load = mission.load
     share = load.mass_kg / n
     light = min(vs, key=lambda v: v.mass_kg)
-    limit = min(gd.accel_limit(v.limits.max_horizontal_accel_m_s2, v.limits.tilt_max_deg,
-                               v.mass_kg, share) for v in vs)
-    if n >= 3:   # as the plan holds it (mission.plan.horizontal_accel_limit_m_s2)
-        from offboard.core.formation import taut_accel_limit_m_s2
+    from offboard.mission.plan import horizontal_accel_limit_m_s2   # as the plan holds it
 
-        limit = min(limit, taut_accel_limit_m_s2(n, math.radians(load.formation_half_angle_deg)))
+    limit = min(gd.accel_limit(horizontal_accel_limit_m_s2(mission,
+                                                           v.limits.max_horizontal_accel_m_s2),
+                               v.limits.tilt_max_deg, v.mass_kg, share) for v in vs)
     tau = max(float(v.attitude_time_constant_s) for v in vs)
     lengths = [float(x) for x in load.cable_lengths_m]
     return gd.Rig(n_vehicles=n, vehicle_mass_kg=float(light.mass_kg),

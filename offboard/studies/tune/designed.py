@@ -2,10 +2,11 @@
 
 A rig (`RigSpec`: vehicles, their mass, cable, load, mocap latency) becomes the robustness
 study's mission (a 15 deg poke while holding, sized down for three vehicles as the tuner's
-are, then the paper's 2.83 m step, swing control on, hovering start; `grid.grid_mission`) with the mission's own swing limit (45 deg) and the gains
-to fly (`auto`, `{}` the shipped ones, or a mapping). `fly_rig` flies it on the declared rig
-and on the tuner's held-out draws and returns settle times in T_pend, arrivals, height errors
-and failures.
+are, then the paper's 2.83 m step, swing control on, hovering start, three vehicles taking off
+first; `grid.grid_mission`) with the mission's own swing limit (45 deg) and the gains to fly
+(`auto`, `{}` the shipped ones, or a mapping). `fly_rig` flies it on the declared rig and on
+the tuner's held-out draws and returns settle times in T_pend, arrivals, height errors and
+failures.
 
     python -m offboard.studies.tune.designed [--held-out N] [--quick]
 
@@ -23,7 +24,6 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 from offboard.studies.tune.draws import Draw, held_out_draws, pendulum_period_s, search_draws
-
 
 
 @dataclass(frozen=True)
@@ -76,10 +76,10 @@ def rig_mission(rig: RigSpec, gains="auto") -> dict:
     sim["mocap"] = dict(sim.get("mocap") or {}, latency_s=rig.latency_s)
     d["gains"] = copy.deepcopy(gains)
     d["name"] = f"rig-{rig.label.replace(' ', '-')}"
-    if rig.n_vehicles >= 3:   # taking off first, as the tuner's battery does (scenarios._variant)
-        from offboard.studies.tune.scenarios import _variant
+    if rig.n_vehicles >= 3:   # taking off first, as the tuner's battery does (scenarios.variant)
+        from offboard.studies.tune.scenarios import variant
 
-        d = _variant(d, d["name"], d["tasks"], sim["start_position_m"], sim["disturbances"])
+        d = variant(d, d["name"], d["tasks"], sim["start_position_m"], sim["disturbances"])
     return d
 
 
@@ -132,7 +132,7 @@ def with_sized_pokes(data: dict, seed: int = 0) -> tuple[dict, Optional[float]]:
 
     t_pend = pendulum_period_s(sum(data["load"]["cable_lengths_m"]) /
                                len(data["load"]["cable_lengths_m"]))
-    deg = largest_poke_deg(lambda x: poked(x, {}), t_pend, seed)
+    deg, _flown = largest_poke_deg(lambda x: poked(x, {}), t_pend, seed)
     if deg is None:
         d = copy.deepcopy(data)
         d["sim"]["disturbances"] = []

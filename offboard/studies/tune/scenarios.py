@@ -5,7 +5,7 @@ while swing control is on, a step waypoint with swing control on, a circle), it 
 scenario: its own tasks and pokes, its own start. Otherwise the standard battery on the
 mission's rig (its vehicles, load, gains, control, mocap and `sim:` noise, latency and wind),
 each starting hovering at the mission's working height (three or more vehicles: taking off
-there and holding 3 s first, `_variant`):
+there and holding 3 s first, `variant`):
 
 - ``pokes``: a hold with swing control on and a 15 deg poke of the load in two directions,
   `window_s` after each: one vehicle along x and y; more vehicles across the formation's axis
@@ -78,13 +78,13 @@ def _working_height(data: dict) -> float:
 
 
 def _lift_s(data: dict) -> float:
-    """Three or more vehicles: how long the battery's flights take off and settle before what
-    they score (the mission's own take-off, else LIFT_S, then SETTLE_S)."""
+    """Three or more vehicles: how long the battery's flights take off (the mission's own
+    take-off, else LIFT_S); SETTLE_S of hold follow."""
     t = _first(data, "takeoff")
     return float(t.get("duration_s", LIFT_S)) if t is not None else LIFT_S
 
 
-def _variant(base: dict, name: str, tasks: list, start_m, disturbances=()) -> dict:
+def variant(base: dict, name: str, tasks: list, start_m, disturbances=()) -> dict:
     """`base` flying `tasks` from a hover at `start_m` (the load's position), `disturbances`
     at their mission times. Three or more vehicles take off there instead and hold SETTLE_S
     first (the disturbances later by as much): started hovering on a draw's cables, a few %
@@ -120,7 +120,7 @@ def pokes_scenario(data: dict, swing_deg: float = POKE_DEG) -> Scenario:
     w = window_s(t_pend)
     axis = float((data.get("load") or {}).get("formation_axis_deg", 0.0))
     land = {"kind": "land", "duration_s": LAND_S, "swing_control": True}
-    pokes = _variant(data, f"{data.get('name', 'mission')}-tune-pokes", [
+    pokes = variant(data, f"{data.get('name', 'mission')}-tune-pokes", [
         {"kind": "hold", "name": "pokes", "duration_s": 1.0 + 2 * w, "swing_control": True},
         land], [0.0, 0.0, _working_height(data)], [
         {"at_s": 1.0, "body": "load", "swing_deg": swing_deg, "direction_deg": axis + 90.0},
@@ -140,7 +140,7 @@ def battery(data: dict) -> list[Scenario]:
     p0 = [0.0, 0.0, h]
     land = {"kind": "land", "duration_s": LAND_S, "swing_control": True}
     base = data.get("name", "mission")
-    step = _variant(data, f"{base}-tune-step", [
+    step = variant(data, f"{base}-tune-step", [
         {"kind": "waypoint", "name": "step", "to_m": [p0[0] + 1.0, p0[1], h], "profile": "step",
          "hold_s": w, "swing_control": True}, land], p0)
     circ = _first(data, "circle")
@@ -156,7 +156,7 @@ def battery(data: dict) -> list[Scenario]:
         centre, ch, r = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])], h, 1.0
         om, revs, spin = (1.25 if n == 1 else 0.75), 2.0, 3.0
         what = f"a 1 m circle at {om:g} rad/s"
-    circle = _variant(data, f"{base}-tune-circle", [
+    circle = variant(data, f"{base}-tune-circle", [
         {"kind": "circle", "name": "circle", "centre_m": centre, "height_m": ch, "radius_m": r,
          "omega_rad_s": om, "revolutions": revs, "spin_up_s": spin, "swing_control": True},
         land], [centre[0] + r, centre[1], ch])
@@ -239,52 +239,54 @@ def _slackens(probe, limit: float) -> Optional[str]:
     return None
 
 
-def poke_flies(data: dict, t_pend_s: float, seed: int = 0) -> Optional[str]:
-    """Why the pokes of mission `data` (its own gains) slacken a cable too long for a tune
-    (`_slackens`) on the declared rig or, three or more vehicles, on any of the first
-    SIZING_DRAWS search draws; None if they do not."""
+def poke_flies(data: dict, t_pend_s: float, seed: int = 0, declared=None):
+    """(why, declared) for the pokes of mission `data` (its own gains): why they slacken a
+    cable too long for a tune (`_slackens`) on the declared rig or, three or more vehicles, on
+    any of the first SIZING_DRAWS search draws (None if they do not), and the declared rig's
+    flight (`_probe`; `declared` if already flown)."""
     from offboard.mission.loader import Mission
     from offboard.studies.tune.draws import search_draws
     from offboard.studies.tune.evaluate import Job, fly
 
     n = len(data["vehicles"])
     limit = float(Mission.model_validate(data).control.slack_fail_after_s)
-    for draw in search_draws(SIZING_DRAWS if n >= 3 else 1, n, seed):
+    if declared is None:
+        declared = _probe(Scenario("pokes", data, t_pend_s, ""), seed)
+    why = _slackens(declared, limit)
+    for draw in search_draws(SIZING_DRAWS, n, seed)[1:] if n >= 3 and why is None else ():
         f = fly(Job((0, 0, 0), data, draw.as_dict(), t_pend_s, keep_trace=True,
                     skip_final_land=True))
         why = _slackens(f, limit)
         if why is not None:
-            return why if draw.name == "declared" else f"{why} ({draw.name})"
-    return None
+            why = f"{why} ({draw.name})"
+            break
+    return why, declared
 
 
-def largest_poke_deg(make, t_pend_s: float, seed: int = 0) -> Optional[float]:
-    """The largest of POKE_DEG and SMALLER_POKES_DEG whose mission `make(deg)` flies its pokes
-    without a cable slack too long (`poke_flies`), or None."""
-    for deg in (POKE_DEG,) + SMALLER_POKES_DEG:
-        if poke_flies(make(deg), t_pend_s, seed) is None:
-            return deg
-    return None
+def largest_poke_deg(make, t_pend_s: float, seed: int = 0,
+                     degrees=(POKE_DEG,) + SMALLER_POKES_DEG):
+    """(deg, its declared-rig flight): the largest of `degrees` whose mission `make(deg)`
+    flies its pokes without a cable slack too long (`poke_flies`), or (None, None)."""
+    for deg in degrees:
+        why, declared = poke_flies(make(deg), t_pend_s, seed)
+        if why is None:
+            return deg, declared
+    return None, None
 
 
 def _pokes_that_fly(data: dict, s: Scenario, probe, seed: int):
-    """(scenario, probe) with the largest poke the mission's own gains fly on the declared rig
-    without slackening a cable too long (`_slackens`): POKE_DEG, else the largest of
-    SMALLER_POKES_DEG; (None, None) if even the smallest does. Other failures stay (the search
-    may find gains that do not fail; a slack cable is the rig's, not the gains')."""
-    from offboard.mission.loader import Mission
-
-    limit = float(Mission.model_validate(s.mission_data).control.slack_fail_after_s)
-    why = _slackens(probe, limit)
-    if why is None and len(data["vehicles"]) >= 3:
-        why = poke_flies(s.mission_data, s.pendulum_period_s, seed)
+    """(scenario, probe) with the largest poke the mission's own gains fly without slackening
+    a cable too long (`poke_flies`: the declared rig, three or more vehicles search draws
+    too): POKE_DEG, else the largest of SMALLER_POKES_DEG; (None, None) if even the smallest
+    does. Other failures stay (the search may find gains that do not fail; a slack cable is
+    the rig's, not the gains')."""
+    why, probe = poke_flies(s.mission_data, s.pendulum_period_s, seed, declared=probe)
     if why is None:
         return s, probe
-    deg = largest_poke_deg(lambda x: pokes_scenario(data, x).mission_data, s.pendulum_period_s,
-                           seed)
+    deg, probe = largest_poke_deg(lambda x: pokes_scenario(data, x).mission_data,
+                                  s.pendulum_period_s, seed, SMALLER_POKES_DEG)
     if deg is None:
         return None, None
     smaller = pokes_scenario(data, deg)
     return replace(smaller, description=f"{smaller.description} ({POKE_DEG:g} deg pokes "
-                                        f"slacken a cable of this rig: {why})"), \
-        _probe(smaller, seed)
+                                        f"slacken a cable of this rig: {why})"), probe
