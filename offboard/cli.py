@@ -262,6 +262,13 @@ def cmd_fly(args) -> int:
                       else None, False, False))
     mission = _load_mission_or_exit(args.mission, args.gains)
     if args.realtime:
+        import gc
+
+        # imports and the mission's gain design out of the collector's scans before going
+        # real-time: the loop's own collection at take-off then costs a few ms at FIFO 5,
+        # not the 20-30 ms that hold other ground stations at FIFO 5 off a CPU
+        gc.collect()
+        gc.freeze()
         print(f"offboard fly: {_ask_realtime()}", file=sys.stderr)
     if args.px4 and not args.sitl:
         print("offboard fly: --px4 DIR needs --sitl (it runs PX4 SITL on the built-in plant)",

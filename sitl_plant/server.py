@@ -430,14 +430,15 @@ class PlantServer:
         return summary
 
     def _start_clock(self) -> None:
-        """Just before the loop: finer timer slack, real-time scheduling if asked, the heap
-        frozen (everything built so far lives for the whole run: a full collection must not
-        stall a tick), and time zero."""
+        """Just before the loop: finer timer slack, the heap frozen (everything built so far
+        lives for the whole run: a full collection must not stall a tick), real-time
+        scheduling if asked (after the collection: 20-30 ms of CPU at FIFO 10 would hold
+        every ground station at 5 off a CPU), and time zero."""
         _tighten_timer_slack()
-        if self.config.realtime:
-            log.info("scheduling: %s", raise_priority(PLANT_FIFO))
         gc.collect()
         gc.freeze()
+        if self.config.realtime:
+            log.info("scheduling: %s", raise_priority(PLANT_FIFO))
         self._t0 = time.monotonic()
         self._cpu_ref = self._cpu_window = (time.process_time(), self._t0)
 

@@ -57,6 +57,13 @@ def _fly_sitl_px4(px4_dir, folder, src, n, **changes):
     return r.returncode, report, truth_series(folder / "flight.mcap.truth.mcap"), text
 
 
+def _timing(text):
+    """The flight's own timing lines (plant step lateness, late ticks, watchdog), for a
+    failed figure: a starved loop, not the controller, is the usual suspect."""
+    keys = ("lateness", "late", "slip", "watchdog", "stale", "no actuator answer")
+    return "\n".join(line for line in text.splitlines() if any(k in line for k in keys))[-2000:]
+
+
 def _landed_disarmed(ts, text):
     assert not ts.armed[:, -1].any(), text[-3000:]
     assert (ts.vehicle_m[:, -1, 2] < 0.05).all(), ts.vehicle_m[:, -1]
@@ -92,7 +99,7 @@ def test_fig07_through_px4_free_swing_free_controlled_settles(px4_dir, tmp_path)
     assert free["peak_swing_deg"] > 10.0 and ctl["peak_swing_deg"] > 8.0
     assert amp_4s > 0.4 * free["peak_swing_deg"]  # swing control off: it swings freely
     assert free["settle_s"] is None or free["settle_s"] > 6.0
-    assert ctl["settle_s"] is not None and ctl["settle_s"] <= 2.0, ctl
+    assert ctl["settle_s"] is not None and ctl["settle_s"] <= 2.0, (ctl, _timing(text))
     _landed_disarmed(ts, text)
     assert rc == 0, text[-3000:]
 
@@ -119,8 +126,10 @@ def test_two_vehicles_step_and_circle_through_px4(px4_dir, tmp_path):
     print(f"two vehicles through PX4: step settles in {seg['out']['swing_settle_s']} s "
           f"(max {seg['out']['max_swing_deg']:.1f} deg), circle shares {share}")
     assert all(abs(s - 0.5) <= 0.05 for s in share), share
-    assert seg["out"]["swing_settle_s"] is not None, seg["out"]
-    assert seg["out"]["swing_settle_s"] < 3.0, seg["out"]  # built-in plant: 1.73 s
+    assert seg["out"]["swing_settle_s"] is not None, (seg["out"], _timing(text))
+    # built-in plant: 1.73 s; through PX4 1.64-1.78 s (the swing passes 1 deg at 1.75-2.0 s
+    # and stays under 0.4 after): later is a bump, e.g. the app's loop stalled 110-130 ms
+    assert seg["out"]["swing_settle_s"] < 3.0, (seg["out"], _timing(text))
     _landed_disarmed(ts, text)
     assert rc == 0, text[-3000:]
 

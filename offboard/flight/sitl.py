@@ -90,8 +90,9 @@ def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=(),
                *extra_args]
         if truth_log:
             cmd += ["--truth-log", truth_log]
-        # the plant (and its PX4s) end with this process, even when it is SIGKILLed
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_term_with_parent)
+        # the plant (and its PX4s) end with this process, even when it is SIGKILLed; it starts
+        # at ordinary priority (it raises itself just before its loop)
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_plant_child)
         info = None
         try:
             deadline = time.monotonic() + 20.0
@@ -118,6 +119,30 @@ def sitl_plant(mission_path: str, truth_log: Optional[str], extra_args=(),
                     proc.wait()
             if info is not None:  # the plant's exit code: 5 = its truth log stopped
                 info["returncode"] = proc.returncode
+
+
+def _plant_child() -> None:
+    """In the plant's child before exec: it ends with this process, and it starts at ordinary
+    priority even when this process runs real-time (`offboard fly --realtime`, SCHED_FIFO 5).
+    Inherited, its start-up (0.5 s of imports and set-up, CPU-bound) ran at FIFO 5, which
+    shares no CPU among equals: other ground stations at FIFO 5 stalled 110-130 ms while a
+    flight beside them started (measured on the PX4 flights next to the suite's others). The
+    plant raises itself (`--realtime`, FIFO 10) once set up, just before its loop."""
+    _term_with_parent()
+    ordinary_priority()
+
+
+def ordinary_priority() -> None:
+    """This process (a child before exec) back to SCHED_OTHER, nice 0 where allowed."""
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, 0)  # undo nice -10 (needs root; else stays)
+    except (OSError, AttributeError):
+        pass
 
 
 def _term_with_parent() -> None:
