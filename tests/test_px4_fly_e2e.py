@@ -160,8 +160,10 @@ def test_gcs_port_taken_mission_clock_starts_at_arming_and_pokes_fire(px4_dir, t
     print(f"GCS port taken: poke at mission t={poke.get('t_s')}, peak "
           f"{poke['peak_swing_deg']:.1f} deg, settles in {poke['settle_s']} s")
     assert len(kicks) == 1 and poke["peak_swing_deg"] > 6.0, (kicks, poke)
-    # the app's clock starts once it has heard every vehicle armed, 0.5 s after PX4 armed
-    assert 8.0 <= poke["t_s"] <= 9.2, poke
+    # the plant's clock starts at PX4's armed flag in its actuator outputs, the app's once it
+    # has heard every vehicle armed in PX4's 1 Hz HEARTBEAT: 0-1 s later (0.52 s and 1.002 s
+    # measured), so the poke at 9 s comes at app t = 8-9 s
+    assert 7.85 <= poke["t_s"] <= 9.2, poke
     _landed_disarmed(ts, text)
     assert rc == 0, text[-3000:]
 
