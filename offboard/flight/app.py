@@ -70,6 +70,7 @@ from offboard.flight.sitl import PlantStartError, sitl_plant  # noqa: F401 - the
 from offboard.analysis.flightlog import FlightLog
 from offboard.mission.plan import flight_plan
 from offboard.core.runner import BodyEstimate, MissionRunner, SystemEstimate, tick_payload
+from offboard.core.swing_limit import SwingLimit
 from offboard.flight.ports import (PortBusy, ctl_port, live_port, mavlink_ports, mocap_port,
                                    probe)
 from offboard.flight.operator import OperatorControls
@@ -178,6 +179,7 @@ class FlightApp(OperatorControls):
         self._offboard_lost_since: dict[int, float] = {}
         self._load_lost_since: Optional[float] = None
         self._vehicle_lost = False
+        self._swing_limit = SwingLimit(mission.control.swing_limit_deg)
         self._stale_ticks: dict[str, int] = {}
         self._last_frame_t: Optional[float] = None  # arrival of the newest mocap datagram
         ratio = mission.mocap.rate_hz / mission.control.rate_hz
@@ -709,6 +711,7 @@ class FlightApp(OperatorControls):
                 self._trigger(t, "load not seen by mocap", "hold")
         else:
             self._load_lost_since = None
+        self._check_swing(t, tick, estimate)
         # a vehicle lost by mocap: all hold, then land together
         for i, body in enumerate(self.bodies):  # the tick's estimate says stale already
             if self._lost(body, estimate.vehicles[i].stale) and not self._vehicle_lost:
@@ -741,6 +744,34 @@ class FlightApp(OperatorControls):
                 if tilt > limit:
                     self._trigger(t, f"vehicle {self.names[i]} tilted {tilt:.0f} deg "
                                   f"(limit {limit:.0f})", "land")
+
+    def _check_swing(self, t: float, tick, estimate: SystemEstimate) -> None:
+        """control.swing_limit_deg on the estimate, while the load hangs and every body is
+        seen: a cable past it fails the mission (one failure per excursion) and switches
+        swing control on if it is off (not under a failsafe), the damping being what brings
+        the swing back; the mission goes on (a landing under a wide swing would put the load
+        down swinging)."""
+        if (tick.load_on_floor or not tick.vehicle_refs or estimate.load.stale
+                or any(v.stale for v in estimate.vehicles)):
+            self._swing_limit.reset()
+            return
+        lx, ly, lz = estimate.load.position_m
+        rho = [(lx - v.position_m[0], ly - v.position_m[1], lz - v.position_m[2])
+               for v in estimate.vehicles]
+        over = self._swing_limit.update(rho, [r.rho_m for r in tick.vehicle_refs])
+        if over is None:
+            return
+        swing, i = over
+        # not under a failsafe's hold (a link lost: one vehicle is PX4's), whose own plan holds
+        switch = not tick.swing_on and self.failsafe is None
+        action = ("swing control on" if switch else "swing control was on" if tick.swing_on
+                  else f"swing control left off ({self.failsafe})")
+        text = (f"swing {swing:.1f} deg on {self.names[i]}'s cable, over the mission's limit "
+                f"{self._swing_limit.limit_deg:g} deg (control.swing_limit_deg): {action}")
+        self.failures.append(text)
+        self.event("failure", text, cable=self.names[i], swing_deg=round(swing, 2))
+        if switch:
+            self.runner.set_swing_control(True, t, source="swing limit")
 
     def _land_abandoned(self, t: float) -> None:
         """The others land: a vehicle that left OFFBOARD into PX4's Hold would hover on, so

@@ -282,7 +282,9 @@ class Control(_Model):
         "against it (vehicles at their formation offsets).", type_="mapping"))
     swing_limit_deg: Number = Field(45.0, gt=0, le=80, **_doc(
         "The mission fails if a cable swings farther than this from its reference direction "
-        "(the vertical at hover for one vehicle)."))
+        "(the vertical at hover for one vehicle). `offboard sim` checks the true state; "
+        "`offboard fly` the mocap estimate while the load hangs, and switches swing control "
+        "on if it is off (outside a failsafe), the mission going on."))
     allow_slack_in_flight: Flag = Field(False, **_doc(
         "false: a slack cable while airborne fails the mission (the swing law assumes taut "
         "cables), outside the take-off, where the cables come taut one by one as the load is "

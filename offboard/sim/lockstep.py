@@ -29,6 +29,7 @@ from offboard.analysis.flightlog import FlightLog
 from offboard.analysis.metrics import TraceRecorder, Trace
 from offboard.core.runner import (BodyEstimate, FlightPlan, MissionRunner, SystemEstimate, Tick,
                                   expected_duration_s, hangs_in_flight, tick_payload)
+from offboard.core.swing_limit import largest_angle_deg
 from offboard.mission.sim_setup import Disturbance, SimConfig  # noqa: F401  (re-exported)
 
 
@@ -324,7 +325,7 @@ class LockstepSim:
             self._fail(failed, "load_down", t, f"the load touched the floor in flight "
                        f"(its reference {tick.load_ref_m[2]:.2f} m up)")
         if airborne:
-            swing = _largest_angle_deg(rho, rho_ref)
+            swing, _cable = largest_angle_deg(rho, rho_ref)
             if swing > cfg.swing_limit_deg:
                 self._fail(failed, "swing", t, f"swing {swing:.1f} deg over the mission's "
                            f"limit {cfg.swing_limit_deg:.1f} deg")
@@ -383,18 +384,6 @@ class LockstepSim:
         self.events.append(event)
         if self.log is not None:
             self.log.write("/event", event["t_s"], event)
-
-
-def _largest_angle_deg(rho, rho_ref) -> float:
-    """The largest angle over cables between rho_i and rho_ref_i, deg (swing_angle_deg for
-    one instant, in plain floats)."""
-    worst = 0.0
-    for a, b in zip(rho, rho_ref):
-        na = max(math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), 1e-9)
-        nb = max(math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), 1e-9)
-        c = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / (na * nb)
-        worst = max(worst, math.degrees(math.acos(min(1.0, max(-1.0, c)))))
-    return worst
 
 
 def _first_step(lo: int, hi: int, dt: float, due: Callable[[float], bool]) -> int:
