@@ -94,3 +94,18 @@ def test_replay_serves_the_scene_of_a_log_at_its_pace(logs, which):
     # machine while PX4 SITL ran at real-time priority beside it)
     assert wall < 8.0 / pace + 12.0
     assert any(line.startswith("replayed") for line in lines)
+
+
+def test_a_named_truth_log_without_truth_for_the_ticks_is_refused(logs, tmp_path):
+    """`--truth FILE` the user named: no /truth in it (here a junk file and a sim log) is
+    exit 2 with why, before any viewer is served, not the estimate shown as if true."""
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not a log\n")
+    for truth in (junk, logs / "new.mcap"):
+        r = subprocess.run([sys.executable, "-m", "offboard.cli", "replay",
+                            str(logs / "new.mcap"), "--truth", str(truth), "--live",
+                            "127.0.0.1:0", "--pace", "100"], cwd=REPO, capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 2, (r.returncode, r.stderr)
+        assert f"--truth {truth}: no plant truth in it" in r.stderr, r.stderr
+        assert "replayed" not in r.stderr

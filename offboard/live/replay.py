@@ -54,7 +54,10 @@ def load_records(path: str) -> tuple[list[tuple[str, float, dict]], SceneSetup, 
 
 
 def plant_truth(path: str, records, truth_path: Optional[str] = None) -> dict[float, dict]:
-    """The plant's truth samples of a `fly --sitl` log, keyed by the ticks' mission times."""
+    """The plant's truth samples of a `fly --sitl` log, keyed by the ticks' mission times.
+    A `truth_path` the user named that holds no truth for these ticks is a ReplayError (not
+    the estimate shown as if it were the truth); the guessed LOG.truth.mcap is best effort."""
+    named = truth_path is not None
     if truth_path is None:
         mode = next((m.get("mode") for topic, _t, m in records if topic == "/mission"), None)
         guess = path + ".truth.mcap"
@@ -68,6 +71,10 @@ def plant_truth(path: str, records, truth_path: Optional[str] = None) -> dict[fl
             samples.append(msg)
     out: dict[float, dict] = {}
     if not times:
+        if named:
+            raise ReplayError(f"--truth {truth_path}: no plant truth in it (a truth log is "
+                              f"what `offboard fly --sitl` writes beside its log: "
+                              f"LOG.truth.mcap)")
         return out
     k = 0
     for t in sorted(t for topic, t, _m in records if topic == "/tick"):  # both in order
@@ -75,6 +82,9 @@ def plant_truth(path: str, records, truth_path: Optional[str] = None) -> dict[fl
             k += 1
         if abs(times[k] - t) <= MATCH_S:
             out[t] = samples[k]
+    if named and not out:
+        raise ReplayError(f"--truth {truth_path}: none of its {len(times)} samples falls on "
+                          f"this log's ticks (the truth of another flight?)")
     return out
 
 
