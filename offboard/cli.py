@@ -195,21 +195,14 @@ def cmd_replay(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from offboard.analysis.logread import mark_report
-    from offboard.analysis.report import build_report, summary_table
+    from offboard.analysis.report import report_of_log, summary_table
 
     _outputs_or_exit("offboard report", ("--out", args.out, False, False))
     contents = _log_or_exit("offboard report", args.log)
     names = contents.mission.get("vehicles") or [f"q{i + 1}" for i in
                                                   range(contents.trace.vehicle_m.shape[0])]
     # as `offboard fly --report` judges it: a failsafe in flight (a lost link...) fails it
-    failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
-                if e.get("kind") in ("failure", "failsafe")]
-    report = build_report(contents.mission.get("name", "?"), names, contents.trace,
-                          contents.events, contents.disturbances, failures,
-                          contents.t_end_s, 0.0)
-    report["source"] = contents.source
-    mark_report(report, contents.status)
+    report = report_of_log(contents, contents.mission.get("name", "?"), names)
     text = json.dumps(report, indent=2)
     if args.out:
         with open(args.out, "w") as f:

@@ -112,6 +112,26 @@ def build_report(mission_name: str, vehicle_names: Sequence[str], trace: Trace,
     }
 
 
+def log_failures(events: Sequence[dict]) -> list[str]:
+    """A flight log's failures as `offboard fly --report` judges them: every failure and
+    failsafe event (a lost link, a swing past the limit...), with its time."""
+    return [f"t={e['t_s']:.2f}s: {e['text']}" for e in events
+            if e.get("kind") in ("failure", "failsafe")]
+
+
+def report_of_log(contents, mission_name: str, vehicle_names: Sequence[str],
+                  wall_time_s: float = 0.0, failures: Sequence[str] = ()) -> dict:
+    """The report of a flight log (`logtrace.load_log`'s contents): its events' failures and
+    `failures`, its source (truth or estimate), and never ok when the log was cut short."""
+    from offboard.analysis.logread import mark_report
+
+    rep = build_report(mission_name, vehicle_names, contents.trace, contents.events,
+                       contents.disturbances, log_failures(contents.events) + list(failures),
+                       contents.t_end_s, wall_time_s)
+    rep["source"] = contents.source
+    return mark_report(rep, contents.status)
+
+
 def summary_table(report: dict) -> str:
     """A plain-text table of the report for the terminal."""
     def f(v, fmt):

@@ -52,6 +52,18 @@ class SwingLimit:
             return swing, which
         return None
 
+    def on_tick(self, tick, estimate) -> Optional[tuple[float, int]]:
+        """`update` on a control tick's estimate (runner.Tick, runner.SystemEstimate) while the
+        load hangs and every body is seen; otherwise out of scope (`reset`) and None."""
+        if (tick.load_on_floor or not tick.vehicle_refs or estimate.load.stale
+                or any(v.stale for v in estimate.vehicles)):
+            self.reset()
+            return None
+        lx, ly, lz = estimate.load.position_m
+        rho = [(lx - p[0], ly - p[1], lz - p[2])
+               for p in (v.position_m for v in estimate.vehicles)]
+        return self.update(rho, [r.rho_m for r in tick.vehicle_refs])
+
     def reset(self) -> None:
         """Out of the check's scope (the load on the floor, stale, landing): a later swing
         past the limit is a new excursion."""

@@ -53,10 +53,7 @@ import math
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
-from typing import Callable, Optional
-
-import numpy as np
+from typing import Optional
 
 from mocap_input.estimator import MocapEstimator
 from mocap_input.sender_pin import SenderPin
@@ -74,6 +71,7 @@ from offboard.core.swing_limit import SwingLimit
 from offboard.flight.ports import (PortBusy, ctl_port, live_port, mavlink_ports, mocap_port,
                                    probe)
 from offboard.flight.operator import OperatorControls
+from offboard.flight.fly_options import FlyOptions, LoopHealth
 from offboard.flight.status_view import StatusView
 
 log = logging.getLogger("offboard.flight.app")
@@ -109,42 +107,6 @@ class MocapConflict(RuntimeError):
     """Two senders stream the mission's bodies before arming: which one is the lab's?"""
 
 
-@dataclass
-class FlyOptions:
-    log_path: Optional[str] = None
-    report_path: Optional[str] = None
-    ctl_port: int = 14650
-    interactive: Optional[bool] = None  # None: when stdout is a terminal
-    truth_log_path: Optional[str] = None  # the plant's truth log (--sitl), for the report
-    stall_test: bool = False  # accept the `_stall` control command (tests only)
-    gains_path: Optional[str] = None  # --gains FILE: logged beside the mission (already applied)
-    live: Optional[tuple[str, int]] = None  # --live: the Foxglove server's (host, port)
-    # (flight log, control handler, asyncio loop) -> the scene feed and live server, with
-    # on_tick(t, payload, skip_scene=) and close(): offboard.live's LiveSession, wired by
-    # the CLI (the flight room does not import the live room)
-    live_session: Optional[Callable] = None
-    sitl: bool = False  # flying the built-in plant (--sitl): said in the log's /mission
-    set_px4_params: bool = False  # --set-px4-params: write what the PX4 preflight refuses
-
-
-@dataclass
-class _Health:
-    """Loop timing figures for the status view and the log."""
-
-    ticks: int = 0
-    overruns: int = 0
-    jitter_ms: list = field(default_factory=list)
-
-    def add(self, late_s: float) -> None:
-        self.ticks += 1
-        self.jitter_ms.append(late_s * 1e3)
-        if len(self.jitter_ms) > 500:
-            del self.jitter_ms[:250]
-
-    def p99_ms(self) -> float:
-        return float(np.percentile(self.jitter_ms, 99)) if self.jitter_ms else 0.0
-
-
 class FlightApp(OperatorControls):
     def __init__(self, mission, mission_path: str, options: FlyOptions, clock=time.monotonic):
         self.mission = mission
@@ -166,7 +128,7 @@ class FlightApp(OperatorControls):
         self.links = []
         self.flog: Optional[FlightLog] = None
         self.live = None  # offboard.live.session.LiveSession: the scene (log) and --live
-        self.health = _Health()
+        self.health = LoopHealth()
         self.period_s = 1.0 / mission.control.rate_hz
         self.t0: Optional[float] = None  # mission time zero (monotonic)
         self.last_tick_mono: Optional[float] = None
@@ -751,14 +713,7 @@ class FlightApp(OperatorControls):
         swing control on if it is off (not under a failsafe), the damping being what brings
         the swing back; the mission goes on (a landing under a wide swing would put the load
         down swinging)."""
-        if (tick.load_on_floor or not tick.vehicle_refs or estimate.load.stale
-                or any(v.stale for v in estimate.vehicles)):
-            self._swing_limit.reset()
-            return
-        lx, ly, lz = estimate.load.position_m
-        rho = [(lx - v.position_m[0], ly - v.position_m[1], lz - v.position_m[2])
-               for v in estimate.vehicles]
-        over = self._swing_limit.update(rho, [r.rho_m for r in tick.vehicle_refs])
+        over = self._swing_limit.on_tick(tick, estimate)
         if over is None:
             return
         swing, i = over
@@ -892,26 +847,19 @@ class FlightApp(OperatorControls):
             return
         import json
 
-        from offboard.analysis.logread import NotAFlightLog, mark_report
+        from offboard.analysis.logread import NotAFlightLog
         from offboard.analysis.logtrace import load_log
-        from offboard.analysis.report import build_report
+        from offboard.analysis.report import report_of_log, summary_table
 
         try:
             contents = load_log(self.options.log_path, truth_path=self.options.truth_log_path)
         except NotAFlightLog as exc:  # its disk failed before the first record: no report
             print(f"offboard fly: no report: {exc}", file=sys.stderr, flush=True)
             return
-        failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
-                    if e.get("kind") in ("failure", "failsafe")]
-        rep = build_report(self.mission.name, self.names, contents.trace, contents.events,
-                           contents.disturbances, failures, contents.t_end_s,
-                           contents.t_end_s)  # flown in real time
-        rep["source"] = contents.source
-        mark_report(rep, contents.status)  # its log stopped short: "complete": false, not ok
+        # flown in real time; a log stopped short: "complete": false, not ok
+        rep = report_of_log(contents, self.mission.name, self.names, contents.t_end_s)
         with open(self.options.report_path, "w") as f:
             json.dump(rep, f, indent=2)
-        from offboard.analysis.report import summary_table
-
         if self.t0 is not None:  # a flight refused at set-up has said why in one line
             print(summary_table(rep), flush=True)
 

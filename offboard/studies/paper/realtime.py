@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
-from offboard.analysis.report import build_report
+from offboard.analysis.report import log_failures, report_of_log
 from offboard.studies.paper.claims import MISSIONS_DIR, PAPER_MISSIONS
 from offboard.studies.paper.specs import paper_specs
 from offboard.studies.runs import RunResult, derive, run_summary
@@ -36,7 +36,6 @@ def fly_realtime(out_dir: Path, missions_dir: Path = MISSIONS_DIR,
     """Fly the paper's missions one after the other with `offboard fly MISSION --sitl --realtime
     --plain --log LOG` (the plant writes its truth to LOG.truth.mcap), then rebuild each report and its
     trace from the flight log and the plant's truth, as `offboard fly --report` does."""
-    from offboard.analysis.logread import mark_report
     from offboard.analysis.logtrace import load_flown
     from offboard.mission.loader import load_mission
 
@@ -69,15 +68,10 @@ def fly_realtime(out_dir: Path, missions_dir: Path = MISSIONS_DIR,
                                                     "summary": {}}}
             r = RunResult(spec, record, None, wall)
         else:
-            failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
-                        if e.get("kind") in ("failure", "failsafe")]
-            if proc.returncode != 0 and not failures:
-                failures.append(f"offboard fly exited {proc.returncode}: {proc.stderr[-300:]}")
-            record = build_report(mission.name, mission.vehicle_names, contents.trace,
-                                  contents.events, contents.disturbances, failures,
-                                  contents.t_end_s, wall)
-            record["source"] = contents.source
-            mark_report(record, contents.status)  # a log cut short: never ok
+            extra = [] if proc.returncode == 0 or log_failures(contents.events) else \
+                [f"offboard fly exited {proc.returncode}: {proc.stderr[-300:]}"]
+            # a log cut short: never ok
+            record = report_of_log(contents, mission.name, mission.vehicle_names, wall, extra)
             record["spec"] = spec_out
             record["derived"] = derive(record, contents.trace, mission)
             r = RunResult(spec, record, contents.trace, wall)

@@ -60,7 +60,7 @@ def verify_tuned(mission_path: str, data: dict, values: dict, out: Path,
     """Fly the tuned mission with `offboard fly --sitl` and in lockstep; figures and a table.
     Returns {"text", "figures", "exit_code", "realtime", "lockstep"}."""
     from offboard.analysis.logtrace import load_flown
-    from offboard.analysis.report import build_report
+    from offboard.analysis.report import build_report, log_failures
     from offboard.mission.loader import Mission
     from offboard.studies.tune.draws import Draw, pendulum_period_s
     from offboard.studies.tune.evaluate import Job, fly, scored_items
@@ -96,8 +96,7 @@ def verify_tuned(mission_path: str, data: dict, values: dict, out: Path,
 
     contents = load_flown(str(log))
     if contents is not None:
-        failures = [f"t={e['t_s']:.2f}s: {e['text']}" for e in contents.events
-                    if e.get("kind") in ("failure", "failsafe")]
+        failures = log_failures(contents.events)
         if not contents.status.complete:  # a log cut short: the flight is not verified
             failures.append(f"log {contents.status.why}")
         rec = build_report(mission.name, mission.vehicle_names, contents.trace,
