@@ -27,6 +27,7 @@ from typing import Sequence
 
 import numpy as np
 
+from offboard.analysis.logread import mark_report
 from offboard.analysis.metrics import (Trace, load_errors_m, settle_time_s, swing_about_trail_deg,
                                        swing_angle_deg, tension_share)
 
@@ -123,8 +124,6 @@ def report_of_log(contents, mission_name: str, vehicle_names: Sequence[str],
                   wall_time_s: float = 0.0, failures: Sequence[str] = ()) -> dict:
     """The report of a flight log (`logtrace.load_log`'s contents): its events' failures and
     `failures`, its source (truth or estimate), and never ok when the log was cut short."""
-    from offboard.analysis.logread import mark_report
-
     rep = build_report(mission_name, vehicle_names, contents.trace, contents.events,
                        contents.disturbances, log_failures(contents.events) + list(failures),
                        contents.t_end_s, wall_time_s)

@@ -12,6 +12,8 @@ import tempfile
 import time
 from typing import Optional
 
+from sitl_plant.priority import ordinary_priority
+
 
 class PlantStartError(RuntimeError):
     """`sitl-plant` did not get ready; ``returncode`` is its exit code (None: still running
@@ -130,19 +132,6 @@ def _plant_child() -> None:
     plant raises itself (`--realtime`, FIFO 10) once set up, just before its loop."""
     _term_with_parent()
     ordinary_priority()
-
-
-def ordinary_priority() -> None:
-    """This process (a child before exec) back to SCHED_OTHER, nice 0 where allowed."""
-    try:
-        if os.sched_getscheduler(0) != os.SCHED_OTHER:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (OSError, AttributeError):
-        pass
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, 0)  # undo nice -10 (needs root; else stays)
-    except (OSError, AttributeError):
-        pass
 
 
 def _term_with_parent() -> None:
