@@ -211,10 +211,12 @@ def test_predicted_settle_is_flown_and_designed_beats_shipped(label, spec):
     auto = fly_rig(rig, "auto")[0]
     ship = fly_rig(rig, {})[0]
     assert not auto.failures and not ship.failures
-    # a settle time is a cliff (a last peak just over 1 deg adds half a period); the model has
-    # the app's mocap filter and delay, and flies within 0.1 T_pend of these (0.25 allowed)
-    assert auto.poke_T == pytest.approx(p_auto.poke_settle_T, abs=0.25)
-    assert auto.step_T == pytest.approx(p_auto.step_settle_T, abs=0.25)
+    # a settle time is a cliff (a last hump just over 1 deg adds half a period); the model has
+    # the app's mocap filter and delay and is never optimistic by more than 0.25 T_pend; it
+    # may see a last hump the flight keeps under 1 deg (the first rig's poke: a model hump of
+    # 1.13 deg at 1.1 T_pend, predicted 1.13, flown 0.79), never more than half a swing
+    for flown, pred in ((auto.poke_T, p_auto.poke_settle_T), (auto.step_T, p_auto.step_settle_T)):
+        assert pred - 0.5 <= flown <= pred + 0.25, (flown, pred)
     assert ship.poke_T == pytest.approx(p_ship.poke_settle_T, abs=0.4)
     # the issue's targets, no tuning: a 15 deg poke in 1.3 T_pend, the step in 2.0
     assert auto.poke_T <= 1.3 and auto.step_T <= 2.0
@@ -222,6 +224,31 @@ def test_predicted_settle_is_flown_and_designed_beats_shipped(label, spec):
     assert p_ship.poke_settle_T > p_auto.poke_settle_T and ship.poke_T > auto.poke_T
     assert ship.step_T > auto.step_T
     assert auto.height_m < 0.05
+
+
+def test_the_design_chooses_by_the_settle_a_flight_measures():
+    """The simplex runs on the swing's envelope (smooth in the gains); of every set it tried,
+    the design keeps the one best by the last crossing of the threshold, what a flight
+    measures. On 0.59 m, 18 g, a 0.42 kg vehicle, the envelope's best set flew the step in
+    2.31 T_pend (its envelope said 1.67); the crossing's best flies it in 1.66."""
+    from offboard.studies.tune.designed import RigSpec, fly_rig, predicted
+
+    rig = RigSpec(1, 0.59, 0.018, 0.015, 0.42, 0.49, 0.124)
+    p, _, _ = predicted(rig, "auto")
+    flown = fly_rig(rig, "auto")[0]
+    assert not flown.failures
+    assert flown.poke_T <= 1.3 and flown.step_T <= 2.0, (flown.poke_T, flown.step_T)
+    assert flown.step_T <= p.step_settle_T + 0.25
+    # the pure side: the kept set is no worse as flown than any seed the search started from
+    r = gd.Rig(vehicle_mass_kg=0.42, cable_length_m=0.59, load_mass_kg=0.018, latency_s=0.015,
+               hover_thrust=0.49, attitude_time_constant_s=0.124)
+    poke, step, arrive, _ = gd._settles(r, gd.VARIATIONS[:1], gd.SHIPPED,
+                                        gd.DESIGN_MARGIN * gd.SETTLE_DEG, gd._window_s(r))[0]
+    refs = (poke, step, arrive if math.isfinite(arrive) else gd._window_s(r))
+    g, v, _n = gd._search(r, refs, gd.VARIATIONS, 36, gd.VARIATION_FACTOR, gd.MIN_DAMPING)
+    assert v == pytest.approx(gd._costs(r, g, refs, gd.VARIATIONS)[1])
+    seeds = [gd.SHIPPED] + [gd._from_x(x) for x in gd._SEED_GRID]
+    assert v <= min(gd._costs(r, s, refs, gd.VARIATIONS)[1] for s in seeds)
 
 
 def test_designed_gains_fly_the_tuners_held_out_draws_of_the_issue_rig():

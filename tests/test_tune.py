@@ -340,6 +340,44 @@ def test_a_tune_of_a_bad_rig_improves_its_score_and_writes_gains_and_report(tmp_
     assert f"what binds the tuned gains: {binds[0]['item']} on {binds[0]['draw']}" in report
 
 
+def test_tuned_gains_that_score_worse_on_held_out_draws_are_not_handed_over(tmp_path,
+                                                                           monkeypatch):
+    """The search draws may not tell two sets apart that the held-out draws do (issue 26's
+    second rig: a step as late with either on the search draws, later with the tuned ones on
+    one held-out draw, held-out score 4.814 against 2.161): the mission's gains come back."""
+    from offboard.studies.tune import run as tune_run
+    from offboard.studies.tune.run import TuneOptions, run_tune
+
+    real = tune_run.fly_candidates
+    calls = []
+
+    def held_out_says_worse(executor, scenarios, draws, candidates, *a, **kw):
+        res = real(executor, scenarios, draws, candidates, *a, **kw)
+        calls.append(sorted(candidates))
+        if len(calls) == 1 and "tuned" in res:   # the held-out check: the tuned ones worse
+            sd = res["default"][0]
+            res["tuned"] = (replace(res["tuned"][0], value=sd.value + 1.0), res["tuned"][1])
+        return res
+
+    monkeypatch.setattr(tune_run, "fly_candidates", held_out_says_worse)
+    mpath = tmp_path / "bad.yaml"
+    mpath.write_text(BAD_RIG)
+    lines = []
+    res = run_tune(TuneOptions(str(mpath), out_dir=str(tmp_path / "out"), budget=4, jobs=1,
+                               search_draws=2, held_out_draws=2, seed=0), progress=lines.append)
+    start = space.mission_values(Mission.model_validate(_data()))
+    assert not res.tuned and res.values == pytest.approx(start)
+    held = json.loads((tmp_path / "out" / "results.json").read_text())["held_out"]
+    assert held["mission_kept"] and held["tuned_ok"]
+    assert held["rejected_score"] == pytest.approx(held["default_score"] + 1.0)
+    assert any("the mission's gains kept" in x for x in lines)
+    doc = yaml.safe_load(res.gains_path.read_text())
+    merged = dict(_data(), **doc)
+    assert space.mission_values(Mission.model_validate(merged)) == pytest.approx(start)
+    assert "the tuned ones scored" in res.gains_path.read_text()
+    assert "the mission's gains kept" in res.report_path.read_text()
+
+
 def test_a_study_resumes_up_to_its_budget(tmp_path):
     from offboard.studies.tune.run import TuneOptions, run_tune
 

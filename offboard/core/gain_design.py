@@ -510,26 +510,37 @@ def _envelope_settle(t: np.ndarray, x: np.ndarray, limit: float) -> float:
     return float(t[i] + (t[j] - t[i]) * math.log(a / limit) / math.log(a / b))
 
 
+def _settle_sets(rig: Rig, variations: Sequence[Variation], gains: HorizontalGains,
+                 threshold_deg: float, duration_s: float) -> tuple[list, list]:
+    """One batched flight of every variation's poke and step; per variation (poke settle s,
+    step settle s, step arrival s, peak swing deg), the settles as the last crossing of
+    `threshold_deg` (what a flight measures) and by `_envelope_settle` (smooth in the gains:
+    the simplex's)."""
+    slots = max(_slots_for(rig, v) for v in variations)
+    lifts = [_lift(rig, v, slots=slots) for v in variations]
+    t, sw, err = _simulate(lifts, gains, rig, [v.cable_factor for v in variations],
+                           duration_s, rig.accel_limit_m_s2)
+    nb = len(variations)
+    raw, smooth = [], []
+    for i in range(nb):
+        poke, step = sw[i], sw[nb + i]
+        if not (np.all(np.isfinite(poke)) and np.all(np.isfinite(step))):
+            raw.append((math.inf, math.inf, math.inf, math.inf))
+            smooth.append(raw[-1])
+            continue
+        arrive, peak = _last_over(t, err[nb + i], 0.1), float(max(poke.max(), step.max()))
+        raw.append((_last_over(t, poke, threshold_deg), _last_over(t, step, threshold_deg),
+                    arrive, peak))
+        smooth.append((_envelope_settle(t, poke, threshold_deg),
+                       _envelope_settle(t, step, threshold_deg), arrive, peak))
+    return raw, smooth
+
+
 def _settles(rig: Rig, variations: Sequence[Variation], gains: HorizontalGains,
              threshold_deg: float, duration_s: float, smooth: bool = False):
     """Per variation: (poke settle s, step settle s, step arrival s, peak swing deg); the
     settles by `_envelope_settle` where `smooth`."""
-    slots = max(_slots_for(rig, v) for v in variations)
-    lifts = [_lift(rig, v, slots=slots) for v in variations]
-    share = rig.load_mass_kg / rig.n_vehicles
-    t, sw, err = _simulate(lifts, gains, rig, [v.cable_factor for v in variations],
-                           duration_s, rig.accel_limit_m_s2)
-    nb = len(variations)
-    out = []
-    for i in range(nb):
-        poke, step = sw[i], sw[nb + i]
-        if not (np.all(np.isfinite(poke)) and np.all(np.isfinite(step))):
-            out.append((math.inf, math.inf, math.inf, math.inf))
-            continue
-        settle = _envelope_settle if smooth else _last_over
-        out.append((settle(t, poke, threshold_deg), settle(t, step, threshold_deg),
-                    _last_over(t, err[nb + i], 0.1), float(max(poke.max(), step.max()))))
-    return out
+    return _settle_sets(rig, variations, gains, threshold_deg, duration_s)[1 if smooth else 0]
 
 
 def delay_margin_s(rig: Rig, gains: HorizontalGains, var: Variation = VARIATIONS[0],
@@ -624,20 +635,39 @@ def _window_s(rig: Rig) -> float:
 def _cost(rig: Rig, gains: HorizontalGains, refs: tuple[float, float, float],
           variations: Sequence[Variation], factor: float = VARIATION_FACTOR,
           min_damping: float = MIN_DAMPING) -> float:
-    """The design's objective: the largest of the settle items against their targets (the
-    declared rig against the targets, the variations against `factor` times them)
-    plus a fifth of their mean; not worse than the shipped gains where those are on target,
-    and the step arriving no later than theirs; penalties below `min_damping` over every
-    variation and for a swing past PEAK_DEG on any. Settles by `_envelope_settle`: the
-    threshold crossing jumps by half a swing as a peak sinks under it, which strands the
-    simplex on a step of the cost."""
+    """The design's objective, on the settles by `_envelope_settle` (see `_costs`)."""
+    return _costs(rig, gains, refs, variations, factor, min_damping)[0]
+
+
+def _costs(rig: Rig, gains: HorizontalGains, refs: tuple[float, float, float],
+           variations: Sequence[Variation], factor: float = VARIATION_FACTOR,
+           min_damping: float = MIN_DAMPING) -> tuple[float, float]:
+    """The design's objective, (smooth, as flown): the largest of the settle items against
+    their targets (the declared rig against the targets, the variations against `factor`
+    times them) plus a fifth of their mean; not worse than the shipped gains where those are
+    on target, and the step arriving no later than theirs; penalties below `min_damping` over
+    every variation and for a swing past PEAK_DEG on any.
+
+    Smooth: settles by `_envelope_settle`, for the simplex (the threshold crossing jumps by
+    half a swing as a peak sinks under it, which strands it on a step of the cost). As flown:
+    the last crossing, which a flight measures and the design chooses by; the envelope can
+    be 0.5 T_pend off it where the swing decays unevenly (L 0.59 m, 18 g: 1.67 T_pend by the
+    envelope, 2.14 crossed, 2.31 flown)."""
     robust = _robust_damping(rig, gains, variations)
     if robust <= 0.0:
-        return 100.0 - 100.0 * robust
+        bad = 100.0 - 100.0 * robust
+        return bad, bad
     penalty = 20.0 * max(0.0, min_damping - robust)
+    raw, smooth = _settle_sets(rig, variations, gains, DESIGN_MARGIN * SETTLE_DEG,
+                               _window_s(rig))
+    return (_cost_of(rig, smooth, refs, factor) + penalty,
+            _cost_of(rig, raw, refs, factor) + penalty)
+
+
+def _cost_of(rig: Rig, res: Sequence[tuple[float, float, float, float]],
+             refs: tuple[float, float, float], factor: float) -> float:
     tp = rig.period_s
-    res = _settles(rig, variations, gains, DESIGN_MARGIN * SETTLE_DEG, _window_s(rig),
-                   smooth=True)
+    penalty = 0.0
     items = []
     cap = _window_s(rig) + tp
     for i, (poke, step, arrive, peak) in enumerate(res):
@@ -718,8 +748,9 @@ def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
 
     FORMATION for three vehicles or more, the shipped gains where they suffice
     (:func:`_shipped_suffice`); else the cost over a
-    coarse grid (and the shipped gains), then a simplex search from the best of them, the
-    shipped gains unless something beats them. Where that misses the targets on the declared
+    coarse grid (and the shipped gains), then a simplex search from the best of them (on the
+    swing's envelope), keeping of every set evaluated the best by the threshold crossing a
+    flight measures; the shipped gains unless something beats them. Where that misses the targets on the declared
     rig (past GOAL_MARGIN of one), the search once more with the variations held looser
     (RELAXED_*), taken if it is nearer the targets there and stable on every variation (a slow
     inner loop with 30 ms: the step 2.32 T_pend predicted, 1.79 looser)."""
@@ -748,19 +779,24 @@ def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
 def _search(rig: Rig, refs: tuple[float, float, float], variations: Sequence[Variation],
             iterations: int, factor: float, min_damping: float
             ) -> tuple[HorizontalGains, float, int]:
-    """The coarse grid and the shipped gains, then the simplex from the best of them."""
+    """The coarse grid and the shipped gains, then the simplex (on the smooth cost) from the
+    best of them; of every set it evaluated, the one best as flown (the last crossing):
+    (gains, that cost, evaluations)."""
+    seen: list[tuple[float, np.ndarray]] = []
+
     def fun(x):
-        return _cost(rig, _from_x(x), refs, variations, factor, min_damping)
+        smooth, raw = _costs(rig, _from_x(x), refs, variations, factor, min_damping)
+        seen.append((raw, np.clip(x, _LOW, _HIGH)))
+        return smooth
 
     shipped = _to_x(SHIPPED)
     seeds = [shipped] + _SEED_GRID
     vals = [fun(x) for x in seeds]
     k = int(np.argmin(vals))
-    x, v, n = _nelder_mead(fun, seeds[k], 0.25, iterations)
-    if v > vals[k]:
-        x, v = seeds[k], vals[k]
+    _nelder_mead(fun, seeds[k], 0.25, iterations)
+    v, x = min(seen, key=lambda e: e[0])
     g = SHIPPED if np.allclose(x, shipped) else _from_x(x)
-    return g, float(v), len(seeds) + n
+    return g, float(v), len(seen)
 
 
 def _off_goal(rig: Rig, gains: HorizontalGains) -> float:

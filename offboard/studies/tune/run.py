@@ -272,7 +272,14 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
         held = None
         if not interrupted:
             held = _final_flights(executor, setup, values, opts, ctx, out, figures, say)
-            if held.get("z_reverted"):
+            if held.get("mission_kept"):
+                values, tuned = held["values"], False
+                ctx["gains_table"] = rep.gains_table(start, values, ranges)
+                note = ("the mission's own gains: the tuned ones scored "
+                        f"{held['rejected_score']:.3f} on held-out draws against their "
+                        f"{held['default_score']:.3f}")
+                write_gains(values, None, None, note)
+            elif held.get("z_reverted"):
                 values = held["values"]
                 ctx["gains_table"] = rep.gains_table(start, values, ranges)
                 note += "; z gains the mission's (the tuned ones traded the height hold)"
@@ -321,6 +328,17 @@ def _final_flights(executor, setup: Setup, values: dict, opts: TuneOptions, ctx:
         values, z_reverted = back, True
         ctx["values_note"] = (f"z gains the mission's: the tuned ones held the height within "
                               f"{h_tuned:.2f} m on held-out draws, the mission's {h_ref:.2f} m")
+    kept = sd.ok and st.ok and st.value > sd.value + 1e-9
+    rejected = None
+    if kept:
+        # the search's draws could not tell them apart, the held-out ones can (rig 2 of issue
+        # 26: a step that arrived on the search draws as late with either, but not on one
+        # held-out draw with the tuned gains: 4.814 against 2.161): hand back the better one
+        say(f"held-out score tuned {st.value:.3f} against the mission's gains' {sd.value:.3f}: "
+            f"the mission's gains kept")
+        ctx["values_note"] = (f"the mission's gains kept: the tuned ones scored {st.value:.3f} "
+                              f"on held-out draws, the mission's {sd.value:.3f}")
+        rejected, values, st, ft = st.value, dict(setup.start), sd, fd
     ctx["held_rows"] = rep.comparison_rows(fd, ft, names, opts.quantile)
     ctx["held_fail_default"] = rep.failures_line(fd)
     ctx["held_fail_tuned"] = rep.failures_line(ft)
@@ -347,6 +365,7 @@ def _final_flights(executor, setup: Setup, values: dict, opts: TuneOptions, ctx:
     say(f"held-out check and figures: {time.perf_counter() - t0:.1f} s")
     return {"default_score": sd.value, "tuned_score": st.value, "default_ok": sd.ok,
             "tuned_ok": st.ok, "rows": ctx["held_rows"], "z_reverted": z_reverted,
+            "mission_kept": kept, "rejected_score": rejected,
             "values": values, "height_m": {"mission": h_ref, "tuned": worst_height_m(ft)},
             "pids": sorted({f.pid for f in fd + ft}),
             "draws": [d.as_dict() for d in held_draws],
