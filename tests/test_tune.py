@@ -200,6 +200,30 @@ def test_score_takes_the_worst_draw_and_a_failure_rules_the_candidate_out():
     assert worse.declared_penalty == pytest.approx(0.8 - 0.7 * 1.05)
 
 
+def test_the_held_out_table_shows_the_step_arrival_it_scores():
+    """The held-out score counts a step's arrival; its table showed only the settles and said
+    "no worse on any item" of gains that arrived later (or never) on a held-out draw."""
+    from offboard.studies.tune import report as rep
+    from offboard.studies.tune.run import _verdict
+
+    def fl(tag, arrive):
+        raw = {"step1": {"settle_s": 2.0, "window_s": 9.0, "censored": False, "settle_T": 1.2,
+                         "arrive_s": arrive}}
+        return Flight(tag, True, [], {"step1": 0.8}, raw, 1.0, 0.1)
+
+    mission = [fl((0, 0, 0), 5.5), fl((0, 0, 1), 6.0)]
+    tuned = [fl((0, 0, 0), 5.6), fl((0, 0, 1), None)]
+    rows = rep.comparison_rows(mission, tuned, ["s"], 1.0)
+    arr = next(r for r in rows if r["item"] == "s/step1_arrive")
+    assert arr["unit"] == "arrival [s]" and arr["default_worst"] == pytest.approx(6.0)
+    assert arr["tuned_worst"] is None and arr["tuned_never"]
+    json.dumps(rows, allow_nan=False)   # results.json stays JSON
+    table = rep.comparison_table(rows, "worst")
+    assert "| s/step1_arrive | arrival [s] |" in table and "never" in table
+    sd, st = score(mission, ["s"]), score(tuned, ["s"])
+    assert "worse than the mission's gains on: s/step1_arrive" in _verdict(rows, sd, st)
+
+
 def test_scored_items_grade_a_window_that_ends_swinging():
     t_pend = pendulum_period_s(1.0)
     d = {"pokes": [{"swing_on": True, "settle_s": 1.0, "window_s": 6.0},

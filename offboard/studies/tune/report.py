@@ -62,6 +62,19 @@ def measured(flights: Sequence[Flight], scenario_names: Sequence[str]) -> dict[s
     return out
 
 
+def arrivals(flights: Sequence[Flight], scenario_names: Sequence[str]) -> dict[str, list]:
+    """"scenario/stepN_arrive" -> per-draw arrival time s (inf: not in the window; None where
+    that draw failed): scored beside the settles, so the held-out table shows it too."""
+    out: dict[str, list] = {}
+    for f in flights:
+        for key, raw in f.raw.items():
+            if "arrive_s" in raw:
+                a = raw["arrive_s"]
+                out.setdefault(f"{scenario_names[f.tag[1]]}/{key}_arrive", []).append(
+                    None if not f.ok else (math.inf if a is None else float(a)))
+    return out
+
+
 def settle_seconds(flights: Sequence[Flight], scenario_names: Sequence[str]) -> dict[str, list]:
     out: dict[str, list] = {}
     for f in flights:
@@ -139,7 +152,8 @@ def _fmt(x, spec=".2f", censored=False) -> str:
 def comparison_rows(default: Sequence[Flight], tuned: Sequence[Flight],
                     scenario_names: Sequence[str], quantile: float) -> list[dict]:
     """Per scored item: default and tuned, worst (or the quantile) and median over draws."""
-    md, mt = measured(default, scenario_names), measured(tuned, scenario_names)
+    md = {**measured(default, scenario_names), **arrivals(default, scenario_names)}
+    mt = {**measured(tuned, scenario_names), **arrivals(tuned, scenario_names)}
     cens_d = {k: any(v is None for v in vs) for k, vs in settle_seconds(default,
                                                                        scenario_names).items()}
     cens_t = {k: any(v is None for v in vs) for k, vs in settle_seconds(tuned,
@@ -148,23 +162,35 @@ def comparison_rows(default: Sequence[Flight], tuned: Sequence[Flight],
     for key in md.keys() | mt.keys():
         dv = [x for x in md.get(key, []) if x is not None]
         tv = [x for x in mt.get(key, []) if x is not None]
-        rows.append({"item": key, "unit": item_unit(key), "target": item_target(key),
+        rows.append({"item": key, "unit": "arrival [s]" if key.endswith("_arrive")
+                     else item_unit(key), "target": item_target(key),
                      "default_worst": aggregate(dv, quantile) if dv else None,
                      "default_median": float(np.median(dv)) if dv else None,
                      "tuned_worst": aggregate(tv, quantile) if tv else None,
                      "tuned_median": float(np.median(tv)) if tv else None,
                      "default_censored": cens_d.get(key, False),
                      "tuned_censored": cens_t.get(key, False)})
+    for r in rows:   # an arrival not in the window: "never" (JSON has no inf)
+        for k in ("default_worst", "default_median", "tuned_worst", "tuned_median"):
+            if r[k] == math.inf:
+                r[k], r[k.replace("_worst", "_never").replace("_median", "_median_never")] = \
+                    None, True
     return sorted(rows, key=lambda r: r["item"])
 
 
 def comparison_table(rows: Sequence[dict], what: str) -> str:
+    def cell(r, who, k):
+        never = r.get(f"{who}_never" if k == "worst" else f"{who}_median_never")
+        if never:
+            return "never"
+        v = r[f"{who}_{k}"]
+        return _fmt(v, ".2f", r[f"{who}_censored"]) if k == "worst" else _fmt(v)
+
     return _md_table(
         ("Item", "Unit", "Target", f"Mission gains: {what}", "median", f"Tuned: {what}",
          "median"),
-        [(r["item"], r["unit"], _fmt(r["target"], "g"),
-          _fmt(r["default_worst"], ".2f", r["default_censored"]), _fmt(r["default_median"]),
-          _fmt(r["tuned_worst"], ".2f", r["tuned_censored"]), _fmt(r["tuned_median"]))
+        [(r["item"], r["unit"], _fmt(r["target"], "g"), cell(r, "default", "worst"),
+          cell(r, "default", "median"), cell(r, "tuned", "worst"), cell(r, "tuned", "median"))
          for r in rows])
 
 

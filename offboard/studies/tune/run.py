@@ -375,8 +375,9 @@ def _final_flights(executor, setup: Setup, values: dict, opts: TuneOptions, ctx:
 def _verdict(rows, sd, st) -> str:
     if not st.ok:
         return "**The tuned gains failed on a held-out draw** (see the failures above)."
-    worse = [r["item"] for r in rows if r["default_worst"] is not None and
-             r["tuned_worst"] is not None and r["tuned_worst"] > r["default_worst"] * 1.02]
+    worse = [r["item"] for r in rows if (r["default_worst"] is not None and
+             r["tuned_worst"] is not None and r["tuned_worst"] > r["default_worst"] * 1.02)
+             or (r.get("tuned_never") and not r.get("default_never"))]
     text = (f"Held-out score: mission gains {sd.value:.3f}"
             f"{'' if sd.ok else ' (ruled out: a failure)'}, tuned {st.value:.3f}.")
     if worse:
