@@ -140,7 +140,8 @@ class Progress:
 # CMA-ES's first step, a fraction of each (normalised) range. Optuna's default, a sixth, is a
 # global search: 60 trials from `gains: auto` on the issue-26 rig ruled out 56 as worse on the
 # declared rig and handed the designed gains back; at a fiftieth 30 were ruled out and the
-# tuned gains beat the designed on the held-out draws (score 1.510 against 1.525; that design's)
+# tuned gains beat the designed on the held-out draws (score 1.510 against 1.525, the design
+# of before it chose by the threshold crossing; docs/tuning.md has the current figures)
 CMAES_STEP = 0.02
 
 
