@@ -286,6 +286,25 @@ def test_vision_pose_known_case():
     assert (r, p, y) == pytest.approx((math.radians(10), 0.0, 0.0), abs=1e-12)
 
 
+def test_euler_near_gimbal_lock_keeps_the_rotation():
+    """Pitch within 1e-12..0.1 rad of +-90 deg: the Euler angles rebuild the rotation to 1e-10.
+    Roll was set to 0 from cos(pitch) < 1.4e-6, which put the rotation 1.2e-7 off (hypothesis
+    found q = (0.7071, 0, 0.7071, 8.4e-8) in CI); asin for the pitch lost half its digits."""
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for d in np.logspace(-12, -1, 221):
+        for sign in (-1.0, 1.0):
+            r, y = rng.uniform(-math.pi, math.pi, 2)
+            q = F.euler_zyx_to_quat(r, sign * (math.pi / 2 - d), y)
+            back = rot(F.euler_zyx_to_quat(*F.quat_to_euler_zyx(q)))
+            worst = max(worst, float(np.abs(back - rot(q)).max()))
+    assert worst < 1e-10, worst
+    q = (0.707106781186545, 0.0, 0.707106781186545, 8.429369705659068e-08)
+    assert np.allclose(rot(F.euler_zyx_to_quat(*F.quat_to_euler_zyx(q))), rot(q), atol=1e-12)
+    # at the lock itself roll is reported as 0
+    assert F.quat_to_euler_zyx((math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0))[0] == 0.0
+
+
 @given(st.tuples(finite, finite, finite), unit_quats())
 def test_vision_pose_round_trip_and_matrix(p, q):
     ned, euler = F.vision_pose_ned_frd(p, q)

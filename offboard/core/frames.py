@@ -148,6 +148,11 @@ def euler_zyx_to_quat(roll_rad: float, pitch_rad: float, yaw_rad: float
     )
 
 
+# cos(pitch) under which quat_to_euler_zyx takes yaw from the lock's combination: where the
+# combination's error (cos^2) meets the split's (eps / cos), eps^(1/3)
+NEAR_LOCK_COS = 6e-6
+
+
 def quat_to_euler_zyx(q_wxyz: Sequence[float]) -> tuple[float, float, float]:
     """Quaternion ``(w, x, y, z)`` (normalised here) -> ZYX Euler ``(roll, pitch, yaw)`` in rad.
 
@@ -157,18 +162,27 @@ def quat_to_euler_zyx(q_wxyz: Sequence[float]) -> tuple[float, float, float]:
     Raises ValueError for a zero or non-finite quaternion.
     """
     w, x, y, z = quat_normalize(q_wxyz)
-    sinp = 2.0 * (w * y - z * x)
-    # Rounding can push |sinp| a hair over 1 near gimbal lock: clamp instead of a NaN from asin.
-    pitch = math.asin(max(-1.0, min(1.0, sinp)))
-    if abs(sinp) > 1.0 - 1e-12:
-        # Gimbal lock: the usual atan2 arguments are ~cos(pitch) ~ 0 and rounding noise would
-        # pick a random split. Only yaw -+ roll is defined; put it all in yaw (roll = 0), from
-        # R[0][1] = 2(xy - wz) and R[1][1] = 1 - 2(x^2 + z^2), valid at both +-pi/2.
-        roll = 0.0
-        yaw = math.atan2(-2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z))
+    sinp = 2.0 * (w * y - z * x)                      # -R[2][0]
+    r00, r10 = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z)
+    cosp = math.hypot(r00, r10)
+    # atan2, not asin: asin is ill-conditioned near +-1 (pitch off by sqrt of the rounding)
+    pitch = math.atan2(sinp, cosp)
+    # Near gimbal lock only yaw -+ roll is well defined: it comes from R[0][1], R[1][1] (error
+    # of order cos(pitch)^2), the split from roll's atan2 (error of order eps / cos(pitch)),
+    # so that the rotation stays right to ~1e-10 (taking roll = 0 from cos(pitch) < 1.4e-6
+    # was off by cos(pitch) itself: 1.2e-7 in the matrix, found by hypothesis). At the lock
+    # itself roll is reported as 0.
+    if cosp < NEAR_LOCK_COS:
+        roll = 0.0 if cosp < 1e-12 else math.atan2(2.0 * (w * x + y * z),
+                                                   1.0 - 2.0 * (x * x + y * y))
+        r01, r11 = 2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z)
+        if sinp > 0.0:    # R01 = sin(roll - yaw), R11 = cos(roll - yaw)
+            yaw = roll - math.atan2(r01, r11)
+        else:             # R01 = -sin(roll + yaw), R11 = cos(roll + yaw)
+            yaw = math.atan2(-r01, r11) - roll
     else:
         roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        yaw = math.atan2(r10, r00)
     return (wrap_pi(roll), pitch, wrap_pi(yaw))
 
 
