@@ -666,6 +666,8 @@ def _costs(rig: Rig, gains: HorizontalGains, refs: tuple[float, float, float],
 
 def _cost_of(rig: Rig, res: Sequence[tuple[float, float, float, float]],
              refs: tuple[float, float, float], factor: float) -> float:
+    """`_costs`' objective over one reading of the settles (per variation, declared first),
+    without the damping penalty."""
     tp = rig.period_s
     penalty = 0.0
     items = []
