@@ -74,6 +74,15 @@ def mission_yaml(name: str, n: int, tasks: str, *, base_port: int, mocap_port: i
     return text
 
 
+def takeoff_hold_land(hold_s: float, swing_control: str, *, takeoff_s: float = 3.0,
+                      land_s: float = 3.0) -> str:
+    """`mission_yaml`'s tasks for a take-off to 1 m, a hold named "hold", a landing."""
+    return (f"  - kind: takeoff\n    height_m: 1.0\n    duration_s: {takeoff_s:g}\n"
+            f"  - kind: hold\n    name: hold\n    duration_s: {hold_s:g}\n"
+            f"    swing_control: {swing_control}\n"
+            f"  - kind: land\n    duration_s: {land_s:g}\n")
+
+
 # ------------------------------------------------------------------------------ processes
 def _terminate(proc: Optional[subprocess.Popen], sig: int = signal.SIGINT,
                timeout_s: float = 15.0) -> Optional[int]:

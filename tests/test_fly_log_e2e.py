@@ -28,23 +28,14 @@ import time
 import numpy as np
 import pytest
 
-from fly_helpers import REPO, FlyRig, free_udp_ports, mission_yaml, read_topics, wait_until
+from fly_helpers import (REPO, FlyRig, free_udp_ports, mission_yaml, read_topics,
+                         takeoff_hold_land, wait_until)
 from suite_deps import need_module
 
 need_module("mavsdk")
 
 pytestmark = pytest.mark.e2e
 
-TASKS = """  - kind: takeoff
-    height_m: 1.0
-    duration_s: 3
-  - kind: hold
-    name: hold
-    duration_s: {hold_s}
-    swing_control: on
-  - kind: land
-    duration_s: 3
-"""
 STOP_LINE = re.compile(r"log stopped at (?:plant )?t=(\d+\.\d+)s: No space left on device "
                        r"\([^)]*\); (\d+) records lost")
 
@@ -91,7 +82,7 @@ def test_a_disk_that_fills_in_flight_the_flight_lands_as_planned_exit_5(tmp_path
     out.mkdir()
     mission = out / "full.yaml"
     mission.write_text(tolerant(mission_yaml(
-        "full", 2, TASKS.format(hold_s=12), base_port=free_udp_ports(2),
+        "full", 2, takeoff_hold_land(12, "on"), base_port=free_udp_ports(2),
         mocap_port=free_udp_ports(1), control=TOLERANT_CONTROL)))
     ctl = free_udp_ports(1)
     # 2 MB, of which ~150 kB free: both logs (about 12 kB/s together) fill it ~10 s in
@@ -150,7 +141,7 @@ exit $rc
 
 @pytest.mark.timeout(120)
 def test_a_disk_stalled_2s_in_flight_delays_no_tick_and_loses_no_record(tmp_path):
-    rig = FlyRig(tmp_path, 2, TASKS.format(hold_s=8), name="stall", control=TOLERANT_CONTROL)
+    rig = FlyRig(tmp_path, 2, takeoff_hold_land(8, "on"), name="stall", control=TOLERANT_CONTROL)
     rig.mission_path.write_text(tolerant(rig.mission_path.read_text()))
     with rig:
         rig.start_plant().start_fly()
@@ -191,7 +182,7 @@ def test_a_disk_stalled_2s_in_flight_delays_no_tick_and_loses_no_record(tmp_path
 
 @pytest.mark.timeout(60)
 def test_a_log_that_cannot_be_opened_exit_2_nothing_armed(tmp_path):
-    rig = FlyRig(tmp_path, 1, TASKS.format(hold_s=4), name="nolog")
+    rig = FlyRig(tmp_path, 1, takeoff_hold_land(4, "on"), name="nolog")
     rig.log_path = tmp_path / "no" / "such" / "dir" / "f.mcap"
     with rig:
         rig.start_plant()

@@ -15,23 +15,14 @@ import sys
 import numpy as np
 import pytest
 
-from fly_helpers import REPO, FlyRig, events, truth_series
+from fly_helpers import REPO, FlyRig, events, takeoff_hold_land, truth_series
 from suite_deps import need_module
 
 need_module("mavsdk")
 
 pytestmark = pytest.mark.e2e
 
-TASKS = """  - kind: takeoff
-    height_m: 1.0
-    duration_s: 4
-  - kind: hold
-    name: hold
-    duration_s: 10
-    swing_control: off
-  - kind: land
-    duration_s: 4
-"""
+TASKS = takeoff_hold_land(10, "off", takeoff_s=4, land_s=4)
 POKE_AT_S = 5.5     # 1.5 s into the hold
 LIMIT_DEG = 10.0
 

@@ -171,17 +171,20 @@ def comparison_rows(default: Sequence[Flight], tuned: Sequence[Flight],
                      "default_censored": cens_d.get(key, False),
                      "tuned_censored": cens_t.get(key, False)})
     for r in rows:   # an arrival not in the window: "never" (JSON has no inf)
-        for k in ("default_worst", "default_median", "tuned_worst", "tuned_median"):
+        for k, flag in _NEVER.items():
             if r[k] == math.inf:
-                r[k], r[k.replace("_worst", "_never").replace("_median", "_median_never")] = \
-                    None, True
+                r[k], r[flag] = None, True
     return sorted(rows, key=lambda r: r["item"])
+
+
+# comparison_rows' figure -> the flag it sets where that figure is "never"
+_NEVER = {"default_worst": "default_never", "default_median": "default_median_never",
+          "tuned_worst": "tuned_never", "tuned_median": "tuned_median_never"}
 
 
 def comparison_table(rows: Sequence[dict], what: str) -> str:
     def cell(r, who, k):
-        never = r.get(f"{who}_never" if k == "worst" else f"{who}_median_never")
-        if never:
+        if r.get(_NEVER[f"{who}_{k}"]):
             return "never"
         v = r[f"{who}_{k}"]
         return _fmt(v, ".2f", r[f"{who}_censored"]) if k == "worst" else _fmt(v)

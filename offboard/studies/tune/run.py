@@ -272,19 +272,19 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
         held = None
         if not interrupted:
             held = _final_flights(executor, setup, values, opts, ctx, out, figures, say)
-            if held.get("mission_kept"):
-                values, tuned = held["values"], False
-                ctx["gains_table"] = rep.gains_table(start, values, ranges)
-                note = ("the mission's own gains: the tuned ones scored "
-                        f"{held['rejected_score']:.3f} on held-out draws against their "
-                        f"{held['default_score']:.3f}")
-                write_gains(values, None, None, note)
-            elif held.get("z_reverted"):
+            if held.get("mission_kept") or held.get("z_reverted"):
                 values = held["values"]
                 ctx["gains_table"] = rep.gains_table(start, values, ranges)
-                note += "; z gains the mission's (the tuned ones traded the height hold)"
-                write_gains(values, best.number if best else None,
-                            best.value if best else None, note)
+                trial = best
+                if held.get("mission_kept"):
+                    tuned, trial = False, None
+                    note = ("the mission's own gains: the tuned ones scored "
+                            f"{held['rejected_score']:.3f} on held-out draws against their "
+                            f"{held['default_score']:.3f}")
+                else:
+                    note += "; z gains the mission's (the tuned ones traded the height hold)"
+                write_gains(values, trial.number if trial else None,
+                            trial.value if trial else None, note)
         text = rep.render(ctx)
         report_path = out / "report.md"
         verify = None
