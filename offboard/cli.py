@@ -749,7 +749,7 @@ def build_parser() -> argparse.ArgumentParser:
         "pass with --gains), DIR/report.md with figures (mission gains against tuned per "
         "scenario, the optimisation history, a check on held-out draws) and DIR/study.db; "
         "DIR/gains-passed-over.yaml when a better-scoring candidate was passed over for being "
-        "worse than the mission's gains on the declared rig. "
+        "over 5 % worse than the mission's gains on the declared rig. "
         "One progress line per trial on stderr. Ctrl-C (or SIGTERM) stops with the best gains "
         "written (exit 130); --study resumes. Exits 0 when the tuned gains flew every held-out draw (and "
         "--verify) without failure, 1 otherwise, 2 on bad input.")

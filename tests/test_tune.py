@@ -186,18 +186,19 @@ def test_score_takes_the_worst_draw_and_a_failure_rules_the_candidate_out():
     assert score(fl[:1], ["s"], declared_index=None).per_item["s/poke1"] == pytest.approx(0.4)
     bad = score(fl + [_flight((0, 0, 2), ok=False, poke1=0.1)], ["s"])
     assert not bad.ok and bad.value > FAILED_SCORE and "vehicle 0 hit the floor" in bad.failures
-    # worse than the mission's gains on the declared rig (draw 0) by more than 5 %: out too
-    within = score(fl, ["s"], declared_refs={"s/poke1": 0.78})
-    assert within.ok  # 0.8 within 5 % of 0.78 ...
-    assert within.declared_excess == pytest.approx(0.02)  # ... and how much worse, for the end
+    # worse than the mission's gains on the declared rig (draw 0) by more than 10 %: out too
+    within = score(fl, ["s"], declared_refs={"s/poke1": 0.74})
+    assert within.ok  # 0.8 within 10 % of 0.74 ...
+    # ... and how much more than the 5 % the gains handed over may be worse, for the end
+    assert within.declared_excess == pytest.approx(0.8 - 0.74 * 1.05)
     assert score(fl, ["s"], declared_refs={"s/poke1": 0.9}).declared_excess == \
-        pytest.approx(-0.1)
+        pytest.approx(0.8 - 0.9 * 1.05)
     # --draw-factor 3: the other draws against three times the targets, the declared rig alone
     assert score(fl, ["s"], draw_factor=3.0).per_item == pytest.approx(
         {"s/poke1": 0.8, "s/step1": 0.5})
     worse = score(fl, ["s"], declared_refs={"s/poke1": 0.7})
     assert not worse.ok and WORSE_SCORE < worse.value < FAILED_SCORE
-    assert worse.declared_penalty == pytest.approx(0.8 - 0.7 * 1.05)
+    assert worse.declared_penalty == pytest.approx(0.8 - 0.7 * 1.10)
 
 
 def test_the_held_out_table_shows_the_step_arrival_it_scores():
@@ -611,8 +612,9 @@ def test_the_grid_check_flies_shipped_and_tuned_gains_and_names_the_targets(tmp_
 
 
 def test_the_gains_handed_over_are_never_worse_on_the_declared_rig_where_they_can_be():
-    """The search lets a candidate 5 % worse on the declared rig through; the final choice
-    takes the best of those nowhere worse (the mission's own gains are one)."""
+    """The search lets a candidate 10 % worse on the declared rig through; the final choice
+    takes the best of those within 5 % of the mission's gains (the mission's own are one):
+    rank's `declared_excess` is how far past that 5 % a candidate is."""
     from offboard.studies.tune.search import rank
 
     mission = rank(1.50, 0.0, 0)             # the mission's own gains
@@ -750,7 +752,7 @@ def test_a_trial_ruled_out_on_the_declared_rig_flies_no_other_draw():
     assert len(trials) == 12 and all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
     for t in trials:
         flown = sorted(tag[1:] for tag in ex.flown if tag[0] == t.number)
-        worse = t.params["kd_load"] > start["kd_load"] * 1.05 + 1e-9
+        worse = t.params["kd_load"] > start["kd_load"] * 1.10 + 1e-9
         assert t.user_attrs["declared_only"] == worse
         assert flown == ([(0, 0)] if worse else [(0, 0), (0, 1), (0, 2)])
         assert t.user_attrs["ok"] == (not worse)
@@ -767,8 +769,10 @@ def test_a_search_flight_skips_the_final_land_and_scores_the_same():
     """Nothing in the final land is scored: the search's flights end where it starts, with
     no "did not finish" and the same items but for the steady trail fitted over less flight
     (measured: 7.60 against 7.57 T_pend, a poke that never settles); a poke still to come
-    keeps the land. The scenarios' references are flown the same way, so the mission's own
-    gains score exactly their references."""
+    keeps the land. The scenarios' references are flown the same way, their settles read
+    under `REF_SETTLE_MARGIN` (5 % under the search's threshold: no sooner)."""
+    from offboard.studies.tune.evaluate import REF_SETTLE_MARGIN
+
     data = _data()
     full = fly(Job((0, 0, 0), data, _declared().as_dict(), pendulum_period_s(0.5)))
     short = fly(Job((0, 0, 0), data, _declared().as_dict(), pendulum_period_s(0.5),
@@ -776,7 +780,10 @@ def test_a_search_flight_skips_the_final_land_and_scores_the_same():
     assert full.ok and short.ok, (full.failures, short.failures)
     assert short.items == pytest.approx(full.items, rel=0.01) and short.items
     (scen,) = scenarios_for(data)
-    assert scen.ref_items == {k: v for k, v in short.items.items() if k != "height"}
+    low = fly(Job((0, 0, 0), data, _declared().as_dict(), pendulum_period_s(0.5),
+                  skip_final_land=True, settle_margin=REF_SETTLE_MARGIN))
+    assert scen.ref_items == {k: v for k, v in low.items.items() if k != "height"}
+    assert all(scen.ref_items[k] >= short.items[k] for k in scen.ref_items)
     assert short.sim_s == pytest.approx(full.sim_s - 4.0, abs=0.1)   # the 4 s land
     late = _data()
     late["sim"]["disturbances"].append({"at_s": 8.0, "body": "load", "swing_deg": 5})
@@ -892,3 +899,37 @@ def test_a_tune_starts_from_gains_files_and_names_a_bad_one(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and f"{bad}:3" in err and "kd_lod" in err
     assert cli.main(["tune", str(mpath), "--draw-factor", "0.5"]) == 2
+
+
+def test_the_declared_reference_is_no_cliff_and_the_undesigned_choices_are_flown():
+    """Issue 26's first rig (0.6 kg, L 0.5 m, 50 g, 25 ms), `gains: auto`: the designed
+    gains' declared poke settles under 0.9 deg in 0.80 T_pend only because its last hump
+    peaks right at 0.9 deg (1.14 under 0.855 deg, and with the final land flown); against
+    0.80 every neighbour was ruled out. The reference is read 5 % under the threshold, and
+    the pull feedback the design leaves at 0 (a neighbour the tuner flies first) is within
+    5 % of it there and better on held-out draws."""
+    from offboard.studies.tune.designed import RigSpec, rig_mission
+    from offboard.studies.tune.evaluate import REF_SETTLE_MARGIN, SETTLE_MARGIN
+    from offboard.studies.tune.run import _designed_values, neighbours
+    from offboard.studies.tune.search import fly_candidates, jobs_for
+    from offboard.studies.sweep import InProcess
+
+    data = rig_mission(RigSpec(1, 0.5, 0.05, 0.025, 0.6))
+    (scen,) = scenarios_for(data)
+    designed = _designed_values(data)
+    declared = search_draws(1, 1, 0)
+    at = {m: fly(replace(jobs_for([scen], declared, designed, 0,
+                                              skip_final_land=True)[0], settle_margin=m))
+          for m in (SETTLE_MARGIN, REF_SETTLE_MARGIN)}
+    assert at[SETTLE_MARGIN].items["poke1"] < 0.85          # the hump under 0.9 deg
+    assert scen.ref_items["poke1"] == at[REF_SETTLE_MARGIN].items["poke1"] > 1.1
+    pull = dict(neighbours(designed))["pull 1"]
+    assert pull["cable_pull_feedback"] == 1.0 and designed["cable_pull_feedback"] == 0.0
+    names, refs = [scen.name], {f"{scen.name}/{k}": v for k, v in scen.ref_items.items()}
+    flown = [fly(j) for j in jobs_for([scen], declared, pull, 0, skip_final_land=True)]
+    sc = score(flown, names, declared_refs=refs)
+    assert sc.ok and sc.declared_excess <= 0.0, sc   # handed over if it scores best
+    held = fly_candidates(InProcess(), [scen], held_out_draws(12, 1, 0),
+                          {"designed": designed, "pull": pull}, 1.0)
+    assert held["designed"][0].ok and held["pull"][0].ok
+    assert held["pull"][0].value < held["designed"][0].value - 0.1   # 1.114 against 1.378

@@ -41,11 +41,17 @@ the targets, the declared poke settled in 1.13 T_pend and the held-out worst in 
 the same; with 2, 0.86 and 1.41; a tune of the declared rig alone, 0.72 and 1.95 with one
 unknown at its extreme (inner loop 0.7x). The candidate's score is the largest item plus a fifth
 of their mean (the binding target first, the rest as a tie-break). A candidate worse on the
-declared rig than the mission's own gains (by more than 5 % on any item) is ruled out: the
-worst draw alone would trade the rig the user declared for the draws around it (measured at
-L 0.5 m, m_L 0.01 kg: the best worst-case candidate of 60 trials settled the declared poke in
-2.5 T_pend, the shipped gains in 1.45; a penalty of 3 per unit instead still let 30-trial
-tunes of three of the eight grid points come out up to 40 % slower there). Any failure on any draw
+declared rig than the mission's own gains (by more than `SEARCH_TOLERANCE`, 10 %, on any
+item) is ruled out, and the gains handed over are at most `NOT_WORSE_TOLERANCE` (5 %) worse
+there (`search.rank`): the worst draw alone would trade the rig the user declared for the
+draws around it (measured at L 0.5 m, m_L 0.01 kg: the best worst-case candidate of 60
+trials settled the declared poke in 2.5 T_pend, the shipped gains in 1.45; a penalty of 3
+per unit instead still let 30-trial tunes of three of the eight grid points come out up to
+40 % slower there). The mission's settles are read 5 % under the threshold for this
+(`REF_SETTLE_MARGIN`): a swing hump that peaks right at the threshold made the reference a
+cliff (issue 26's first rig: the designed gains' poke 0.80 T_pend under 0.9 deg, 1.14 under
+0.855 deg or with the final land flown; every neighbour 1.15-1.2 and ruled out, the pull
+feedback at 1 among them, 1.114 against 1.378 on the held-out draws). Any failure on any draw
 (crash, geofence, slack in flight, the load on the floor in flight, swing limit, tilt or
 thrust at its limit for `SATURATION_LIMIT_S`, not finishing) rules the candidate out: its score is `FAILED_SCORE` plus
 the fraction of flights that failed (so the search still learns which side is worse).
@@ -73,9 +79,12 @@ ARRIVE_SLACK = 0.10
 FAILED_SCORE = 1000.0
 SATURATION_LIMIT_S = 1.0
 MAX_WEIGHT, MEAN_WEIGHT = 1.0, 0.2
-NOT_WORSE_TOLERANCE = 0.05
+NOT_WORSE_TOLERANCE = 0.05   # the gains handed over: at most this worse on the declared rig
+SEARCH_TOLERANCE = 0.10      # the search: a candidate more than this worse there is ruled out
 WORSE_SCORE = 500.0
 SETTLE_MARGIN = 0.9
+# the mission's own settles on the declared rig, read for the comparison (5 % in swing)
+REF_SETTLE_MARGIN = SETTLE_MARGIN * (1.0 - NOT_WORSE_TOLERANCE)
 
 
 @dataclass(frozen=True)
@@ -270,8 +279,9 @@ class Score:
     failed_flights: int = 0
     flights: int = 0
     declared_penalty: float = 0.0
-    # the most a declared-rig item exceeds the mission's own value (normalised; <= 0: nowhere
-    # worse). The search allows NOT_WORSE_TOLERANCE; the final choice prefers none (search.py)
+    # the most a declared-rig item exceeds the mission's own value plus NOT_WORSE_TOLERANCE of
+    # it (normalised; <= 0: within it everywhere). The search allows SEARCH_TOLERANCE; the
+    # final choice prefers candidates within NOT_WORSE_TOLERANCE (search.rank)
     declared_excess: float = 0.0
 
 
@@ -292,10 +302,11 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
     The declared rig's flights (draw `declared_index`; None: there are none, as on held-out
     draws) count against the targets, every other draw's against `draw_factor`
     (`DRAW_TARGET_FACTOR` unless the user says otherwise) times them. declared_refs:
-    "scenario/item" -> the mission's own gains' value on the declared rig (draw index 0); a candidate worse than that on the declared rig by more than
-    `NOT_WORSE_TOLERANCE` is ruled out (score `WORSE_SCORE` plus how much worse: between the
-    candidates that count and those that failed); `declared_excess` says by how much it is
-    worse anywhere at all, for the final choice (`search.best_trial`)."""
+    "scenario/item" -> the mission's own gains' value on the declared rig (draw index 0); a
+    candidate worse than that on the declared rig by more than `SEARCH_TOLERANCE` is ruled
+    out (score `WORSE_SCORE` plus how much worse: between the candidates that count and those
+    that failed); `declared_excess` says by how much it is worse than `NOT_WORSE_TOLERANCE`
+    allows anywhere, for the final choice (`search.best_trial`)."""
     failed = [f for f in flights if not f.ok]
     per: dict[str, list[float]] = {}
     penalty = 0.0
@@ -307,8 +318,8 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
             per.setdefault(k, []).append(v if declared else v / draw_factor)
             ref = (declared_refs or {}).get(k)
             if f.tag[2] == 0 and ref is not None:
-                penalty += max(0.0, v - ref * (1 + NOT_WORSE_TOLERANCE) - 1e-9)
-                excess = max(excess, v - ref)
+                penalty += max(0.0, v - ref * (1 + SEARCH_TOLERANCE) - 1e-9)
+                excess = max(excess, v - ref * (1 + NOT_WORSE_TOLERANCE))
     per_item = {k: aggregate(v, quantile) for k, v in per.items()}
     if failed:
         reasons = []
@@ -324,8 +335,8 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
     excess = 0.0 if excess == -math.inf else excess
     if penalty > 0:
         return Score(WORSE_SCORE + penalty, False, per_item,
-                     ["worse than the mission's gains on the declared rig"], 0, len(flights),
-                     round(penalty, 4), excess)
+                     [f"over {100 * SEARCH_TOLERANCE:.0f} % worse than the mission's gains on "
+                      f"the declared rig"], 0, len(flights), round(penalty, 4), excess)
     vals = list(per_item.values())
     value = MAX_WEIGHT * max(vals) + MEAN_WEIGHT * float(np.mean(vals))
     return Score(value, True, per_item, [], 0, len(flights), 0.0, excess)

@@ -19,7 +19,7 @@ from offboard.studies.tune import DRAW_TARGET_FACTOR
 from offboard.studies.tune import report as rep
 from offboard.studies.tune import space
 from offboard.studies.tune.draws import held_out_draws, search_draws
-from offboard.studies.tune.evaluate import FAILED_SCORE
+from offboard.studies.tune.evaluate import FAILED_SCORE, NOT_WORSE_TOLERANCE
 from offboard.studies.tune.scenarios import scenarios_for
 from offboard.studies.tune.search import (Setup, best_trial, complete_trials, fly_candidates,
                                           make_study, optimise, passed_over)
@@ -102,22 +102,33 @@ def _designed_values(data: dict) -> dict:
     return space.mission_values(Mission.model_validate(dict(data, gains="auto")))
 
 
-NEIGHBOURS = (  # (label, parameter, factor): flown right after the designed gains
-    ("kd_load x1.3", "kd_load", 1.3), ("kd_load x0.75", "kd_load", 0.75),
-    ("kp_load x2", "kp_load", 2.0), ("kp x1.25", "kp_xy", 1.25), ("kd x0.8", "kd_xy", 0.8),
-    ("lead x1.5", "feedforward_lead_s", 1.5))
+NEIGHBOURS = (  # (label, parameter, "x" factor or "=" value): flown right after the designed gains
+    ("kd_load x1.3", "kd_load", "x", 1.3), ("kd_load x0.75", "kd_load", "x", 0.75),
+    ("kp_load x2", "kp_load", "x", 2.0), ("kp x1.25", "kp_xy", "x", 1.25),
+    ("kd x0.8", "kd_xy", "x", 0.8), ("lead x1.5", "feedforward_lead_s", "x", 1.5),
+    # what the design does not choose (gain_design: its model has the pull feedback's effect
+    # wrong, so it leaves it at 0; ki a fixed share of kp; the offset estimate the schema's).
+    # Measured on the issue-26 rigs, held-out scores against the designed gains': pull 1 on
+    # one vehicle (0.5 m, 50 g, 25 ms) 1.114 against 1.378; pull 0.5 on two (0.6 m, 0.12 kg)
+    # 0.902 against 2.161, ki x0.25 there 0.917 (the xy integrators' overshoot after the step
+    # kept the load 11 cm off its goal on a draw), the offset estimate x0.5 0.896
+    ("pull 0.5", "cable_pull_feedback", "=", 0.5), ("pull 1", "cable_pull_feedback", "=", 1.0),
+    ("ki x0.25", "ki_xy", "x", 0.25), ("offset estimate x0.5", "load_offset_adapt_s", "x", 0.5))
 
 
 def neighbours(values: dict) -> list[tuple[str, dict]]:
     """The designed gains with one parameter moved each (`NEIGHBOURS`): the model's optimum is
-    near, not at, the simulator's, and a short budget finds little by sampling the whole
-    space (a 60-trial TPE search of the issue's first rig ruled out its first 15 candidates,
-    all worse than the designed gains on the declared rig)."""
+    near, not at, the simulator's, some choices are not the model's at all, and a short budget
+    finds little by sampling the whole space (a 60-trial TPE search of the issue's first rig
+    ruled out its first 15 candidates, all worse than the designed gains on the declared
+    rig). A neighbour that would not move its parameter (the designed value already there) is
+    left out."""
     out = []
-    for label, name, factor in NEIGHBOURS:
+    for label, name, how, x in NEIGHBOURS:
         v = dict(values)
-        v[name] = values[name] * factor
-        out.append((label, v))
+        v[name] = values[name] * x if how == "x" else x
+        if v[name] != values[name]:
+            out.append((label, v))
     return out
 
 
@@ -237,8 +248,9 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
                                        "declared rig"))
         alt = out / "gains-passed-over.yaml"
         if over is not None:
-            why = (f"worse than the mission's gains on an item of the declared rig, by "
-                   f"{over.user_attrs.get('declared_excess', 0.0):.3f} of its target")
+            why = (f"over {100 * NOT_WORSE_TOLERANCE:.0f} % worse than the mission's gains on "
+                   f"an item of the declared rig, by "
+                   f"{over.user_attrs.get('declared_excess', 0.0):.3f} of its target beyond that")
             alt.write_text(space.gains_yaml(space.rounded(over.params), _header(
                 mission.name, opts.mission_path, over.number, over.value, f"passed over: {why}")))
             say(f"passed over: trial {over.number} (score {over.value:.3f}), {why}; its gains "

@@ -35,8 +35,9 @@ from offboard.studies.tune.scenarios import Scenario
 # vehicle's position error (a candidate with load_offset_adapt_s > 0 flies differently).
 # 5: the search's flights end where the final land starts (the steady trail a swing is measured
 # against is fitted over less flight: a poke that never settles 7.60 against 7.57 T_pend).
-# 6: the height hold is scored (evaluate.HEIGHT_TARGET_M).
-OBJECTIVE_VERSION = 6
+# 6: the height hold is scored (evaluate.HEIGHT_TARGET_M). 7: the declared rig's references
+# read 5 % under the settle threshold, the search's tolerance there 10 % (was 5 %).
+OBJECTIVE_VERSION = 7
 
 
 @dataclass(frozen=True)
@@ -230,12 +231,13 @@ NOT_WORSE_EPS = 1e-9
 
 
 def rank(value: float, declared_excess: Optional[float], number: int) -> tuple:
-    """The order of candidates that no draw ruled out: first those nowhere worse than the
-    mission's own gains on the declared rig, then by score. The search lets a candidate up to
-    `evaluate.NOT_WORSE_TOLERANCE` worse through (so it can cross to better regions), but
-    the gains it hands over are never worse than the user's own where one such exists (the
+    """The order of candidates that no draw ruled out: first those within
+    `evaluate.NOT_WORSE_TOLERANCE` (5 %) of the mission's own gains on every item of the
+    declared rig, then by score. The search lets a candidate up to
+    `evaluate.SEARCH_TOLERANCE` (10 %) worse through (so it can cross to better regions), but
+    the gains it hands over are within 5 % of the user's own where one such exists (the
     mission's gains are one, unless a draw rules them out). No ``declared_excess`` counts as
-    nowhere worse."""
+    within."""
     worse = declared_excess is not None and declared_excess > NOT_WORSE_EPS
     return (worse, value, number)
 
