@@ -5,7 +5,6 @@ predicted against flown in the lockstep sim on a few rigs (the full sweep:
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -73,12 +72,16 @@ def test_delay_costs_damping_and_margin_and_the_sign_of_eq16_damps():
     assert gd.predict(rig, damped).damping > gd.predict(rig, undamped).damping + 0.08
 
 
+MAX_EVALUATIONS = 250   # x 2.8 ms: a design well under the issue's 1 s
+
+
 def test_the_design_is_fast_deterministic_and_beats_the_shipped_gains_where_they_are_poor():
     gd._LIFT_CACHE.clear()
-    t0 = time.process_time()
     a = gd.design(ISSUE_RIG)
-    spent = time.process_time() - t0
-    assert spent < 1.0, spent
+    # the cost in model evaluations, not seconds (a CPU-time bound flaked on the busy CI
+    # machine: 1.01 s for a design of 0.55 s alone); one evaluation is 2.8 ms and a design
+    # 0.30-0.55 s CPU on a quiet machine (benchmarks/bench_design.py)
+    assert a.evaluations <= MAX_EVALUATIONS, a.evaluations
     assert gd.design(ISSUE_RIG).gains == a.gains
     ours, shipped = gd.predict(ISSUE_RIG, a.gains), gd.predict(ISSUE_RIG, gd.SHIPPED)
     assert ours.stable and a.robust_damping > 0.05
@@ -107,9 +110,8 @@ def test_where_the_design_misses_the_targets_it_holds_the_variations_looser(monk
     (flown: 1.31 / 1.81 T_pend, no held-out draw failed)."""
     slow = gd.Rig(vehicle_mass_kg=0.5, cable_length_m=0.7, load_mass_kg=0.1, latency_s=0.03,
                   attitude_time_constant_s=0.16)
-    t0 = time.process_time()
     looser = gd.design(slow)
-    assert time.process_time() - t0 < 1.0
+    assert looser.evaluations <= MAX_EVALUATIONS, looser.evaluations   # two searches: 176
     p = gd.predict(slow, looser.gains)
     assert p.poke_settle_T <= 1.3 and p.step_settle_T <= 2.0 and looser.robust_damping > 0.0
     monkeypatch.setattr(gd, "RELAXED_FACTOR", gd.VARIATION_FACTOR)
