@@ -100,6 +100,9 @@ class Job:
     ref_arrive_s: Optional[dict] = None   # step key -> arrival with the mission's gains
     keep_trace: bool = False
     settle_margin: float = SETTLE_MARGIN  # the settle threshold's fraction (1.0: as reported)
+    # the settles read once more at this fraction, from the same flight (`Flight.items_at_ref`:
+    # the scenarios' references, `REF_SETTLE_MARGIN`); None: not read
+    ref_settle_margin: Optional[float] = None
     # end the flight where the mission's final land starts (nothing there is scored; the
     # search's flights skip it, the held-out check and the report fly it)
     skip_final_land: bool = False
@@ -118,6 +121,7 @@ class Flight:
     trace: Optional[object] = None
     invalid: Optional[str] = None
     pid: int = 0              # the process that flew it (which worker, on a cluster)
+    items_at_ref: Optional[dict] = None   # the items with settles at Job.ref_settle_margin
 
 
 def _watched_sim_class():
@@ -182,15 +186,21 @@ def fly(job: Job) -> Flight:
                           result.disturbances, result.failures, result.sim_time_s,
                           result.wall_time_s)
     load = params.load
-    record["derived"] = derive(record, result.trace, mission, job.settle_margin * (
-        1.0 + gust_allowance_deg(params.wind.gust_m_s, load.mass_kg,
-                                 load.drag_quadratic_n_s2_m2, load.drag_linear_n_s_m,
-                                 params.gravity_m_s2)))
+    threshold = 1.0 + gust_allowance_deg(params.wind.gust_m_s, load.mass_kg,
+                                         load.drag_quadratic_n_s2_m2, load.drag_linear_n_s_m,
+                                         params.gravity_m_s2)
+    record["derived"] = derive(record, result.trace, mission, job.settle_margin * threshold)
     items, raw = scored_items(record["derived"], job.pendulum_period_s, job.ref_arrive_s)
+    at_ref = None
+    if job.ref_settle_margin is not None:
+        at_ref = scored_items(derive(record, result.trace, mission,
+                                     job.ref_settle_margin * threshold),
+                              job.pendulum_period_s, job.ref_arrive_s)[0]
     return Flight(job.tag, bool(record.get("ok", not result.failures)), list(result.failures),
                   items, raw, float(result.sim_time_s), time.perf_counter() - wall0,
                   record=record if job.keep_trace else None,
-                  trace=result.trace if job.keep_trace else None, pid=os.getpid())
+                  trace=result.trace if job.keep_trace else None, pid=os.getpid(),
+                  items_at_ref=at_ref)
 
 
 def gust_allowance_deg(gust_m_s: float, load_mass_kg: float, drag_quadratic_n_s2_m2: float,

@@ -168,34 +168,29 @@ def battery(data: dict) -> list[Scenario]:
     ]
 
 
-def _probe(s: Scenario, seed: int, settle_margin: Optional[float] = None):
+def _probe(s: Scenario, seed: int):
     """Fly a scenario once on the declared rig (the search's first draw) with the mission's
-    own gains (settles read at `settle_margin` of the threshold; None: the search's)."""
+    own gains; its settles read as the search reads them and at `REF_SETTLE_MARGIN`."""
     from offboard.studies.tune.draws import search_draws
-    from offboard.studies.tune.evaluate import SETTLE_MARGIN, Job, fly
+    from offboard.studies.tune.evaluate import REF_SETTLE_MARGIN, Job, fly
 
     declared = search_draws(1, len(s.mission_data["vehicles"]), seed)[0]
     # flown as the search flies it (without the final land): the references must be the
     # mission's gains' own values there, to the last digit (the steady trail a swing is
     # measured against is fitted over the flight)
     f = fly(Job((0, 0, 0), s.mission_data, declared.as_dict(), s.pendulum_period_s,
-                keep_trace=True, skip_final_land=True,
-                settle_margin=SETTLE_MARGIN if settle_margin is None else settle_margin))
+                keep_trace=True, skip_final_land=True, ref_settle_margin=REF_SETTLE_MARGIN))
     f.trace = None  # the record (its slack events) is kept, not the trace
     if f.invalid:
         raise ValueError(f"scenario {s.name}: {f.invalid}")
     return f
 
 
-def _with_refs(s: Scenario, probe, seed: int) -> Scenario:
+def _with_refs(s: Scenario, probe) -> Scenario:
     """The scenario with its references from the mission's gains on the declared rig: step
     arrival times, and every scored item's value (with the arrivals themselves scored); the
-    settles read at `evaluate.REF_SETTLE_MARGIN` (the same flight again: lockstep flies it to
-    the last digit), so that a swing hump peaking right at the threshold does not make the
-    reference a cliff no other candidate can meet."""
-    from offboard.studies.tune.evaluate import REF_SETTLE_MARGIN
-
-    low = _probe(s, seed, REF_SETTLE_MARGIN)
+    settles read at `evaluate.REF_SETTLE_MARGIN`, so that a swing hump peaking right at the
+    threshold does not make the reference a cliff no other candidate can meet."""
     # the mission's gains may not arrive within the window: then the window is the reference
     # (a candidate must arrive by then, or pay as one that never does)
     refs = {k: (v.get("arrive_s") or v["window_s"]) for k, v in probe.raw.items()
@@ -204,7 +199,7 @@ def _with_refs(s: Scenario, probe, seed: int) -> Scenario:
 
     # the height hold is scored against its target only: a declared rig holds its height
     # within centimetres, and 5 % of that would rule out nearly everything
-    items = {k: low.items.get(k, v) for k, v in probe.items.items() if k != "height"}
+    items = {k: v for k, v in probe.items_at_ref.items() if k != "height"}
     for k, ref in refs.items():  # the mission's gains against the reference
         items[f"{k}_arrive"] = arrive_item(probe.raw[k].get("arrive_s"), ref)
     return replace(s, ref_arrive_s=refs or None, ref_items=items)
@@ -219,7 +214,7 @@ def scenarios_for(data: dict, name: Optional[str] = None, seed: int = 0) -> list
     if probe.items:
         kinds = sorted({k.rstrip("0123456789") for k in probe.items})
         return [_with_refs(replace(mission, description="the mission's own tasks and pokes "
-                                   f"(scored: {', '.join(kinds)})"), probe, seed)]
+                                   f"(scored: {', '.join(kinds)})"), probe)]
     out = []
     for s in battery(data):
         probe = _probe(s, seed)
@@ -227,7 +222,7 @@ def scenarios_for(data: dict, name: Optional[str] = None, seed: int = 0) -> list
             s, probe = _pokes_that_fly(data, s, probe, seed)
             if s is None:
                 continue
-        out.append(_with_refs(s, probe, seed))
+        out.append(_with_refs(s, probe))
     return out
 
 
