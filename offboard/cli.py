@@ -464,6 +464,7 @@ def cmd_tune(args) -> int:
         (args.jobs is not None and args.jobs < 1, "--jobs must be at least 1"),
         (args.draws < 1, "--draws must be at least 1"),
         (args.held_out < 1, "--held-out must be at least 1"),
+        (args.validation < 0, "--validation must be 0 or more"),
         (not 0.5 <= args.quantile <= 1.0, "--quantile must be in 0.5..1"),
         (not 1.0 <= args.draw_factor <= 10.0, "--draw-factor must be in 1..10"),
         (args.cluster is not None and "://" not in args.cluster,
@@ -479,6 +480,7 @@ def cmd_tune(args) -> int:
                        jobs=args.jobs or os.cpu_count() or 1, cluster=args.cluster,
                        seed=args.seed, study=args.study, verify=args.verify,
                        search_draws=args.draws, held_out_draws=args.held_out,
+                       validation_draws=args.validation,
                        quantile=args.quantile, rig_path=args.rig, sampler=args.sampler,
                        draw_factor=args.draw_factor, start_paths=tuple(args.start))
     t0 = time.perf_counter()
@@ -743,7 +745,8 @@ def build_parser() -> argparse.ArgumentParser:
         "step, a circle) in lockstep on draws of what is not known exactly (load mass +-30 %, "
         "cables +-5 %, hover thrust +-0.05, inner loop 0.7-1.5x, mocap latency +20 ms, noise "
         "x2, 5 % dropout, 0.5 m/s gusts) and scores the worst; a failure on any draw rules it "
-        "out; tuned gains that hold the height worse than the mission's on held-out draws "
+        "out; the search's five best are flown on validation draws and the best over both "
+        "is handed on; tuned gains that hold the height worse than the mission's on held-out draws "
         "get the mission's z gains back, and tuned gains that score worse there than the "
         "mission's are not handed over (the mission's come back). Writes DIR/gains.yaml (kept current while searching; paste into the mission or "
         "pass with --gains), DIR/report.md with figures (mission gains against tuned per "
@@ -777,6 +780,10 @@ def build_parser() -> argparse.ArgumentParser:
                       "hypercube over the unknowns (default 6)")
     tune.add_argument("--held-out", type=int, default=12, metavar="N",
                       help="held-out draws for the report's headline (default 12)")
+    tune.add_argument("--validation", type=int, default=5, metavar="N",
+                      help="draws the search's five best and the mission's gains are flown on "
+                      "after the search; the one handed on scores best over the search and "
+                      "these draws (default 5; 0: the search's best)")
     tune.add_argument("--rig", metavar="RIG.yaml",
                       help="fly the rig `offboard identify --out` found (its vehicles/load "
                       "as sim.truth, the draws around it); the controller keeps the "

@@ -357,6 +357,14 @@ def test_a_tune_of_a_bad_rig_improves_its_score_and_writes_gains_and_report(tmp_
         assert (tmp_path / "out" / png).stat().st_size > 5000 and png in report
     assert "Headline: held-out draws" in report
     assert (tmp_path / "out" / "study.db").exists()
+    # the search's best few and the mission's gains flown on validation draws; the one
+    # handed on is the best over both sets
+    val = results["validation"]
+    assert len(val["draws"]) == 5 and any(r["trial"] == 0 for r in val["rows"])
+    chosen = next(r for r in val["rows"] if r.get("chosen"))
+    assert chosen["trial"] == val["chosen"] != 0
+    assert chosen["both"] == min(r["both"] for r in val["rows"])
+    assert "## Validation" in report and f"**trial {chosen['trial']}" in report
     # per search draw, both gains measured, and what binds the tuned ones named
     per = held["per_search_draw"]
     assert {r["draw"] for r in per} == {d["name"] for d in results["search_draws"]}
@@ -379,7 +387,8 @@ def test_tuned_gains_that_score_worse_on_held_out_draws_are_not_handed_over(tmp_
     def held_out_says_worse(executor, scenarios, draws, candidates, *a, **kw):
         res = real(executor, scenarios, draws, candidates, *a, **kw)
         calls.append(sorted(candidates))
-        if len(calls) == 1 and "tuned" in res:   # the held-out check: the tuned ones worse
+        held_check = "tuned" in res and not any("tuned" in c for c in calls[:-1])
+        if held_check:   # the held-out check: the tuned ones worse
             sd = res["default"][0]
             res["tuned"] = (replace(res["tuned"][0], value=sd.value + 1.0), res["tuned"][1])
         return res
@@ -653,6 +662,99 @@ def test_a_better_score_passed_over_for_the_declared_rig_is_named():
     add(1.00, -0.01)    # now a better one that is nowhere worse exists: nothing passed over
     chosen = best_trial(study)
     assert chosen.number == 4 and passed_over(study, chosen) is None
+
+
+def test_the_objective_over_two_sets_of_draws_takes_each_items_worse():
+    from offboard.studies.tune.evaluate import MAX_WEIGHT, MEAN_WEIGHT, combined_value
+
+    search = {"m/poke1": 0.9, "m/step1": 1.2, "m/height": 0.3}
+    validation = {"m/poke1": 1.4, "m/step1": 0.8, "m/height": 0.2}
+    # per item the worse: poke 1.4, step 1.2, height 0.3
+    want = MAX_WEIGHT * 1.4 + MEAN_WEIGHT * (1.4 + 1.2 + 0.3) / 3
+    assert combined_value(search, validation) == pytest.approx(want)
+    assert combined_value(search) == pytest.approx(MAX_WEIGHT * 1.2 + MEAN_WEIGHT * 0.8)
+    assert combined_value({}, {}) == math.inf
+
+
+def _study_of(trials):
+    """An in-memory study: trials (value, ok, declared_excess, x, per_item) in order."""
+    import optuna
+    from optuna.distributions import FloatDistribution
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study()
+    for value, ok, excess, x, per in trials:
+        study.add_trial(optuna.trial.create_trial(
+            params={"kp_xy": x}, distributions={"kp_xy": FloatDistribution(0.1, 10.0)},
+            value=value, user_attrs={"ok": ok, "declared_excess": excess, "per_item": per}))
+    return study
+
+
+def test_the_finalists_are_the_best_few_of_the_best_class_and_the_mission_gains():
+    from offboard.studies.tune.search import finalists
+
+    study = _study_of([
+        (1.30, True, 0.0, 1.0, {}),      # 0: the mission's gains
+        (1.10, True, 0.0, 2.0, {}),      # 1
+        (1.05, True, 0.02, 3.0, {}),     # 2: over 5 % worse on the declared rig: not offered
+        (1.12, True, 0.0, 2.0, {}),      # 3: the same values as 1 (a repeat)
+        (1.00, False, 0.0, 4.0, {}),     # 4: a draw ruled it out
+        (1.20, True, 0.0, 5.0, {}),      # 5
+        (1.25, True, 0.0, 6.0, {}),      # 6
+    ])
+    assert [t.number for t in finalists(study, 2)] == [1, 5, 0]
+    assert [t.number for t in finalists(study, 5)] == [1, 5, 6, 0]
+    # where only candidates past the 5 % exist, the choice is among them
+    only_worse = _study_of([(1.3, False, 0.0, 1.0, {}), (1.1, True, 0.03, 2.0, {}),
+                            (1.2, True, 0.01, 3.0, {})])
+    assert [t.number for t in finalists(only_worse, 5)] == [1, 2]
+
+
+def test_validation_hands_on_the_best_over_search_and_validation_draws(monkeypatch):
+    """The search's best did well on its six draws and badly on five more; another finalist
+    did well on both and is the one handed on. A finalist that fails a validation draw is
+    out; ties go to the search's order."""
+    from types import SimpleNamespace
+
+    from offboard.studies.tune import run as tune_run
+    from offboard.studies.tune.evaluate import Score
+
+    study = _study_of([
+        (1.30, True, 0.0, 1.0, {"m/step1": 1.2, "m/poke1": 0.9}),   # 0: the mission's gains
+        (1.00, True, 0.0, 2.0, {"m/step1": 0.9, "m/poke1": 0.8}),   # 1: the search's best
+        (1.05, True, 0.0, 3.0, {"m/step1": 0.95, "m/poke1": 0.8}),  # 2
+        (1.02, True, 0.0, 4.0, {"m/step1": 0.9, "m/poke1": 0.8}),   # 3
+    ])
+    on_validation = {0: (True, {"m/step1": 1.0, "m/poke1": 0.7}),
+                     1: (True, {"m/step1": 2.4, "m/poke1": 0.7}),   # a late step off the six
+                     2: (True, {"m/step1": 0.9, "m/poke1": 0.9}),
+                     3: (False, {"m/step1": 0.5, "m/poke1": 0.5})}  # failed a draw
+    flown = {}
+
+    def fake_fly(executor, scenarios, draws, candidates, quantile, **kw):
+        flown.update(candidates=candidates, draws=draws)
+        return {tag: (Score(1.0, on_validation[tag][0], on_validation[tag][1]), [])
+                for tag in candidates}
+
+    monkeypatch.setattr(tune_run, "fly_candidates", fake_fly)
+    setup = SimpleNamespace(scenarios=[SimpleNamespace(mission_data={"vehicles": [{}]})],
+                            draw_factor=2.0)
+    opts = tune_run.TuneOptions("m.yaml", validation_draws=4, seed=3)
+    lines = []
+    chosen, val = tune_run._validate(None, setup, study, opts, lines.append)
+    assert chosen.number == 2 and val["chosen"] == 2 and val["search_best"] == 1
+    assert sorted(flown["candidates"]) == [0, 1, 2, 3] and flown["candidates"][0] is None
+    assert [d.name for d in flown["draws"]] == [f"validation {i}" for i in range(1, 5)]
+    rows = {r["trial"]: r for r in val["rows"]}
+    assert rows[1]["both"] == pytest.approx(2.4 + 0.2 * (2.4 + 0.8) / 2)
+    assert rows[2]["both"] == pytest.approx(0.95 + 0.2 * (0.95 + 0.9) / 2)
+    assert not rows[3]["ok"] and rows[3]["both"] >= tune_run.FAILED_SCORE
+    assert any("trial 2 chosen" in x for x in lines)
+    # nothing to choose between: the search's best, nothing flown
+    flown.clear()
+    lone = _study_of([(1.3, False, 0.0, 1.0, {}), (1.0, True, 0.0, 2.0, {})])
+    chosen, val = tune_run._validate(None, setup, lone, opts, lines.append)
+    assert chosen.number == 1 and val is None and not flown
 
 
 def test_per_draw_rows_name_what_binds():

@@ -17,6 +17,9 @@ L 0.5 m, m_L 0.01 kg, the shipped gains never settle a poke there and the best o
 that counted the corner took 4.0 T_pend, at the price of the declared rig (2.3 T against the
 shipped gains' 1.45 T). `held_out_draws` come from another stream of the same
 seed and are never seen by the search: the report's headline figures are flown on them.
+`validation_draws`, a third stream, choose among the search's best few (run.py): six draws
+pick a candidate that does well on them and less well elsewhere, more draws for every trial
+would cost every trial.
 
 `with_draw` is the single function that maps a draw onto what the simulator flies: the
 mission's `sim.truth` and simulated mocap.
@@ -127,6 +130,11 @@ def search_draws(n: int, n_vehicles: int, seed: int) -> list[Draw]:
 def held_out_draws(n: int, n_vehicles: int, seed: int) -> list[Draw]:
     """n Latin-hypercube draws from a stream the search never uses."""
     return latin_draws(n, n_vehicles, np.random.default_rng([seed, 2]), "held-out ")
+
+
+def validation_draws(n: int, n_vehicles: int, seed: int) -> list[Draw]:
+    """n Latin-hypercube draws from a third stream: neither the search's nor the held-out."""
+    return latin_draws(n, n_vehicles, np.random.default_rng([seed, 3]), "validation ")
 
 
 def with_draw(data: dict, draw: Draw) -> dict:

@@ -303,6 +303,20 @@ def aggregate(values: Sequence[float], quantile: float) -> float:
     return float(np.quantile(xs, quantile))
 
 
+def combined_value(*per_items: dict) -> float:
+    """The objective over several sets of draws from each set's per-item aggregates: per item
+    the worst of the sets, then the largest item plus a fifth of their mean. Exact for the
+    worst over draws (quantile 1); for a lower quantile the worse of the sets' quantiles."""
+    worst: dict[str, float] = {}
+    for per in per_items:
+        for k, v in per.items():
+            worst[k] = max(worst.get(k, -math.inf), float(v))
+    vals = list(worst.values())
+    if not vals:
+        return math.inf
+    return MAX_WEIGHT * max(vals) + MEAN_WEIGHT * float(np.mean(vals))
+
+
 def score(flights: Sequence[Flight], scenario_names: Sequence[str],
           quantile: float = 1.0, declared_refs: Optional[dict] = None,
           declared_index: Optional[int] = 0,

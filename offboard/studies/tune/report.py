@@ -330,6 +330,25 @@ def figure_held_out(path: str, default: Sequence[Flight], tuned: Sequence[Flight
 # ------------------------------------------------------------------------------ report.md
 
 
+def validation_section(val: dict, agg_name: str) -> list[str]:
+    """The validation step's lines: which of the search's best was handed on, and why."""
+    rows = []
+    for r in val["rows"]:
+        name = "mission gains" if r["trial"] == 0 else f"trial {r['trial']}"
+        if r["trial"] == val["search_best"]:
+            name += " (the search's best)"
+        both = _fmt(r["both"], ".3f") if r["ok"] else "ruled out: " + "; ".join(r["failures"])
+        rows.append((f"**{name}**" if r.get("chosen") else name, _fmt(r["search"], ".3f"),
+                     _fmt(r["validation"], ".3f") if r["ok"] else "failed", both))
+    n = len(val["draws"])
+    return ["## Validation: the choice among the search's best", "",
+            f"The search's best candidates and the mission's gains flown on {n} more draws per "
+            f"scenario (Latin hypercube over the unknowns, a third seed stream: neither the "
+            f"search's nor the held-out). The one handed on (in bold) scores best over the "
+            f"search and validation draws together (per item the worse of the two sets' {agg_name}).", "",
+            _md_table(("Candidate", "Search score", "Validation score", "Both"), rows), ""]
+
+
 def render(ctx: dict) -> str:
     """report.md from the collected results (see run.py for the keys)."""
     L = [f"# offboard tune: {ctx['mission']}", ""]
@@ -367,6 +386,8 @@ def render(ctx: dict) -> str:
     else:
         L.append("Not flown.")
     L.append("")
+    if ctx.get("validation"):
+        L += validation_section(ctx["validation"], ctx.get("agg_name", "worst"))
     L.append("## The gains")
     L.append("")
     L.append(ctx["gains_table"])

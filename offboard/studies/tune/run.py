@@ -18,11 +18,11 @@ from typing import Callable, Optional
 from offboard.studies.tune import DRAW_TARGET_FACTOR
 from offboard.studies.tune import report as rep
 from offboard.studies.tune import space
-from offboard.studies.tune.draws import held_out_draws, search_draws
-from offboard.studies.tune.evaluate import FAILED_SCORE, NOT_WORSE_TOLERANCE
+from offboard.studies.tune.draws import held_out_draws, search_draws, validation_draws
+from offboard.studies.tune.evaluate import FAILED_SCORE, NOT_WORSE_TOLERANCE, combined_value
 from offboard.studies.tune.scenarios import scenarios_for
 from offboard.studies.tune.search import (Setup, best_trial, complete_trials, fly_candidates,
-                                          make_study, optimise, passed_over)
+                                          finalists, make_study, optimise, passed_over)
 
 
 @dataclass
@@ -37,6 +37,7 @@ class TuneOptions:
     verify: bool = False
     search_draws: int = 6
     held_out_draws: int = 12
+    validation_draws: int = 5       # the search's FINALISTS best flown on these too; 0: none
     quantile: float = 1.0
     rig_path: Optional[str] = None  # --rig RIG.yaml: offboard identify's estimates as sim.truth
     sampler: str = "auto"           # one of offboard.studies.tune.SAMPLERS, or "auto"
@@ -238,14 +239,20 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
             interrupted = True
             say("stopped: writing the best gains so far")
         search_s = time.perf_counter() - t0
-        best = best_trial(study)
+        search_best = best_trial(study)
+        best, validation = search_best, None
+        if not interrupted and opts.validation_draws > 0:
+            best, validation = _validate(executor, setup, study, opts, say)
         values = space.rounded(best.params) if best is not None else dict(start)
         tuned = best is not None and best.number != 0 and \
             space.distance(best.params, start, ranges) > 1e-9
-        over = passed_over(study, best)
+        over = passed_over(study, search_best)
         note = "tuned" if tuned else ("the mission's own gains: no candidate did better" +
                                       ("" if over is None else " without being worse on the "
-                                       "declared rig"))
+                                       "declared rig") +
+                                      ("" if validation is None or search_best is None
+                                       or search_best.number == 0 else
+                                       " on the search and validation draws"))
         alt = out / "gains-passed-over.yaml"
         if over is not None:
             why = (f"over {100 * NOT_WORSE_TOLERANCE:.0f} % worse than the mission's gains on "
@@ -274,7 +281,8 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
                "best": best, "search_draws": draws, "scenarios": scenarios,
                "t_pend": scenarios[0].pendulum_period_s,
                "agg_name": "worst" if opts.quantile >= 1 else f"p{100 * opts.quantile:.0f}",
-               "gains_table": rep.gains_table(start, values, ranges)}
+               "gains_table": rep.gains_table(start, values, ranges),
+               "validation": validation}
         default_trial = next((t for t in trials if t.number == 0), None)
         ctx["default_score"] = default_trial.value if default_trial else None
         ctx["best_score"] = best.value if best else None
@@ -313,6 +321,55 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
         executor.close()
     return TuneResult(out, gains_path, report_path, values, tuned, interrupted, trials_here,
                       len(complete_trials(study)), search_s, figures, held, verify)
+
+
+FINALISTS = 5   # the search's best trials flown on the validation draws (and the mission's)
+
+
+def _validate(executor, setup: Setup, study, opts: TuneOptions, say) -> tuple:
+    """Choose among the search's `FINALISTS` best (`search.finalists`, with the mission's own
+    gains) by the objective over the search draws and `opts.validation_draws` more, a stream
+    neither the search nor the held-out check uses: (the chosen trial, the rows for the
+    report), or (the search's best, None) with nothing to choose between.
+
+    Why: six draws reward a candidate for doing well on those six. Issue 26's rigs, 60
+    trials, seeds 1 and 2: the search's best flew the held-out draws at 1.127 / 1.493 (one
+    vehicle) and 4.822 / 2.335 (two; a step that arrives late on a draw the search did not
+    have) against the designed gains' 1.127 / 1.479 and 0.926 / 1.335; chosen over search and
+    validation draws, 1.127 / 1.325 and 0.943 / 2.335 (seed 0: the search's best both times).
+    A trial's score is kept: the ranking of the search is not changed."""
+    best = best_trial(study)
+    pool = finalists(study, FINALISTS)
+    if len(pool) < 2:
+        return best, None
+    n = len(setup.scenarios[0].mission_data["vehicles"])
+    draws = validation_draws(opts.validation_draws, n, opts.seed)
+    has_mission = pool[-1].number == 0
+    say(f"validation: the search's {len(pool) - has_mission} best"
+        f"{' and the mission gains' if has_mission else ''} on {len(draws)} more draws per "
+        f"scenario")
+    t0 = time.perf_counter()
+    res = fly_candidates(executor, setup.scenarios, draws,
+                         {t.number: (None if t.number == 0 else space.rounded(t.params))
+                          for t in pool}, opts.quantile, draw_factor=setup.draw_factor)
+    rows = []
+    for t in pool:
+        sc = res[t.number][0]
+        both = combined_value(t.user_attrs.get("per_item") or {}, sc.per_item) if sc.ok \
+            else FAILED_SCORE
+        rows.append({"trial": t.number, "search": t.value, "validation": sc.value,
+                     "ok": sc.ok, "both": both, "failures": sc.failures[:3]})
+    # ties (within rounding) go to the search's order
+    pick = min(range(len(pool)), key=lambda i: (round(rows[i]["both"], 6), i))
+    rows[pick]["chosen"] = True
+    chosen = pool[pick]
+    what = "the mission's gains" if chosen.number == 0 else f"trial {chosen.number}"
+    say(f"validation: {what} chosen, {rows[pick]['both']:.3f} over search and validation "
+        f"draws (the search's best, trial {best.number}: "
+        f"{next(r['both'] for r in rows if r['trial'] == best.number):.3f}); "
+        f"{time.perf_counter() - t0:.1f} s")
+    return chosen, {"draws": draws, "rows": rows, "search_best": best.number,
+                    "chosen": chosen.number}
 
 
 def _final_flights(executor, setup: Setup, values: dict, opts: TuneOptions, ctx: dict,
@@ -408,6 +465,8 @@ def _write_results(out: Path, ctx: dict, held, values, tuned, verify) -> None:
     keep["values"] = values
     keep["tuned"] = tuned
     keep["held_out"] = held
+    val = ctx.get("validation")
+    keep["validation"] = None if val is None else dict(val, draws=[d.as_dict() for d in val["draws"]])
     keep["search_draws"] = [d.as_dict() for d in ctx["search_draws"]]
     keep["scenarios"] = [{"name": s.name, "description": s.description,
                           "pendulum_period_s": s.pendulum_period_s,
