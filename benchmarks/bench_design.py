@@ -22,9 +22,12 @@ RIGS = (
                                                   cable_length_m=0.6, load_mass_kg=0.12,
                                                   latency_s=0.02,
                                                   half_angle_rad=math.radians(30))),
-    ("1 x 0.5 kg, L 0.7 m, 0.1 kg, 30 ms, 0.16 s inner (looser pass)",
+    ("1 x 0.5 kg, L 0.7 m, 0.1 kg, 30 ms, 0.16 s inner",
      gd.Rig(cable_length_m=0.7, load_mass_kg=0.1, latency_s=0.03,
             attitude_time_constant_s=0.16)),
+    ("2 x 0.5 kg 28.6 deg apart, that rig (looser pass)",
+     gd.Rig(n_vehicles=2, half_angle_rad=0.5, cable_length_m=0.7, load_mass_kg=0.1,
+            latency_s=0.03, attitude_time_constant_s=0.16)),
     ("1 x 0.5 kg, L 0.5 m, 0.2 kg, 40 ms", gd.Rig(cable_length_m=0.5, load_mass_kg=0.2,
                                                  latency_s=0.04)),
 )

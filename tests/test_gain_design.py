@@ -104,14 +104,15 @@ def test_the_shipped_gains_are_kept_where_the_model_says_they_do_the_job():
 
 
 def test_where_the_design_misses_the_targets_it_holds_the_variations_looser(monkeypatch):
-    """A slow inner loop (0.16 s) on 0.7 m with 30 ms: designed against the variations as
-    strictly as elsewhere, the step is predicted at 2.32 T_pend; held looser (their settles
-    against 4x the targets, damped 0.05) it is on target and still stable on every one
-    (flown: 1.31 / 1.81 T_pend, no held-out draw failed)."""
-    slow = gd.Rig(vehicle_mass_kg=0.5, cable_length_m=0.7, load_mass_kg=0.1, latency_s=0.03,
-                  attitude_time_constant_s=0.16)
+    """Two vehicles 28.6 deg apart on 0.7 m, 0.1 kg, a slow inner loop (0.16 s), 30 ms:
+    designed against the variations as strictly as elsewhere, the step is predicted at
+    2.14 T_pend; held looser (their settles against 4x the targets, damped 0.05) it is on
+    target (1.61) and still stable on every one. (One vehicle on that rig: on target at the
+    strict stage since its kp may go under 1.2, gain_design.KP_MIN_SINGLE.)"""
+    slow = gd.Rig(n_vehicles=2, half_angle_rad=0.5, vehicle_mass_kg=0.5, cable_length_m=0.7,
+                  load_mass_kg=0.1, latency_s=0.03, attitude_time_constant_s=0.16)
     looser = gd.design(slow)
-    assert looser.evaluations <= MAX_EVALUATIONS, looser.evaluations   # two searches: 176
+    assert looser.evaluations <= MAX_EVALUATIONS, looser.evaluations   # two searches: 186
     p = gd.predict(slow, looser.gains)
     assert p.poke_settle_T <= 1.3 and p.step_settle_T <= 2.0 and looser.robust_damping > 0.0
     monkeypatch.setattr(gd, "RELAXED_FACTOR", gd.VARIATION_FACTOR)
@@ -249,8 +250,26 @@ def test_the_design_chooses_by_the_settle_a_flight_measures():
     refs = (poke, step, arrive if math.isfinite(arrive) else gd._window_s(r))
     g, v, _n = gd._search(r, refs, gd.VARIATIONS, 36, gd.VARIATION_FACTOR, gd.MIN_DAMPING)
     assert v == pytest.approx(gd._costs(r, g, refs, gd.VARIATIONS)[1])
-    seeds = [gd.SHIPPED] + [gd._from_x(x) for x in gd._SEED_GRID]
+    seeds = [gd.SHIPPED] + [gd._from_x(x, gd._low(r)) for x in gd.seed_grid(r)]
     assert v <= min(gd._costs(r, s, refs, gd.VARIATIONS)[1] for s in seeds)
+
+
+def test_one_vehicle_may_soften_its_position_loop_below_a_formations_floor():
+    """A 0.43 kg vehicle on 0.55 m with 99 g and 26 ms: with kp_xy held at 1.2 (a formation's
+    floor) the design's step settled in 2.06 T_pend (predicted 2.02), off the 2.0 target; one
+    vehicle has no formation to hold, its kp may go to 0.8 (flown 1.59). A formation keeps
+    1.2."""
+    from offboard.studies.tune.designed import RigSpec, fly_rig
+
+    rig = RigSpec(1, 0.55, 0.099, 0.026, 0.43)
+    one = gd.design(gd.Rig(vehicle_mass_kg=0.43, cable_length_m=0.55, load_mass_kg=0.099,
+                           latency_s=0.026))
+    assert gd.KP_MIN_SINGLE <= one.gains.kp < gd.KP_MIN
+    two = gd.design(gd.Rig(n_vehicles=2, half_angle_rad=0.5, vehicle_mass_kg=0.43,
+                           cable_length_m=0.55, load_mass_kg=0.099, latency_s=0.026))
+    assert two.gains.kp >= gd.KP_MIN
+    (flown,) = fly_rig(rig, "auto")
+    assert not flown.failures and flown.poke_T <= 1.3 and flown.step_T <= 2.0, flown
 
 
 def test_designed_gains_fly_the_tuners_held_out_draws_of_the_issue_rig():

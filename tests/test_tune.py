@@ -1003,22 +1003,28 @@ def test_a_tune_starts_from_gains_files_and_names_a_bad_one(tmp_path, capsys):
     assert cli.main(["tune", str(mpath), "--draw-factor", "0.5"]) == 2
 
 
+CLIFF_GAINS = {"kp": [1.2, 1.2, 3.0], "kd": [2.541, 2.541, 2.5], "ki": [0.228, 0.228, 1.2],
+               "kp_load": [0.3658, 0.3658], "kd_load": [1.872, 1.872]}
+
+
 def test_the_declared_reference_is_no_cliff_and_the_undesigned_choices_are_flown():
-    """Issue 26's first rig (0.6 kg, L 0.5 m, 50 g, 25 ms), `gains: auto`: the designed
-    gains' declared poke settles under 0.9 deg in 0.80 T_pend only because its last hump
-    peaks right at 0.9 deg (1.14 under 0.855 deg, and with the final land flown); against
-    0.80 every neighbour was ruled out. The reference is read 5 % under the threshold, and
-    the pull feedback the design leaves at 0 (a neighbour the tuner flies first) is within
-    5 % of it there and better on held-out draws."""
+    """Issue 26's first rig (0.6 kg, L 0.5 m, 50 g, 25 ms) with the gains the design gave it
+    while kp_xy had a floor of 1.2 for one vehicle (`CLIFF_GAINS`): their declared poke
+    settles under 0.9 deg in 0.80 T_pend only because its last hump peaks right at 0.9 deg
+    (1.14 under 0.855 deg, and with the final land flown); against 0.80 every neighbour was
+    ruled out. The reference is read 5 % under the threshold, and the pull feedback at 1 (a
+    neighbour the tuner flies first) is within 5 % of it there and better on held-out
+    draws."""
     from offboard.studies.tune.designed import RigSpec, rig_mission
     from offboard.studies.tune.evaluate import REF_SETTLE_MARGIN, SETTLE_MARGIN
-    from offboard.studies.tune.run import _designed_values, neighbours
+    from offboard.studies.tune.run import neighbours
     from offboard.studies.tune.search import fly_candidates, jobs_for
     from offboard.studies.sweep import InProcess
 
-    data = rig_mission(RigSpec(1, 0.5, 0.05, 0.025, 0.6))
+    data = rig_mission(RigSpec(1, 0.5, 0.05, 0.025, 0.6), CLIFF_GAINS)
     (scen,) = scenarios_for(data)
-    designed = _designed_values(data)
+    designed = space.mission_values(Mission.model_validate(data))
+    assert designed["kp_xy"] == 1.2 and designed["kp_load"] == 0.3658
     declared = search_draws(1, 1, 0)
     at = {m: fly(replace(jobs_for([scen], declared, designed, 0,
                                               skip_final_land=True)[0], settle_margin=m))

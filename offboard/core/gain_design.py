@@ -592,10 +592,26 @@ class DesignResult:
 PULL_MAX = 0.0
 # kp_xy at least KP_MIN: the position loop also holds a formation against what the model does
 # not have (its in-plane pull, a load set down while landing): n2 L 2 m 0.2 kg at 40 ms, kp
-# 0.85 let a vehicle out of the geofence while landing on 2 of 6 held-out draws
+# 0.85 let a vehicle out of the geofence while landing on 2 of 6 held-out draws. One vehicle
+# has no formation to hold: KP_MIN_SINGLE. At 1.2 the design sat on the bound on short cables
+# with a slow inner loop or 26-30 ms, where the step settles past 2 T_pend (nine such rigs, 2
+# on target; at 0.8, 5). 24 random one-vehicle rigs (L 0.5-2 m, 10-200 g, 10-30 ms, inner
+# loop 0.08-0.18 s) flew their declared rig and 5 held-out draws each without failure with
+# either floor, all on target; of the 13 whose gains moved, the held-out worst step is better
+# on 11, the worst poke on 8
 KP_MIN = 1.2
+KP_MIN_SINGLE = 0.8
 _LOW = np.array([*np.log([KP_MIN, 0.5, 0.05, 0.05]), 0.0])
 _HIGH = np.array([*np.log([8.0, 10.0, 20.0, 6.0]), PULL_MAX])
+
+
+def kp_min(rig: Rig) -> float:
+    """The least kp_xy the design takes for `rig` (see KP_MIN)."""
+    return KP_MIN_SINGLE if rig.n_vehicles == 1 else KP_MIN
+
+
+def _low(rig: Rig) -> np.ndarray:
+    return np.array([math.log(kp_min(rig)), *_LOW[1:]])
 
 
 def _to_x(g: HorizontalGains) -> np.ndarray:
@@ -603,8 +619,8 @@ def _to_x(g: HorizontalGains) -> np.ndarray:
                      g.cable_pull_feedback])
 
 
-def _from_x(x: np.ndarray) -> HorizontalGains:
-    x = np.clip(x, _LOW, _HIGH)
+def _from_x(x: np.ndarray, low: np.ndarray = _LOW) -> HorizontalGains:
+    x = np.clip(x, low, _HIGH)
     kp, kd, kpl, kdl = np.exp(x[:4])
     return HorizontalGains(kp=float(kp), kd=float(kd), ki=float(KI_SHARE * kp),
                            kp_load=float(kpl), kd_load=float(kdl),
@@ -721,9 +737,13 @@ def _nelder_mead(fun, x0: np.ndarray, step: float, iters: int) -> tuple[np.ndarr
     return pts[k], vals[k], evals
 
 
-_SEED_GRID = [np.array([*np.log([kp, kd, kpl, kdl]), 0.0])
-              for kp in (KP_MIN, 2.2) for kd in (1.8, 3.7)
-              for kpl in (0.4, 2.5, 7.0) for kdl in (0.5, 1.3)]
+def seed_grid(rig: Rig) -> list[np.ndarray]:
+    """The coarse grid the search starts from: kp at its floor, KP_MIN and 2.2; kd, kp_load,
+    kd_load (KP_MIN stays for one vehicle: from 0.8 and 2.2 alone the search kept the shipped
+    gains on L 1.5 m, 0.2 kg, 30 ms, least damped 0.022 over the variations)."""
+    return [np.array([*np.log([kp, kd, kpl, kdl]), 0.0])
+            for kp in sorted({kp_min(rig), KP_MIN, 2.2}) for kd in (1.8, 3.7)
+            for kpl in (0.4, 2.5, 7.0) for kdl in (0.5, 1.3)]
 
 
 def _shipped_suffice(rig: Rig, refs: tuple[float, float, float],
@@ -754,8 +774,9 @@ def design(rig: Rig, variations: Sequence[Variation] = VARIATIONS,
     swing's envelope), keeping of every set evaluated the best by the threshold crossing a
     flight measures; the shipped gains unless something beats them. Where that misses the targets on the declared
     rig (past GOAL_MARGIN of one), the search once more with the variations held looser
-    (RELAXED_*), taken if it is nearer the targets there and stable on every variation (a slow
-    inner loop with 30 ms: the step 2.32 T_pend predicted, 1.79 looser)."""
+    (RELAXED_*), taken if it is nearer the targets there and stable on every variation (two
+    vehicles 28.6 deg apart on 0.7 m, a slow inner loop with 30 ms: the step 2.14 T_pend
+    predicted, 1.61 looser)."""
     if rig.n_vehicles >= 3:
         # three taut cables or more fix the load to the vehicles' formation: no pendulum to
         # model (a poke slackens a cable instead); a design on the pendulum model slackened a
@@ -785,19 +806,20 @@ def _search(rig: Rig, refs: tuple[float, float, float], variations: Sequence[Var
     best of them; of every set it evaluated, the one best as flown (the last crossing):
     (gains, that cost, evaluations)."""
     seen: list[tuple[float, np.ndarray]] = []
+    low = _low(rig)
 
     def fun(x):
-        smooth, raw = _costs(rig, _from_x(x), refs, variations, factor, min_damping)
-        seen.append((raw, np.clip(x, _LOW, _HIGH)))
+        smooth, raw = _costs(rig, _from_x(x, low), refs, variations, factor, min_damping)
+        seen.append((raw, np.clip(x, low, _HIGH)))
         return smooth
 
     shipped = _to_x(SHIPPED)
-    seeds = [shipped] + _SEED_GRID
+    seeds = [shipped] + seed_grid(rig)
     vals = [fun(x) for x in seeds]
     k = int(np.argmin(vals))
     _nelder_mead(fun, seeds[k], 0.25, iterations)
     v, x = min(seen, key=lambda e: e[0])
-    g = SHIPPED if np.allclose(x, shipped) else _from_x(x)
+    g = SHIPPED if np.allclose(x, shipped) else _from_x(x, low)
     return g, float(v), len(seen)
 
 

@@ -49,7 +49,8 @@ trials settled the declared poke in 2.5 T_pend, the shipped gains in 1.45; a pen
 per unit instead still let 30-trial tunes of three of the eight grid points come out up to
 40 % slower there). The mission's settles are read 5 % under the threshold for this
 (`REF_SETTLE_MARGIN`): a swing hump that peaks right at the threshold made the reference a
-cliff (issue 26's first rig: the designed gains' poke 0.80 T_pend under 0.9 deg, 1.14 under
+cliff (issue 26's first rig, gains designed with one vehicle's kp floor at 1.2,
+tests/test_tune.py CLIFF_GAINS: the poke 0.80 T_pend under 0.9 deg, 1.14 under
 0.855 deg or with the final land flown; every neighbour 1.15-1.2 and ruled out, the pull
 feedback at 1 among them, 1.114 against 1.378 on the held-out draws). Any failure on any draw
 (crash, geofence, slack in flight, the load on the floor in flight, swing limit, tilt or

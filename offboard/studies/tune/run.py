@@ -110,7 +110,8 @@ NEIGHBOURS = (  # (label, parameter, "x" factor or "=" value): flown right after
     # what the design does not choose (gain_design: its model has the pull feedback's effect
     # wrong, so it leaves it at 0; ki a fixed share of kp; the offset estimate the schema's).
     # Measured on the issue-26 rigs, held-out scores against the designed gains': pull 1 on
-    # one vehicle (0.5 m, 50 g, 25 ms) 1.114 against 1.378; pull 0.5 on two (0.6 m, 0.12 kg)
+    # one vehicle (0.5 m, 50 g, 25 ms) 1.114 against 1.378 (designed with kp_xy >= 1.2; with
+    # today's design 1.079 against 1.380, but 1.16 T_pend on the declared poke against 0.80); pull 0.5 on two (0.6 m, 0.12 kg)
     # 0.902 against 2.161, ki x0.25 there 0.917 (the xy integrators' overshoot after the step
     # kept the load 11 cm off its goal on a draw), the offset estimate x0.5 0.896
     ("pull 0.5", "cable_pull_feedback", "=", 0.5), ("pull 1", "cable_pull_feedback", "=", 1.0),
@@ -336,7 +337,8 @@ def _validate(executor, setup: Setup, study, opts: TuneOptions, say) -> tuple:
     trials, seeds 1 and 2: the search's best flew the held-out draws at 1.127 / 1.493 (one
     vehicle) and 4.822 / 2.335 (two; a step that arrives late on a draw the search did not
     have) against the designed gains' 1.127 / 1.479 and 0.926 / 1.335; chosen over search and
-    validation draws, 1.127 / 1.325 and 0.943 / 2.335 (seed 0: the search's best both times).
+    validation draws, 1.127 / 1.325 and 0.943 / 2.335 (seed 0: the search's best both times;
+    one vehicle's gains designed with kp_xy >= 1.2, as before gain_design.KP_MIN_SINGLE).
     A trial's score is kept: the ranking of the search is not changed."""
     best = best_trial(study)
     pool = finalists(study, FINALISTS)
