@@ -257,7 +257,7 @@ def test_the_design_chooses_by_the_settle_a_flight_measures():
 def test_one_vehicle_may_soften_its_position_loop_below_a_formations_floor():
     """A 0.43 kg vehicle on 0.55 m with 99 g and 26 ms: with kp_xy held at 1.2 (a formation's
     floor) the design's step settled in 2.06 T_pend (predicted 2.02), off the 2.0 target; one
-    vehicle has no formation to hold, its kp may go to 0.8 (flown 1.59). A formation keeps
+    vehicle has no formation to hold, its kp may go to 0.8 (flown 1.62). A formation keeps
     1.2."""
     from offboard.studies.tune.designed import RigSpec, fly_rig
 

@@ -463,8 +463,8 @@ def _simulate(lifts: Sequence[_Lifted], gains: HorizontalGains, rig: Rig,
     m_on, m_off = _power(m_on, stride), _power(m_off, stride)
     while k < k_total:
         inside = np.abs(s[:, 0]) <= zone
-        s = np.where(inside[:, None], np.matmul(m_on, s[:, :, None])[:, :, 0],
-                     np.matmul(m_off, s[:, :, None])[:, :, 0])
+        m = m_on if inside.all() else np.where(inside[:, None, None], m_on, m_off)
+        s = np.matmul(m, s[:, :, None])[:, :, 0]
         k += stride
         record()
     with np.errstate(over="ignore", invalid="ignore"):
@@ -597,8 +597,9 @@ PULL_MAX = 0.0
 # with a slow inner loop or 26-30 ms, where the step settles past 2 T_pend (nine such rigs, 2
 # on target; at 0.8, 5). 24 random one-vehicle rigs (L 0.5-2 m, 10-200 g, 10-30 ms, inner
 # loop 0.08-0.18 s) flew their declared rig and 5 held-out draws each without failure with
-# either floor, all on target; of the 13 whose gains moved, the held-out worst step is better
-# on 11, the worst poke on 8
+# either floor, all on target; of the 8 whose gains moved, the held-out worst step is better
+# on 6, the worst poke on 4 (the search's seed grid starts from 1.2 either way: started from
+# 0.8 it kept the shipped gains on L 1.5 m, 0.2 kg, 30 ms, least damped 0.022)
 KP_MIN = 1.2
 KP_MIN_SINGLE = 0.8
 _LOW = np.array([*np.log([KP_MIN, 0.5, 0.05, 0.05]), 0.0])
@@ -738,11 +739,9 @@ def _nelder_mead(fun, x0: np.ndarray, step: float, iters: int) -> tuple[np.ndarr
 
 
 def seed_grid(rig: Rig) -> list[np.ndarray]:
-    """The coarse grid the search starts from: kp at its floor, KP_MIN and 2.2; kd, kp_load,
-    kd_load (KP_MIN stays for one vehicle: from 0.8 and 2.2 alone the search kept the shipped
-    gains on L 1.5 m, 0.2 kg, 30 ms, least damped 0.022 over the variations)."""
+    """The coarse grid the search starts from: kp at KP_MIN or 2.2; kd, kp_load, kd_load."""
     return [np.array([*np.log([kp, kd, kpl, kdl]), 0.0])
-            for kp in sorted({kp_min(rig), KP_MIN, 2.2}) for kd in (1.8, 3.7)
+            for kp in (KP_MIN, 2.2) for kd in (1.8, 3.7)
             for kpl in (0.4, 2.5, 7.0) for kdl in (0.5, 1.3)]
 
 
