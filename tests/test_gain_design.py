@@ -250,7 +250,7 @@ def test_the_design_chooses_by_the_settle_a_flight_measures():
     refs = (poke, step, arrive if math.isfinite(arrive) else gd._window_s(r))
     g, v, _n = gd._search(r, refs, gd.VARIATIONS, 36, gd.VARIATION_FACTOR, gd.MIN_DAMPING)
     assert v == pytest.approx(gd._costs(r, g, refs, gd.VARIATIONS)[1])
-    seeds = [gd.SHIPPED] + [gd._from_x(x, gd._low(r)) for x in gd.seed_grid(r)]
+    seeds = [gd.SHIPPED] + [gd._from_x(x, gd._low(r)) for x in gd._SEED_GRID]
     assert v <= min(gd._costs(r, s, refs, gd.VARIATIONS)[1] for s in seeds)
 
 

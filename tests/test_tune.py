@@ -718,6 +718,7 @@ def test_validation_hands_on_the_best_over_search_and_validation_draws(monkeypat
 
     from offboard.studies.tune import run as tune_run
     from offboard.studies.tune.evaluate import Score
+    from offboard.studies.tune.search import best_trial
 
     study = _study_of([
         (1.30, True, 0.0, 1.0, {"m/step1": 1.2, "m/poke1": 0.9}),   # 0: the mission's gains
@@ -741,7 +742,8 @@ def test_validation_hands_on_the_best_over_search_and_validation_draws(monkeypat
                             draw_factor=2.0)
     opts = tune_run.TuneOptions("m.yaml", validation_draws=4, seed=3)
     lines = []
-    chosen, val = tune_run._validate(None, setup, study, opts, lines.append)
+    chosen, val = tune_run._validate(None, setup, study, best_trial(study), opts,
+                                     lines.append)
     assert chosen.number == 2 and val["chosen"] == 2 and val["search_best"] == 1
     assert sorted(flown["candidates"]) == [0, 1, 2, 3] and flown["candidates"][0] is None
     assert [d.name for d in flown["draws"]] == [f"validation {i}" for i in range(1, 5)]
@@ -753,7 +755,7 @@ def test_validation_hands_on_the_best_over_search_and_validation_draws(monkeypat
     # nothing to choose between: the search's best, nothing flown
     flown.clear()
     lone = _study_of([(1.3, False, 0.0, 1.0, {}), (1.0, True, 0.0, 2.0, {})])
-    chosen, val = tune_run._validate(None, setup, lone, opts, lines.append)
+    chosen, val = tune_run._validate(None, setup, lone, best_trial(lone), opts, lines.append)
     assert chosen.number == 1 and val is None and not flown
 
 

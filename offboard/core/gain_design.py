@@ -738,11 +738,9 @@ def _nelder_mead(fun, x0: np.ndarray, step: float, iters: int) -> tuple[np.ndarr
     return pts[k], vals[k], evals
 
 
-def seed_grid(rig: Rig) -> list[np.ndarray]:
-    """The coarse grid the search starts from: kp at KP_MIN or 2.2; kd, kp_load, kd_load."""
-    return [np.array([*np.log([kp, kd, kpl, kdl]), 0.0])
-            for kp in (KP_MIN, 2.2) for kd in (1.8, 3.7)
-            for kpl in (0.4, 2.5, 7.0) for kdl in (0.5, 1.3)]
+_SEED_GRID = [np.array([*np.log([kp, kd, kpl, kdl]), 0.0])
+              for kp in (KP_MIN, 2.2) for kd in (1.8, 3.7)
+              for kpl in (0.4, 2.5, 7.0) for kdl in (0.5, 1.3)]
 
 
 def _shipped_suffice(rig: Rig, refs: tuple[float, float, float],
@@ -813,7 +811,7 @@ def _search(rig: Rig, refs: tuple[float, float, float], variations: Sequence[Var
         return smooth
 
     shipped = _to_x(SHIPPED)
-    seeds = [shipped] + seed_grid(rig)
+    seeds = [shipped] + _SEED_GRID
     vals = [fun(x) for x in seeds]
     k = int(np.argmin(vals))
     _nelder_mead(fun, seeds[k], 0.25, iterations)

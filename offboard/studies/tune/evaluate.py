@@ -312,9 +312,11 @@ def combined_value(*per_items: dict) -> float:
     for per in per_items:
         for k, v in per.items():
             worst[k] = max(worst.get(k, -math.inf), float(v))
-    vals = list(worst.values())
-    if not vals:
-        return math.inf
+    return _objective(list(worst.values())) if worst else math.inf
+
+
+def _objective(vals: Sequence[float]) -> float:
+    """The largest item plus a fifth of their mean (MAX_WEIGHT, MEAN_WEIGHT)."""
     return MAX_WEIGHT * max(vals) + MEAN_WEIGHT * float(np.mean(vals))
 
 
@@ -362,6 +364,5 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
         return Score(WORSE_SCORE + penalty, False, per_item,
                      [f"over {100 * SEARCH_TOLERANCE:.0f} % worse than the mission's gains on "
                       f"the declared rig"], 0, len(flights), round(penalty, 4), excess)
-    vals = list(per_item.values())
-    value = MAX_WEIGHT * max(vals) + MEAN_WEIGHT * float(np.mean(vals))
+    value = _objective(list(per_item.values()))
     return Score(value, True, per_item, [], 0, len(flights), 0.0, excess)

@@ -111,8 +111,8 @@ NEIGHBOURS = (  # (label, parameter, "x" factor or "=" value): flown right after
     # wrong, so it leaves it at 0; ki a fixed share of kp; the offset estimate the schema's).
     # Measured on the issue-26 rigs, held-out scores against the designed gains': pull 1 on
     # one vehicle (0.5 m, 50 g, 25 ms) 1.114 against 1.378 (designed with kp_xy >= 1.2; with
-    # today's design 1.079 against 1.380, but 1.16 T_pend on the declared poke against 0.80); pull 0.5 on two (0.6 m, 0.12 kg)
-    # 0.902 against 2.161, ki x0.25 there 0.917 (the xy integrators' overshoot after the step
+    # today's design 1.079 against 1.380, but 1.16 T_pend on the declared poke against 0.80);
+    # pull 0.5 on two (0.6 m, 0.12 kg) 0.902 against 2.161, ki x0.25 there 0.917 (the xy integrators' overshoot after the step
     # kept the load 11 cm off its goal on a draw), the offset estimate x0.5 0.896
     ("pull 0.5", "cable_pull_feedback", "=", 0.5), ("pull 1", "cable_pull_feedback", "=", 1.0),
     ("ki x0.25", "ki_xy", "x", 0.25), ("offset estimate x0.5", "load_offset_adapt_s", "x", 0.5))
@@ -243,7 +243,7 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
         search_best = best_trial(study)
         best, validation = search_best, None
         if not interrupted and opts.validation_draws > 0:
-            best, validation = _validate(executor, setup, study, opts, say)
+            best, validation = _validate(executor, setup, study, search_best, opts, say)
         values = space.rounded(best.params) if best is not None else dict(start)
         tuned = best is not None and best.number != 0 and \
             space.distance(best.params, start, ranges) > 1e-9
@@ -327,7 +327,7 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
 FINALISTS = 5   # the search's best trials flown on the validation draws (and the mission's)
 
 
-def _validate(executor, setup: Setup, study, opts: TuneOptions, say) -> tuple:
+def _validate(executor, setup: Setup, study, best, opts: TuneOptions, say) -> tuple:
     """Choose among the search's `FINALISTS` best (`search.finalists`, with the mission's own
     gains) by the objective over the search draws and `opts.validation_draws` more, a stream
     neither the search nor the held-out check uses: (the chosen trial, the rows for the
@@ -339,8 +339,8 @@ def _validate(executor, setup: Setup, study, opts: TuneOptions, say) -> tuple:
     have) against the designed gains' 1.127 / 1.479 and 0.926 / 1.335; chosen over search and
     validation draws, 1.127 / 1.325 and 0.943 / 2.335 (seed 0: the search's best both times;
     one vehicle's gains designed with kp_xy >= 1.2, as before gain_design.KP_MIN_SINGLE).
-    A trial's score is kept: the ranking of the search is not changed."""
-    best = best_trial(study)
+    A trial's score is kept: the ranking of the search is not changed. `best`: the search's
+    best trial (`search.best_trial`)."""
     pool = finalists(study, FINALISTS)
     if len(pool) < 2:
         return best, None
