@@ -358,12 +358,12 @@ def test_a_tune_of_a_bad_rig_improves_its_score_and_writes_gains_and_report(tmp_
     assert "Headline: held-out draws" in report
     assert (tmp_path / "out" / "study.db").exists()
     # the search's best few and the mission's gains flown on validation draws; the one
-    # handed on is the best over both sets
+    # handed on is the best there
     val = results["validation"]
     assert len(val["draws"]) == 5 and any(r["trial"] == 0 for r in val["rows"])
     chosen = next(r for r in val["rows"] if r.get("chosen"))
     assert chosen["trial"] == val["chosen"] != 0
-    assert chosen["both"] == min(r["both"] for r in val["rows"])
+    assert chosen["validation"] == min(r["validation"] for r in val["rows"] if r["ok"])
     assert "## Validation" in report and f"**trial {chosen['trial']}" in report
     # per search draw, both gains measured, and what binds the tuned ones named
     per = held["per_search_draw"]
@@ -664,18 +664,6 @@ def test_a_better_score_passed_over_for_the_declared_rig_is_named():
     assert chosen.number == 4 and passed_over(study, chosen) is None
 
 
-def test_the_objective_over_two_sets_of_draws_takes_each_items_worse():
-    from offboard.studies.tune.evaluate import MAX_WEIGHT, MEAN_WEIGHT, combined_value
-
-    search = {"m/poke1": 0.9, "m/step1": 1.2, "m/height": 0.3}
-    validation = {"m/poke1": 1.4, "m/step1": 0.8, "m/height": 0.2}
-    # per item the worse: poke 1.4, step 1.2, height 0.3
-    want = MAX_WEIGHT * 1.4 + MEAN_WEIGHT * (1.4 + 1.2 + 0.3) / 3
-    assert combined_value(search, validation) == pytest.approx(want)
-    assert combined_value(search) == pytest.approx(MAX_WEIGHT * 1.2 + MEAN_WEIGHT * 0.8)
-    assert combined_value({}, {}) == math.inf
-
-
 def _study_of(trials):
     """An in-memory study: trials (value, ok, declared_excess, x, per_item) in order."""
     import optuna
@@ -701,6 +689,7 @@ def test_the_finalists_are_the_best_few_of_the_best_class_and_the_mission_gains(
         (1.00, False, 0.0, 4.0, {}),     # 4: a draw ruled it out
         (1.20, True, 0.0, 5.0, {}),      # 5
         (1.25, True, 0.0, 6.0, {}),      # 6
+        (1.40, True, 0.0, 7.0, {}),      # 7: worse than the mission's gains on the search draws
     ])
     assert [t.number for t in finalists(study, 2)] == [1, 5, 0]
     assert [t.number for t in finalists(study, 5)] == [1, 5, 6, 0]
@@ -710,10 +699,10 @@ def test_the_finalists_are_the_best_few_of_the_best_class_and_the_mission_gains(
     assert [t.number for t in finalists(only_worse, 5)] == [1, 2]
 
 
-def test_validation_hands_on_the_best_over_search_and_validation_draws(monkeypatch):
+def test_validation_hands_on_the_best_on_the_validation_draws(monkeypatch):
     """The search's best did well on its six draws and badly on five more; another finalist
-    did well on both and is the one handed on. A finalist that fails a validation draw is
-    out; ties go to the search's order."""
+    did best on the five and is the one handed on, whatever its search score. A finalist that
+    fails a validation draw is out; a tie goes to the mission's gains."""
     from types import SimpleNamespace
 
     from offboard.studies.tune import run as tune_run
@@ -721,20 +710,18 @@ def test_validation_hands_on_the_best_over_search_and_validation_draws(monkeypat
     from offboard.studies.tune.search import best_trial
 
     study = _study_of([
-        (1.30, True, 0.0, 1.0, {"m/step1": 1.2, "m/poke1": 0.9}),   # 0: the mission's gains
-        (1.00, True, 0.0, 2.0, {"m/step1": 0.9, "m/poke1": 0.8}),   # 1: the search's best
-        (1.05, True, 0.0, 3.0, {"m/step1": 0.95, "m/poke1": 0.8}),  # 2
-        (1.02, True, 0.0, 4.0, {"m/step1": 0.9, "m/poke1": 0.8}),   # 3
+        (1.30, True, 0.0, 1.0, {}),   # 0: the mission's gains
+        (1.00, True, 0.0, 2.0, {}),   # 1: the search's best
+        (1.20, True, 0.0, 3.0, {}),   # 2
+        (1.02, True, 0.0, 4.0, {}),   # 3
     ])
-    on_validation = {0: (True, {"m/step1": 1.0, "m/poke1": 0.7}),
-                     1: (True, {"m/step1": 2.4, "m/poke1": 0.7}),   # a late step off the six
-                     2: (True, {"m/step1": 0.9, "m/poke1": 0.9}),
-                     3: (False, {"m/step1": 0.5, "m/poke1": 0.5})}  # failed a draw
+    on_validation = {0: (True, 1.10), 1: (True, 2.40),    # a late step off the six
+                     2: (True, 0.95), 3: (False, 0.50)}   # 3 failed a draw
     flown = {}
 
     def fake_fly(executor, scenarios, draws, candidates, quantile, **kw):
         flown.update(candidates=candidates, draws=draws)
-        return {tag: (Score(1.0, on_validation[tag][0], on_validation[tag][1]), [])
+        return {tag: (Score(on_validation[tag][1], on_validation[tag][0], {}), [])
                 for tag in candidates}
 
     monkeypatch.setattr(tune_run, "fly_candidates", fake_fly)
@@ -748,15 +735,28 @@ def test_validation_hands_on_the_best_over_search_and_validation_draws(monkeypat
     assert sorted(flown["candidates"]) == [0, 1, 2, 3] and flown["candidates"][0] is None
     assert [d.name for d in flown["draws"]] == [f"validation {i}" for i in range(1, 5)]
     rows = {r["trial"]: r for r in val["rows"]}
-    assert rows[1]["both"] == pytest.approx(2.4 + 0.2 * (2.4 + 0.8) / 2)
-    assert rows[2]["both"] == pytest.approx(0.95 + 0.2 * (0.95 + 0.9) / 2)
-    assert not rows[3]["ok"] and rows[3]["both"] >= tune_run.FAILED_SCORE
-    assert any("trial 2 chosen" in x for x in lines)
+    assert rows[1]["validation"] == 2.40 and not rows[3]["ok"]
+    assert any("trial 2 chosen, 0.950 on the validation draws" in x for x in lines)
+    # a tie with the mission's gains keeps them
+    on_validation[0] = (True, 0.95)
+    chosen, val = tune_run._validate(None, setup, study, best_trial(study), opts,
+                                     lines.append)
+    assert chosen.number == 0 and val["chosen"] == 0
+    # every finalist failing a validation draw: the search's best, said so
+    for k in on_validation:
+        on_validation[k] = (False, 1000.0)
+    chosen, val = tune_run._validate(None, setup, study, best_trial(study), opts,
+                                     lines.append)
+    assert chosen.number == 1 and "every finalist failed" in lines[-1]
     # nothing to choose between: the search's best, nothing flown
     flown.clear()
     lone = _study_of([(1.3, False, 0.0, 1.0, {}), (1.0, True, 0.0, 2.0, {})])
     chosen, val = tune_run._validate(None, setup, lone, best_trial(lone), opts, lines.append)
     assert chosen.number == 1 and val is None and not flown
+    # nor where no candidate beat the mission's gains on the search draws
+    ahead = _study_of([(1.0, True, 0.0, 1.0, {}), (1.1, True, 0.0, 2.0, {})])
+    chosen, val = tune_run._validate(None, setup, ahead, best_trial(ahead), opts, lines.append)
+    assert chosen.number == 0 and val is None and not flown
 
 
 def test_per_draw_rows_name_what_binds():

@@ -304,17 +304,6 @@ def aggregate(values: Sequence[float], quantile: float) -> float:
     return float(np.quantile(xs, quantile))
 
 
-def combined_value(*per_items: dict) -> float:
-    """The objective over several sets of draws from each set's per-item aggregates: per item
-    the worst of the sets, then the largest item plus a fifth of their mean. Exact for the
-    worst over draws (quantile 1); for a lower quantile the worse of the sets' quantiles."""
-    worst: dict[str, float] = {}
-    for per in per_items:
-        for k, v in per.items():
-            worst[k] = max(worst.get(k, -math.inf), float(v))
-    return _objective(list(worst.values())) if worst else math.inf
-
-
 def _objective(vals: Sequence[float]) -> float:
     """The largest item plus a fifth of their mean (MAX_WEIGHT, MEAN_WEIGHT)."""
     return MAX_WEIGHT * max(vals) + MEAN_WEIGHT * float(np.mean(vals))

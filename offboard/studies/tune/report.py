@@ -337,16 +337,18 @@ def validation_section(val: dict, agg_name: str) -> list[str]:
         name = "mission gains" if r["trial"] == 0 else f"trial {r['trial']}"
         if r["trial"] == val["search_best"]:
             name += " (the search's best)"
-        both = _fmt(r["both"], ".3f") if r["ok"] else "ruled out: " + "; ".join(r["failures"])
         rows.append((f"**{name}**" if r.get("chosen") else name, _fmt(r["search"], ".3f"),
-                     _fmt(r["validation"], ".3f") if r["ok"] else "failed", both))
+                     _fmt(r["validation"], ".3f") if r["ok"]
+                     else "ruled out: " + "; ".join(r["failures"])))
     n = len(val["draws"])
     return ["## Validation: the choice among the search's best", "",
-            f"The search's best candidates and the mission's gains flown on {n} more draws per "
-            f"scenario (Latin hypercube over the unknowns, a third seed stream: neither the "
-            f"search's nor the held-out). The one handed on (in bold) scores best over the "
-            f"search and validation draws together (per item the worse of the two sets' {agg_name}).", "",
-            _md_table(("Candidate", "Search score", "Validation score", "Both"), rows), ""]
+            f"The search's best candidates that beat the mission's gains on the search draws, "
+            f"and the mission's gains, flown on {n} more draws per scenario (Latin hypercube "
+            f"over the unknowns, a third seed stream: neither the search's nor the held-out). "
+            f"The one handed on (in bold) scores best there ({agg_name} over those draws; the "
+            f"mission's gains win a tie): a search score is flattered by having been chosen on "
+            f"the search draws, the validation draws are new to every candidate.", "",
+            _md_table(("Candidate", "Search score", "Validation score"), rows), ""]
 
 
 def render(ctx: dict) -> str:

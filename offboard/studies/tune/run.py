@@ -19,7 +19,7 @@ from offboard.studies.tune import DRAW_TARGET_FACTOR
 from offboard.studies.tune import report as rep
 from offboard.studies.tune import space
 from offboard.studies.tune.draws import held_out_draws, search_draws, validation_draws
-from offboard.studies.tune.evaluate import FAILED_SCORE, NOT_WORSE_TOLERANCE, combined_value
+from offboard.studies.tune.evaluate import FAILED_SCORE, NOT_WORSE_TOLERANCE
 from offboard.studies.tune.scenarios import scenarios_for
 from offboard.studies.tune.search import (Setup, best_trial, complete_trials, fly_candidates,
                                           finalists, make_study, optimise, passed_over)
@@ -253,7 +253,7 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
                                        "declared rig") +
                                       ("" if validation is None or search_best is None
                                        or search_best.number == 0 else
-                                       " on the search and validation draws"))
+                                       " on the validation draws"))
         alt = out / "gains-passed-over.yaml"
         if over is not None:
             why = (f"over {100 * NOT_WORSE_TOLERANCE:.0f} % worse than the mission's gains on "
@@ -324,21 +324,21 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
                       len(complete_trials(study)), search_s, figures, held, verify)
 
 
-FINALISTS = 5   # the search's best trials flown on the validation draws (and the mission's)
+FINALISTS = 10  # the search's best trials flown on the validation draws (and the mission's)
 
 
 def _validate(executor, setup: Setup, study, best, opts: TuneOptions, say) -> tuple:
-    """Choose among the search's `FINALISTS` best (`search.finalists`, with the mission's own
-    gains) by the objective over the search draws and `opts.validation_draws` more, a stream
-    neither the search nor the held-out check uses: (the chosen trial, the rows for the
+    """Choose among the search's `FINALISTS` best that beat the mission's gains on the search
+    draws (`search.finalists`) and the mission's gains by their score on
+    `opts.validation_draws` more draws alone, a stream neither the search nor the held-out
+    check uses; the mission's gains win a tie. Returns (the chosen trial, the rows for the
     report), or (the search's best, None) with nothing to choose between.
 
-    Why: six draws reward a candidate for doing well on those six. Issue 26's rigs, 60
-    trials, seeds 1 and 2: the search's best flew the held-out draws at 1.127 / 1.493 (one
-    vehicle) and 4.822 / 2.335 (two; a step that arrives late on a draw the search did not
-    have) against the designed gains' 1.127 / 1.479 and 0.926 / 1.335; chosen over search and
-    validation draws, 1.127 / 1.325 and 0.943 / 2.335 (seed 0: the search's best both times;
-    one vehicle's gains designed with kp_xy >= 1.2, as before gain_design.KP_MIN_SINGLE).
+    Why the validation draws alone: a finalist's search score is flattered by having been
+    chosen on those draws (the best of sixty on six draws), the validation draws are new to
+    every candidate. Issue 26's two rigs, 60 trials, seeds 0-5: the tuned gains beat the
+    designed ones on the held-out draws in 8 of 12 tunes chosen so, 4 of 12 chosen over
+    search and validation draws together (per item the worse of both).
     A trial's score is kept: the ranking of the search is not changed. `best`: the search's
     best trial (`search.best_trial`)."""
     pool = finalists(study, FINALISTS)
@@ -357,19 +357,20 @@ def _validate(executor, setup: Setup, study, best, opts: TuneOptions, say) -> tu
     rows = []
     for t in pool:
         sc = res[t.number][0]
-        both = combined_value(t.user_attrs.get("per_item") or {}, sc.per_item) if sc.ok \
-            else FAILED_SCORE
         rows.append({"trial": t.number, "search": t.value, "validation": sc.value,
-                     "ok": sc.ok, "both": both, "failures": sc.failures[:3]})
-    # ties (within rounding) go to the search's order
-    pick = min(range(len(pool)), key=lambda i: (round(rows[i]["both"], 6), i))
+                     "ok": sc.ok, "failures": sc.failures[:3]})
+    # ties (within rounding) go to the mission's gains, then to the search's order
+    order = [len(pool) - 1] + list(range(len(pool) - 1)) if has_mission else range(len(pool))
+    ok = [i for i in order if rows[i]["ok"]]
+    pick = min(ok, key=lambda i: round(rows[i]["validation"], 6)) if ok else 0
     rows[pick]["chosen"] = True
     chosen = pool[pick]
     what = "the mission's gains" if chosen.number == 0 else f"trial {chosen.number}"
-    say(f"validation: {what} chosen, {rows[pick]['both']:.3f} over search and validation "
-        f"draws (the search's best, trial {best.number}: "
-        f"{next(r['both'] for r in rows if r['trial'] == best.number):.3f}); "
-        f"{time.perf_counter() - t0:.1f} s")
+    why = (f"{rows[pick]['validation']:.3f} on the validation draws" if ok else
+           "every finalist failed a validation draw: the search's best")
+    say(f"validation: {what} chosen, {why} (the mission's gains "
+        f"{rows[-1]['validation']:.3f}); {time.perf_counter() - t0:.1f} s" if has_mission else
+        f"validation: {what} chosen, {why}; {time.perf_counter() - t0:.1f} s")
     return chosen, {"draws": draws, "rows": rows, "search_best": best.number,
                     "chosen": chosen.number}
 

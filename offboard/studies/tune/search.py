@@ -271,17 +271,19 @@ def passed_over(study, chosen):
 def finalists(study, k: int) -> list:
     """What the validation draws choose among: the `k` best trials in `rank` order of the best
     one's class (within `evaluate.NOT_WORSE_TOLERANCE` of the mission's gains on the declared
-    rig where any is, so the choice keeps that rule), without repeats of the same values, and
-    the mission's own gains (trial 0) where no draw ruled them out."""
+    rig where any is, so the choice keeps that rule) that rank ahead of the mission's own gains
+    (better on the search draws, where the mission's score is not flattered by having been
+    chosen), without repeats of the same values; then the mission's gains (trial 0) where no
+    draw ruled them out."""
     ranked = sorted(_counted(study), key=_trial_rank)
     if not ranked:
         return []
     out, seen = [], []
     for t in ranked:
-        if len(out) >= k or _trial_rank(t)[0] != _trial_rank(ranked[0])[0]:
+        if t.number == 0 or len(out) >= k or _trial_rank(t)[0] != _trial_rank(ranked[0])[0]:
             break
         key = tuple(sorted(space.rounded(t.params).items()))
-        if t.number != 0 and key not in seen:
+        if key not in seen:
             out.append(t)
             seen.append(key)
     mission = next((t for t in ranked if t.number == 0), None)
