@@ -64,7 +64,8 @@ def build_report(mission_name: str, vehicle_names: Sequence[str], trace: Trace,
     swing_air = np.where(airborne, swing, 0.0)
     slack = [{"vehicle": ev["vehicle"] if isinstance(ev["vehicle"], str)
               else vehicle_names[ev["vehicle"]], "t_s": round(float(ev["t_s"]), 3),
-              "duration_s": round(float(ev["duration_s"]), 3), "failed": bool(ev.get("failed"))}
+              "duration_s": round(float(ev["duration_s"]), 3), "failed": bool(ev.get("failed")),
+              "after_poke": bool(ev.get("after_poke"))}
              for ev in events if ev.get("kind") == "slack"]
     segments = []
     for seg in _segments_from_events(events, t_end):
@@ -158,7 +159,8 @@ def summary_table(report: dict) -> str:
         rows += ["", f"{'slack at':>8}{'cable':>7}{'for':>8}"]
         for e in report["slack"]:
             rows.append(f"{e['t_s']:8.2f}{e['vehicle']:>7}{e['duration_s']:7.2f}s"
-                        + ("  (failed)" if e["failed"] else ""))
+                        + ("  (failed)" if e["failed"] else
+                           "  (after a poke)" if e.get("after_poke") else ""))
     if report["failures"]:
         rows += ["", "failures:"] + [f"  {x}" for x in report["failures"]]
     rows.append("(* = swing control switched during the segment; settle in s, errors in m)")

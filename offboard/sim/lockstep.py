@@ -32,6 +32,22 @@ from offboard.core.runner import (BodyEstimate, FlightPlan, MissionRunner, Syste
 from offboard.core.swing_limit import largest_angle_deg
 from offboard.mission.sim_setup import Disturbance, SimConfig  # noqa: F401  (re-exported)
 
+# A slack cable that starts within a pendulum period (2 pi sqrt(L / g), the mean cable; 1 s
+# at least) after a poke is listed, not failed, until that window ends: a load on three or
+# more taut cables has no free swing, and a poke bounces it on them whatever the gains. Three
+# vehicles, 15 deg pokes, 8 rigs (cables 0.7-2 m, loads 10-136 g) x 6 draws: the last slack
+# ended 0.56-0.68 T_pend after the poke (1.1-1.7 s), and a window of 1 s failed 6 of the 48
+# flights (light loads bounce longest). Slack past the window counts from its end.
+POKE_SLACK_GRACE_PERIODS = 1.0
+POKE_SLACK_GRACE_MIN_S = 1.0
+
+
+def poke_slack_grace_s(cable_lengths_m, gravity_m_s2: float = 9.81) -> float:
+    """How long after a poke a slack cable is listed rather than failed (see above)."""
+    mean = sum(cable_lengths_m) / len(cable_lengths_m)
+    return max(POKE_SLACK_GRACE_MIN_S,
+               POKE_SLACK_GRACE_PERIODS * 2.0 * math.pi * math.sqrt(mean / gravity_m_s2))
+
 
 @dataclass
 class SimResult:
@@ -95,6 +111,9 @@ class LockstepSim:
         self.failures: list[str] = []
         self._switches = sorted(config.operator_switches)
         self._slack_failed = [False] * n
+        self._poke_times: list[float] = []  # when each poke so far was applied
+        self._poke_grace_s = poke_slack_grace_s(plant_params.cable_lengths_m,
+                                                plant_params.gravity_m_s2)
 
     # ------------------------------------------------------------------ mocap
     def _sample_mocap(self, t_s: float) -> None:
@@ -192,6 +211,7 @@ class LockstepSim:
             t = step * dt
             while pokes and pokes[0].t_s <= t + 0.5 * dt:
                 d = pokes.pop(0)
+                self._poke_times.append(t)
                 self._note({"t_s": t, "kind": "disturbance", "text": f"poke {d.body}",
                             "body": d.body, "impulse_n_s": list(d.impulse_n_s)})
             if step % steps_per_mocap == 0 and step > 0:
@@ -339,9 +359,14 @@ class LockstepSim:
                 # one (three vehicles on cables 5 % off their declared lengths: slack up to
                 # 0.7 s at lift-off on half the tuner's draws, with any gains; swing control
                 # is off there); reported as slack events all the same
+                # nor while a poke bounces the load on its cables (poke_slack_grace_s)
+                counted_from = slack_since[i]
+                after = self._after_poke(slack_since[i])
+                if after is not None:
+                    counted_from = after + self._poke_grace_s
                 if (not cfg.allow_slack_in_flight and not self._slack_failed[i]
                         and tick.task_kind != "takeoff"
-                        and t - slack_since[i] >= cfg.slack_fail_after_s - 1e-9):
+                        and t - counted_from >= cfg.slack_fail_after_s - 1e-9):
                     self._slack_failed[i] = True
                     self._fail(failed, f"slack{i}", t, f"cable {i} slack in flight for "
                                f"{t - slack_since[i]:.2f} s (control.slack_fail_after_s "
@@ -366,11 +391,17 @@ class LockstepSim:
                 self._fail(failed, f"fence{i}", t, f"vehicle {i} left the geofence at "
                            f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m")
 
+    def _after_poke(self, t_s: float) -> Optional[float]:
+        """The time of the poke that `t_s` is within `poke_slack_grace_s` of, or None."""
+        return next((p for p in reversed(self._poke_times)
+                     if p - 1e-9 <= t_s < p + self._poke_grace_s), None)
+
     def _end_slack(self, i: int, since_s: float, t_s: float) -> None:
         """A slack interval of cable i is over (taut again, landed or the flight ended)."""
         d = t_s - since_s
         self._note({"t_s": since_s, "kind": "slack", "vehicle": i, "duration_s": d,
                     "failed": bool(self._slack_failed[i]),
+                    "after_poke": self._after_poke(since_s) is not None,
                     "text": f"cable {i} slack for {d:.2f} s"})
 
     def _fail(self, failed: set, key: str, t_s: float, text: str) -> None:

@@ -11,12 +11,15 @@ there and holding 3 s first, `variant`):
   `window_s` after each: one vehicle along x and y; more vehicles across the formation's axis
   one way and the other (the pendulum mode; 15 deg along the axis slackens a cable). Where the
   mission's own gains, on the declared rig, leave a cable slack for more than half of
-  `control.slack_fail_after_s` (so that a draw would fail it), the largest of
+  `control.slack_fail_after_s` (the swing measured is then the load's bounce on its cables,
+  and a draw could carry that past the sim's window after a poke,
+  `lockstep.POKE_SLACK_GRACE_S`), the largest of
   `SMALLER_POKES_DEG` that does not is used, and said in the scenario's description; with
   none, no pokes. That is for three or more vehicles: their cables hold the load with no free
   pendulum mode, so a poke only bumps them (three 0.6 kg vehicles, a 0.15 kg load on 1.2 m
   cables 25 deg from the vertical, the shipped gains: the longest slack 0.34 / 0.22 / 0.16 /
-  0.12 / 0.06 s after 15 / 10 / 7 / 5 / 3 deg pokes, failing at 15 and 10; one and two
+  0.12 / 0.06 s after 15 / 10 / 7 / 5 / 3 deg pokes, which failed at 15 and 10 before that
+  window; one and two
   vehicles fly 15 deg with none);
 - ``step``: a 1 m step waypoint along x with swing control on, `window_s` to settle;
 - ``circle``: the mission's first circle task (two revolutions at most), else a 1 m circle at
