@@ -54,6 +54,9 @@ def test_a_slack_that_outlasts_the_pokes_window_fails(monkeypatch):
     assert any(e["failed"] for e in _slack(r))
 
 
-def test_the_window_is_a_pendulum_period_and_a_second_at_least():
-    assert lockstep.poke_slack_grace_s([0.2]) == 1.0
-    assert lockstep.poke_slack_grace_s([1.0, 3.0]) == pytest.approx(2.837, abs=1e-3)
+def test_the_window_is_a_pendulum_period_and_a_second_at_least_for_three_cables_or_more():
+    assert lockstep.poke_slack_grace_s([0.2] * 3) == 1.0
+    assert lockstep.poke_slack_grace_s([1.0, 3.0, 2.0]) == pytest.approx(2.837, abs=1e-3)
+    # one or two cables have a free pendulum: a poke that slackens one threw the load
+    # (tests/test_metrics_trail.py: thrown up, 0.44 s slack, fails)
+    assert lockstep.poke_slack_grace_s([1.0]) == lockstep.poke_slack_grace_s([1.0, 1.0]) == 0.0
