@@ -292,10 +292,10 @@ class Control(_Model):
     slack_fail_after_s: Number = Field(0.2, gt=0, le=10, **_doc(
         "A cable slack in flight fails the mission (allow_slack_in_flight false) only once it "
         "stays slack this long: a short bump (a three-vehicle rig, a gust) is reported as a "
-        "slack event with its duration, not a failure. In the lockstep sim, three vehicles or "
+        "slack event with its duration, not a failure. In the lockstep sim, two vehicles or "
         "more, a slack that starts within a pendulum period (1 s at least) after a poke "
-        "counts from the end of that window (a poke bounces the load on three taut cables "
-        "whatever the gains). "
+        "counts from the end of that window (a poke bounces the load on a formation's taut "
+        "cables whatever the gains). "
         "Measured at the control rate.",
         unit="s", range_="0 < x <= 10"))
 

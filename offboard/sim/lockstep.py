@@ -32,21 +32,24 @@ from offboard.core.runner import (BodyEstimate, FlightPlan, MissionRunner, Syste
 from offboard.core.swing_limit import largest_angle_deg
 from offboard.mission.sim_setup import Disturbance, SimConfig  # noqa: F401  (re-exported)
 
-# Three or more vehicles: a slack cable that starts within a pendulum period (2 pi sqrt(L / g),
+# Two vehicles or more: a slack cable that starts within a pendulum period (2 pi sqrt(L / g),
 # the mean cable; 1 s at least) after a poke is listed, not failed, until that window ends: a
-# load on three or more taut cables has no free swing, and a poke bounces it on them whatever
-# the gains. (One or two: a poke that slackens a cable threw the load, and fails.) Three
-# vehicles, 15 deg pokes, 8 rigs (cables 0.7-2 m, loads 10-136 g) x 6 draws: the last slack
-# ended 0.56-0.68 T_pend after the poke (1.1-1.7 s), and a window of 1 s failed 6 of the 48
-# flights (light loads bounce longest). Slack past the window counts from its end.
+# load on three or more taut cables has no free swing, nor has two's in the plane of their
+# cables, and a poke bounces it on them whatever the gains. (One vehicle: a poke that
+# slackens its cable threw the load, and fails.) Three vehicles, 15 deg pokes, 8 rigs (cables
+# 0.7-2 m, loads 10-136 g) x 6 draws: the last slack ended 0.56-0.68 T_pend after the poke
+# (1.1-1.7 s), and a window of 1 s failed 6 of the 48 flights (light loads bounce longest).
+# Two vehicles poked 15 deg along their axis (0.6-1.5 m, 50-200 g): 8 of 12 flights failed
+# without a window, slack for up to 0.64 s after the poke. Slack past the window counts from
+# its end.
 POKE_SLACK_GRACE_PERIODS = 1.0
 POKE_SLACK_GRACE_MIN_S = 1.0
 
 
 def poke_slack_grace_s(cable_lengths_m, gravity_m_s2: float = 9.81) -> float:
     """How long after a poke a slack cable is listed rather than failed (see above); 0 for
-    fewer than three cables."""
-    if len(cable_lengths_m) < 3:
+    one cable."""
+    if len(cable_lengths_m) < 2:
         return 0.0
     mean = sum(cable_lengths_m) / len(cable_lengths_m)
     return max(POKE_SLACK_GRACE_MIN_S,
