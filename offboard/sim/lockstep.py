@@ -118,6 +118,9 @@ class LockstepSim:
         self.failures: list[str] = []
         self._switches = sorted(config.operator_switches)
         self._slack_failed = [False] * n
+        # per cable, where its current slack's time toward a failure counts from: its start,
+        # or the end of the window of the poke it started after (poke_slack_grace_s)
+        self._slack_counts_from: list[Optional[float]] = [None] * n
         self._poke_times: list[float] = []  # when each poke so far was applied
         self._poke_grace_s = poke_slack_grace_s(plant_params.cable_lengths_m,
                                                 plant_params.gravity_m_s2)
@@ -362,18 +365,17 @@ class LockstepSim:
                 if slack_since[i] is None:
                     slack_since[i] = t
                     self._slack_failed[i] = False
+                    after = self._after_poke(t)
+                    self._slack_counts_from[i] = t if after is None else \
+                        after + self._poke_grace_s
                 # not in the take-off: as the load is picked up its cables come taut one by
                 # one (three vehicles on cables 5 % off their declared lengths: slack up to
                 # 0.7 s at lift-off on half the tuner's draws, with any gains; swing control
                 # is off there); reported as slack events all the same
                 # nor while a poke bounces the load on its cables (poke_slack_grace_s)
-                counted_from = slack_since[i]
-                after = self._after_poke(slack_since[i])
-                if after is not None:
-                    counted_from = after + self._poke_grace_s
                 if (not cfg.allow_slack_in_flight and not self._slack_failed[i]
                         and tick.task_kind != "takeoff"
-                        and t - counted_from >= cfg.slack_fail_after_s - 1e-9):
+                        and t - self._slack_counts_from[i] >= cfg.slack_fail_after_s - 1e-9):
                     self._slack_failed[i] = True
                     self._fail(failed, f"slack{i}", t, f"cable {i} slack in flight for "
                                f"{t - slack_since[i]:.2f} s (control.slack_fail_after_s "
@@ -408,7 +410,7 @@ class LockstepSim:
         d = t_s - since_s
         self._note({"t_s": since_s, "kind": "slack", "vehicle": i, "duration_s": d,
                     "failed": bool(self._slack_failed[i]),
-                    "after_poke": self._after_poke(since_s) is not None,
+                    "after_poke": self._slack_counts_from[i] != since_s,
                     "text": f"cable {i} slack for {d:.2f} s"})
 
     def _fail(self, failed: set, key: str, t_s: float, text: str) -> None:

@@ -112,8 +112,9 @@ NEIGHBOURS = (  # (label, parameter, "x" factor or "=" value): flown right after
     # Measured on the issue-26 rigs, held-out scores against the designed gains': pull 1 on
     # one vehicle (0.5 m, 50 g, 25 ms) 1.114 against 1.378 (designed with kp_xy >= 1.2; with
     # today's design 1.079 against 1.380, but 1.16 T_pend on the declared poke against 0.80);
-    # pull 0.5 on two (0.6 m, 0.12 kg) 0.902 against 2.161, ki x0.25 there 0.917 (the xy integrators' overshoot after the step
-    # kept the load 11 cm off its goal on a draw), the offset estimate x0.5 0.896
+    # pull 0.5 on two (0.6 m, 0.12 kg) 0.902 against 2.161, ki x0.25 there 0.917 (the xy
+    # integrators' overshoot after the step kept the load 11 cm off its goal on a draw), the
+    # offset estimate x0.5 0.896
     ("pull 0.5", "cable_pull_feedback", "=", 0.5), ("pull 1", "cable_pull_feedback", "=", 1.0),
     ("ki x0.25", "ki_xy", "x", 0.25), ("offset estimate x0.5", "load_offset_adapt_s", "x", 0.5))
 
@@ -368,9 +369,8 @@ def _validate(executor, setup: Setup, study, best, opts: TuneOptions, say) -> tu
     what = "the mission's gains" if chosen.number == 0 else f"trial {chosen.number}"
     why = (f"{rows[pick]['validation']:.3f} on the validation draws" if ok else
            "every finalist failed a validation draw: the search's best")
-    say(f"validation: {what} chosen, {why} (the mission's gains "
-        f"{rows[-1]['validation']:.3f}); {time.perf_counter() - t0:.1f} s" if has_mission else
-        f"validation: {what} chosen, {why}; {time.perf_counter() - t0:.1f} s")
+    mission = f" (the mission's gains {rows[-1]['validation']:.3f})" if has_mission else ""
+    say(f"validation: {what} chosen, {why}{mission}; {time.perf_counter() - t0:.1f} s")
     return chosen, {"draws": draws, "rows": rows, "search_best": best.number,
                     "chosen": chosen.number}
 
