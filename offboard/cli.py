@@ -352,9 +352,28 @@ def cmd_check(args) -> int:
             continue
         for text in warnings_for(m):  # a warning leaves the exit code as it is
             print(f"{path}: warning: {text}")
+        for text in _formation_warnings(path, m):
+            print(text)
         for text in _plan_notes(m):
             print(f"{path}: note: {text}")
     return EXIT_BAD_INPUT if bad else EXIT_OK
+
+
+def _formation_warnings(path: str, mission) -> list[str]:
+    """`checks.formation_warnings`, each as `file:line:column: warning: field: what`."""
+    from offboard.mission.checks import formation_warnings
+    from offboard.mission.yaml_lines import format_path, load_located
+
+    found = formation_warnings(mission)
+    if not found:
+        return []
+    located = load_located(_text_of(path))
+    out = []
+    for loc, message in found:
+        mark = located.locate(loc)
+        where = f"{path}:{mark.line}:{mark.column}" if mark else path
+        out.append(f"{where}: warning: {format_path(loc)}: {message}")
+    return out
 
 
 def _plan_notes(mission) -> list[str]:
@@ -694,7 +713,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     check = sub.add_parser("check", help="validate mission files",
                            description="Validate mission files; errors name file:line:column, "
-                           "the field and what was expected.")
+                           "the field and what was expected (exit 2). Warnings (exit code "
+                           "unchanged): declared gains predicted poorly damped on the rig; "
+                           "with three vehicles or more, a waypoint asking more acceleration "
+                           "than keeps every cable taut. Notes: what the flight holds tighter "
+                           "than declared.")
     check.add_argument("missions", nargs="+", help="mission YAML files")
     check.set_defaults(func=cmd_check)
 

@@ -43,6 +43,7 @@ __all__ = [
     "Land",
     "PROFILES",
     "PEAK_SPEED_FACTOR",
+    "PEAK_ACCEL_FACTOR",
     "ON_FLOOR_TOLERANCE_M",
 ]
 
@@ -125,6 +126,11 @@ PROFILES = ("minjerk", "smooth", "trapezoid", "step")
 #: minjerk 15/8; smooth 315/128; trapezoid 3/2 (a third of the time to accelerate, a third at
 #: cruise, a third to brake).
 PEAK_SPEED_FACTOR = {"minjerk": 1.875, "smooth": 315.0 / 128.0, "trapezoid": 1.5}
+#: Peak acceleration = factor * distance / duration^2 (max of |d2s/dtau2|): minjerk 10/sqrt(3);
+#: smooth 9.371976 (the nonic's, at tau 0.311); trapezoid 315/32 (the C3 blend's peak, in a
+#: third of the time).
+PEAK_ACCEL_FACTOR = {"minjerk": 10.0 / math.sqrt(3.0), "smooth": 9.371976,
+                     "trapezoid": 315.0 / 32.0}
 
 _TRAPEZOID_BLEND_FRACTION = 1.0 / 3.0
 

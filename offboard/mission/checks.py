@@ -481,6 +481,60 @@ def _analyse(m) -> tuple[tuple[TaskTiming, ...], list[tuple[Path, str]]]:
     return tuple(timeline), problems
 
 
+def formation_warnings(m) -> list[tuple[Path, str]]:
+    """(path, message) for what validates but three vehicles or more will not fly well: a
+    waypoint whose reference accelerates the formation harder than keeps every cable taut
+    (`formation.taut_accel_limit_m_s2`, 2.4 m/s^2 for three at 30 deg). The vehicles' own
+    acceleration is held to that (`plan.horizontal_accel_limit_m_s2`), but a reference that
+    asks more leaves them behind it and the load bounces on the cables: three vehicles, a
+    2.83 m smooth move in 2 s (6.6 m/s^2) slackened a cable on 12 of 12 flights (three rigs,
+    0.6-1.2 m, 10-150 g, the declared rig and 3 held-out draws each; lockstep sim), in 2.5 s
+    (4.2) on 3 of 12, in 3 s (2.95) on 1 of 12 (10 g), in 4 s (1.7) on none. A step is not warned about: its
+    reference asks nothing, the held acceleration is all the vehicles do."""
+    from offboard.core.formation import taut_accel_limit_m_s2
+    from offboard.core.trajectories import PEAK_ACCEL_FACTOR
+
+    n = len(m.vehicles)
+    if n < 3:
+        return []
+    alpha = m.load.formation_half_angle_deg
+    limit = taut_accel_limit_m_s2(n, math.radians(alpha))
+    # where nothing before has placed the load, it is still above where the vehicles stood:
+    # the simulator's start if the file names one (a lab's flight starts wherever they stand)
+    stood = m.sim.start_position_m
+    out: list[tuple[Path, str]] = []
+    for task, timing in zip(m.tasks, m.timeline):
+        if not isinstance(task, WaypointTask) or task.profile == "step":
+            continue
+        start, end = timing.start_position_m, timing.end_position_m
+        if (start[0] is None or start[1] is None) and stood is not None:
+            start = (float(stood[0]), float(stood[1]), start[2])
+        if any(c is None for c in (*start, *end)):
+            continue
+        distance = math.dist(start, end)
+        across = math.dist(start[:2], end[:2])
+        if task.duration_s is not None:
+            move, name = float(task.duration_s), "duration_s"
+        else:
+            move, name = PEAK_SPEED_FACTOR[task.profile] * distance / task.speed_m_s, "speed_m_s"
+        if across <= 0.0 or move <= 0.0:
+            continue
+        factor = PEAK_ACCEL_FACTOR[task.profile]
+        asked = factor * across / move ** 2
+        if asked <= limit:
+            continue
+        least = math.sqrt(factor * across / limit)
+        fix = (f"duration_s >= {least:.2g} s" if name == "duration_s" else
+               f"speed_m_s <= {PEAK_SPEED_FACTOR[task.profile] * distance / least:.2g}")
+        out.append((("tasks", timing.index, name),
+                    f"moving {across:.2f} m across in {move:.3g} s asks up to {asked:.2g} "
+                    f"m/s^2 of the formation ({task.profile}), above the {limit:.2g} m/s^2 "
+                    f"that keeps all {n} cables taut (formation_half_angle_deg {alpha:g}): "
+                    f"the vehicles fall behind the reference and a cable goes slack; {fix} "
+                    f"keeps within it"))
+    return out
+
+
 def _check_truth(m, problem) -> None:
     """sim.truth: one entry per vehicle and cable; an inner loop that the plant can fly."""
     n = len(m.vehicles)
