@@ -4,6 +4,8 @@ Missions are shortened copies of the shipped ones for PX4's none_iris (tests/px4
 `px4_mission`). Figures come from the plant's truth (the report is computed from it):
 - fig07, one vehicle: a poke with swing control off swings freely, one with it on settles
   under 1 deg within 2.0 s;
+- mocap from the plant's NatNet server (Motive's defaults: Y up, multicast) instead of Vicon:
+  PX4 fuses it, the poke settles under 1 deg within 2.0 s;
 - fig13 + fig14, two vehicles: the step with swing control on settles, the circle shares
   the load 0.50 +- 0.05;
 - the app SIGKILLed in a hover: PX4's own offboard loss (COM_OF_LOSS_T 1 s) lands it;
@@ -102,6 +104,45 @@ def test_fig07_through_px4_free_swing_free_controlled_settles(px4_dir, tmp_path)
     assert ctl["settle_s"] is not None and ctl["settle_s"] <= 2.0, (ctl, _timing(text))
     _landed_disarmed(ts, text)
     assert rc == 0, text[-3000:]
+
+
+def test_natnet_mocap_through_px4_hovers_settles_a_poke_and_lands(px4_dir, tmp_path):
+    """`mocap.source: natnet` (Motive's defaults: Y up, multicast) through PX4: the app reads
+    the plant's NatNet server and forwards the poses as PX4's vision, which EKF2 fuses (no
+    arming, no hover without); the poke with swing control on settles as through Vicon."""
+    import yaml
+
+    tasks = [TAKEOFF, {"kind": "hold", "name": "poke", "position_m": [0, 0, 1.0],
+                       "duration_s": 12, "swing_control": "on"}, LAND]
+    base = free_instance_base(1)
+    mission = px4_mission(REPO / "missions" / "fig07.yaml", tmp_path / "natnet.yaml", base,
+                          free_udp_ports(1), tasks=tasks,
+                          disturbances=[{"at_s": 10, "body": "load", "swing_deg": 12,
+                                         "direction_deg": 0}])
+    m = yaml.safe_load(mission.read_text())
+    m["mocap"] = {"source": "natnet", "host": "127.0.0.1", "up_axis": "y",
+                  "natnet": {"command_port": free_udp_ports(1), "data_port": free_udp_ports(1),
+                             "multicast": True}}
+    mission.write_text(yaml.safe_dump(m, sort_keys=False))
+    with open(tmp_path / "fly.out", "w") as out:
+        rc = subprocess.run(_fly_cmd(mission, tmp_path, free_udp_ports(1), "--sitl", "--px4",
+                                     str(px4_dir)), cwd=REPO, stdout=out,
+                            stderr=subprocess.STDOUT, timeout=200).returncode
+    text = (tmp_path / "fly.out").read_text()
+    assert rc == 0, text[-3000:]
+    assert "NatNet server Motive" in text and "mocap NatNet from 127.0.0.1" in text, text[:3000]
+    report = json.loads((tmp_path / "report.json").read_text())
+    ts = truth_series(tmp_path / "flight.mcap.truth.mcap")
+    (poke,) = report["disturbances"]
+    print(f"NatNet through PX4: poke peak {poke['peak_swing_deg']:.1f} deg, settles in "
+          f"{poke['settle_s']:.2f} s")
+    assert report["source"] == "truth"
+    assert poke["peak_swing_deg"] > 7.0
+    assert poke["settle_s"] is not None and poke["settle_s"] <= 2.0, (poke, _timing(text))
+    hold = (ts.mission_t_s > 8.0) & (ts.mission_t_s < 9.5)   # before the poke, hovering
+    assert np.abs(ts.load_m[hold, :2]).max() < 0.15, ts.load_m[hold][::25]
+    assert np.abs(ts.vehicle_m[0, hold, 2] - 1.0 - 1.0).max() < 0.15
+    _landed_disarmed(ts, text)
 
 
 def test_two_vehicles_step_and_circle_through_px4(px4_dir, tmp_path):
