@@ -413,8 +413,9 @@ class Px4Bridge(PlantServer):
             if m.get_type() == "HIL_ACTUATOR_CONTROLS":
                 view.outputs = tuple(m.controls[:4])
                 view.target = (None, sum(view.outputs) / 4.0)
-                if view.heartbeats == 0:
-                    view.armed = bool(m.mode & 128)
+                # armed from every step's MAV_MODE_FLAG_SAFETY_ARMED, not the 1 Hz heartbeat:
+                # a plant stopped within a second of the disarm logged the vehicle armed
+                view.armed = bool(m.mode & 128)
                 ln.replies += 1
                 if ln.waiting:
                     ln.round_trip.add(time.monotonic() - ln.sent_mono)
@@ -424,7 +425,8 @@ class Px4Bridge(PlantServer):
                 ln.bad += 1
 
     def _gcs_poll(self) -> None:
-        """PX4's GCS-link HEARTBEATs: each instance's mode and arming state."""
+        """PX4's GCS-link HEARTBEATs: each instance's mode (its arming state comes with
+        every lockstep step, `_receive`)."""
         by_sysid = {p.sysid: p for p in self.protocols}
         for _ in range(64):
             try:
@@ -444,7 +446,6 @@ class Px4Bridge(PlantServer):
                 if view is None:
                     continue
                 view.heartbeats += 1
-                view.armed = bool(m.base_mode & 128)
                 cm = int(m.custom_mode)
                 view.mode = ((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
 
