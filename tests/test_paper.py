@@ -508,9 +508,22 @@ def test_realtime_refused_without_the_flight_app_or_the_plant(tmp_path, capsys, 
 @pytest.mark.slow
 @pytest.mark.fixed_ports
 def test_realtime_flies_a_paper_mission_through_the_plant(tmp_path):
+    """fig09 as shipped but for its mocap port: 51001 lies in the kernel's ephemeral range,
+    where any other test's socket bound to port 0 may hold it (seen once: "udp 0.0.0.0:51001
+    ... is already in use"); a free port below that range. Its vehicle and control ports
+    (14540, 14650) are below it, and `fixed_ports` keeps two such flights apart."""
+    import yaml
+
+    from fly_helpers import free_udp_ports
+
     ok, why = paper.realtime_support()
     assert ok, why
-    [r] = paper.fly_realtime(tmp_path, names=("fig09",))
+    missions = tmp_path / "missions"
+    missions.mkdir()
+    m = yaml.safe_load((paper.MISSIONS_DIR / "fig09.yaml").read_text())
+    m["mocap"]["port"] = free_udp_ports(1)
+    (missions / "fig09.yaml").write_text(yaml.safe_dump(m, sort_keys=False))
+    [r] = paper.fly_realtime(tmp_path, missions_dir=missions, names=("fig09",))
     rec = r.record
     assert rec["spec"]["mode"] == "realtime" and rec["spec"]["fly_exit_code"] == 0
     assert rec["source"] == "truth" and rec["ok"], rec["failures"]

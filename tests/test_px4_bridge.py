@@ -20,7 +20,7 @@ import pytest
 
 from fly_helpers import free_udp_ports, read_topics
 from px4_client import Px4OffboardClient
-from px4_rig import REPO, Px4Plant
+from px4_rig import REPO, Px4Plant, free_instance_base
 from sitl_plant.model import VehicleParams
 from sitl_plant.px4_airframe import NONE_IRIS
 
@@ -174,12 +174,17 @@ def test_fly_px4_refuses_what_cannot_work_nothing_armed(tmp_path, px4_dir):
                               capture_output=True,
                               text=True, cwd=REPO, timeout=60)
 
+    # PX4 instances from a free base (not 0: the shipped missions' 14540, which a fixed-port
+    # flight elsewhere may hold) and a free mocap port (51001 is in the ephemeral range)
+    b = free_instance_base(2)
     m = yaml.safe_load((REPO / "missions" / "fig13.yaml").read_text())
-    m["vehicles"][1]["connection"] = "udpin://0.0.0.0:14545"
+    m["vehicles"][0]["connection"] = f"udpin://0.0.0.0:{14540 + b}"
+    m["vehicles"][1]["connection"] = f"udpin://0.0.0.0:{14544 + b}"
+    m["mocap"]["port"] = free_udp_ports(1)
     bad = tmp_path / "gap.yaml"
     bad.write_text(yaml.safe_dump(m, sort_keys=False))
     r = fly(bad, "--sitl", "--px4", str(px4_dir))
-    assert r.returncode == 2 and "udpin://0.0.0.0:14541" in r.stderr, r.stderr[-2000:]
+    assert r.returncode == 2 and f"udpin://0.0.0.0:{14541 + b}" in r.stderr, r.stderr[-2000:]
     r = fly(REPO / "missions" / "fig07.yaml", "--px4", str(px4_dir))
     assert r.returncode == 2 and "--sitl" in r.stderr, r.stderr[-2000:]
 

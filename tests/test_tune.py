@@ -570,9 +570,14 @@ def test_cluster_address_checked_before_anything_runs(tmp_path, capsys):
 @pytest.mark.e2e
 @pytest.mark.fixed_ports
 def test_verify_flies_the_tuned_mission_in_real_time_beside_lockstep(tmp_path):
+    from fly_helpers import free_udp_ports
+
     mpath = tmp_path / "rig.yaml"
     mpath.write_text("\n".join("gains: {}" if x.startswith("gains:") else x
-                               for x in BAD_RIG.splitlines()))  # the shipped gains
+                               for x in BAD_RIG.splitlines())  # the shipped gains
+                     # not the default 51001: the kernel's ephemeral range, where another
+                     # test's socket may hold it (test_paper's realtime flight, once)
+                     + f"\nmocap: {{source: vicon, host: 127.0.0.1, port: {free_udp_ports(1)}}}\n")
     out = tmp_path / "out"
     p = subprocess.run([sys.executable, "-m", "offboard.cli", "tune", str(mpath), "--out",
                         str(out), "--budget", "3", "--jobs", "1", "--draws", "1",
