@@ -105,6 +105,8 @@ def cmd_sim(args) -> int:
     _outputs_or_exit("offboard sim", ("--report", args.report, False, False),
                      ("--log", args.log, False, False), ("--plot", args.plot, True, True))
     mission = _load_mission_or_exit(args.mission, args.gains)
+    for text in _formation_warnings(args.mission, mission):
+        print(text, file=sys.stderr)
     address = _live_address_or_exit(args.live)
     pace = args.pace if args.pace is not None else (1.0 if address else None)
     if pace is not None and not pace > 0:
@@ -254,6 +256,8 @@ def cmd_fly(args) -> int:
                      ("--log", (log_path or "flight.mcap") + ".truth.mcap" if args.sitl
                       else None, False, False))
     mission = _load_mission_or_exit(args.mission, args.gains)
+    for text in _formation_warnings(args.mission, mission):
+        print(text, file=sys.stderr)
     if args.realtime:
         import gc
 
@@ -360,7 +364,8 @@ def cmd_check(args) -> int:
 
 
 def _formation_warnings(path: str, mission) -> list[str]:
-    """`checks.formation_warnings`, each as `file:line:column: warning: field: what`."""
+    """`checks.formation_warnings`, each as `file:line:column: warning: field: what` (offboard
+    check prints them; sim and fly say them on stderr before they fly)."""
     from offboard.mission.checks import formation_warnings
     from offboard.mission.yaml_lines import format_path, load_located
 

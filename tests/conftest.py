@@ -4,8 +4,10 @@
 in order in one worker and share its module fixtures), so the real-time flights of one file
 run one after the other while another worker flies another file's and a third runs the
 CPU-bound lockstep tests: the flights use a fraction of a core each. Tests marked
-`fixed_ports` bind the shipped missions' fixed ports (udp 14540, 51001, 14650 and the plant's
-defaults) and share one group, so no two of them ever run at once. Tests marked `px4` fly
+`fixed_ports` bind the shipped missions' fixed ports (udp 14540, 14650 and the plant's
+defaults) and share one group, so no two of them ever run at once. Not the Vicon default 51001:
+it lies in the kernel's ephemeral range, where any test's socket bound to port 0 may hold it,
+so they fly a free mocap port. Tests marked `px4` fly
 real PX4 SITL (its instance numbers and ports are machine-wide) and share the group "px4".
 
 PX4 SITL: the environment variable PX4_SITL_DIR names the build (a folder with bin/px4 and

@@ -87,7 +87,7 @@ def test_the_warned_move_slackens_a_cable_and_the_asked_duration_does_not():
     assert not kept.failures, kept.failures
 
 
-def test_offboard_check_names_the_line_and_keeps_exit_0(tmp_path, capsys):
+def test_offboard_check_names_the_line_and_keeps_exit_0_sim_says_it_too(tmp_path, capsys):
     from offboard.cli import main
 
     path = tmp_path / "three.yaml"
@@ -99,6 +99,10 @@ def test_offboard_check_names_the_line_and_keeps_exit_0(tmp_path, capsys):
     line = next(i for i, x in enumerate(path.read_text().splitlines(), 1)
                 if x.strip().startswith("duration_s: 2.0"))
     assert warn[0].startswith(f"{path}:{line}:") and "tasks[3].duration_s" in warn[0]
+    # `offboard sim` says it before it flies (and the flight fails as warned)
+    assert main(["sim", str(path), "--quiet"]) == 1
+    io = capsys.readouterr()
+    assert warn[0] in io.err.splitlines() and "FAILED" in io.out
     ok = tmp_path / "ok.yaml"
     ok.write_text(yaml.safe_dump(_three(duration_s=4.0), sort_keys=False))
     assert main(["check", str(ok)]) == 0
