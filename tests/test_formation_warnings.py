@@ -59,14 +59,14 @@ def test_a_move_past_the_taut_limit_is_warned_with_the_duration_that_keeps_withi
     asked = PEAK_ACCEL_FACTOR["smooth"] * across / 2.5**2
     least = math.sqrt(PEAK_ACCEL_FACTOR["smooth"] * across / limit)
     assert f"asks up to {asked:.2g} m/s^2" in text and f"{limit:.2g} m/s^2" in text
-    assert f"duration_s >= {least:.2g} s" in text and least == pytest.approx(3.32, abs=0.01)
+    assert least == pytest.approx(3.32, abs=0.01) and "duration_s >= 3.4 s" in text
     # at that duration, or given as a peak speed, or as a step, or two vehicles: nothing
     assert formation_warnings(Mission.model_validate(_three(duration_s=3.4))) == []
     assert formation_warnings(Mission.model_validate(_three(profile="step"))) == []
     assert formation_warnings(Mission.model_validate(_faster(_three(duration_s=2.5, n=2)))) \
         == []
     fast = formation_warnings(Mission.model_validate(_faster(_three(speed_m_s=2.5))))
-    assert len(fast) == 1 and fast[0][0][-1] == "speed_m_s" and "speed_m_s <= 2.1" in fast[0][1]
+    assert len(fast) == 1 and fast[0][0][-1] == "speed_m_s" and "speed_m_s <= 2.09 " in fast[0][1]
     assert formation_warnings(Mission.model_validate(_faster(_three(speed_m_s=2.05)))) == []
 
 
@@ -83,7 +83,7 @@ def test_the_warned_move_slackens_a_cable_and_the_asked_duration_does_not():
     assert any("slack in flight" in f for f in warned.failures), warned.failures
     least = math.sqrt(PEAK_ACCEL_FACTOR["smooth"] * math.dist((1, 1), (-1, -1))
                       / taut_accel_limit_m_s2(3, math.radians(30)))
-    kept = _fly(_three(duration_s=round(least + 0.05, 1)), declared)
+    kept = _fly(_three(duration_s=math.ceil(least * 10) / 10), declared)   # as the warning asks
     assert not kept.failures, kept.failures
 
 

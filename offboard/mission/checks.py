@@ -489,8 +489,9 @@ def formation_warnings(m) -> list[tuple[Path, str]]:
     asks more leaves them behind it and the load bounces on the cables: three vehicles, a
     2.83 m smooth move in 2 s (6.6 m/s^2) slackened a cable on 12 of 12 flights (three rigs,
     0.6-1.2 m, 10-150 g, the declared rig and 3 held-out draws each; lockstep sim), in 2.5 s
-    (4.2) on 3 of 12, in 3 s (2.95) on 1 of 12 (10 g), in 4 s (1.7) on none. A step is not warned about: its
-    reference asks nothing, the held acceleration is all the vehicles do."""
+    (4.2) on 3 of 12, in 3 s (2.95) on 1 of 12 (10 g), in 3.3 s (2.4) and 4 s on none. A step
+    is not warned about: its reference asks nothing, the held acceleration is all the
+    vehicles do. The fix it names is rounded to the safe side (0.1 s up, 0.01 m/s down)."""
     from offboard.core.formation import taut_accel_limit_m_s2
     from offboard.core.trajectories import PEAK_ACCEL_FACTOR
 
@@ -524,8 +525,9 @@ def formation_warnings(m) -> list[tuple[Path, str]]:
         if asked <= limit:
             continue
         least = math.sqrt(factor * across / limit)
-        fix = (f"duration_s >= {least:.2g} s" if name == "duration_s" else
-               f"speed_m_s <= {PEAK_SPEED_FACTOR[task.profile] * distance / least:.2g}")
+        fast = PEAK_SPEED_FACTOR[task.profile] * distance / least
+        fix = (f"duration_s >= {math.ceil(least * 10.0) / 10.0:g} s" if name == "duration_s"
+               else f"speed_m_s <= {math.floor(fast * 100.0) / 100.0:g}")
         out.append((("tasks", timing.index, name),
                     f"moving {across:.2f} m across in {move:.3g} s asks up to {asked:.2g} "
                     f"m/s^2 of the formation ({task.profile}), above the {limit:.2g} m/s^2 "
