@@ -839,6 +839,36 @@ class _RecordingExecutor:
             yield k, _flight(job.tag, poke1=kd * (1.0 + 0.1 * job.tag[2]))
 
 
+def test_a_ctrl_c_inside_a_tell_still_stops_as_a_ctrl_c(monkeypatch):
+    """The interrupt lands while the storage commits a trial's result: marking the others
+    failed then raises too (a broken session), and the Ctrl-C, not that, reaches run_tune
+    (which writes the best gains and exits 130). Seen once in a clean-clone run of
+    test_ctrl_c_stops_cleanly_with_the_best_gains_written: StorageInternalError, exit 1."""
+    import optuna
+
+    from offboard.studies.tune.scenarios import Scenario
+    from offboard.studies.tune.search import Setup, make_study, optimise
+
+    data = _data()
+    start = space.mission_values(Mission.model_validate(data))
+    setup = Setup("bad-rig", (Scenario("s", data, 1.0, "", ref_items={"poke1": 1.0}),),
+                  tuple(search_draws(2, 1, 0)), 1.0, space.ranges_for(start), start)
+    study = make_study("sqlite:///:memory:", "t", setup, seed=1, resume=False)
+    calls = []
+
+    def tell(trial, *args, **kwargs):
+        calls.append(kwargs.get("state"))
+        if len(calls) == 1:
+            raise KeyboardInterrupt            # inside the first result's commit
+        raise optuna.exceptions.StorageInternalError("the session is broken")
+
+    monkeypatch.setattr(study, "tell", tell)
+    with pytest.raises(KeyboardInterrupt):
+        optimise(study, setup, _RecordingExecutor(), budget=4)
+    assert calls[0] is None and calls[1:] and all(
+        c == optuna.trial.TrialState.FAIL for c in calls[1:])
+
+
 def test_a_trial_ruled_out_on_the_declared_rig_flies_no_other_draw():
     """Worse than the mission's gains on the declared rig rules a candidate out whatever its
     other draws do: its other draws are never flown, and the survivors are scored on all."""

@@ -380,8 +380,15 @@ def optimise(study, setup: Setup, executor, budget: int,
                     if len(got[f.tag[0]]) == per_trial:
                         tell(f.tag[0], scored(f.tag[0]))
         except BaseException:
+            # the unfinished trials marked failed as far as the storage lets: a Ctrl-C that
+            # lands inside a tell's commit leaves its session broken, and the clean-up's own
+            # error must not replace the interrupt (seen: StorageInternalError, exit 1, no
+            # gains written, instead of 130 with the best so far)
             for number, (t, _) in trials.items():
                 if number not in told:
-                    study.tell(t, state=TrialState.FAIL)
+                    try:
+                        study.tell(t, state=TrialState.FAIL)
+                    except Exception:  # noqa: BLE001 - left RUNNING; the interrupt goes on
+                        pass
             raise
     return prog.done_here
