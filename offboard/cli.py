@@ -367,18 +367,17 @@ def _formation_warnings(path: str, mission) -> list[str]:
     """`checks.formation_warnings`, each as `file:line:column: warning: field: what` (offboard
     check prints them; sim and fly say them on stderr before they fly)."""
     from offboard.mission.checks import formation_warnings
-    from offboard.mission.yaml_lines import format_path, load_located
+    from offboard.mission.fields import Issue
+    from offboard.mission.loader import _place
+    from offboard.mission.yaml_lines import load_located
 
     found = formation_warnings(mission)
     if not found:
         return []
-    located = load_located(_text_of(path))
-    out = []
-    for loc, message in found:
-        mark = located.locate(loc)
-        where = f"{path}:{mark.line}:{mark.column}" if mark else path
-        out.append(f"{where}: warning: {format_path(loc)}: {message}")
-    return out
+    placed = _place([Issue(loc, message) for loc, message in found],
+                    load_located(_text_of(path)), path)   # as the loader places its errors
+    return [f"{i.file}{f':{i.line}:{i.column}' if i.line is not None else ''}: warning: "
+            f"{i.path}: {i.message}" for i in placed]
 
 
 def _plan_notes(mission) -> list[str]:

@@ -58,18 +58,22 @@ def _pid_alive(pid: int) -> bool:
 
 
 def px4_mission(src: Path, dst: Path, base: int, mocap_port: int, *, tasks=None,
-                disturbances=None, control=None) -> Path:
+                disturbances=None, control=None, mocap=None) -> Path:
     """A copy of mission `src` for PX4 in the loop: vehicle i is PX4 instance base+i
     (udpin://127.0.0.1:14540+base+i), its vehicles as the mission declares them (the plant
     sizes PX4's iris for each: px4_airframe.Airframe.for_vehicle), mocap on
     127.0.0.1:mocap_port; `tasks`,
-    `disturbances` (sim) and `control` (merged) replace the mission's where given."""
+    `disturbances` (sim), `control` (merged) and `mocap` (whole, e.g. a NatNet one: then
+    mocap_port is not used) replace the mission's where given."""
     import yaml
 
     m = yaml.safe_load(Path(src).read_text())
     for i, v in enumerate(m["vehicles"]):
         v["connection"] = f"udpin://127.0.0.1:{14540 + base + i}"
-    m["mocap"].update(host="127.0.0.1", port=mocap_port)
+    if mocap is not None:
+        m["mocap"] = mocap
+    else:
+        m["mocap"].update(host="127.0.0.1", port=mocap_port)
     if tasks is not None:
         m["tasks"] = tasks
     if disturbances is not None:

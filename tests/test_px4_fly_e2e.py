@@ -110,29 +110,17 @@ def test_natnet_mocap_through_px4_hovers_settles_a_poke_and_lands(px4_dir, tmp_p
     """`mocap.source: natnet` (Motive's defaults: Y up, multicast) through PX4: the app reads
     the plant's NatNet server and forwards the poses as PX4's vision, which EKF2 fuses (no
     arming, no hover without); the poke with swing control on settles as through Vicon."""
-    import yaml
-
     tasks = [TAKEOFF, {"kind": "hold", "name": "poke", "position_m": [0, 0, 1.0],
                        "duration_s": 12, "swing_control": "on"}, LAND]
-    base = free_instance_base(1)
-    mission = px4_mission(REPO / "missions" / "fig07.yaml", tmp_path / "natnet.yaml", base,
-                          free_udp_ports(1), tasks=tasks,
-                          disturbances=[{"at_s": 10, "body": "load", "swing_deg": 12,
-                                         "direction_deg": 0}])
-    m = yaml.safe_load(mission.read_text())
-    m["mocap"] = {"source": "natnet", "host": "127.0.0.1", "up_axis": "y",
-                  "natnet": {"command_port": free_udp_ports(1), "data_port": free_udp_ports(1),
-                             "multicast": True}}
-    mission.write_text(yaml.safe_dump(m, sort_keys=False))
-    with open(tmp_path / "fly.out", "w") as out:
-        rc = subprocess.run(_fly_cmd(mission, tmp_path, free_udp_ports(1), "--sitl", "--px4",
-                                     str(px4_dir)), cwd=REPO, stdout=out,
-                            stderr=subprocess.STDOUT, timeout=200).returncode
-    text = (tmp_path / "fly.out").read_text()
+    natnet = {"source": "natnet", "host": "127.0.0.1", "up_axis": "y",
+              "natnet": {"command_port": free_udp_ports(1), "data_port": free_udp_ports(1),
+                         "multicast": True}}
+    rc, report, ts, text = _fly_sitl_px4(px4_dir, tmp_path, "fig07.yaml", 1, tasks=tasks,
+                                         disturbances=[{"at_s": 10, "body": "load",
+                                                        "swing_deg": 12, "direction_deg": 0}],
+                                         mocap=natnet)
     assert rc == 0, text[-3000:]
     assert "NatNet server Motive" in text and "mocap NatNet from 127.0.0.1" in text, text[:3000]
-    report = json.loads((tmp_path / "report.json").read_text())
-    ts = truth_series(tmp_path / "flight.mcap.truth.mcap")
     (poke,) = report["disturbances"]
     print(f"NatNet through PX4: poke peak {poke['peak_swing_deg']:.1f} deg, settles in "
           f"{poke['settle_s']:.2f} s")
