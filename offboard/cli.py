@@ -27,7 +27,7 @@ import argparse
 import json
 import sys
 
-from offboard.studies.tune import DRAW_TARGET_FACTOR, SAMPLERS
+from offboard.studies.tune import DRAW_TARGET_FACTOR, SAMPLERS, VALIDATION_DRAWS
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 EXIT_LOG_INCOMPLETE = 5  # fly: flown, but a log is incomplete (offboard.flight.app's too)
@@ -807,10 +807,10 @@ def build_parser() -> argparse.ArgumentParser:
                       "hypercube over the unknowns (default 6)")
     tune.add_argument("--held-out", type=int, default=12, metavar="N",
                       help="held-out draws for the report's headline (default 12)")
-    tune.add_argument("--validation", type=int, default=5, metavar="N",
+    tune.add_argument("--validation", type=int, default=VALIDATION_DRAWS, metavar="N",
                       help="draws the search's ten best and the mission's gains are flown on "
                       "after the search; the one handed on scores best on these draws "
-                      "(default 5; 0: the search's best)")
+                      f"(default {VALIDATION_DRAWS}; 0: the search's best)")
     tune.add_argument("--rig", metavar="RIG.yaml",
                       help="fly the rig `offboard identify --out` found (its vehicles/load "
                       "as sim.truth, the draws around it); the controller keeps the "

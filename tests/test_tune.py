@@ -27,7 +27,7 @@ import yaml
 from offboard.mission.loader import Mission, load_mission
 from offboard.mission.plan import flight_plan, plant_params
 from offboard.mission.sim_setup import sim_config
-from offboard.studies.tune import space
+from offboard.studies.tune import VALIDATION_DRAWS, space
 from offboard.studies.tune.draws import (UNKNOWNS, Draw, held_out_draws,
                                          pendulum_period_s, search_draws, with_draw)
 from offboard.studies.tune.evaluate import (DRAW_TARGET_FACTOR, FAILED_SCORE, HEIGHT_TARGET_M,
@@ -186,19 +186,41 @@ def test_score_takes_the_worst_draw_and_a_failure_rules_the_candidate_out():
     assert score(fl[:1], ["s"], declared_index=None).per_item["s/poke1"] == pytest.approx(0.4)
     bad = score(fl + [_flight((0, 0, 2), ok=False, poke1=0.1)], ["s"])
     assert not bad.ok and bad.value > FAILED_SCORE and "vehicle 0 hit the floor" in bad.failures
-    # worse than the mission's gains on the declared rig (draw 0) by more than 10 %: out too
-    within = score(fl, ["s"], declared_refs={"s/poke1": 0.74})
-    assert within.ok  # 0.8 within 10 % of 0.74 ...
-    # ... and how much more than the 5 % the gains handed over may be worse, for the end
-    assert within.declared_excess == pytest.approx(0.8 - 0.74 * 1.05)
-    assert score(fl, ["s"], declared_refs={"s/poke1": 0.9}).declared_excess == \
-        pytest.approx(0.8 - 0.9 * 1.05)
     # --draw-factor 3: the other draws against three times the targets, the declared rig alone
     assert score(fl, ["s"], draw_factor=3.0).per_item == pytest.approx(
         {"s/poke1": 0.8, "s/step1": 0.5})
-    worse = score(fl, ["s"], declared_refs={"s/poke1": 0.7})
+    # worse than the mission's gains on the declared rig (draw 0) by more than 10 %: out too
+    off = [_flight((0, 0, 0), poke1=1.6, step1=0.5), _flight((0, 0, 1), poke1=2.4, step1=0.6)]
+    within = score(off, ["s"], declared_refs={"s/poke1": 1.48})
+    assert within.ok  # 1.6 within 10 % of 1.48 ...
+    # ... and how much more than the 5 % the gains handed over may be worse, for the end
+    assert within.declared_excess == pytest.approx(1.6 - 1.48 * 1.05)
+    assert score(off, ["s"], declared_refs={"s/poke1": 1.8}).declared_excess == \
+        pytest.approx(1.6 - 1.8 * 1.05)
+    worse = score(off, ["s"], declared_refs={"s/poke1": 1.4})
     assert not worse.ok and WORSE_SCORE < worse.value < FAILED_SCORE
-    assert worse.declared_penalty == pytest.approx(0.8 - 0.7 * 1.10)
+    assert worse.declared_penalty == pytest.approx(1.6 - 1.4 * 1.10)
+
+
+def test_a_declared_settle_on_target_is_not_held_to_a_faster_mission():
+    """A settle on its target (1.0) on the declared rig is what the user asked: the mission's
+    gains settling it faster do not rule a candidate out that damps the draws around it
+    better. Heights, circles and arrivals keep the mission's own value."""
+    from offboard.studies.tune.evaluate import declared_ref, is_settle_item
+
+    assert declared_ref("s/poke1", 0.8) == 1.0 and declared_ref("s/step2", 0.6) == 1.0
+    assert declared_ref("s/poke1", 1.3) == 1.3 and declared_ref("s/poke1", None) is None
+    assert declared_ref("s/height", 0.1) == 0.1 and declared_ref("s/circle1", 0.3) == 0.3
+    assert declared_ref("s/step1_arrive", 0.0) == 0.0
+    assert is_settle_item("fig09/poke1") and not is_settle_item("fig09/step1_arrive")
+    fl = [_flight((0, 0, 0), poke1=1.04, circle1=0.5), _flight((0, 0, 1), poke1=1.0, circle1=1.0)]
+    # the mission settles the declared poke in 0.8 of its target: 1.04 is within 5 % of 1.0
+    sc = score(fl, ["s"], declared_refs={"s/poke1": 0.8, "s/circle1": 0.5})
+    assert sc.ok and sc.declared_excess == pytest.approx(1.04 - 1.05)
+    over = score(fl, ["s"], declared_refs={"s/poke1": 0.8, "s/circle1": 0.4})
+    assert not over.ok and over.declared_penalty == pytest.approx(0.5 - 0.4 * 1.10)
+    past = [_flight((0, 0, 0), poke1=1.2), _flight((0, 0, 1), poke1=1.0)]
+    assert not score(past, ["s"], declared_refs={"s/poke1": 0.8}).ok   # 1.2 > 1.0 x 1.1
 
 
 def test_the_held_out_table_shows_the_step_arrival_it_scores():
@@ -360,7 +382,8 @@ def test_a_tune_of_a_bad_rig_improves_its_score_and_writes_gains_and_report(tmp_
     # the search's best few and the mission's gains flown on validation draws; the one
     # handed on is the best there
     val = results["validation"]
-    assert len(val["draws"]) == 5 and any(r["trial"] == 0 for r in val["rows"])
+    assert len(val["draws"]) == VALIDATION_DRAWS == 10
+    assert any(r["trial"] == 0 for r in val["rows"])
     chosen = next(r for r in val["rows"] if r.get("chosen"))
     assert chosen["trial"] == val["chosen"] != 0
     assert chosen["validation"] == min(r["validation"] for r in val["rows"] if r["ok"])
@@ -823,9 +846,12 @@ def test_cmaes_starts_at_the_mission_gains_and_a_resumed_study_at_its_best(tmp_p
                for t in study.trials if t.number >= 7)
 
 
+SETTLE_PER_KD = 25.0  # over the target (1.0) for any kd_load searched (0.05 up)
+
+
 class _RecordingExecutor:
-    """Flies nothing: a flight's poke settles in kd_load (a stand-in for a real flight), and
-    every job asked for is recorded."""
+    """Flies nothing: a flight's poke settles in SETTLE_PER_KD times kd_load, over its target
+    (a stand-in for a real flight), and every job asked for is recorded."""
 
     workers = 2
 
@@ -836,7 +862,7 @@ class _RecordingExecutor:
         for k, job in enumerate(jobs):
             self.flown.append(job.tag)
             kd = float(np.ravel(job.mission_data["gains"]["kd_load"])[0])
-            yield k, _flight(job.tag, poke1=kd * (1.0 + 0.1 * job.tag[2]))
+            yield k, _flight(job.tag, poke1=SETTLE_PER_KD * kd * (1.0 + 0.1 * job.tag[2]))
 
 
 def test_a_ctrl_c_inside_a_tell_still_stops_as_a_ctrl_c(monkeypatch):
@@ -881,7 +907,7 @@ def test_a_trial_ruled_out_on_the_declared_rig_flies_no_other_draw():
     start = space.mission_values(Mission.model_validate(data))
     ranges = space.ranges_for(start)
     draws = tuple(search_draws(3, 1, 0))
-    scen = Scenario("s", data, 1.0, "", ref_items={"poke1": start["kd_load"]})
+    scen = Scenario("s", data, 1.0, "", ref_items={"poke1": SETTLE_PER_KD * start["kd_load"]})
     setup = Setup("bad-rig", (scen,), draws, 1.0, ranges, start)
     study = make_study("sqlite:///:memory:", "t", setup, seed=1, resume=False)
     ex = _RecordingExecutor()
@@ -896,7 +922,7 @@ def test_a_trial_ruled_out_on_the_declared_rig_flies_no_other_draw():
         assert flown == ([(0, 0)] if worse else [(0, 0), (0, 1), (0, 2)])
         assert t.user_attrs["ok"] == (not worse)
         if not worse:  # the worst draw, the others against twice the target
-            kd = t.params["kd_load"]
+            kd = SETTLE_PER_KD * t.params["kd_load"]
             assert t.value == pytest.approx(1.2 * max(kd, kd * 1.2 / 2.0))
     assert any(t.user_attrs["declared_only"] for t in trials)
     assert any(not t.user_attrs["declared_only"] for t in trials)
@@ -1078,3 +1104,21 @@ def test_the_declared_reference_is_no_cliff_and_the_undesigned_choices_are_flown
                           {"designed": designed, "pull": pull}, 1.0)
     assert held["designed"][0].ok and held["pull"][0].ok
     assert held["pull"][0].value < held["designed"][0].value - 0.1   # 1.114 against 1.378
+
+
+def test_a_neighbour_moves_each_of_its_parameters_and_one_that_moves_none_is_left_out():
+    from offboard.studies.tune.run import NEIGHBOURS, neighbours
+
+    designed = {"kp_xy": 1.0, "kd_xy": 2.0, "ki_xy": 0.2, "kp_z": 3.0, "kd_z": 2.5, "ki_z": 1.2,
+                "kp_load": 0.3, "kd_load": 2.0, "cable_pull_feedback": 0.0,
+                "load_offset_adapt_s": 3.0, "feedforward_lead_s": 0.1}
+    near = dict(neighbours(designed))
+    assert len(near) == len(NEIGHBOURS)
+    both = near["pull 1, kd_load x0.8"]
+    assert both["cable_pull_feedback"] == 1.0 and both["kd_load"] == pytest.approx(1.6)
+    assert {k: v for k, v in both.items() if k not in ("cable_pull_feedback", "kd_load")} == \
+        {k: v for k, v in designed.items() if k not in ("cable_pull_feedback", "kd_load")}
+    assert near["kp x1.25"]["kp_xy"] == pytest.approx(1.25) and near["kp x1.25"]["kd_xy"] == 2.0
+    pulled = dict(designed, cable_pull_feedback=1.0)
+    again = dict(neighbours(pulled))
+    assert "pull 1" not in again and "pull 1, kd_load x0.8" in again   # kd_load still moves

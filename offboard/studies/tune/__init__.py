@@ -17,3 +17,6 @@ SAMPLERS = ("tpe", "cmaes")  # Optuna's samplers `offboard tune --sampler` offer
 # a draw other than the declared rig is scored against this times the targets (evaluate.py
 # says why 2); `offboard tune --draw-factor` sets another
 DRAW_TARGET_FACTOR = 2.0
+# the draws the search's best and the mission's gains are flown on to choose between them
+# (run._validate says why 10); `offboard tune --validation` sets another
+VALIDATION_DRAWS = 10

@@ -42,7 +42,7 @@ the same; with 2, 0.86 and 1.41; a tune of the declared rig alone, 0.72 and 1.95
 unknown at its extreme (inner loop 0.7x). The candidate's score is the largest item plus a fifth
 of their mean (the binding target first, the rest as a tie-break). A candidate worse on the
 declared rig than the mission's own gains (by more than `SEARCH_TOLERANCE`, 10 %, on any
-item) is ruled out, and the gains handed over are at most `NOT_WORSE_TOLERANCE` (5 %) worse
+item; a settle than its target where the mission's is faster, `declared_ref`) is ruled out, and the gains handed over are at most `NOT_WORSE_TOLERANCE` (5 %) worse
 there (`search.rank`): the worst draw alone would trade the rig the user declared for the
 draws around it (measured at L 0.5 m, m_L 0.01 kg: the best worst-case candidate of 60
 trials settled the declared poke in 2.5 T_pend, the shipped gains in 1.45; a penalty of 3
@@ -296,6 +296,26 @@ class Score:
     declared_excess: float = 0.0
 
 
+def is_settle_item(key: str) -> bool:
+    """A poke's or a step's settle ("scenario/poke1", "scenario/step2"; not a step's arrival)."""
+    item = key.rsplit("/", 1)[-1]
+    return (item.startswith("poke") or item.startswith("step")) and not item.endswith("_arrive")
+
+
+def declared_ref(key: str, ref: Optional[float]) -> Optional[float]:
+    """What a candidate's declared-rig item is held to: the mission's own gains' value there,
+    but for a settle never under its target (1.0). A settle on target is as good as the user
+    asked on the rig they declared; faster there is not worth the draws around it. Measured on
+    issue 26's first rig (one vehicle, 0.5 m, 50 g, 25 ms): the designed gains settle the
+    declared poke in 0.80 T_pend and a draw with the inner loop 1.4x slower in 3.2; the pull
+    feedback at 1 with kd_load x0.8 settles them in 1.00 and 2.6 (a held-out draw like it 2.5
+    -> 1.9) and was ruled out for being 25 % slower on the declared poke. Heights and circles
+    keep the mission's value: a looser height or track there is a loss the user sees."""
+    if ref is None or not is_settle_item(key):
+        return ref
+    return max(ref, 1.0)
+
+
 def aggregate(values: Sequence[float], quantile: float) -> float:
     """The worst (quantile 1.0) or a high percentile of a list of values."""
     xs = np.asarray(values, float)
@@ -332,7 +352,7 @@ def score(flights: Sequence[Flight], scenario_names: Sequence[str],
             k = f"{scenario_names[f.tag[1]]}/{key}"
             declared = declared_index is not None and f.tag[2] == declared_index
             per.setdefault(k, []).append(v if declared else v / draw_factor)
-            ref = (declared_refs or {}).get(k)
+            ref = declared_ref(k, (declared_refs or {}).get(k))
             if f.tag[2] == 0 and ref is not None:
                 penalty += max(0.0, v - ref * (1 + SEARCH_TOLERANCE) - 1e-9)
                 excess = max(excess, v - ref * (1 + NOT_WORSE_TOLERANCE))

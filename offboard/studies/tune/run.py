@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
-from offboard.studies.tune import DRAW_TARGET_FACTOR
+from offboard.studies.tune import DRAW_TARGET_FACTOR, VALIDATION_DRAWS
 from offboard.studies.tune import report as rep
 from offboard.studies.tune import space
 from offboard.studies.tune.draws import held_out_draws, search_draws, validation_draws
@@ -37,7 +37,7 @@ class TuneOptions:
     verify: bool = False
     search_draws: int = 6
     held_out_draws: int = 12
-    validation_draws: int = 5       # the search's FINALISTS best flown on these too; 0: none
+    validation_draws: int = VALIDATION_DRAWS  # the search's FINALISTS best flown on these; 0: none
     quantile: float = 1.0
     rig_path: Optional[str] = None  # --rig RIG.yaml: offboard identify's estimates as sim.truth
     sampler: str = "auto"           # one of offboard.studies.tune.SAMPLERS, or "auto"
@@ -103,10 +103,11 @@ def _designed_values(data: dict) -> dict:
     return space.mission_values(Mission.model_validate(dict(data, gains="auto")))
 
 
-NEIGHBOURS = (  # (label, parameter, "x" factor or "=" value): flown right after the designed gains
-    ("kd_load x1.3", "kd_load", "x", 1.3), ("kd_load x0.75", "kd_load", "x", 0.75),
-    ("kp_load x2", "kp_load", "x", 2.0), ("kp x1.25", "kp_xy", "x", 1.25),
-    ("kd x0.8", "kd_xy", "x", 0.8), ("lead x1.5", "feedforward_lead_s", "x", 1.5),
+NEIGHBOURS = (  # (label, moves): flown right after the designed gains;
+    # a move is (parameter, "x" factor or "=" value)
+    ("kd_load x1.3", (("kd_load", "x", 1.3),)), ("kd_load x0.75", (("kd_load", "x", 0.75),)),
+    ("kp_load x2", (("kp_load", "x", 2.0),)), ("kp x1.25", (("kp_xy", "x", 1.25),)),
+    ("kd x0.8", (("kd_xy", "x", 0.8),)), ("lead x1.5", (("feedforward_lead_s", "x", 1.5),)),
     # what the design does not choose (gain_design: its model has the pull feedback's effect
     # wrong, so it leaves it at 0; ki a fixed share of kp; the offset estimate the schema's).
     # Measured on the issue-26 rigs, held-out scores against the designed gains': pull 1 on
@@ -115,22 +116,29 @@ NEIGHBOURS = (  # (label, parameter, "x" factor or "=" value): flown right after
     # pull 0.5 on two (0.6 m, 0.12 kg) 0.902 against 2.161, ki x0.25 there 0.917 (the xy
     # integrators' overshoot after the step kept the load 11 cm off its goal on a draw), the
     # offset estimate x0.5 0.896
-    ("pull 0.5", "cable_pull_feedback", "=", 0.5), ("pull 1", "cable_pull_feedback", "=", 1.0),
-    ("ki x0.25", "ki_xy", "x", 0.25), ("offset estimate x0.5", "load_offset_adapt_s", "x", 0.5))
+    ("pull 0.5", (("cable_pull_feedback", "=", 0.5),)),
+    ("pull 1", (("cable_pull_feedback", "=", 1.0),)),
+    ("ki x0.25", (("ki_xy", "x", 0.25),)),
+    ("offset estimate x0.5", (("load_offset_adapt_s", "x", 0.5),)),
+    # the pull feedback damps a slow inner loop's draws (issue 26's first rig, a draw with
+    # the inner loop 1.4x slower and 14 ms more latency: the poke 3.2 -> 2.6 T_pend) and a
+    # lower kd_load gives the declared poke back what the pull costs it (1.16 -> 1.00)
+    ("pull 1, kd_load x0.8", (("cable_pull_feedback", "=", 1.0), ("kd_load", "x", 0.8))))
 
 
 def neighbours(values: dict) -> list[tuple[str, dict]]:
-    """The designed gains with one parameter moved each (`NEIGHBOURS`): the model's optimum is
-    near, not at, the simulator's, some choices are not the model's at all, and a short budget
-    finds little by sampling the whole space (a 60-trial TPE search of the issue's first rig
-    ruled out its first 15 candidates, all worse than the designed gains on the declared
-    rig). A neighbour that would not move its parameter (the designed value already there) is
+    """The designed gains with one or two parameters moved each (`NEIGHBOURS`): the model's
+    optimum is near, not at, the simulator's, some choices are not the model's at all, and a
+    short budget finds little by sampling the whole space (a 60-trial TPE search of the
+    issue's first rig ruled out its first 15 candidates, all worse than the designed gains on
+    the declared rig). A neighbour that would not move its parameters (the designed values already there) is
     left out."""
     out = []
-    for label, name, how, x in NEIGHBOURS:
+    for label, moves in NEIGHBOURS:
         v = dict(values)
-        v[name] = values[name] * x if how == "x" else x
-        if v[name] != values[name]:
+        for name, how, x in moves:
+            v[name] = values[name] * x if how == "x" else x
+        if v != values:
             out.append((label, v))
     return out
 
@@ -339,7 +347,12 @@ def _validate(executor, setup: Setup, study, best, opts: TuneOptions, say) -> tu
     chosen on those draws (the best of sixty on six draws), the validation draws are new to
     every candidate. Issue 26's two rigs, 60 trials, seeds 0-5: the tuned gains beat the
     designed ones on the held-out draws in 8 of 12 tunes chosen so, 4 of 12 chosen over
-    search and validation draws together (per item the worse of both).
+    search and validation draws together (per item the worse of both). Why ten of them: the
+    worst of five often missed the draws that part the finalists (on the first rig a slow
+    inner loop, which the pull feedback damps and the designed gains do not): with five the
+    pull neighbour that beats the designed gains on the held-out draws of every seed won the
+    validation at two seeds, at seeds 2 and 4 the designed gains were handed back, 9 of 12
+    tunes beat them; with ten, 11 of 12 (every one on the first rig), 10-30 s more per tune.
     A trial's score is kept: the ranking of the search is not changed. `best`: the search's
     best trial (`search.best_trial`)."""
     pool = finalists(study, FINALISTS)
