@@ -58,7 +58,6 @@ def test_the_cable_references_are_eq_23s_where_the_pair_sits_as_its_references_d
 
 
 def test_a_pair_at_different_heights_gets_the_cables_to_where_the_load_hangs():
-    """Vehicle 0 0.2 m up, vehicle 1 0.2 m down: both references end where the load hangs."""
     f, refs = _pair()
     p = [np.asarray(refs[0].position_m) + [0, 0, 0.2], np.asarray(refs[1].position_m) - [0, 0, 0.2]]
     got = rho_refs_as_hung(f, refs, p)
@@ -68,14 +67,8 @@ def test_a_pair_at_different_heights_gets_the_cables_to_where_the_load_hangs():
     axis = np.array([math.cos(0.3), math.sin(0.3), 0.0])      # towards vehicle 0, the higher
     shift = float(np.dot(hung[0] - np.array([1.0, 1.0, 1.0]), axis))
     assert 0.2 < shift < 0.5                                   # 0.4 m apart in height
-    # only the heights count: the pair pulled apart (as a swing along the axis does under a
-    # heavy load) is still eq. 23's, for eq. 16 to see
-    apart = [np.asarray(refs[0].position_m) + 0.1 * axis,
-             np.asarray(refs[1].position_m) - 0.1 * axis]
-    for got, r in zip(rho_refs_as_hung(f, refs, apart), refs):
-        assert got == pytest.approx(r.rho_m, abs=1e-9)
     # the cables cannot both reach: eq. 23's references stand
-    far = [np.asarray(refs[0].position_m) + [0.0, 0.0, 3.0], refs[1].position_m]
+    far = [np.asarray(refs[0].position_m) + 3 * axis, refs[1].position_m]
     assert rho_refs_as_hung(f, refs, far) is None
 
 

@@ -518,14 +518,11 @@ def rho_refs_as_hung(formation: Formation, refs: Sequence[VehicleRef],
     towards the higher vehicle, 0.3-0.45 m along the axis on 1.7 m cables. Eq. 16's P takes
     that for a swing, both vehicles chase it and, the deformation staying, keep chasing: the
     formation drifted 1.06 m in 3.4 s, out of a geofence. The reference returned is the cable
-    to where the load hangs under the vehicles at their heights as they are, less where it
-    hangs under their references (down the references' own cable directions: the reference's
-    gravity and acceleration), so it is rho_des wherever the pair sits as its references do
-    or moves as one, and a swing is what eq. 16 still sees. Only the heights: the vehicles'
-    horizontal offsets are taken as the pair's mean, since under a heavy load a swing along
-    the axis pulls the vehicles apart and together, and eq. 16 must see that (with the full
-    deformation, L 0.5 m, 0.2 kg, 40 ms: the worst held-out step 3.01 -> 5.42 T_pend). None
-    (use rho_des): not two vehicles, or a geometry where the cables cannot both be taut."""
+    to where the load hangs under the vehicles as they are, less where it hangs under their
+    references (down the references' own cable directions: the reference's gravity and
+    acceleration), so it is rho_des wherever the pair sits as its references do or moves as
+    one, and a swing is what eq. 16 still sees. None (use rho_des): not two vehicles, or a
+    geometry where the cables cannot both be taut."""
     if formation.n_vehicles != 2 or len(refs) != 2 or len(vehicle_positions_m) != 2:
         return None
     l0, l1 = formation.cable_lengths_m
@@ -540,11 +537,6 @@ def rho_refs_as_hung(formation: Formation, refs: Sequence[VehicleRef],
     down = down / nd
     ref_p = [np.asarray(r.position_m, float) for r in refs]
     p = [np.asarray(x, float) for x in vehicle_positions_m]
-    # the heights as they are, the horizontal offsets the pair's mean (a horizontal
-    # deformation is what a load swinging along the axis does to the pair: eq. 16's to see)
-    mean_xy = 0.5 * ((p[0] - ref_p[0]) + (p[1] - ref_p[1]))
-    p = [np.array([ref_p[i][0] + mean_xy[0], ref_p[i][1] + mean_xy[1], p[i][2]])
-         for i in range(2)]
     hung = lowest_point_under_two(p[0], p[1], l0, l1, down)
     at_ref = lowest_point_under_two(ref_p[0], ref_p[1], l0, l1, down)
     if hung is None or at_ref is None:

@@ -244,11 +244,10 @@ class MissionRunner:
             self._swing_applied = applied
             self._event(t_s, "swing_applied", f"swing control applied: {'on' if applied else 'off'}",
                         on=applied)
-        # two vehicles: eq. 16 against where the load hangs under the pair at its heights
-        # (formation.rho_refs_as_hung), while swing control acts (on the floor, landing: the
-        # cables slack, nothing hangs); the tick keeps the formation's own references
+        # two vehicles: eq. 16 against where the load hangs under the pair as it is
+        # (formation.rho_refs_as_hung); the tick keeps the formation's own references
         hung = None
-        if applied and not any(v.stale for v in estimate.vehicles):
+        if not load_stale and not any(v.stale for v in estimate.vehicles):
             hung = rho_refs_as_hung(self.plan.formation, refs,
                                     [v.position_m for v in estimate.vehicles])
         setpoints = []
