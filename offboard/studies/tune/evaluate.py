@@ -42,8 +42,9 @@ the same; with 2, 0.86 and 1.41; a tune of the declared rig alone, 0.72 and 1.95
 unknown at its extreme (inner loop 0.7x). The candidate's score is the largest item plus a fifth
 of their mean (the binding target first, the rest as a tie-break). A candidate worse on the
 declared rig than the mission's own gains (by more than `SEARCH_TOLERANCE`, 10 %, on any
-item; a settle than its target where the mission's is faster, `declared_ref`) is ruled out, and the gains handed over are at most `NOT_WORSE_TOLERANCE` (5 %) worse
-there (`search.rank`): the worst draw alone would trade the rig the user declared for the
+item; a settle: than its target where the mission's is faster, `declared_ref`) is ruled out,
+and the gains handed over are at most `NOT_WORSE_TOLERANCE` (5 %) worse there
+(`search.rank`): the worst draw alone would trade the rig the user declared for the
 draws around it (measured at L 0.5 m, m_L 0.01 kg: the best worst-case candidate of 60
 trials settled the declared poke in 2.5 T_pend, the shipped gains in 1.45; a penalty of 3
 per unit instead still let 30-trial tunes of three of the eight grid points come out up to

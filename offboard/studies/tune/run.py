@@ -131,8 +131,8 @@ def neighbours(values: dict) -> list[tuple[str, dict]]:
     optimum is near, not at, the simulator's, some choices are not the model's at all, and a
     short budget finds little by sampling the whole space (a 60-trial TPE search of the
     issue's first rig ruled out its first 15 candidates, all worse than the designed gains on
-    the declared rig). A neighbour that would not move its parameters (the designed values already there) is
-    left out."""
+    the declared rig). A neighbour that would not move its parameters (the designed values
+    already there) is left out."""
     out = []
     for label, moves in NEIGHBOURS:
         v = dict(values)
