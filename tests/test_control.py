@@ -671,3 +671,59 @@ def test_load_offset_not_learnt_while_moving_or_swing_control_off():
     assert floor.load_offset_m == (0.0, 0.0)
     with pytest.raises(ValueError, match="load_offset_adapt_s"):
         SwingPdGains(load_offset_adapt_s=-1.0)
+
+
+def _hanging_off(ctl, seconds, hang_x_m=0.05, rho_x_m=0.05, vehicle_x_m=0.0):
+    """The vehicle at rest at vehicle_x_m (reference at 0), the load resting rho_x_m off
+    rho_des in x, where the pair's heights hang it hang_x_m off (rho_hang_m)."""
+    for _ in range(round(seconds / DT)):
+        est = VehicleEstimate((vehicle_x_m, 0.0, 2.0), (0.0, 0.0, 0.0), (rho_x_m, 0.0, -1.0),
+                              (0.0, 0.0, 0.0))
+        ref = VehicleReference((0.0, 0.0, 2.0), rho_hang_m=(hang_x_m, 0.0, -1.0))
+        ctl.update(DT, est, ref, True)
+    return ctl.last_terms
+
+
+def test_eq16s_p_reads_the_load_against_where_it_hangs_and_nothing_else_does():
+    """rho_hang_m moves eq. 16's P only: a load hanging where the pair's heights put it is no
+    swing; its rate term, eq. 13 and the cable-pull compensation keep eq. 23's rho_des."""
+    no_i = PositionPidGains(ki=(0.0, 0.0, 0.0))
+    hung = LoadController(pid=no_i)
+    terms = _hanging_off(hung, 0.1)
+    assert terms.swing_term_m_s2 == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    assert terms.position_term_m_s2[0] == pytest.approx(0.0, abs=1e-12)
+    swinging = LoadController(pid=no_i)                # 3 cm further than it hangs: a swing
+    terms = _hanging_off(swinging, 0.1, rho_x_m=0.08)
+    assert terms.swing_term_m_s2[0] == pytest.approx(4.0 * 0.03)
+    plain = LoadController(pid=no_i)                   # no rho_hang_m: eq. 23's rho_des
+    terms = _resting_offset(plain, 0.1)
+    assert terms.swing_term_m_s2[0] == pytest.approx(4.0 * 0.05)
+    # the pull compensation: the same setpoint with and without rho_hang_m when P is equal
+    pull = SwingPdGains(kp_load=0.0, cable_pull_feedback=0.0)
+    a, b = LoadController(pid=no_i, swing=pull), LoadController(pid=no_i, swing=pull)
+    _hanging_off(a, 0.1)
+    _resting_offset(b, 0.1)
+    assert a.last_setpoint == b.last_setpoint
+
+
+def test_a_lasting_deformation_is_learnt_once_and_its_load_brought_to_the_goal():
+    """With the load-offset estimate on, a deformation that lasts (the pair's heights stay
+    apart) is learnt against eq. 23's rho_des, as any offset: the vehicle's reference moves
+    to bring the load to its goal, and eq. 16's P, which read it as no swing from the start,
+    reads it so still (not twice)."""
+    no_i = PositionPidGains(ki=(0.0, 0.0, 0.0))
+    ctl = LoadController(pid=no_i, swing=SwingPdGains(load_offset_adapt_s=2.0))
+    first = _hanging_off(ctl, DT)
+    assert first.swing_term_m_s2[0] == pytest.approx(0.0, abs=1e-12)
+    terms = _hanging_off(ctl, 20.0)
+    assert ctl.load_offset_m == pytest.approx((0.05, 0.0), abs=1e-4)
+    assert terms.swing_term_m_s2 == pytest.approx((0.0, 0.0, 0.0), abs=1e-4)
+    assert terms.position_term_m_s2[0] == pytest.approx(-1.0 * 0.05, rel=1e-2)
+    # the heights trimmed (rho_hang_m back on rho_des) and the load back with them: the
+    # estimate unlearns it at rest, and eq. 16 sees no swing on the way
+    worst = 0.0
+    for _ in range(round(20.0 / DT)):
+        terms = _hanging_off(ctl, DT, hang_x_m=0.0, rho_x_m=0.0)
+        worst = max(worst, abs(terms.swing_term_m_s2[0]))
+    assert ctl.load_offset_m == pytest.approx((0.0, 0.0), abs=1e-4)
+    assert worst == pytest.approx(0.0, abs=1e-9)

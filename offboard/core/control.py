@@ -386,6 +386,10 @@ class VehicleReference:
         for one vehicle: the load-offset estimate of several vehicles is kept in the
         formation's frame (cables of unequal length hold the load off in that frame, and a
         radial circle turns it).
+    rho_hang_m: where the load hangs at rest under the vehicles as they are (m, relative to
+        this vehicle, x, y used; None: rho_m): two vehicles apart in height hang it towards
+        the higher. Only eq. 16's P reads it, less the share of the load-offset estimate it
+        explains (a lasting one is learnt once); all else keeps rho_m. docs/architecture.md.
     """
 
     position_m: Sequence[float]
@@ -395,6 +399,7 @@ class VehicleReference:
     rho_m: Sequence[float] = (0.0, 0.0, -1.0)
     rho_rate_m_s: Sequence[float] = _ZERO3
     axis_rad: Optional[float] = None
+    rho_hang_m: Optional[Sequence[float]] = None
 
 
 # --------------------------------------------------------------------------- laws
@@ -602,6 +607,7 @@ class LoadController:
         self._integral_m_s: list[float] = [0.0, 0.0, 0.0]
         self._kappa_s = 0.0
         self._offset_m = (0.0, 0.0)      # along / across the formation axis
+        self._hang_learnt_m = (0.0, 0.0)  # the part of it that is rho_hang_m - rho_m, same frame
         self._offset_cs = (1.0, 0.0)     # cos, sin of that axis at the last tick
         self._prev_a_ref = None
         self._jerk = (0.0, 0.0)
@@ -702,16 +708,20 @@ class LoadController:
 
         # Load offset at rest (SwingPdGains.load_offset_adapt_s): learnt against the references
         # as given, then both moved by it (the vehicle opposite, rho_des with it).
+        # Eq. 16's P against where the load hangs, less what the estimate learnt of it (rho_hang_m)
+        hang = self._hang_difference(reference)
         if refs_ok and self.swing.load_offset_adapt_s > 0.0:
             axis = reference.axis_rad
             if axis is not None and math.isfinite(axis):
                 self._offset_cs = (math.cos(axis), math.sin(axis))
             else:
                 self._offset_cs = (1.0, 0.0)
-            self._adapt_offset(dt_s, w, estimate, rho_ref, v_l_ref)
+            self._adapt_offset(dt_s, w, estimate, rho_ref, v_l_ref, hang)
             ox, oy = self.load_offset_m
             p_ref = (p_ref[0] - ox, p_ref[1] - oy, p_ref[2])
             rho_ref = (rho_ref[0] + ox, rho_ref[1] + oy, rho_ref[2])
+            hx, hy = self._turned(self._hang_learnt_m)
+            hang = (hang[0] - hx, hang[1] - hy)
 
         # Eq. 13 with the integrator as it stands (updated after the output is known).
         e_p = (p[0] - p_ref[0], p[1] - p_ref[1], p[2] - p_ref[2])
@@ -728,7 +738,7 @@ class LoadController:
             if _finite(rho[:2], rho_dot[:2], rho_ref[:2], rho_dot_ref[:2]):
                 full = swing_pd_acceleration(
                     self.swing,
-                    (rho[0] - rho_ref[0], rho[1] - rho_ref[1], 0.0),
+                    (rho[0] - rho_ref[0] - hang[0], rho[1] - rho_ref[1] - hang[1], 0.0),
                     (rho_dot[0] - rho_dot_ref[0], rho_dot[1] - rho_dot_ref[1], 0.0))
                 a_l = (w * full[0], w * full[1], 0.0)
 
@@ -744,6 +754,14 @@ class LoadController:
                                        out.applied_acceleration_m_s2, out.limited)
         self.last_setpoint = out.setpoint
         return out.setpoint
+
+    @staticmethod
+    def _hang_difference(reference: VehicleReference) -> tuple[float, float]:
+        """rho_hang_m - rho_m in x, y (m); 0 where not given or not finite."""
+        h, given = reference.rho_hang_m, _vec3(reference.rho_m)
+        if h is None or not _finite(_vec3(h)[:2], given[:2]):
+            return (0.0, 0.0)
+        return (float(h[0]) - given[0], float(h[1]) - given[1])
 
     def _cable_for_pull(self, w: float, estimate: VehicleEstimate, rho_ref: Vec3) -> Vec3:
         """The cable direction eq. 14's pull compensation uses: rho_des moved towards the
@@ -797,8 +815,9 @@ class LoadController:
         self._kappa_s = min(max(k, 0.0), self.swing.lag_max_s)
 
     def _adapt_offset(self, dt_s: float, w: float, estimate: VehicleEstimate, rho_ref: Vec3,
-                      v_l_ref: tuple[float, float]) -> None:
-        """Update the load-offset estimate (m) while the load rests at a resting reference."""
+                      v_l_ref: tuple[float, float], hang: tuple[float, float]) -> None:
+        """Update the load-offset estimate (m) while the load rests at a resting reference,
+        and through the same filter its share that `hang` (rho_hang_m - rho_m) explains."""
         if dt_s <= 0.0 or w < 1.0 or estimate.rho_m is None or estimate.rho_rate_m_s is None:
             return
         rho, rho_dot = _vec3(estimate.rho_m), _vec3(estimate.rho_rate_m_s)
@@ -826,15 +845,22 @@ class LoadController:
         ox += f * (c * dx + s * dy - ox)
         oy += f * (-s * dx + c * dy - oy)
         self._offset_m = (min(max(ox, -lim), lim), min(max(oy, -lim), lim))
+        hx, hy = self._hang_learnt_m
+        hx += f * (c * hang[0] + s * hang[1] - hx)
+        hy += f * (-s * hang[0] + c * hang[1] - hy)
+        self._hang_learnt_m = (min(max(hx, -lim), lim), min(max(hy, -lim), lim))
+
+    def _turned(self, along_across: tuple[float, float]) -> tuple[float, float]:
+        """(along, across) the formation axis of the last tick -> world (x, y)."""
+        (a, b), (c, s) = along_across, self._offset_cs
+        return (c * a - s * b, s * a + c * b)
 
     @property
     def load_offset_m(self) -> tuple[float, float]:
         """Current load-offset estimate, world (x, y), m (see
         SwingPdGains.load_offset_adapt_s): kept in the formation's frame, turned here by the
         axis of the last tick."""
-        a, b = self._offset_m
-        c, s = self._offset_cs
-        return (c * a - s * b, s * a + c * b)
+        return self._turned(self._offset_m)
 
     @property
     def cable_lag_s(self) -> float:

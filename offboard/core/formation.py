@@ -68,6 +68,8 @@ __all__ = [
     "min_vehicle_radius_m",
     "CircleCheck",
     "check_circle",
+    "lowest_point_under_two",
+    "rho_refs_as_hung",
 ]
 
 #: Standard gravity used by the reference geometry, m/s^2 (FACTS.md figures use 9.81).
@@ -481,3 +483,75 @@ def check_circle(formation: Formation, radius_m: float, omega_rad_s: float, *,
             f"{math.degrees(max_vehicle_tilt_rad):.1f} deg")
     return CircleCheck(not problems, tuple(problems), beta, angle_min, angle_max, r_min, r_max,
                        tilt)
+
+
+def lowest_point_under_two(p0: Sequence[float], p1: Sequence[float], l0: float, l1: float,
+                           down: Sequence[float]) -> np.ndarray | None:
+    """Where a load on cables of lengths l0, l1 from points p0, p1 hangs at rest: the lowest
+    point along unit `down` of the circle where the two spheres meet. None where the cables
+    cannot both be taut (the points further apart than l0 + l1, or one cable too short to
+    reach the other's sphere) or `down` runs along the line between the points."""
+    a0, a1 = np.asarray(p0, float), np.asarray(p1, float)
+    d_vec = a1 - a0
+    d = float(np.linalg.norm(d_vec))
+    if not math.isfinite(d) or d < 1e-9 or d > l0 + l1:
+        return None
+    e = d_vec / d
+    a = (d * d + l0 * l0 - l1 * l1) / (2.0 * d)       # along e, from p0, to the circle's centre
+    h2 = l0 * l0 - a * a                               # the circle's radius squared
+    dn = np.asarray(down, float)
+    w = dn - float(np.dot(dn, e)) * e
+    nw = float(np.linalg.norm(w))
+    if h2 < 0.0 or nw < 1e-9:
+        return None
+    return a0 + a * e + math.sqrt(h2) * (w / nw)
+
+
+def rho_refs_as_hung(formation: Formation, refs: Sequence[VehicleRef],
+                     vehicle_positions_m: Sequence[Sequence[float]]
+                     ) -> tuple[tuple[float, float, float], ...] | None:
+    """Two vehicles: each cable to where the load hangs at rest under the pair at its heights
+    (for `VehicleReference.rho_hang_m`, which only eq. 16's P reads).
+
+    Where one vehicle is higher than the other (hover thrusts off by +0.04 and -0.04 part them
+    by 0.4 m before the z integrators trim it), the load at rest hangs towards the higher one:
+    0.3-0.45 m along the axis on 1.7 m cables. Eq. 16's P against eq. 23's rho_des takes that
+    for a swing, both vehicles chase it and, the deformation staying, keep chasing (1.06 m in
+    3.4 s, out of a geofence). Returned: rho_des moved by the lowest point under the vehicles
+    at their heights as they are less that under their references ("down" along the
+    references' own cable directions), so it is rho_des wherever the pair sits as its
+    references do or moves as one. Only the heights: the vehicles' horizontal offsets are
+    taken as the pair's mean, since under a heavy load a swing along the axis pulls the
+    vehicles apart and together, which eq. 16 must see (with the full deformation, L 0.5 m,
+    0.2 kg, 40 ms: the worst held-out step 3.01 -> 5.42 T_pend). None (rho_des stands): not
+    two vehicles, or a geometry where the cables cannot both be taut."""
+    if formation.n_vehicles != 2 or len(refs) != 2 or len(vehicle_positions_m) != 2:
+        return None
+    l0, l1 = formation.cable_lengths_m
+    rho = [np.asarray(r.rho_m, float) for r in refs]
+    norms = [float(np.linalg.norm(x)) for x in rho]
+    if min(norms) < 1e-9:
+        return None
+    down = rho[0] / norms[0] + rho[1] / norms[1]
+    nd = float(np.linalg.norm(down))
+    if nd < 1e-9:
+        return None
+    down = down / nd
+    ref_p = [np.asarray(r.position_m, float) for r in refs]
+    p = [np.asarray(x, float) for x in vehicle_positions_m]
+    # the heights as they are, the horizontal offsets the pair's mean (a horizontal
+    # deformation is what a load swinging along the axis does to the pair: eq. 16's to see)
+    mean_xy = 0.5 * ((p[0] - ref_p[0]) + (p[1] - ref_p[1]))
+    p = [np.array([ref_p[i][0] + mean_xy[0], ref_p[i][1] + mean_xy[1], p[i][2]])
+         for i in range(2)]
+    hung = lowest_point_under_two(p[0], p[1], l0, l1, down)
+    at_ref = lowest_point_under_two(ref_p[0], ref_p[1], l0, l1, down)
+    if hung is None or at_ref is None:
+        return None
+    out = []
+    for i in range(2):
+        moved = rho[i] + (hung - p[i]) - (at_ref - ref_p[i])
+        if not np.all(np.isfinite(moved)):
+            return None
+        out.append((float(moved[0]), float(moved[1]), float(moved[2])))
+    return tuple(out)

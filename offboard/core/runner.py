@@ -25,7 +25,8 @@ import numpy as np
 from offboard.core.control import (AttitudeSetpoint, LoadController, PositionPidGains, SwingPdGains,
                       ThrustModel, VehicleEstimate, VehicleLimits, VehicleReference)
 from offboard.core.excitation import doublet_offsets_rad
-from offboard.core.formation import Formation, VehicleRef, vehicle_accelerations, vehicle_references
+from offboard.core.formation import (Formation, VehicleRef, rho_refs_as_hung, vehicle_accelerations,
+                                     vehicle_references)
 from offboard.core.trajectories import Circle, Hold, Land, TakeOff, Trajectory, Waypoint
 
 ENTRY_SPEED_M_S = 0.4  # peak speed of automatic entry moves (to a circle's start), m/s
@@ -243,15 +244,22 @@ class MissionRunner:
             self._swing_applied = applied
             self._event(t_s, "swing_applied", f"swing control applied: {'on' if applied else 'off'}",
                         on=applied)
+        # two vehicles: where the load hangs under the pair at its heights, for eq. 16's P
+        # (formation.rho_refs_as_hung, VehicleReference.rho_hang_m); the tick keeps eq. 23's
+        hung = None
+        if not load_stale and not any(v.stale for v in estimate.vehicles):
+            hung = rho_refs_as_hung(self.plan.formation, refs,
+                                    [v.position_m for v in estimate.vehicles])
         setpoints = []
-        for ctrl, vest, ref in zip(self.controllers, estimate.vehicles, refs):
+        for i, (ctrl, vest, ref) in enumerate(zip(self.controllers, estimate.vehicles, refs)):
             vp = _floats3(vest.position_m)
             vv = _floats3(vest.velocity_m_s)
             rho = None if load_stale else (lp[0] - vp[0], lp[1] - vp[1], lp[2] - vp[2])
             rho_rate = None if load_stale else (lv[0] - vv[0], lv[1] - vv[1], lv[2] - vv[2])
             est = VehicleEstimate(vp, vv, rho, rho_rate)
             vref = VehicleReference(ref.position_m, ref.velocity_m_s, ref.acceleration_m_s2,
-                                    ref.yaw_rad, ref.rho_m, ref.rho_rate_m_s, ref.axis_rad)
+                                    ref.yaw_rad, ref.rho_m, ref.rho_rate_m_s, ref.axis_rad,
+                                    None if hung is None else hung[i])
             setpoints.append(ctrl.update(dt, est, vref, applied))
         if task.spec.kind == "hold" and task.spec.params.get("doublet_deg"):
             setpoints = self._with_doublets(setpoints, task, local)
