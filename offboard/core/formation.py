@@ -485,26 +485,36 @@ def check_circle(formation: Formation, radius_m: float, omega_rad_s: float, *,
                        tilt)
 
 
+def _f3(v: Sequence[float]) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _norm3(v: Sequence[float]) -> float:
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
 def lowest_point_under_two(p0: Sequence[float], p1: Sequence[float], l0: float, l1: float,
-                           down: Sequence[float]) -> np.ndarray | None:
+                           down: Sequence[float]) -> tuple[float, float, float] | None:
     """Where a load on cables of lengths l0, l1 from points p0, p1 hangs at rest: the lowest
     point along unit `down` of the circle where the two spheres meet. None where the cables
     cannot both be taut (the points further apart than l0 + l1, or one cable too short to
-    reach the other's sphere) or `down` runs along the line between the points."""
-    a0, a1 = np.asarray(p0, float), np.asarray(p1, float)
-    d_vec = a1 - a0
-    d = float(np.linalg.norm(d_vec))
+    reach the other's sphere) or `down` runs along the line between the points. Plain floats,
+    not numpy: the runner calls it every tick (106 us a call with numpy, 28 us so)."""
+    a0, a1, dn = _f3(p0), _f3(p1), _f3(down)
+    dv = (a1[0] - a0[0], a1[1] - a0[1], a1[2] - a0[2])
+    d = _norm3(dv)
     if not math.isfinite(d) or d < 1e-9 or d > l0 + l1:
         return None
-    e = d_vec / d
+    e = (dv[0] / d, dv[1] / d, dv[2] / d)
     a = (d * d + l0 * l0 - l1 * l1) / (2.0 * d)       # along e, from p0, to the circle's centre
     h2 = l0 * l0 - a * a                               # the circle's radius squared
-    dn = np.asarray(down, float)
-    w = dn - float(np.dot(dn, e)) * e
-    nw = float(np.linalg.norm(w))
+    k = dn[0] * e[0] + dn[1] * e[1] + dn[2] * e[2]
+    w = (dn[0] - k * e[0], dn[1] - k * e[1], dn[2] - k * e[2])
+    nw = _norm3(w)
     if h2 < 0.0 or nw < 1e-9:
         return None
-    return a0 + a * e + math.sqrt(h2) * (w / nw)
+    r = math.sqrt(h2) / nw
+    return tuple(a0[i] + a * e[i] + r * w[i] for i in range(3))  # type: ignore[return-value]
 
 
 def rho_refs_as_hung(formation: Formation, refs: Sequence[VehicleRef],
@@ -528,30 +538,31 @@ def rho_refs_as_hung(formation: Formation, refs: Sequence[VehicleRef],
     if formation.n_vehicles != 2 or len(refs) != 2 or len(vehicle_positions_m) != 2:
         return None
     l0, l1 = formation.cable_lengths_m
-    rho = [np.asarray(r.rho_m, float) for r in refs]
-    norms = [float(np.linalg.norm(x)) for x in rho]
-    if min(norms) < 1e-9:
+    rho = [_f3(r.rho_m) for r in refs]
+    norms = [_norm3(x) for x in rho]
+    if not min(norms) >= 1e-9:
         return None
-    down = rho[0] / norms[0] + rho[1] / norms[1]
-    nd = float(np.linalg.norm(down))
-    if nd < 1e-9:
+    down = tuple(rho[0][i] / norms[0] + rho[1][i] / norms[1] for i in range(3))
+    nd = _norm3(down)
+    if not nd >= 1e-9:
         return None
-    down = down / nd
-    ref_p = [np.asarray(r.position_m, float) for r in refs]
-    p = [np.asarray(x, float) for x in vehicle_positions_m]
+    down = (down[0] / nd, down[1] / nd, down[2] / nd)
+    ref_p = [_f3(r.position_m) for r in refs]
+    p = [_f3(x) for x in vehicle_positions_m]
     # the heights as they are, the horizontal offsets the pair's mean (a horizontal
     # deformation is what a load swinging along the axis does to the pair: eq. 16's to see)
-    mean_xy = 0.5 * ((p[0] - ref_p[0]) + (p[1] - ref_p[1]))
-    p = [np.array([ref_p[i][0] + mean_xy[0], ref_p[i][1] + mean_xy[1], p[i][2]])
-         for i in range(2)]
+    mx = 0.5 * ((p[0][0] - ref_p[0][0]) + (p[1][0] - ref_p[1][0]))
+    my = 0.5 * ((p[0][1] - ref_p[0][1]) + (p[1][1] - ref_p[1][1]))
+    p = [(ref_p[i][0] + mx, ref_p[i][1] + my, p[i][2]) for i in range(2)]
     hung = lowest_point_under_two(p[0], p[1], l0, l1, down)
     at_ref = lowest_point_under_two(ref_p[0], ref_p[1], l0, l1, down)
     if hung is None or at_ref is None:
         return None
     out = []
     for i in range(2):
-        moved = rho[i] + (hung - p[i]) - (at_ref - ref_p[i])
-        if not np.all(np.isfinite(moved)):
+        moved = tuple(rho[i][k] + (hung[k] - p[i][k]) - (at_ref[k] - ref_p[i][k])
+                      for k in range(3))
+        if not all(math.isfinite(x) for x in moved):
             return None
-        out.append((float(moved[0]), float(moved[1]), float(moved[2])))
+        out.append(moved)
     return tuple(out)
