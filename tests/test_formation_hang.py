@@ -84,8 +84,13 @@ def test_a_pair_with_hover_thrusts_off_either_way_holds_without_drifting(monkeyp
     """Lockstep, two vehicles on 1.68 m cables with 13 g, hovering start, the true hover
     thrusts -0.042 and +0.033 off the declared: they part by 0.3-0.4 m in height before their
     z integrators trim it. Measured before: the formation drifted 1.06 m in 3.4 s, out of the
-    study's geofence (the same with the shipped gains); now 0.33 m (the poke)."""
+    study's geofence (the same with the shipped gains); now 0.33 m (the poke). Flown with the
+    schema's z gains: `gains: auto`'s stiffer ones trim the heights sooner (0.64 m with eq.
+    23's references alone), which is not what this is about."""
     import offboard.core.runner as runner
+    import offboard.mission.auto_gains as auto_gains
+
+    monkeypatch.setattr(auto_gains, "AUTO_Z", (3.0, 2.5, 1.2))
     from offboard.studies.tune.designed import RigSpec, rig_mission
     from offboard.studies.tune.draws import Draw, pendulum_period_s
     from offboard.studies.tune.evaluate import Job, fly
@@ -108,3 +113,33 @@ def test_a_pair_with_hover_thrusts_off_either_way_holds_without_drifting(monkeyp
     monkeypatch.setattr(runner, "rho_refs_as_hung", lambda *a: None)   # eq. 23's rho_des
     _, before = worst_before_the_step()
     assert before > 0.8, before
+
+
+def test_a_pair_with_hover_thrusts_off_a_tenth_either_way_is_trimmed_before_a_cable_is_lost(
+        monkeypatch):
+    """Lockstep, two vehicles on 0.69 m cables with 8 g, hovering start, the true hover
+    thrusts +0.046 and -0.050 off the declared 0.44: with the schema's z gains the vehicles
+    part by 0.58 m in height within 1.2 s and the lower cable, nearly slack, goes past 45 deg
+    off its reference (a failure); `gains: auto`'s stiffer height loop (auto_gains.AUTO_Z)
+    trims the hover thrusts before that."""
+    import offboard.mission.auto_gains as auto_gains
+    from offboard.studies.tune.designed import RigSpec, rig_mission, with_sized_pokes
+    from offboard.studies.tune.draws import Draw, pendulum_period_s
+    from offboard.studies.tune.evaluate import Job, fly
+
+    data, _ = with_sized_pokes(rig_mission(RigSpec(2, 0.69, 0.01, 0.027, 0.53, 0.44, 0.125),
+                                           "auto"), 10)
+    draw = Draw("apart", 0.8, (0.987, 0.982), (0.046, -0.050), (1.10, 1.07), 0.0078, 1.36,
+                0.029, 0.086, 1179086387)
+
+    def flown():
+        f = fly(Job((0, 0, 0), data, draw.as_dict(), pendulum_period_s(0.69), keep_trace=True,
+                    settle_margin=1.0))
+        v = np.asarray(f.trace.vehicle_m)
+        return f, float(np.abs(v[0, :, 2] - v[1, :, 2]).max())
+
+    f, split = flown()
+    assert f.ok and split < 0.45, (f.failures, split)
+    monkeypatch.setattr(auto_gains, "AUTO_Z", (3.0, 2.5, 1.2))       # the schema's
+    f, split = flown()
+    assert not f.ok and split > 0.5, (f.failures, split)

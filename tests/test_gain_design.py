@@ -133,7 +133,9 @@ def test_no_gains_or_auto_is_designed_an_empty_mapping_the_defaults_a_mapping_ke
     assert none.gains == auto.gains == auto_gains.designed_gains(auto, Gains)
     h = gd.design(auto_gains.rig_of(auto)).gains
     assert auto.gains.kp[:2] == (pytest.approx(h.kp, rel=1e-3),) * 2
-    assert auto.gains.kp[2] == empty.gains.kp[2] == 3.0      # z as the defaults
+    # z: the same stiffer height loop on every rig, the defaults' for a mapping
+    assert (auto.gains.kp[2], auto.gains.kd[2], auto.gains.ki[2]) == auto_gains.AUTO_Z
+    assert (empty.gains.kp[2], empty.gains.kd[2], empty.gains.ki[2]) == (3.0, 2.5, 1.2)
     assert empty.gains.kp_load == (7.0, 7.0) and given.gains.kp_load == (3.0, 3.0)
     assert given.gains.kd == empty.gains.kd
 

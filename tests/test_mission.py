@@ -204,7 +204,7 @@ def test_defaults_are_filled():
     m = parse_mission(BASE)
     v = m.vehicles[0]
     assert v.limits.tilt_max_deg == 35 and v.limits.thrust_max == 0.9 and v.yaw_deg is None
-    assert m.gains_auto and m.gains.kp[2] == 3.0   # no gains: designed (x/y), z the defaults
+    assert m.gains_auto and m.gains.kp[2] == 5.0   # no gains: designed (x/y), auto's z
     d = parse_mission(BASE + "gains: {}\n")
     assert not d.gains_auto and d.gains.kp == (1.6, 1.6, 3.0) and d.gains.kd_load == (0.95, 0.95)
     assert v.attitude_time_constant_s == 0.125

@@ -4,9 +4,10 @@ The edge between a validated mission and the pure design (:mod:`offboard.core.ga
 what the mission declares (vehicles, load, formation, limits, the control rate, the mocap
 latency `mocap.latency_s` (else `sim.mocap.latency_s`), the inner loop's
 `attitude_time_constant_s`) becomes a
-`Rig`; the designed horizontal gains fill eq. 13/16's x/y entries of a `Gains` whose other
-fields (z gains, integral limits, the pull feedback, the offset estimate) are the schema's
-defaults. Designs are cached per rig (the tuner validates the same rig many times).
+`Rig`; the designed horizontal gains fill eq. 13/16's x/y entries of a `Gains` whose z gains
+are `AUTO_Z` and whose other fields (integral limits, the pull feedback, the offset estimate)
+are the schema's defaults. Designs are cached per rig (the tuner validates the same rig many
+times).
 """
 
 from __future__ import annotations
@@ -19,6 +20,13 @@ from offboard.core import gain_design as gd
 __all__ = ["rig_of", "designed_gains", "horizontal_of", "warnings_for"]
 
 MOTOR_TIME_CONSTANT_S = 0.02   # the plant's default; not declared in a mission
+
+#: eq. 13's z gains (kp 1/s^2, kd 1/s, ki 1/s^3) of `gains: auto`, the same on every rig (the
+#: height loop is a double integrator whatever the rig; its 0.33 s delay margin is far above
+#: any declared latency). Stiffer than the schema's (3, 2.5, 1.2): poles -1.5, -1 +- 1j against
+#: -0.68, -0.91 +- 0.97j, so a hover thrust off by 0.05 is trimmed in about 1 s, not 1.5 s;
+#: two vehicles apart in height until then hang the load towards the higher one.
+AUTO_Z = (5.0, 3.5, 3.0)
 
 
 def rig_of(mission) -> gd.Rig:
@@ -62,11 +70,12 @@ def design_for(mission) -> gd.DesignResult:
 
 def designed_gains(mission, gains_cls):
     """A `gains_cls` (the schema's `Gains`: passed in, since the schema calls this while it
-    validates a mission) with eq. 13/16's horizontal gains designed for the mission's rig."""
+    validates a mission) with eq. 13/16's horizontal gains designed for the mission's rig and
+    the z gains `AUTO_Z`."""
     h = design_for(mission).gains
-    d = gains_cls()
-    return gains_cls(kp=(_r(h.kp), _r(h.kp), d.kp[2]), kd=(_r(h.kd), _r(h.kd), d.kd[2]),
-                     ki=(_r(h.ki), _r(h.ki), d.ki[2]), kp_load=(_r(h.kp_load),) * 2,
+    kp_z, kd_z, ki_z = AUTO_Z
+    return gains_cls(kp=(_r(h.kp), _r(h.kp), kp_z), kd=(_r(h.kd), _r(h.kd), kd_z),
+                     ki=(_r(h.ki), _r(h.ki), ki_z), kp_load=(_r(h.kp_load),) * 2,
                      kd_load=(_r(h.kd_load),) * 2,
                      cable_pull_feedback=_r(h.cable_pull_feedback))
 
@@ -132,6 +141,9 @@ def comparison(mission) -> tuple[list[str], gd.HorizontalGains]:
     for attr, label, unit in _ROWS:
         lines.append(f"{label + ' [' + unit + ']':28s} {getattr(ours, attr):10.4g} "
                      f"{getattr(other, attr):10.4g}")
+    g = type(mission.gains)() if mission.gains_auto else mission.gains   # the defaults' z
+    z_other = (float(g.kp[2]), float(g.kd[2]), float(g.ki[2]))
+    lines.append(f"{'gains.kp, kd, ki (z)':28s} {_z(AUTO_Z):>10s} {_z(z_other):>10s}")
     if rig.n_vehicles >= 3:
         lines += ["three vehicles or more: their cables fix the load to the formation, no "
                   "pendulum to design for;", "designed = the defaults with gains.kp_load 3 "
@@ -150,15 +162,20 @@ def comparison(mission) -> tuple[list[str], gd.HorizontalGains]:
     return lines, ours
 
 
+def _z(z) -> str:
+    return "/".join(f"{x:g}" for x in z)
+
+
 def gains_file_text(mission, designed: gd.HorizontalGains) -> str:
-    """A gains file (`--gains`) with the designed horizontal gains (z as the mission has it)."""
+    """A gains file (`--gains`) with what `gains: auto` flies: the designed horizontal gains
+    and `AUTO_Z`."""
     import yaml
 
-    g = mission.gains
+    kp_z, kd_z, ki_z = AUTO_Z
     body = {"gains": {
-        "kp": [_r(designed.kp), _r(designed.kp), float(g.kp[2])],
-        "kd": [_r(designed.kd), _r(designed.kd), float(g.kd[2])],
-        "ki": [_r(designed.ki), _r(designed.ki), float(g.ki[2])],
+        "kp": [_r(designed.kp), _r(designed.kp), kp_z],
+        "kd": [_r(designed.kd), _r(designed.kd), kd_z],
+        "ki": [_r(designed.ki), _r(designed.ki), ki_z],
         "kp_load": [_r(designed.kp_load)] * 2, "kd_load": [_r(designed.kd_load)] * 2,
         "cable_pull_feedback": _r(designed.cable_pull_feedback)}}
     head = (f"# offboard gains {mission.name}: designed from the declared rig (gains: auto)\n"

@@ -478,8 +478,9 @@ class Mission(_Model):
     gains: GainsOrAuto = Field("auto", **_doc(
         "Outer-loop gains: `auto` (also when omitted) designs eq. 13/16's horizontal gains "
         "from the declared rig (vehicles, load, cables, formation, limits, control rate, "
-        "sim.mocap.latency_s, attitude_time_constant_s; docs/tuning.md), the rest as the "
-        "defaults below; a mapping gives them (what it omits: the defaults below, the paper's "
+        "sim.mocap.latency_s, attitude_time_constant_s; docs/tuning.md), z stiffer than the "
+        "defaults below (kp 5, kd 3.5, ki 3: a hover thrust off by 0.05 trimmed in about 1 s), "
+        "the rest as the defaults below; a mapping gives them (what it omits: the defaults below, the paper's "
         "rig's). `offboard gains MISSION` prints both.", type_="auto | mapping"))
     control: Control = Field(default_factory=Control, **_doc(
         "Loop rate, failsafes, failure criteria.", type_="mapping"))
