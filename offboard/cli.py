@@ -772,7 +772,7 @@ def build_parser() -> argparse.ArgumentParser:
         "step, a circle) in lockstep on draws of what is not known exactly (load mass +-30 %, "
         "cables +-5 %, hover thrust +-0.05, inner loop 0.7-1.5x, mocap latency +20 ms, noise "
         "x2, 5 % dropout, 0.5 m/s gusts) and scores the worst; a failure on any draw rules it "
-        "out; the search's ten best and the mission's gains are flown on validation draws and "
+        "out; the search's twenty best and the mission's gains are flown on validation draws and "
         "the best there is handed on; tuned gains that hold the height worse than the mission's on held-out draws "
         "get the mission's z gains back, and tuned gains that score worse there than the "
         "mission's are not handed over (the mission's come back). Writes DIR/gains.yaml (kept current while searching; paste into the mission or "
@@ -808,7 +808,7 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--held-out", type=int, default=12, metavar="N",
                       help="held-out draws for the report's headline (default 12)")
     tune.add_argument("--validation", type=int, default=VALIDATION_DRAWS, metavar="N",
-                      help="draws the search's ten best and the mission's gains are flown on "
+                      help="draws the search's twenty best and the mission's gains are flown on "
                       "after the search; the one handed on scores best on these draws "
                       f"(default {VALIDATION_DRAWS}; 0: the search's best)")
     tune.add_argument("--rig", metavar="RIG.yaml",

@@ -333,7 +333,7 @@ def run_tune(opts: TuneOptions, progress: Optional[Callable[[str], None]] = None
                       len(complete_trials(study)), search_s, figures, held, verify)
 
 
-FINALISTS = 10  # the search's best trials flown on the validation draws (and the mission's)
+FINALISTS = 20  # the search's best trials flown on the validation draws (and the mission's)
 
 
 def _validate(executor, setup: Setup, study, best, opts: TuneOptions, say) -> tuple:
@@ -345,14 +345,20 @@ def _validate(executor, setup: Setup, study, best, opts: TuneOptions, say) -> tu
 
     Why the validation draws alone: a finalist's search score is flattered by having been
     chosen on those draws (the best of sixty on six draws), the validation draws are new to
-    every candidate. Issue 26's two rigs, 60 trials, seeds 0-5: the tuned gains beat the
-    designed ones on the held-out draws in 8 of 12 tunes chosen so, 4 of 12 chosen over
-    search and validation draws together (per item the worse of both). Why ten of them: the
-    worst of five often missed the draws that part the finalists (on the first rig a slow
-    inner loop, which the pull feedback damps and the designed gains do not): with five the
-    pull neighbour that beats the designed gains on the held-out draws of every seed won the
-    validation at two seeds, at seeds 2 and 4 the designed gains were handed back, 9 of 12
-    tunes beat them; with ten, 11 of 12 (every one on the first rig), 10-30 s more per tune.
+    every candidate; chosen over search and validation draws together (per item the worse of
+    both), 4 of 12 tunes of issue 26's two rigs beat the designed gains on the held-out draws.
+    Why twenty: the search score and the draws can bind on different items. On the second rig
+    the designed gains' search score is their declared step (1.56 T_pend at the 0.9 deg
+    threshold, over its 1.5), their validation and held-out scores a drawn poke's; the
+    candidates that quicken the declared step slow that poke, and those that beat the designed
+    gains on the draws ranked 11th-20th of the search. 60 trials, seeds 0-5: with ten
+    finalists 7 of 12 tunes beat the designed gains on the held-out draws (the second rig 1 of
+    6), with twenty 11 of 12 (the second rig 0.886 -> 0.873, 0.887 -> 0.874, 0.893 -> 0.891,
+    0.839 -> 0.829, 0.922 -> 0.905, a tie at seed 3; the first rig as before, the pull
+    neighbour at every seed), 10-20 s more per tune; with forty (every trial ranked ahead of
+    the mission's) five of six again. Five were too few on the first rig (the pull neighbour
+    lost the validation at two seeds: the slow inner loop that parts it from the designed
+    gains is on few draws).
     A trial's score is kept: the ranking of the search is not changed. `best`: the search's
     best trial (`search.best_trial`)."""
     pool = finalists(study, FINALISTS)
