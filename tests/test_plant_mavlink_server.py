@@ -235,7 +235,13 @@ def test_runs_in_real_time_and_reports_slip():
         # model time follows the monotonic clock (within a tick or two, minus dropped time)
         assert truth["t_s"] == pytest.approx(wall, abs=0.15)
         assert st["slip"]["ticks"] > 600
-        assert st["slip"]["p50_ms"] < 2.0
+        slip = st["slip"]
+        assert 0.0 <= slip["p50_ms"] <= slip["p99_ms"] <= slip["max_ms"] + 1e-3
+        # how late ticks are is the machine's load, not the plant's behaviour: a 2 ms bound
+        # on the median failed on a clean clone with the other workers flying PX4 beside it
+        # (2.89 ms); benchmarks/bench_plant.py measures slip. This bound (ten ticks) only
+        # catches a plant that no longer keeps its clock
+        assert slip["p50_ms"] < 20.0
         assert st["cpu_fraction"] < 0.9
 
 
