@@ -706,10 +706,10 @@ class LoadController:
             rho_ref = (rho_ref[0] - sx, rho_ref[1] - sy, rho_ref[2])
             rho_dot_ref = (rho_dot_ref[0] - dx, rho_dot_ref[1] - dy, rho_dot_ref[2])
 
-        # Load offset at rest (SwingPdGains.load_offset_adapt_s): learnt against the references
-        # as given, then both moved by it (the vehicle opposite, rho_des with it).
         # Eq. 16's P against where the load hangs, less what the estimate learnt of it (rho_hang_m)
         hang = self._hang_difference(reference)
+        # Load offset at rest (SwingPdGains.load_offset_adapt_s): learnt against the references
+        # as given, then both moved by it (the vehicle opposite, rho_des with it).
         if refs_ok and self.swing.load_offset_adapt_s > 0.0:
             axis = reference.axis_rad
             if axis is not None and math.isfinite(axis):

@@ -485,12 +485,8 @@ def check_circle(formation: Formation, radius_m: float, omega_rad_s: float, *,
                        tilt)
 
 
-def _f3(v: Sequence[float]) -> tuple[float, float, float]:
-    return (float(v[0]), float(v[1]), float(v[2]))
-
-
 def _norm3(v: Sequence[float]) -> float:
-    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return math.sqrt(_d3(v, v))
 
 
 def lowest_point_under_two(p0: Sequence[float], p1: Sequence[float], l0: float, l1: float,
@@ -500,7 +496,7 @@ def lowest_point_under_two(p0: Sequence[float], p1: Sequence[float], l0: float, 
     cannot both be taut (the points further apart than l0 + l1, or one cable too short to
     reach the other's sphere) or `down` runs along the line between the points. Plain floats,
     not numpy: the runner calls it every tick (106 us a call with numpy, 28 us so)."""
-    a0, a1, dn = _f3(p0), _f3(p1), _f3(down)
+    a0, a1, dn = _t3(p0), _t3(p1), _t3(down)
     dv = (a1[0] - a0[0], a1[1] - a0[1], a1[2] - a0[2])
     d = _norm3(dv)
     if not math.isfinite(d) or d < 1e-9 or d > l0 + l1:
@@ -508,7 +504,7 @@ def lowest_point_under_two(p0: Sequence[float], p1: Sequence[float], l0: float, 
     e = (dv[0] / d, dv[1] / d, dv[2] / d)
     a = (d * d + l0 * l0 - l1 * l1) / (2.0 * d)       # along e, from p0, to the circle's centre
     h2 = l0 * l0 - a * a                               # the circle's radius squared
-    k = dn[0] * e[0] + dn[1] * e[1] + dn[2] * e[2]
+    k = _d3(dn, e)
     w = (dn[0] - k * e[0], dn[1] - k * e[1], dn[2] - k * e[2])
     nw = _norm3(w)
     if h2 < 0.0 or nw < 1e-9:
@@ -538,7 +534,7 @@ def rho_refs_as_hung(formation: Formation, refs: Sequence[VehicleRef],
     if formation.n_vehicles != 2 or len(refs) != 2 or len(vehicle_positions_m) != 2:
         return None
     l0, l1 = formation.cable_lengths_m
-    rho = [_f3(r.rho_m) for r in refs]
+    rho = [_t3(r.rho_m) for r in refs]
     norms = [_norm3(x) for x in rho]
     if not min(norms) >= 1e-9:
         return None
@@ -547,8 +543,8 @@ def rho_refs_as_hung(formation: Formation, refs: Sequence[VehicleRef],
     if not nd >= 1e-9:
         return None
     down = (down[0] / nd, down[1] / nd, down[2] / nd)
-    ref_p = [_f3(r.position_m) for r in refs]
-    p = [_f3(x) for x in vehicle_positions_m]
+    ref_p = [_t3(r.position_m) for r in refs]
+    p = [_t3(x) for x in vehicle_positions_m]
     # the heights as they are, the horizontal offsets the pair's mean (a horizontal
     # deformation is what a load swinging along the axis does to the pair: eq. 16's to see)
     mx = 0.5 * ((p[0][0] - ref_p[0][0]) + (p[1][0] - ref_p[1][0]))
