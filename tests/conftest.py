@@ -8,7 +8,11 @@ CPU-bound lockstep tests: the flights use a fraction of a core each. Tests marke
 defaults) and share one group, so no two of them ever run at once. Not the Vicon default 51001:
 it lies in the kernel's ephemeral range, where any test's socket bound to port 0 may hold it,
 so they fly a free mocap port. Tests marked `px4` fly
-real PX4 SITL (its instance numbers and ports are machine-wide) and share the group "px4".
+real PX4 SITL (its instance numbers and ports are machine-wide) and join that group: PX4 and a
+shipped mission flown in real time at once starved both on this 2-core machine (a PX4 flight
+and fig09's, side by side: the plant's steps up to 137 ms late, the app's ticks 142 ms apart,
+each lost its vehicle to the mocap failsafe), and they are the heaviest real-time flights
+(the group runs about 400 s of the suite's 10 minutes).
 
 PX4 SITL: the environment variable PX4_SITL_DIR names the build (a folder with bin/px4 and
 etc/); unset, it is set here to ../shared/px4-sitl beside the repository where that exists.
@@ -45,9 +49,7 @@ if "PX4_SITL_DIR" not in os.environ and (_shared_px4() / "bin" / "px4").is_file(
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.get_closest_marker("px4"):
-            group = "px4"
-        elif item.get_closest_marker("fixed_ports"):
+        if item.get_closest_marker("px4") or item.get_closest_marker("fixed_ports"):
             group = "fixed_ports"
         else:
             group = item.nodeid.split("::", 1)[0]
