@@ -57,6 +57,15 @@ def _pid_alive(pid: int) -> bool:
         return False
 
 
+# The app's mocap staleness limit in these flights (the schema's default is 0.1 s). The
+# plant's mocap stream runs on the lockstep clock PX4 sets; a PX4 starved on this busy 2-core
+# machine holds that clock back (steps up to 137 and 145 ms late in two of six full runs), and
+# the app, on the wall clock, took the gap for a lost vehicle or load and landed. A lab's
+# mocap runs on the wall clock; the failsafe is not what these flights test (a 3 s
+# occlusion is, and still fires).
+PX4_MOCAP_STALE_S = 0.3
+
+
 def px4_mission(src: Path, dst: Path, base: int, mocap_port: int, *, tasks=None,
                 disturbances=None, control=None, mocap=None) -> Path:
     """A copy of mission `src` for PX4 in the loop: vehicle i is PX4 instance base+i
@@ -74,6 +83,7 @@ def px4_mission(src: Path, dst: Path, base: int, mocap_port: int, *, tasks=None,
         m["mocap"] = mocap
     else:
         m["mocap"].update(host="127.0.0.1", port=mocap_port)
+    m["mocap"].setdefault("stale_after_s", PX4_MOCAP_STALE_S)
     if tasks is not None:
         m["tasks"] = tasks
     if disturbances is not None:
